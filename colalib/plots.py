@@ -1,0 +1,76 @@
+"""Figures of the paper, drawn from result files (never from live runs)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+plt.rcParams.update({"figure.dpi": 110, "font.size": 8, "axes.titlesize": 8, "svg.hashsalt": "cola"})
+
+Z_NAMES = ("clouds", "rain", "puddles")
+Z_COLORS = ("0.45", "tab:blue", "tab:brown")
+
+
+def fig_image_input(frames: list[np.ndarray], z: np.ndarray, times: np.ndarray, labels: np.ndarray,
+                    z_all: np.ndarray, t_all: np.ndarray):
+    """The paper's Fig. 2: camera frames through one dynamic-weather episode, with z(t) underneath.
+
+    frames: n arrays (80, 80, 3) uint8; z: (n, 3) their modes; times: (n,) seconds; labels: (n,);
+    z_all, t_all: the whole episode's z(t) (T, 3) and times (T,).
+    """
+    n = len(frames)
+    fig = plt.figure(figsize=(1.1 * n, 2.6))
+    gs = fig.add_gridspec(2, n, height_ratios=[1.0, 0.9], hspace=0.45, wspace=0.06)
+    for i, (img, zi, ti, li) in enumerate(zip(frames, z, times, labels)):
+        ax = fig.add_subplot(gs[0, i])
+        ax.imshow(img, interpolation="nearest")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"t={ti:.0f}s {'rainy' if li else 'cloudy'}", fontsize=6, pad=2)
+        ax.set_xlabel(f"z=({zi[0]:.0f},{zi[1]:.0f},{zi[2]:.0f})", fontsize=5.5, labelpad=1)
+    ax = fig.add_subplot(gs[1, :])
+    for k in range(3):
+        ax.plot(t_all, z_all[:, k], color=Z_COLORS[k], label=Z_NAMES[k], lw=1)
+    ax.vlines(times, 0, 95, color="k", lw=0.4, ls=":")
+    ax.set_xlabel("simulated time t (s)")
+    ax.set_ylabel("z(t)")
+    ax.set_ylim(-3, 95)
+    ax.legend(ncol=3, fontsize=6, loc="upper center", frameon=False, bbox_to_anchor=(0.5, 1.25))
+    return fig
+
+
+def fig_schedule(t: np.ndarray, z_by_w0: dict, labels_by_w0: dict):
+    """z(t) and label(t) for a few W(0) values. z_by_w0: {w0: (T, 3)}, labels_by_w0: {w0: (T,)}."""
+    fig, axes = plt.subplots(1, len(z_by_w0), figsize=(2.2 * len(z_by_w0), 1.9), sharey=True)
+    for ax, (w0, z) in zip(np.atleast_1d(axes), z_by_w0.items()):
+        for k in range(3):
+            ax.plot(t, z[:, k], color=Z_COLORS[k], label=Z_NAMES[k], lw=1)
+        ax.fill_between(t, 0, 95 * labels_by_w0[w0], color="tab:blue", alpha=0.08, lw=0, label="label rainy")
+        ax.set_title(f"W(0) = {w0:.0f}")
+        ax.set_xlabel("t (s)")
+    np.atleast_1d(axes)[0].set_ylabel("z(t)")
+    np.atleast_1d(axes)[-1].legend(fontsize=6, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def fig_mode_check(summary):
+    """Bar chart of mean episode reward with 95 % CIs; ``summary`` has mode, driver, mean, ci_lo, ci_hi."""
+    fig, ax = plt.subplots(figsize=(3.2, 2.2))
+    modes = list(dict.fromkeys(summary["mode"]))
+    drivers = list(dict.fromkeys(summary["driver"]))
+    width = 0.8 / len(drivers)
+    for j, drv in enumerate(drivers):
+        rows = summary[summary["driver"] == drv].set_index("mode").loc[modes]
+        x = np.arange(len(modes)) + (j - (len(drivers) - 1) / 2) * width
+        err = np.vstack([rows["mean"] - rows["ci_lo"], rows["ci_hi"] - rows["mean"]])
+        ax.bar(x, rows["mean"], width, yerr=err, capsize=2, label=drv)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xticks(np.arange(len(modes)), modes)
+    ax.set_ylabel("mean episode reward (95 % CI)")
+    ax.legend(fontsize=6, frameon=False)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,231 @@
+"""The driving env: API, rewards, determinism, cloning, bad input, and that the mode matters."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from highway_env.road.road import RoadNetwork
+
+import colalib
+from colalib import weather
+from colalib.drivers import FAST_MPS, SLOW_MPS, LaneFollower, nearest_action, run_episode
+from colalib.env import ACTION_NAMES, ACTIONS, DynamicWeatherDriving, f_cp, f_dts, f_smr
+from colalib.track import get_track
+
+
+def make(**kw):
+    kw.setdefault("horizon", 100)
+    return DynamicWeatherDriving(**kw)
+
+
+# -- rewards -------------------------------------------------------------------------------------------
+def test_f_smr_pieces():
+    assert f_smr(-0.1) == -0.005
+    assert f_smr(0.0) == 0.0
+    assert f_smr(3.0) == pytest.approx(1.0)
+    assert f_smr(30.0) == pytest.approx(100.0)
+    assert f_smr(40.0) == pytest.approx(50.0)
+    assert f_smr(50.0) == pytest.approx(0.0)
+    assert f_smr(60.0) == pytest.approx(-200.0)
+
+
+def test_f_cp():
+    assert f_cp(1200, 1200, 0) == pytest.approx(0.0)
+    assert f_cp(1200, 1200, 10) == pytest.approx(-1.0)
+    assert f_cp(300, 1200, 5) == pytest.approx(-100 - 900 - 0.5)
+
+
+def test_f_dts():
+    assert f_dts(0) == pytest.approx(-0.005 * 1e-7)
+    assert f_dts(16) == pytest.approx(-0.005 * 1e-7 * np.exp(16))
+    assert f_dts(100) == pytest.approx(-0.25)
+    assert f_dts(0, "printed") == f_dts(10**6, "printed") == pytest.approx(-0.25)
+    with pytest.raises(ValueError, match="dts_formula"):
+        f_dts(1, "other")
+
+
+def test_terminal_reward_adds_terms():
+    env = make(mode="cloudy", horizon=400)
+    env.reset(seed=5)
+    sharp_left = ACTION_NAMES.index("Sharp Left")
+    total_smr = 0.0
+    for _ in range(400):
+        _, r, terminated, truncated, info = env.step(sharp_left)
+        assert not truncated
+        if terminated:
+            break
+        total_smr += r
+        assert r == pytest.approx(f_smr(info["speed"]))
+    assert terminated and info["collided"] and info["off_road"]
+    expected = f_smr(info["speed"]) + f_cp(info["t"], 400, info["n_out"]) + f_dts(info["n_slow"])
+    assert r == pytest.approx(expected)
+    assert info["f_cp"] < -100
+
+
+def test_horizon_ends_episode_with_completion_bonus():
+    env = make(mode="cloudy", horizon=30)
+    env.reset(seed=1)
+    driver = LaneFollower(SLOW_MPS)
+    for t in range(30):
+        _, r, terminated, _, info = env.step(driver.act(env))
+        assert terminated == (t == 29)
+    assert info["f_cp"] == pytest.approx(-0.1 * info["n_out"]) and not info["collided"]
+
+
+# -- API ------------------------------------------------------------------------------------------------
+def test_registered_and_checker():
+    env = gym.make(colalib.ENV_ID, horizon=40)
+    assert env.observation_space.shape == (6, 84, 84)
+    check_env(env.unwrapped, skip_render_check=True)
+    check_env(gym.make(colalib.ENV_ID, horizon=40, render_mode="rgb_array", render_size=96).unwrapped)
+
+
+def test_action_table():
+    assert ACTIONS.shape == (18, 2) and len(ACTION_NAMES) == 18
+    np.testing.assert_array_equal(ACTIONS[1], [0.0, -0.5])  # Turn Left
+    np.testing.assert_array_equal(ACTIONS[10], [0.75, 1.0])  # Sharp Right
+    np.testing.assert_array_equal(ACTIONS[17], [-1.0, 0.0])  # Emergency Brake
+    assert nearest_action(1.0, 0.0) == 3 and nearest_action(-1.0, 0.0) == 17
+
+
+def test_observation_and_info():
+    env = make(mode="dynamic")
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.uint8 and obs.shape == (6, 84, 84)
+    np.testing.assert_array_equal(obs[:3], obs[3:])  # previous == current at reset
+    obs, _, _, _, info = env.step(3)
+    for key in ("z", "label", "speed", "speed_mps", "out_of_lane", "collided", "t"):
+        assert key in info
+    assert info["t"] == 1 and info["label"] == weather.label(info["z"])
+    np.testing.assert_allclose(info["z"], weather.mode_at(0.05, info["w0"], 1.0))
+    assert info["speed"] == pytest.approx(0.1 * info["speed_mps"])
+
+
+def test_weather_changes_the_image_not_the_state():
+    frames = {}
+    for mode in ("cloudy", "rainy"):
+        env = make(mode=mode)
+        env.reset(seed=2)
+        for _ in range(5):
+            _, _, _, _, info = env.step(9)
+        frames[mode] = env.last_frame.astype(float)
+        assert info["z"].tolist() == (weather.Z_CLOUDY if mode == "cloudy" else weather.Z_RAINY).tolist()
+    assert np.abs(frames["cloudy"] - frames["rainy"]).mean() > 10
+
+
+def test_seeded_determinism():
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 18, 80)
+    runs = []
+    for _ in range(2):
+        env = make(mode="dynamic", horizon=80)
+        obs, _ = env.reset(seed=123)
+        out = [obs]
+        rewards = []
+        for a in actions:
+            obs, r, terminated, _, _ = env.step(int(a))
+            out.append(obs)
+            rewards.append(r)
+            if terminated:
+                break
+        runs.append((np.stack(out), np.array(rewards)))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    other, _ = make(mode="dynamic").reset(seed=124)
+    assert not np.array_equal(other, runs[0][0][0])
+
+
+def test_clone_is_independent_and_faithful():
+    env = make(mode="dynamic", horizon=200)
+    twin = make(mode="dynamic", horizon=200)
+    env.reset(seed=9)
+    twin.reset(seed=9)
+    driver = LaneFollower(SLOW_MPS)
+    for _ in range(20):
+        a = driver.act(env)
+        env.step(a)
+        twin.step(a)
+    clone = env.clone()
+    assert clone.track is env.track and clone.road is not env.road and clone.ego is not env.ego
+    future = []
+    for _ in range(30):  # stepping the clone must not move the original
+        obs, r, *_ = clone.step(driver.act(clone))
+        future.append((obs, r))
+    np.testing.assert_array_equal(env.ego.position, twin.ego.position)
+    for obs_c, r_c in future:  # and the original then has exactly the clone's future
+        a = driver.act(env)
+        obs, r, *_ = env.step(a)
+        obs_t, r_t, *_ = twin.step(a)
+        np.testing.assert_array_equal(obs, obs_t)
+        np.testing.assert_array_equal(obs, obs_c)
+        assert r == r_c == r_t
+
+
+# -- bad input ------------------------------------------------------------------------------------------
+def test_bad_actions():
+    env = make()
+    env.reset(seed=0)
+    for bad in (18, -1, 1.5, "3", True, np.array([1, 2])):
+        with pytest.raises(ValueError, match="action must be an integer in 0..17"):
+            env.step(bad)
+    env.step(np.int64(4))  # numpy integers are fine
+
+
+def test_step_before_reset_and_after_end():
+    with pytest.raises(RuntimeError, match="before reset"):
+        make().step(0)
+    env = make(horizon=1)
+    env.reset(seed=0)
+    env.step(0)
+    with pytest.raises(RuntimeError, match="finished episode"):
+        env.step(0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"mode": "foggy"}, "unknown weather mode 'foggy'"),
+        ({"mode": [1, 2]}, "fixed mode"),
+        ({"horizon": 0}, "horizon H must be an integer >= 1"),
+        ({"horizon": 2.5}, "horizon H"),
+        ({"delta_t": 0}, "delta_t"),
+        ({"n_npc": -1}, "n_npc"),
+        ({"dts_formula": "x"}, "dts_formula"),
+        ({"render_mode": "human"}, "render_mode"),
+    ],
+)
+def test_bad_construction(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        DynamicWeatherDriving(**kwargs)
+
+
+# -- track ----------------------------------------------------------------------------------------------
+def test_fast_lane_lookup_equals_highway_env():
+    track = get_track()
+    rng = np.random.default_rng(0)
+    lo, hi = track.map_to_world_bounds(10.0)
+    for _ in range(500):
+        p, h = rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)
+        assert track.network.get_closest_lane_index(p, h) == RoadNetwork.get_closest_lane_index(track.network, p, h)
+
+
+def test_track_is_a_closed_two_lane_loop_with_curves():
+    track = get_track()
+    kinds = {type(seg.lanes[0]).__name__ for seg in track.segments}
+    assert kinds == {"StraightLane", "CircularLane"}
+    assert all(len(seg.lanes) == 2 for seg in track.segments)
+    start, _, _ = track.pose_at(0.0)
+    end, _, _ = track.pose_at(track.length - 1e-6)
+    assert np.linalg.norm(start - end) < 1e-3
+
+
+# -- the mode matters for control ------------------------------------------------------------------------
+def test_fast_driver_loses_in_rain_but_not_in_cloud():
+    seeds = (0, 2, 3)
+    reward = {}
+    for mode in ("cloudy", "rainy"):
+        env = make(mode=mode, horizon=600)
+        for speed in (FAST_MPS, SLOW_MPS):
+            reward[mode, speed] = np.mean([run_episode(env, LaneFollower(speed), s)["reward"] for s in seeds])
+    assert reward["cloudy", FAST_MPS] > reward["cloudy", SLOW_MPS]
+    assert reward["rainy", FAST_MPS] < reward["rainy", SLOW_MPS] - 100

@@ -1,0 +1,67 @@
+"""Presets, seeding, atomic result files and provenance."""
+
+import json
+
+import numpy as np
+import pytest
+
+from colalib import results, stats
+from colalib.config import PRESETS, get_preset
+from colalib.seeding import seed_everything, spawn_seeds
+
+
+def test_presets():
+    assert set(PRESETS) == {"smoke", "default", "paper"}
+    assert get_preset("paper").horizon == 1200
+    with pytest.raises(ValueError, match=r"unknown preset 'fast'.*smoke"):
+        get_preset("fast")
+
+
+def test_spawn_seeds_deterministic_and_distinct():
+    a, b = spawn_seeds(0, 50), spawn_seeds(0, 50)
+    assert a == b and len(set(a)) == 50
+    assert spawn_seeds(0, 5, 1) != spawn_seeds(0, 5, 2)  # sub-streams differ
+    assert spawn_seeds(0, 3) == spawn_seeds(0, 10)[:3]  # a longer stream extends a shorter one
+    with pytest.raises(ValueError, match="at least one seed"):
+        spawn_seeds(0, 0)
+
+
+def test_seed_everything():
+    r1 = seed_everything(3).random(4)
+    r2 = seed_everything(3).random(4)
+    np.testing.assert_array_equal(r1, r2)
+    with pytest.raises(ValueError, match="non-negative integer"):
+        seed_everything(-1)
+
+
+def test_atomic_write_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "out.json"
+    results.write_json(target, {"a": 1})
+    with pytest.raises(RuntimeError):
+        with results.atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed")
+    assert json.loads(target.read_text()) == {"a": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
+
+
+def test_provenance_fields(tmp_path):
+    f = tmp_path / "x.csv"
+    f.write_text("a\n1\n")
+    rec = results.provenance(get_preset("smoke"), {"k": 1}, [1, 2], 1.234, [f])
+    for key in ("preset", "params", "seeds", "git_commit", "packages", "wall_time_s", "outputs"):
+        assert key in rec
+    assert rec["outputs"][str(f)] == results.sha256(f)
+    assert rec["packages"]["torch"] is not None
+
+
+def test_stats():
+    m, s = stats.mean_std([1.0, 2.0, 3.0])
+    assert m == 2.0 and s == pytest.approx(1.0)
+    lo, hi = stats.bootstrap_ci(np.arange(100.0), seed=1)
+    assert lo < 49.5 < hi and hi - lo < 20
+    assert stats.bootstrap_ci(np.arange(100.0), seed=1) == (lo, hi)
+    d = stats.paired_difference([3.0, 4.0, 5.0], [1.0, 2.0, 3.0])
+    assert d["mean"] == 2.0 and d["ci_lo"] == d["ci_hi"] == 2.0
+    with pytest.raises(ValueError):
+        stats.mean_std([])

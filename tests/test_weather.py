@@ -1,0 +1,126 @@
+"""The paper's weather schedule, label rule and the visual effects."""
+
+import numpy as np
+import pytest
+
+from colalib import weather
+
+
+def test_first_interval_is_w0():
+    t = np.array([0.0, 0.3, 0.999])
+    assert np.allclose(weather.W(t, 37.0, 1.0), 37.0)
+    assert np.allclose(weather.W([0.0, 0.6], -150.0, 0.7), -150.0)
+
+
+def test_w_formula_after_first_interval():
+    # k = 1, dT = 1, W0 = 0: 25/12 * |1.3 - 125| - 150
+    assert weather.W(1.5, 0.0, 1.0) == pytest.approx(25 / 12 * 123.7 - 150)
+    # dT = 0.5, t = 1.2 -> k = 2 -> 1.3 * 2 * 0.5 = 1.3, the same value
+    assert weather.W(1.2, 0.0, 0.5) == pytest.approx(25 / 12 * 123.7 - 150)
+    # Mod wraps at 250: W0 = 100, k = 120 -> Mod(256, 250) = 6 -> |6 - 125| = 119
+    assert weather.W(120.2, 100.0, 1.0) == pytest.approx(25 / 12 * 119 - 150)
+    # Interval boundaries belong to the next interval.
+    assert weather.W(2.0, 0.0, 1.0) == pytest.approx(25 / 12 * abs(2.6 - 125) - 150)
+
+
+def test_range_of_w():
+    t = np.arange(0, 400, 0.05)
+    for w0 in (-150, -20, 100):
+        w = weather.W(t, w0, 1.0)
+        assert w.min() >= -150 - 1e-9 and w.max() <= 125 * 25 / 12 - 150 + 1e-9
+
+
+def test_rising_interval():
+    # W0 = 0, k = 163: Mod = 211.9 (above 125, so W rises with k); W = 25/12 * 86.9 - 150 = 31.0417
+    z = weather.mode_at(163.5, 0.0, 1.0)
+    w = 25 / 12 * 86.9 - 150
+    assert weather.d_offset(163.5, 0.0, 1.0) == -10.0
+    np.testing.assert_allclose(z, [w + 40, w, w - 10])
+
+
+def test_falling_interval():
+    # W0 = 0, k = 60: Mod = 78 (below 125, so W falls); W = 25/12 * 47 - 150 = -52.083
+    z = weather.mode_at(60.5, 0.0, 1.0)
+    w = 25 / 12 * 47 - 150
+    assert weather.d_offset(60.5, 0.0, 1.0) == 90.0
+    np.testing.assert_allclose(z, [0.0, 0.0, w + 90])
+
+
+def test_clips():
+    # W0 = 0, k = 1: W = 107.7 falling next -> clouds 90, rain 80, puddles 75 (all clipped)
+    np.testing.assert_allclose(weather.mode_at(1.5, 0.0, 1.0), [90.0, 80.0, 75.0])
+    # First interval, W0 = 0, W rises over it (W(1) = 107.7 >= 0): d = -10 -> puddles clip at 0
+    np.testing.assert_allclose(weather.mode_at(0.5, 0.0, 1.0), [40.0, 0.0, 0.0])
+    np.testing.assert_allclose(weather.mode_at(0.0, -150.0, 1.0), [0.0, 0.0, 0.0])
+
+
+def test_vectorized_shape():
+    t = np.linspace(0, 60, 1201)
+    z = weather.mode_at(t, 10.0, 1.0)
+    assert z.shape == (1201, 3)
+    for i in (0, 500, 1200):
+        np.testing.assert_allclose(z[i], weather.mode_at(t[i], 10.0, 1.0))
+
+
+def test_sample_w0_seeded():
+    a = [weather.sample_w0(np.random.default_rng(3)) for _ in range(2)]
+    assert a[0] == a[1] and -150 <= a[0] <= 100
+
+
+def test_bad_delta_t():
+    for bad in (0.0, -1.0, np.nan):
+        with pytest.raises(ValueError, match="delta_t"):
+            weather.W(1.0, 0.0, bad)
+    with pytest.raises(ValueError, match="t must be"):
+        weather.W(-1.0, 0.0, 1.0)
+
+
+def test_label_rule():
+    assert weather.label(weather.Z_CLOUDY) == 0
+    assert weather.label(weather.Z_RAINY) == 1
+    midpoint = (weather.Z_CLOUDY + weather.Z_RAINY) / 2
+    assert weather.label(midpoint) == 0  # ties are not "closer to rainy"
+    assert weather.label(midpoint + [0, 0.01, 0.01]) == 1
+    assert weather.label(midpoint - [0, 0.01, 0.01]) == 0
+    np.testing.assert_array_equal(weather.label(np.stack([weather.Z_CLOUDY, weather.Z_RAINY])), [0, 1])
+    with pytest.raises(ValueError, match="3 entries"):
+        weather.label([1, 2])
+
+
+def _scene(seed=0):
+    rng = np.random.default_rng(seed)
+    frame = rng.integers(60, 200, (80, 80, 3), dtype=np.uint8)
+    frame[40:, 38:42] = 240  # a bright lane marking
+    dist = np.linspace(150, 2, 80, dtype=np.float32)[:, None]
+    noise = rng.integers(0, 256, (80, 80)).astype(np.uint8)
+    return frame, dist, noise
+
+
+def test_apply_weather_deterministic_and_continuous():
+    frame, dist, noise = _scene()
+    z = np.array([60.0, 20.0, 30.0])
+    a = weather.apply_weather(frame, z, dist, noise)
+    b = weather.apply_weather(frame, z, dist, noise)
+    np.testing.assert_array_equal(a, b)
+    c = weather.apply_weather(frame, z + 0.05, dist, noise)
+    assert np.abs(a.astype(int) - c).max() <= 3
+    assert a.dtype == np.uint8 and a.shape == frame.shape
+
+
+def test_rain_hides_markings():
+    frame, dist, noise = _scene()
+    clear = weather.apply_weather(frame, weather.Z_CLOUDY, dist, noise).astype(float)
+    rainy = weather.apply_weather(frame, weather.Z_RAINY, dist, noise).astype(float)
+
+    def contrast(img):  # marking vs neighbouring asphalt, near field
+        return img[60:, 38:42].mean() - np.concatenate([img[60:, 30:36], img[60:, 44:50]], axis=1).mean()
+
+    assert contrast(rainy) < 0.5 * contrast(clear)
+
+
+def test_effect_strengths():
+    assert weather.intensities([0, 0, 0]) == (0.0, 0.0, 0.0)
+    s_c, s_r, s_p = weather.intensities(weather.Z_RAINY)
+    assert s_r > 0.8 and 0.6 < s_p < 0.7 and s_c == pytest.approx(80 / 90)
+    assert weather.wetness(weather.Z_CLOUDY) == 0.0 and weather.wetness(weather.Z_RAINY) == 1.0
+    assert weather.visibility_m(weather.Z_RAINY) < 0.2 * weather.visibility_m(weather.Z_CLOUDY)

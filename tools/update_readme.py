@@ -1,0 +1,83 @@
+"""Regenerate the README's generated blocks from result files (never typed by hand).
+
+A block is the text between ``<!-- BEGIN name -->`` and ``<!-- END name -->``. Blocks whose source result
+file is missing are left as they are, with a note on how to produce it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+
+
+def _load(rel: str):
+    path = ROOT / rel
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def block_bench() -> str | None:
+    b = _load("results/benchmarks/env_throughput.json")
+    if b is None:
+        return None
+    return "\n".join([
+        "| measurement (one process, 2-core machine) | value |",
+        "|---|---|",
+        f"| DynamicWeatherDriving-v0 steps/s (random actions, dynamic weather) | {b['ours_steps_per_s']} |",
+        f"| highway-env racetrack-v0 steps/s (4x84x84 grayscale) | {b['racetrack_gray84_steps_per_s']} |",
+        f"| ratio (goal >= 1.0) | {b['ratio']} |",
+        f"| weather effect per 80x80 frame | {b['weather_effect_us_per_80x80_frame']} us |",
+        "",
+        f"Measured by `make bench` at commit `{b['provenance']['git_commit'][:12]}`.",
+    ])
+
+
+def block_stage_times() -> str | None:
+    rows = []
+    for preset in ("default", "smoke"):
+        for manifest in sorted((ROOT / "results" / preset).glob("*/manifest.json")):
+            m = json.loads(manifest.read_text())
+            rows.append(f"| {manifest.parent.name} | {preset} | {m['wall_time_s']:.0f} s | `{m['git_commit'][:12]}` |")
+    if not rows:
+        return None
+    return "\n".join(["| stage | preset | wall time | commit |", "|---|---|---|---|", *rows])
+
+
+def block_mode_check() -> str | None:
+    path = ROOT / "results/default/00_environment/mode_check_summary.csv"
+    if not path.exists():
+        return None
+    import pandas as pd
+
+    s = pd.read_csv(path)
+    lines = ["| weather | scripted driver | episodes | mean reward [95 % CI] | mean speed V | crash rate |",
+             "|---|---|---|---|---|---|"]
+    for r in s.itertuples():
+        lines.append(f"| {r.mode} | {r.driver} | {r.n} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
+                     f"{r.mean_speed:.2f} | {r.crash_rate:.2f} |")
+    return "\n".join(lines)
+
+
+BLOCKS = {"bench": block_bench, "stage-times": block_stage_times, "mode-check": block_mode_check}
+
+
+def main() -> int:
+    text = README.read_text()
+    for name, fn in BLOCKS.items():
+        body = fn()
+        if body is None:
+            continue
+        pattern = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(\n<!-- END {name} -->)", re.S)
+        text, n = pattern.subn(lambda m: m.group(1) + body + m.group(2), text)
+        if n == 0:
+            print(f"README has no block {name!r}", file=sys.stderr)
+    README.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
