@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 LIB := $(wildcard colalib/*.py)
-NOTEBOOKS := 00_environment
+NOTEBOOKS := 00_environment 02_classifier
 SMOKE_NBS := $(NOTEBOOKS:%=results/smoke/notebooks/%.ipynb)
 NBVAL := --nbval-lax --nbval-current-env --nbval-sanitize-with tests/nbval_sanitize.cfg
 
@@ -61,6 +61,7 @@ lint: setup
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py
+	$(PY) benchmarks/classifier_latency.py
 	$(PY) tools/update_readme.py
 
 # Regenerate environment.lock from requirements.in in a throw-away venv.

@@ -32,6 +32,19 @@ class Preset:
     """Episodes per (scripted driver, weather) cell of the fast-vs-slow check."""
     check_horizon: int
     """Horizon of the fast-vs-slow check episodes."""
+    # -- stage 02: weather classifier and beliefs --
+    cls_episodes_stationary: int
+    """Dataset episodes in each stationary mode (cloudy, rainy); 15 % each go to validation and test."""
+    cls_episodes_dynamic: int
+    """Dataset episodes under dynamic weather (W(0) drawn per episode)."""
+    cls_steps: int
+    """Steps per dataset episode."""
+    cls_frame_every: int
+    """Keep every n-th frame of a dataset episode."""
+    cls_epochs: int
+    """Classifier training epochs (one OneCycleLR cycle over all of them)."""
+    belief_episodes: int
+    """Dynamic-weather episodes (horizon H) on which the beliefs' transient accuracy is measured."""
     seed: int = 0
     """Root seed; every other seed derives from it through ``colalib.seeding``."""
 
@@ -43,14 +56,20 @@ PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke", horizon=200, delta_t=1.0, n_npc=6,
         fig_frames=6, video_steps=40, check_episodes=4, check_horizon=600,
+        cls_episodes_stationary=3, cls_episodes_dynamic=6, cls_steps=120, cls_frame_every=3, cls_epochs=1,
+        belief_episodes=3,
     ),
     "default": Preset(
         name="default", horizon=1200, delta_t=1.0, n_npc=6,
         fig_frames=8, video_steps=400, check_episodes=20, check_horizon=1200,
+        cls_episodes_stationary=16, cls_episodes_dynamic=48, cls_steps=600, cls_frame_every=2, cls_epochs=6,
+        belief_episodes=40,
     ),
     "paper": Preset(
         name="paper", horizon=1200, delta_t=1.0, n_npc=6,
         fig_frames=8, video_steps=1200, check_episodes=100, check_horizon=1200,
+        cls_episodes_stationary=100, cls_episodes_dynamic=300, cls_steps=1200, cls_frame_every=2, cls_epochs=20,
+        belief_episodes=500,
     ),
 }
 

@@ -234,7 +234,7 @@ class DynamicWeatherDriving(gym.Env):
         self.ego = EgoVehicle(self.road, pos, heading, speed=float(rng.uniform(5.0, 8.0)))
         self.road.vehicles.append(self.ego)
         taken = [(s_ego, TRAVEL_LANE)]
-        for i in range(self.n_npc):
+        for _ in range(self.n_npc):
             for _ in range(100):
                 s = float(rng.uniform(0.0, self.track.length))
                 lane_id = int(rng.integers(N_LANES))
@@ -340,7 +340,7 @@ class DynamicWeatherDriving(gym.Env):
         }
 
     # -- cloning (for the oracle) --------------------------------------------------------------------
-    def clone(self) -> "DynamicWeatherDriving":
+    def clone(self) -> DynamicWeatherDriving:
         """An independent copy of the live env (vehicles, weather, RNG state); static road data is shared."""
         memo = {id(self.track): self.track, id(self.track.network): self.track.network}
         for lane in self.track.network.lanes_list():

@@ -53,7 +53,12 @@ class LoopNetwork(RoadNetwork):
 
     CELL = 2.0
 
-    def build_index(self, lo: np.ndarray, hi: np.ndarray, radius: float = 16.0) -> None:
+    def __reduce__(self):
+        # The network is static and process-wide: pickles and deep copies refer to it, never copy it.
+        return (_track_network, (self._resolution,))
+
+    def build_index(self, lo: np.ndarray, hi: np.ndarray, resolution: float, radius: float = 16.0) -> None:
+        self._resolution = resolution
         self._lo = lo
         self._radius = radius
         cols, rows = (np.ceil((hi - lo) / self.CELL) + 1).astype(int)
@@ -106,7 +111,7 @@ class Track:
         self.network = LoopNetwork()
         self.segments: list[Segment] = []
         self._build_network()
-        self.network.build_index(self.map_to_world_bounds(margin)[0], self.map_to_world_bounds(margin)[1])
+        self.network.build_index(*self.map_to_world_bounds(margin), resolution)
         self.length = sum(seg.length for seg in self.segments)
         self._build_raster(margin, seed)
         self._lane_ids = {(seg.start_node, seg.end_node): i for i, seg in enumerate(self.segments)}
@@ -287,6 +292,9 @@ class Track:
         self.map.setflags(write=False)
         self.road_mask = road_mask
 
+    def __reduce__(self):
+        return (get_track, (self.resolution,))
+
     def world_to_map(self) -> np.ndarray:
         """3x3 matrix mapping world (x, y, 1) to map pixel (col, row, 1)."""
         res = self.resolution
@@ -299,7 +307,15 @@ class Track:
         return np.array([[res, 0, self.origin[0]], [0, res, self.origin[1]], [0, 0, 1]])
 
 
-@lru_cache(maxsize=2)
 def get_track(resolution: float = 0.15) -> Track:
     """The process-wide track (built in about a second, then shared)."""
+    return _cached_track(float(resolution))
+
+
+@lru_cache(maxsize=2)
+def _cached_track(resolution: float) -> Track:
     return Track(resolution=resolution)
+
+
+def _track_network(resolution: float) -> LoopNetwork:
+    return get_track(resolution).network

@@ -38,10 +38,12 @@ def block_bench() -> str | None:
 
 def block_stage_times() -> str | None:
     rows = []
-    for preset in ("default", "smoke"):
+    for preset in ("default",):
         for manifest in sorted((ROOT / "results" / preset).glob("*/manifest.json")):
             m = json.loads(manifest.read_text())
-            rows.append(f"| {manifest.parent.name} | {preset} | {m['wall_time_s']:.0f} s | `{m['git_commit'][:12]}` |")
+            commit = m["git_commit"]
+            short = commit[:12] + ("+dirty" if commit.endswith("+dirty") else "")
+            rows.append(f"| {manifest.parent.name} | {preset} | {m['wall_time_s']:.0f} s | `{short}` |")
     if not rows:
         return None
     return "\n".join(["| stage | preset | wall time | commit |", "|---|---|---|---|", *rows])
@@ -62,7 +64,38 @@ def block_mode_check() -> str | None:
     return "\n".join(lines)
 
 
-BLOCKS = {"bench": block_bench, "stage-times": block_stage_times, "mode-check": block_mode_check}
+def block_classifier() -> str | None:
+    m = _load("results/default/02_classifier/manifest.json")
+    lat = _load("results/benchmarks/classifier_latency.json")
+    if m is None:
+        return None
+    import pandas as pd
+
+    p = m["params"]
+    lo, hi = p["test_accuracy_ci_episodes"]
+    beliefs = pd.read_csv(ROOT / "results/default/02_classifier/belief_summary.csv")
+    lines = [
+        "| quantity (default preset) | paper | ours |",
+        "|---|---|---|",
+        f"| classifier test accuracy [95 % CI over test episodes] | 91.7 % | {100 * p['test_accuracy']:.2f} % "
+        f"[{100 * lo:.2f}, {100 * hi:.2f}] ({p['frames']} frames in all splits) |",
+    ]
+    paper = {"bayes": "91.18 %", "classifier": "90.41 %", "switching": "(not in the paper)"}
+    for r in beliefs.itertuples():
+        ci = f"[{100 * r.ci_lo:.2f}, {100 * r.ci_hi:.2f}]"
+        lines.append(f"| episodic accuracy, {r.belief}, scripted driver [95 % CI] | {paper.get(r.belief, '')} | "
+                     f"{100 * r.episodic_accuracy:.2f} % {ci} ({r.episodes} episodes) |")
+    if lat is not None:
+        ms = lat["classifier_ms_per_frame"]
+        lines.append(f"| classifier inference, one thread (`make bench`) | | {ms} ms per frame |")
+    secs = p["seconds"]
+    lines += ["", f"Stage 02 times: data {secs['data']:.0f} s, training {secs['train']:.0f} s, "
+              f"belief episodes {secs['beliefs']:.0f} s."]
+    return "\n".join(lines)
+
+
+BLOCKS = {"classifier": block_classifier, "bench": block_bench, "stage-times": block_stage_times,
+          "mode-check": block_mode_check}
 
 
 def main() -> int:
@@ -72,7 +105,7 @@ def main() -> int:
         if body is None:
             continue
         pattern = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(\n<!-- END {name} -->)", re.S)
-        text, n = pattern.subn(lambda m: m.group(1) + body + m.group(2), text)
+        text, n = pattern.subn(lambda m, body=body: m.group(1) + body + m.group(2), text)
         if n == 0:
             print(f"README has no block {name!r}", file=sys.stderr)
     README.write_text(text)
