@@ -46,7 +46,8 @@ class A3CConfig:
     """One A3C / meta-training run."""
 
     mode: str = "dynamic"
-    """Weather: cloudy | rainy | dynamic for plain A3C, or ``meta`` for Algorithm 1 over {cloudy, rainy}."""
+    """Weather: cloudy | rainy | dynamic for plain A3C, ``meta`` for Algorithm 1 over {cloudy, rainy}, or
+    ``maml`` for first-order MAML over {cloudy, rainy} (inner step on one n-step segment)."""
     max_steps: int = 100_000
     """Stop after this many env steps (all workers, all modes)."""
     max_episodes: int | None = None
@@ -67,6 +68,8 @@ class A3CConfig:
     n_npc: int = 6
     seed: int = 0
     checkpoint_every_s: float = 60.0
+    maml_alpha: float = 0.01
+    """MAML inner step size: theta' = theta - alpha * grad of the K-step policy-gradient loss (plain SGD)."""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -190,7 +193,7 @@ class Worker:
         self.cfg, self.id = cfg, worker_id
         self.g_actor, self.g_critic, self.opt_actor, self.opt_critic = actor, critic, opt_actor, opt_critic
         self.actor, self.critic = copy.deepcopy(actor), copy.deepcopy(critic)
-        modes = META_MODES if cfg.mode == "meta" else (cfg.mode,)
+        modes = META_MODES if cfg.mode in ("meta", "maml") else (cfg.mode,)
         self.streams = [_Stream(m, i, env_factory(m)) for i, m in enumerate(modes)]
         self.gen = torch.Generator().manual_seed(episode_seed(cfg.seed, worker_id, 99, 0))
         self.steps = 0
@@ -239,12 +242,23 @@ class Worker:
         critic_loss.backward()
         return ([p.grad.clone() for p in self.actor.parameters()], [p.grad.clone() for p in self.critic.parameters()])
 
+    def _maml_segment(self, s: _Stream, finished: list) -> tuple[list, list]:
+        """First-order MAML on one mode: adapt on one segment, take the gradient at theta' on the next."""
+        g1_actor, g1_critic = self._segment(s, finished)
+        with torch.no_grad():
+            for p, g in zip(self.actor.parameters(), g1_actor):
+                p -= self.cfg.maml_alpha * g
+        g2_actor, g2_critic = self._segment(s, finished)
+        self.actor.load_state_dict(self.g_actor.state_dict())  # next mode adapts from theta again
+        return g2_actor, mean_gradients([g1_critic, g2_critic])
+
     def update(self, lr: float) -> list[dict]:
         """One update of the global nets (one segment per mode of the batch). Returns finished episodes."""
         self.actor.load_state_dict(self.g_actor.state_dict())
         self.critic.load_state_dict(self.g_critic.state_dict())
         finished: list[dict] = []
-        per_mode = [self._segment(s, finished) for s in self.streams]
+        segment = self._maml_segment if self.cfg.mode == "maml" else self._segment
+        per_mode = [segment(s, finished) for s in self.streams]
         g_actor = mean_gradients([g[0] for g in per_mode])
         g_critic = mean_gradients([g[1] for g in per_mode])
         for net, grads, opt in ((self.g_actor, g_actor, self.opt_actor), (self.g_critic, g_critic, self.opt_critic)):
@@ -292,8 +306,8 @@ def train(cfg: A3CConfig, checkpoint: Path | None = None, init: tuple[Actor, Cri
     """
     if cfg.workers < 1:
         raise ValueError(f"workers must be >= 1, got {cfg.workers}")
-    if cfg.mode not in ("cloudy", "rainy", "dynamic", "meta"):
-        raise ValueError(f"unknown training mode {cfg.mode!r}; use cloudy, rainy, dynamic or meta")
+    if cfg.mode not in ("cloudy", "rainy", "dynamic", "meta", "maml"):
+        raise ValueError(f"unknown training mode {cfg.mode!r}; use cloudy, rainy, dynamic, meta or maml")
     if cfg.workers == 1:
         return _train_inline(cfg, checkpoint, init, progress, stop_after_updates, env_factory)
     if env_factory is not None:

@@ -45,6 +45,27 @@ class Preset:
     """Classifier training epochs (one OneCycleLR cycle over all of them)."""
     belief_episodes: int
     """Dynamic-weather episodes (horizon H) on which the beliefs' transient accuracy is measured."""
+    # -- stage 01: policies (colalib.models) --
+    imit_episodes: int
+    """Teacher episodes per weather (cloudy, rainy, dynamic) for the behaviour-cloning warm start."""
+    imit_steps: int
+    """Steps per teacher episode."""
+    imit_epochs: int
+    """Behaviour-cloning epochs."""
+    a3c_workers: int
+    """A3C worker processes (paper: 12). 1 makes training deterministic."""
+    meta_steps: int
+    """Env steps of Algorithm 1 (theta_meta) and of MAML (theta_maml)."""
+    rl_steps: int
+    """Env steps of each single-mode A3C run (theta_c, theta_r, theta_base)."""
+    rl_max_episodes: int | None
+    """Also stop each RL run after this many episodes (paper: 500); None: steps only."""
+    eval_episodes: int
+    """Evaluation episodes per (policy, weather) cell, on paired seeds."""
+    dz_episodes: int
+    """Trajectories of theta_meta stored in D_z per training mode."""
+    q_epochs: int
+    """Epochs of n-step TD fitting of Q_c and Q_r."""
     seed: int = 0
     """Root seed; every other seed derives from it through ``colalib.seeding``."""
 
@@ -58,18 +79,24 @@ PRESETS: dict[str, Preset] = {
         fig_frames=6, video_steps=40, check_episodes=4, check_horizon=600,
         cls_episodes_stationary=3, cls_episodes_dynamic=6, cls_steps=120, cls_frame_every=3, cls_epochs=1,
         belief_episodes=3,
+        imit_episodes=2, imit_steps=100, imit_epochs=1, a3c_workers=1, meta_steps=120, rl_steps=80,
+        rl_max_episodes=None, eval_episodes=3, dz_episodes=2, q_epochs=1,
     ),
     "default": Preset(
         name="default", horizon=1200, delta_t=1.0, n_npc=6,
         fig_frames=8, video_steps=400, check_episodes=20, check_horizon=1200,
         cls_episodes_stationary=16, cls_episodes_dynamic=48, cls_steps=600, cls_frame_every=2, cls_epochs=6,
         belief_episodes=40,
+        imit_episodes=8, imit_steps=400, imit_epochs=3, a3c_workers=2, meta_steps=40_000, rl_steps=30_000,
+        rl_max_episodes=None, eval_episodes=20, dz_episodes=8, q_epochs=2,
     ),
     "paper": Preset(
         name="paper", horizon=1200, delta_t=1.0, n_npc=6,
         fig_frames=8, video_steps=1200, check_episodes=100, check_horizon=1200,
         cls_episodes_stationary=100, cls_episodes_dynamic=300, cls_steps=1200, cls_frame_every=2, cls_epochs=20,
         belief_episodes=500,
+        imit_episodes=30, imit_steps=1200, imit_epochs=5, a3c_workers=12, meta_steps=1_000_000,
+        rl_steps=1_000_000, rl_max_episodes=500, eval_episodes=500, dz_episodes=50, q_epochs=5,
     ),
 }
 

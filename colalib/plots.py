@@ -74,3 +74,36 @@ def fig_mode_check(summary):
     ax.legend(fontsize=6, frameon=False)
     fig.tight_layout()
     return fig
+
+
+def fig_learning_curves(curves, window: int = 10):
+    """Episode reward (moving mean) against env steps for each model; ``curves``: model, steps, reward."""
+    fig, ax = plt.subplots(1, 2, figsize=(7, 2.4))
+    for name, g in curves.groupby("model", sort=False):
+        ax[0].plot(g["steps"], g["reward"].rolling(window, min_periods=1).mean(), label=name, lw=1)
+        ax[1].plot(g["steps"], g["speed"].rolling(window, min_periods=1).mean(), label=name, lw=1)
+    ax[0].set_xlabel("env steps")
+    ax[0].set_ylabel(f"episode reward ({window}-episode mean)")
+    ax[1].set_xlabel("env steps")
+    ax[1].set_ylabel("mean speed V")
+    ax[1].legend(fontsize=6, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def fig_poor(summary):
+    """Fig. exp (a): mean reward (95 % CI) of theta_c and theta_r in cloudy and rainy weather."""
+    fig, ax = plt.subplots(figsize=(3.2, 2.3))
+    modes = ["cloudy", "rainy"]
+    policies = (("theta_c", "tab:red", "cloudy-trained"), ("theta_r", "tab:blue", "rainy-trained"))
+    for j, (pol, color, label) in enumerate(policies):
+        rows = summary[summary["policy"] == pol].set_index("mode").loc[modes]
+        x = np.arange(2) + (j - 0.5) * 0.38
+        err = np.vstack([rows["mean"] - rows["ci_lo"], rows["ci_hi"] - rows["mean"]])
+        ax.bar(x, rows["mean"], 0.38, yerr=err, capsize=2, color=color, label=label)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xticks(np.arange(2), ["tested in cloudy", "tested in rainy"])
+    ax.set_ylabel("mean episode reward (95 % CI)")
+    ax.legend(fontsize=6, frameon=False)
+    fig.tight_layout()
+    return fig

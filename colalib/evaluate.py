@@ -1,0 +1,102 @@
+"""Evaluation: run agents for episodes on paired seeds, in processes, and summarise.
+
+An agent is described by a picklable spec so episodes can run in worker processes:
+``("policy", actor_state_dict)`` samples from pi(.|s; theta) (as the paper's stochastic A3C policies act),
+``("greedy", actor_state_dict)`` takes its argmax, ``("random",)`` acts uniformly, ``("constant", a)``
+repeats action a. Every method sees the SAME episode seeds (start, traffic, W(0)), so differences between
+methods are paired. Action sampling has its own generator seeded from the episode seed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import torch
+
+from colalib.nets import Actor, preprocess
+
+
+class Agent:
+    """reset(seed) at the start of an episode, then act(obs, info) -> action index."""
+
+    def __init__(self, spec: tuple):
+        self.kind = spec[0]
+        if self.kind in ("policy", "greedy"):
+            self.actor = Actor()
+            self.actor.load_state_dict(spec[1])
+            self.actor.eval()
+        elif self.kind == "constant":
+            self.action = int(spec[1])
+        elif self.kind != "random":
+            raise ValueError(f"unknown agent kind {self.kind!r}; use policy, greedy, random or constant")
+
+    def reset(self, seed: int) -> None:
+        self.gen = torch.Generator().manual_seed(int(seed))
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs, info=None) -> int:
+        if self.kind == "random":
+            return int(self.rng.integers(18))
+        if self.kind == "constant":
+            return self.action
+        with torch.no_grad():
+            logits = self.actor(preprocess(obs))[0]
+        if self.kind == "greedy":
+            return int(logits.argmax())
+        return int(torch.multinomial(torch.softmax(logits, 0), 1, generator=self.gen))
+
+
+def run_episode(env, agent: Agent, seed: int, keep_trajectory: bool = False) -> tuple[dict, dict | None]:
+    """One episode from ``env.reset(seed)``. Returns (summary, trajectory or None).
+
+    The trajectory holds frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,) and z (T+1, 3).
+    """
+    obs, info = env.reset(seed=seed)
+    agent.reset(seed)
+    total, steps, speed, done = 0.0, 0, 0.0, False
+    frames, actions, rewards, zs = [obs[3:]], [], [], [info["z"]]
+    while not done:
+        a = agent.act(obs, info)
+        obs, r, done, _, info = env.step(a)
+        total += r
+        steps += 1
+        speed += info["speed"]
+        if keep_trajectory:
+            frames.append(obs[3:])
+            actions.append(a)
+            rewards.append(r)
+            zs.append(info["z"])
+    summary = {"seed": seed, "reward": total, "steps": steps, "mean_speed": speed / max(steps, 1),
+               "collided": bool(info["collided"]), "n_out": int(info["n_out"])}
+    traj = None
+    if keep_trajectory:
+        traj = {"frames": np.stack(frames), "actions": np.array(actions), "rewards": np.array(rewards, np.float32),
+                "z": np.stack(zs)}
+    return summary, traj
+
+
+def _chunk(preset_name, mode, spec, seeds, keep, horizon):
+    from colalib.env import make_env
+
+    torch.set_num_threads(1)
+    kw = {} if horizon is None else {"horizon": horizon}
+    env = make_env(preset_name, mode, **kw)
+    agent = Agent(spec)
+    return [run_episode(env, agent, s, keep) for s in seeds]
+
+
+def evaluate(preset, mode: str, spec: tuple, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
+             horizon: int | None = None):
+    """Run ``spec`` on every seed in ``mode``. Returns (episodes DataFrame, trajectories list or None)."""
+    from joblib import Parallel, delayed
+
+    if len(seeds) == 0:
+        raise ValueError("evaluate needs at least one seed")
+    name = preset.name if hasattr(preset, "name") else preset
+    chunks = [seeds[i::n_jobs] for i in range(n_jobs)]
+    parts = Parallel(n_jobs=n_jobs)(delayed(_chunk)(name, mode, spec, c, keep_trajectories, horizon)
+                                    for c in chunks if c)
+    flat = {out[0]["seed"]: out for part in parts for out in part}
+    ordered = [flat[s] for s in seeds]
+    df = pd.DataFrame([o[0] for o in ordered])
+    return df, ([o[1] for o in ordered] if keep_trajectories else None)

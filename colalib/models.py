@@ -1,0 +1,185 @@
+"""Stage 01: every trained model of the paper, cached under ``results/<preset>/models/``.
+
+Order and warm starts (each documented in the module that trains it):
+
+1. ``warmstart``   behaviour cloning of the mode-agnostic scripted teacher (``colalib.imitation``);
+2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a3c``, mode ``meta``), from the warm start;
+3. ``theta_c``, ``theta_r``  A3C in the stationary cloudy / rainy mode (the specialists of Fig. poor);
+4. ``theta_base``  A3C under dynamic weather (the paper's base policy);
+5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a3c``, mode ``maml``);
+6. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.trajectories``);
+7. ``Q_c``, ``Q_r``  n-step TD evaluation of theta_c / theta_r on their own rollouts (``colalib.qlearning``).
+
+RL runs 2 to 5 all start from the warm start and use the paper's learning-rate schedule from its second
+stage (1e-5, then 1e-6): the warm start stands in for the 1e-4 stage, and at 1e-4 Adam erased the warm
+start within a few updates (measured; see the issue note). A model file is reused only when its key (code
+of the modules it depends on, its configuration and its parents' keys) matches, so editing the code or the
+preset retrains exactly what changed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from colalib import a3c, imitation, results
+from colalib.nets import Actor, Critic, QNetwork
+
+ROOT = Path(__file__).resolve().parent
+TRAIN_CODE = ("a3c.py", "nets.py", "env.py", "weather.py", "track.py", "camera.py", "imitation.py", "drivers.py")
+"""Modules whose code decides a trained policy: editing any of them retrains (keys include their hash)."""
+RL_MODELS = {"theta_meta": "meta", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "dynamic",
+             "theta_maml": "maml"}
+FINE_TUNE_LR = (1e-5, 1e-6)
+
+
+def code_hash(extra: tuple = ()) -> str:
+    h = hashlib.sha256()
+    for name in TRAIN_CODE + tuple(extra):
+        h.update((ROOT / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def make_key(*parts) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def model_dir(preset) -> Path:
+    return results.results_dir(preset.name, "models")
+
+
+def save(path: Path, key: str, info: dict, **nets) -> Path:
+    with results.atomic_path(path) as tmp:
+        torch.save({"key": key, "info": info, **{k: v.state_dict() for k, v in nets.items()}}, tmp)
+    return path
+
+
+def load(path: Path, key: str | None = None) -> dict | None:
+    """The saved payload, or None if missing or (with ``key``) stale."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    state = torch.load(path, weights_only=False)
+    if key is not None and state.get("key") != key:
+        return None
+    return state
+
+
+def load_actor_critic(preset, name: str) -> tuple[Actor, Critic, dict]:
+    """Load a trained policy by name; a missing file names the make target that produces it."""
+    state = load(model_dir(preset) / f"{name}.pt")
+    if state is None:
+        raise FileNotFoundError(f"no model {name!r} for preset {preset.name!r}; run "
+                                f"`make figures PRESET={preset.name}` (stage 01_meta_training) first")
+    actor, critic = Actor(), Critic()
+    actor.load_state_dict(state["actor"])
+    critic.load_state_dict(state["critic"])
+    return actor.eval(), critic.eval(), state["info"]
+
+
+def imitation_config(preset) -> imitation.ImitationConfig:
+    return imitation.ImitationConfig(episodes_per_mode=preset.imit_episodes, steps=preset.imit_steps,
+                                     epochs=preset.imit_epochs, seed=preset.seed)
+
+
+def a3c_config(preset, name: str) -> a3c.A3CConfig:
+    steps = preset.meta_steps if name in ("theta_meta", "theta_maml") else preset.rl_steps
+    from colalib.seeding import spawn_seeds
+
+    seed = spawn_seeds(preset.seed, len(RL_MODELS), 5)[list(RL_MODELS).index(name)]
+    return a3c.A3CConfig(mode=RL_MODELS[name], max_steps=steps, max_episodes=preset.rl_max_episodes,
+                         workers=preset.a3c_workers, horizon=preset.horizon, delta_t=preset.delta_t,
+                         n_npc=preset.n_npc, seed=seed, lr_schedule=FINE_TUNE_LR)
+
+
+def train_warmstart(preset, progress: bool = True) -> tuple[Actor, Critic, dict]:
+    cfg = imitation_config(preset)
+    key = make_key("warmstart", code_hash(), dataclasses.asdict(cfg), preset.horizon, preset.n_npc)
+    path = model_dir(preset) / "warmstart.pt"
+    state = load(path, key)
+    if state is None:
+        t0 = time.perf_counter()
+        data = imitation.record_teacher(preset, cfg)
+        t_data = time.perf_counter() - t0
+        actor, critic, curve = imitation.fit(data, cfg, progress)
+        info = {"key": key, "curve": curve, "samples": int(len(data["label"])), "seconds_data": t_data,
+                "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
+        save(path, key, info, actor=actor, critic=critic)
+    actor, critic, info = load_actor_critic(preset, "warmstart")
+    return actor, critic, info
+
+
+def train_rl(preset, name: str, init: tuple[Actor, Critic, dict], progress: bool = True):
+    """Train (or load) one RL model from ``init``. Returns (actor, critic, info with the learning curve)."""
+    if name not in RL_MODELS:
+        raise ValueError(f"unknown RL model {name!r}; one of {sorted(RL_MODELS)}")
+    cfg = a3c_config(preset, name)
+    key = make_key(name, code_hash(), dataclasses.asdict(cfg), init[2]["key"])
+    path = model_dir(preset) / f"{name}.pt"
+    if load(path, key) is None:
+        t0 = time.perf_counter()
+        ckpt = model_dir(preset) / f"{name}.ckpt"
+        actor, critic, curve = a3c.train(cfg, checkpoint=ckpt, init=(init[0], init[1]), progress=progress)
+        info = {"key": key, "curve": curve, "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
+        save(path, key, info, actor=actor, critic=critic)
+        ckpt.unlink(missing_ok=True)
+    return load_actor_critic(preset, name)
+
+
+def fit_q_model(preset, name: str, trajectories: list[dict], critic: Critic, parent_key: str, progress=True):
+    """Fit (or load) Q_c / Q_r on the specialist's rollouts. Returns (QNetwork, info)."""
+    from colalib.qlearning import QConfig, fit_q
+
+    cfg = QConfig(epochs=preset.q_epochs, seed=preset.seed)
+    key = make_key(name, code_hash(("qlearning.py",)), dataclasses.asdict(cfg), parent_key, len(trajectories))
+    path = model_dir(preset) / f"{name}.pt"
+    state = load(path, key)
+    if state is None:
+        t0 = time.perf_counter()
+        q, curve = fit_q(trajectories, critic, cfg, progress)
+        info = {"key": key, "curve": curve, "seconds": time.perf_counter() - t0,
+                "samples": int(sum(len(t["actions"]) for t in trajectories))}
+        save(path, key, info, q=q)
+        state = load(path)
+    q = QNetwork()
+    q.load_state_dict(state["q"])
+    return q.eval(), state["info"]
+
+
+def load_q(preset, name: str) -> QNetwork:
+    state = load(model_dir(preset) / f"{name}.pt")
+    if state is None:
+        raise FileNotFoundError(f"no {name} for preset {preset.name!r}; run `make figures PRESET={preset.name}` "
+                                "(stage 01_meta_training) first")
+    q = QNetwork()
+    q.load_state_dict(state["q"])
+    return q.eval()
+
+
+def record_dz(preset, actor: Actor, parent_key: str) -> Path:
+    """D_z: ``preset.dz_episodes`` trajectories of theta_meta (horizon H) under z_c and z_r."""
+    from colalib.evaluate import evaluate
+    from colalib.seeding import spawn_seeds
+    from colalib.trajectories import write_episode, write_index
+
+    root = model_dir(preset) / "D_z"
+    key = make_key("D_z", code_hash(("trajectories.py", "evaluate.py")), parent_key, preset.dz_episodes,
+                   preset.horizon)
+    marker = root / "key.json"
+    if marker.exists() and json.loads(marker.read_text()).get("key") == key and (root / "index.json").exists():
+        return root
+    for old in root.glob("*/episode_*.npz"):
+        old.unlink()
+    for m, mode in enumerate(a3c.META_MODES):
+        seeds = spawn_seeds(preset.seed, preset.dz_episodes, 6, m)
+        _, trajs = evaluate(preset, mode, ("policy", actor.state_dict()), seeds, keep_trajectories=True)
+        for i, tr in enumerate(trajs):
+            write_episode(root, mode, i, tr["frames"], tr["actions"], tr["rewards"], tr["z"])
+    write_index(root)
+    results.write_json(marker, {"key": key})
+    return root
