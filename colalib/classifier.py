@@ -107,12 +107,10 @@ def episode_plan(preset) -> list[dict]:
     return plan
 
 
-def _record(preset_name: str, mode: str, seed: int, steps: int, every: int) -> dict:
-    from colalib.config import get_preset
+def _record(preset, mode: str, seed: int, steps: int, every: int) -> dict:
     from colalib.drivers import LaneFollower
     from colalib.env import make_env
 
-    preset = get_preset(preset_name)
     env = make_env(preset, mode, horizon=steps)
     rng = np.random.default_rng(seed)
     driver = LaneFollower(target_speed=float(rng.uniform(7.0, 11.0)))
@@ -138,7 +136,7 @@ def build_dataset(preset, n_jobs: int = 2) -> dict:
 
     plan = episode_plan(preset)
     eps = Parallel(n_jobs=n_jobs)(
-        delayed(_record)(preset.name, e["mode"], e["seed"], preset.cls_steps, preset.cls_frame_every) for e in plan
+        delayed(_record)(preset, e["mode"], e["seed"], preset.cls_steps, preset.cls_frame_every) for e in plan
     )
     cols = {k: [] for k in ("frames", "z", "t", "seed", "mode", "split")}
     for e, rec in zip(plan, eps):
@@ -319,16 +317,16 @@ def record_belief_episodes(preset, model: WeatherClassifier, seeds: list[int], d
 
     chunks = [list(enumerate(seeds))[i::n_jobs] for i in range(n_jobs)]
     parts = Parallel(n_jobs=n_jobs)(
-        delayed(_belief_chunk)(preset.name, model, chunk, driver_speed) for chunk in chunks if chunk)
+        delayed(_belief_chunk)(preset, model, chunk, driver_speed) for chunk in chunks if chunk)
     return pd.DataFrame([r for part in parts for r in part]).sort_values(["episode", "t"], ignore_index=True)
 
 
-def _belief_chunk(preset_name: str, model: WeatherClassifier, chunk: list, driver_speed: float) -> list[dict]:
+def _belief_chunk(preset, model: WeatherClassifier, chunk: list, driver_speed: float) -> list[dict]:
     from colalib.drivers import LaneFollower
     from colalib.env import make_env
 
     torch.set_num_threads(1)
-    env = make_env(preset_name, "dynamic")
+    env = make_env(preset, "dynamic")
     rows = []
     for n, seed in chunk:
         obs, info = env.reset(seed=seed)

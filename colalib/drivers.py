@@ -111,11 +111,10 @@ def record_episode(env, driver, seed: int, steps: int, render: bool = False) -> 
     return infos, frames, views
 
 
-def _mode_check_cell(preset_name: str, mode: str, speed: float, seeds: list[int]) -> list[dict]:
-    from colalib.config import get_preset
+def _mode_check_cell(preset, mode: str, speed: float, seeds: list[int]) -> list[dict]:
     from colalib.env import make_env
 
-    env = make_env(preset_name, mode, horizon=get_preset(preset_name).check_horizon)
+    env = make_env(preset, mode, horizon=preset.check_horizon)
     rows = []
     for seed in seeds:
         out = run_episode(env, LaneFollower(speed), seed)
@@ -139,5 +138,5 @@ def mode_check(preset, n_jobs: int = 2):
 
     seeds = spawn_seeds(preset.seed, preset.check_episodes, 1)
     cells = [(m, v) for m in ("cloudy", "rainy") for v in (FAST_MPS, SLOW_MPS)]
-    chunks = Parallel(n_jobs=n_jobs)(delayed(_mode_check_cell)(preset.name, m, v, seeds) for m, v in cells)
+    chunks = Parallel(n_jobs=n_jobs)(delayed(_mode_check_cell)(preset, m, v, seeds) for m, v in cells)
     return pd.DataFrame([row for chunk in chunks for row in chunk])

@@ -75,12 +75,12 @@ def run_episode(env, agent: Agent, seed: int, keep_trajectory: bool = False) -> 
     return summary, traj
 
 
-def _chunk(preset_name, mode, spec, seeds, keep, horizon):
+def _chunk(preset, mode, spec, seeds, keep, horizon):
     from colalib.env import make_env
 
     torch.set_num_threads(1)
     kw = {} if horizon is None else {"horizon": horizon}
-    env = make_env(preset_name, mode, **kw)
+    env = make_env(preset, mode, **kw)
     agent = Agent(spec)
     return [run_episode(env, agent, s, keep) for s in seeds]
 
@@ -92,9 +92,12 @@ def evaluate(preset, mode: str, spec: tuple, seeds: list[int], n_jobs: int = 2, 
 
     if len(seeds) == 0:
         raise ValueError("evaluate needs at least one seed")
-    name = preset.name if hasattr(preset, "name") else preset
+    if isinstance(preset, str):
+        from colalib.config import get_preset
+
+        preset = get_preset(preset)
     chunks = [seeds[i::n_jobs] for i in range(n_jobs)]
-    parts = Parallel(n_jobs=n_jobs)(delayed(_chunk)(name, mode, spec, c, keep_trajectories, horizon)
+    parts = Parallel(n_jobs=n_jobs)(delayed(_chunk)(preset, mode, spec, c, keep_trajectories, horizon)
                                     for c in chunks if c)
     flat = {out[0]["seed"]: out for part in parts for out in part}
     ordered = [flat[s] for s in seeds]

@@ -44,12 +44,11 @@ class ImitationConfig:
     seed: int = 0
 
 
-def _record(preset_name: str, mode: str, seed: int, cfg: ImitationConfig) -> dict:
-    from colalib.config import get_preset
+def _record(preset, mode: str, seed: int, cfg: ImitationConfig) -> dict:
     from colalib.drivers import LaneFollower
     from colalib.env import make_env
 
-    env = make_env(get_preset(preset_name), mode, horizon=cfg.steps)
+    env = make_env(preset, mode, horizon=cfg.steps)
     rng = np.random.default_rng(seed)
     teacher = LaneFollower(target_speed=float(rng.uniform(*TEACHER_SPEEDS)))
     obs, _ = env.reset(seed=seed)
@@ -78,7 +77,7 @@ def record_teacher(preset, cfg: ImitationConfig, n_jobs: int = 2) -> dict:
 
     jobs = [(mode, seed) for m, mode in enumerate(("cloudy", "rainy", "dynamic"))
             for seed in spawn_seeds(cfg.seed, cfg.episodes_per_mode, 4, m)]
-    eps = Parallel(n_jobs=n_jobs)(delayed(_record)(preset.name, mode, seed, cfg) for mode, seed in jobs)
+    eps = Parallel(n_jobs=n_jobs)(delayed(_record)(preset, mode, seed, cfg) for mode, seed in jobs)
     data = {k: np.concatenate([e[k] for e in eps]) for k in ("obs", "label", "returns")}
     data["mode"] = np.concatenate([np.full(len(e["label"]), mode) for (mode, _), e in zip(jobs, eps)])
     return data

@@ -94,8 +94,34 @@ def block_classifier() -> str | None:
     return "\n".join(lines)
 
 
-BLOCKS = {"classifier": block_classifier, "bench": block_bench, "stage-times": block_stage_times,
-          "mode-check": block_mode_check}
+def block_policies() -> str | None:
+    m = _load("results/default/01_meta_training/manifest.json")
+    path = ROOT / "results/default/01_meta_training/evaluation_summary.csv"
+    if m is None or not path.exists():
+        return None
+    import pandas as pd
+
+    s = pd.read_csv(path)
+    lines = ["| policy | weather | episodes | mean reward [95 % CI] | mean speed V | crash rate |",
+             "|---|---|---|---|---|---|"]
+    for r in s.itertuples():
+        lines.append(f"| {r.policy} | {r.mode} | {r.n} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
+                     f"{r.mean_speed:.2f} | {r.crash_rate:.2f} |")
+    p = m["params"]
+    lines += ["", "| model | episodes | wall time |", "|---|---|---|",
+              f"| warmstart (behaviour cloning, {p['warmstart']['samples']} samples) | | "
+              f"{p['warmstart']['seconds']:.0f} s |"]
+    for name, info in p["models"].items():
+        lines.append(f"| {name} | {info['episodes']} | {info['seconds']:.0f} s |")
+    for name, info in p["q"].items():
+        lines.append(f"| {name} ({info['samples']} samples) | | {info['seconds']:.0f} s |")
+    lines += ["", "Checks (95 % bootstrap CIs, paired seeds): " + "; ".join(
+        f"{k}: {'yes' if v else 'no'}" for k, v in {**p["learned"], **p["transfer"]}.items()) + "."]
+    return "\n".join(lines)
+
+
+BLOCKS = {"classifier": block_classifier, "policies": block_policies, "bench": block_bench,
+          "stage-times": block_stage_times, "mode-check": block_mode_check}
 
 
 def main() -> int:

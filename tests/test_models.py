@@ -1,0 +1,40 @@
+"""Stage-01 model cache (keys), missing-model errors, and the multi-process A3C path."""
+
+import dataclasses
+
+import pytest
+
+from colalib import a3c, models, results
+from colalib.config import get_preset
+
+TINY = dataclasses.replace(get_preset("smoke"), name="unit-tiny", imit_episodes=1, imit_steps=20, imit_epochs=1)
+
+
+@pytest.fixture
+def tmp_results(tmp_path, monkeypatch):
+    monkeypatch.setattr(results, "ROOT", tmp_path)
+    return tmp_path
+
+
+def test_model_cache_reuses_and_invalidates(tmp_results):
+    _, _, info1 = models.train_warmstart(TINY, progress=False)
+    path = tmp_results / "results" / "unit-tiny" / "models" / "warmstart.pt"
+    mtime = path.stat().st_mtime_ns
+    _, _, info2 = models.train_warmstart(TINY, progress=False)
+    assert info2["key"] == info1["key"] and path.stat().st_mtime_ns == mtime  # loaded, not retrained
+    _, _, info3 = models.train_warmstart(dataclasses.replace(TINY, imit_steps=25), progress=False)
+    assert info3["key"] != info1["key"] and path.stat().st_mtime_ns != mtime
+
+
+def test_missing_model_names_the_make_target(tmp_results):
+    with pytest.raises(FileNotFoundError, match="make figures PRESET=unit-tiny"):
+        models.load_actor_critic(TINY, "theta_meta")
+    with pytest.raises(ValueError, match="unknown RL model"):
+        models.train_rl(TINY, "theta_x", None)
+
+
+def test_two_worker_a3c_runs():
+    cfg = a3c.A3CConfig(mode="cloudy", max_steps=60, workers=2, horizon=20, n_npc=2, seed=0)
+    actor, critic, curve = a3c.train(cfg, progress=False)
+    assert len(curve) >= 2 and {c["worker"] for c in curve} <= {0, 1}
+    assert curve[-1]["steps"] >= 40

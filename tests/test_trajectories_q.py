@@ -1,0 +1,86 @@
+"""D_z file format and segments; n-step TD targets of the Q fit; evaluation on paired seeds."""
+
+import numpy as np
+import pytest
+
+from colalib.config import get_preset
+from colalib.evaluate import Agent, evaluate
+from colalib.qlearning import n_step_targets_parts
+from colalib.trajectories import DzStore, write_episode, write_index
+
+
+def _episode(T, rng):
+    frames = rng.integers(0, 256, (T + 1, 3, 84, 84), dtype=np.uint8)
+    return frames, rng.integers(0, 18, T), rng.normal(size=T).astype(np.float32), rng.uniform(0, 80, (T + 1, 3))
+
+
+def test_dz_roundtrip_and_time_aligned_segments(tmp_path):
+    rng = np.random.default_rng(0)
+    eps = {("cloudy", 0): _episode(30, rng), ("cloudy", 1): _episode(12, rng), ("rainy", 0): _episode(25, rng)}
+    for (mode, i), ep in eps.items():
+        write_episode(tmp_path, mode, i, *ep)
+    write_index(tmp_path)
+    store = DzStore(tmp_path, cache_episodes=1)
+    assert store.modes == ["cloudy", "rainy"] and store.lengths("cloudy") == [30, 12]
+    frames, actions, rewards, _ = eps[("cloudy", 0)]
+    seg = store.segment("cloudy", 0, 7, 10)
+    np.testing.assert_array_equal(seg["t"], np.arange(7, 17))
+    np.testing.assert_array_equal(seg["actions"], actions[7:17])
+    np.testing.assert_allclose(seg["rewards"], rewards[7:17])
+    np.testing.assert_array_equal(seg["obs"][0], np.concatenate([frames[6], frames[7]]))
+    np.testing.assert_array_equal(seg["next_obs"], np.concatenate([frames[16], frames[17]]))
+    first = store.segment("cloudy", 0, 0, 3)
+    np.testing.assert_array_equal(first["obs"][0], np.concatenate([frames[0], frames[0]]))  # as env.reset
+    # Near the end and past the end of an episode: cut, then None (never resampled or wrapped).
+    tail = store.segment("cloudy", 1, 8, 10)
+    assert len(tail["t"]) == 4 and tail["ended"]
+    assert store.segment("cloudy", 1, 12, 10) is None
+    at = store.segments_at("cloudy", 20, 5)
+    assert len(at) == 1 and at[0]["t"][0] == 20  # only the episode still running at t = 20
+    with pytest.raises(ValueError, match="K must be >= 1"):
+        store.segment("cloudy", 0, 0, 0)
+
+
+def test_dz_missing_names_the_make_target(tmp_path):
+    with pytest.raises(FileNotFoundError, match="make figures"):
+        DzStore(tmp_path / "nothing")
+
+
+def test_write_episode_rejects_inconsistent_shapes(tmp_path):
+    frames, actions, rewards, z = _episode(5, np.random.default_rng(1))
+    with pytest.raises(ValueError, match="inconsistent"):
+        write_episode(tmp_path, "cloudy", 0, frames[:-1], actions, rewards, z)
+
+
+def test_n_step_targets_hand_computed():
+    sums, factors, boot = n_step_targets_parts(np.array([1.0, 0.0, 2.0, 1.0]), n=2, gamma=0.5)
+    np.testing.assert_allclose(sums, [1.0, 1.0, 2.5, 1.0])
+    np.testing.assert_allclose(factors, [0.25, 0.25, 0.0, 0.0])  # no bootstrap past the end
+    np.testing.assert_array_equal(boot, [2, 3, -1, -1])
+
+
+def test_paired_seeds_are_identical_across_methods():
+    preset = get_preset("smoke")
+    seeds = [11, 12]
+    a, _ = evaluate(preset, "dynamic", ("random",), seeds, n_jobs=1, horizon=20)
+    b, trajs = evaluate(preset, "dynamic", ("constant", 4), seeds, n_jobs=2, horizon=20, keep_trajectories=True)
+    c, trajs2 = evaluate(preset, "dynamic", ("constant", 4), seeds, n_jobs=1, horizon=20, keep_trajectories=True)
+    assert list(a["seed"]) == list(b["seed"]) == seeds
+    pd_equal = b.drop(columns=[]).equals(c)
+    assert pd_equal  # process count does not change results
+    for t1, t2 in zip(trajs, trajs2):
+        np.testing.assert_array_equal(t1["frames"], t2["frames"])
+    # Same seed -> same first frame for any method (same start, traffic and W(0)).
+    from colalib.env import make_env
+
+    env = make_env(preset, "dynamic", horizon=20)
+    obs, _ = env.reset(seed=11)
+    np.testing.assert_array_equal(trajs[0]["frames"][0], obs[3:])
+
+
+def test_agent_kinds():
+    with pytest.raises(ValueError, match="unknown agent kind 'smart'"):
+        Agent(("smart",))
+    ag = Agent(("constant", 5))
+    ag.reset(0)
+    assert ag.act(None) == 5
