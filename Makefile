@@ -62,6 +62,7 @@ lint: setup
 bench: setup
 	$(PY) benchmarks/env_throughput.py
 	$(PY) benchmarks/classifier_latency.py
+	$(PY) benchmarks/cola_step.py
 	$(PY) tools/update_readme.py
 
 # Regenerate environment.lock from requirements.in in a throw-away venv.

@@ -30,9 +30,12 @@ class Agent:
         elif self.kind != "random":
             raise ValueError(f"unknown agent kind {self.kind!r}; use policy, greedy, random or constant")
 
-    def reset(self, seed: int) -> None:
+    def reset(self, seed: int, env=None) -> None:
         self.gen = torch.Generator().manual_seed(int(seed))
         self.rng = np.random.default_rng(seed)
+
+    def observe(self, reward: float) -> None:
+        pass
 
     def act(self, obs, info=None) -> int:
         if self.kind == "random":
@@ -52,12 +55,13 @@ def run_episode(env, agent: Agent, seed: int, keep_trajectory: bool = False) -> 
     The trajectory holds frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,) and z (T+1, 3).
     """
     obs, info = env.reset(seed=seed)
-    agent.reset(seed)
+    agent.reset(seed, env)
     total, steps, speed, done = 0.0, 0, 0.0, False
     frames, actions, rewards, zs = [obs[3:]], [], [], [info["z"]]
     while not done:
         a = agent.act(obs, info)
         obs, r, done, _, info = env.step(a)
+        agent.observe(r)
         total += r
         steps += 1
         speed += info["speed"]

@@ -1,0 +1,222 @@
+"""COLA: conjectural online lookahead adaptation (paper Sec. 3, Algorithm 2, Appendix "Off-policy Approximation").
+
+At every online step t the agent updates its belief b_t over Z_hat = {z_c, z_r} and adapts the meta policy theta:
+
+    g_hat(b_t; theta) = sum_z b_t(z) g_hat_{z,t},
+    g_hat_{z,t} = mean over the stored trajectories of mode z of  sum_h grad log pi(a_h | s_h; theta) R^h,
+
+where the sum runs over the time-aligned K-step segment tau_hat_t^K = (s_t, a_t, ..., s_{t+K}) of each trajectory in
+D_z and R^h = sum_{k >= h} r_k is the reward-to-go within the segment (rewards clipped to [-1, 1] as in training).
+A_hat_t is the KL Hessian (Fisher) of pi(.|s; theta) over the states of all segments at t (shared by the modes),
+and theta_{t+1} solves eq. (opa) at theta:
+
+    theta_{t+1} = theta + step * A_hat_t^-1 g_hat,  step = sqrt(2 delta / (g_hat^T A_hat_t^-1 g_hat))  or a fixed alpha.
+
+End of stored trajectories: a trajectory that ended before t (a collision) has no segment at t and is skipped; one
+that ends within [t, t + K) contributes its shorter segment. When no trajectory of a mode is still running at t,
+that mode's gradient is zero; when none of any mode is, theta_{t+1} = theta. Nothing is resampled.
+
+Two ways to compute the same step:
+
+- exact path (``ExactCOLA``): the CG solve online at every step, as the paper states it;
+- fast path (``FastCOLA``): theta and D_z are fixed, so ``precompute`` stores d_{z,t} = A_t^-1 g_{z,t} and
+  G_t[z, z'] = g_{z,t}^T d_{z',t} offline; online theta_{t+1} = theta + step(b_t) sum_z b_t(z) d_{z,t} with
+  step(b) = sqrt(2 delta / (b^T G_t b)). With converged CG the two are equal (A^-1 is linear), which a test checks.
+
+Which parameters adapt is ``COLAConfig.params``: ``"head"`` (the actor's output layer; the trunk's features of every
+stored state are computed once, so the Fisher products are cheap) or ``"all"`` (every actor parameter, as the
+authors' code; exact path only, since d_{z,t} for 1.68 M parameters at every t would not fit in memory).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from colalib import trpo
+from colalib.nets import Actor, preprocess
+
+MODES = ("cloudy", "rainy")  # belief index 0 = z_c, 1 = z_r
+
+
+@dataclass
+class COLAConfig:
+    K: int = 10
+    """Lookahead horizon (paper: 10 in the main results; 5 and 20 in Table K)."""
+    max_kl: float = 0.01
+    """delta of eq. (opa)."""
+    fixed_step: float | None = None
+    """alpha: theta' = theta + alpha A^-1 g (the paper found a fixed step works); None: the trust-region step."""
+    damping: float = 0.1
+    cg_iters: int = 10
+    params: str = "head"
+    """``head`` or ``all``."""
+    reward_clip: bool = True
+
+    def __post_init__(self):
+        if int(self.K) != self.K or self.K < 1:
+            raise ValueError(f"K must be an integer >= 1, got {self.K!r}")
+        if self.params not in ("head", "all"):
+            raise ValueError(f"params must be 'head' or 'all', got {self.params!r}")
+        if self.max_kl <= 0:
+            raise ValueError(f"max_kl must be > 0, got {self.max_kl!r}")
+
+
+def reward_to_go(rewards: np.ndarray) -> np.ndarray:
+    """R^h = sum_{k >= h} r_k within a segment. (k,) -> (k,)."""
+    return np.cumsum(np.asarray(rewards, dtype=np.float64)[::-1])[::-1].copy()
+
+
+class SegmentBatch:
+    """The segments of every mode at one t, as the inputs the chosen parameter set needs."""
+
+    def __init__(self, inputs: dict[str, torch.Tensor], actions: dict[str, torch.Tensor],
+                 weights: dict[str, torch.Tensor], counts: dict[str, int]):
+        self.inputs, self.actions, self.weights, self.counts = inputs, actions, weights, counts
+
+    @property
+    def all_inputs(self) -> torch.Tensor | None:
+        xs = [x for x in self.inputs.values() if len(x)]
+        return torch.cat(xs) if xs else None
+
+
+class COLABase:
+    """Shared machinery: the adapted module, its parameter view, and the per-t gradients and Fisher."""
+
+    def __init__(self, actor: Actor, store, cfg: COLAConfig):
+        self.cfg, self.store = cfg, store
+        self.meta = copy.deepcopy(actor).eval()  # theta, never modified
+        self.actor = copy.deepcopy(actor).eval()  # theta_t, what acts
+        if cfg.params == "head":
+            self.module = self.meta.head
+            self.adapt = trpo.select(self.actor.head, "all")
+        else:
+            self.module = self.meta
+            self.adapt = trpo.select(self.actor, "all")
+        self.theta = trpo.get_flat(trpo.select(self.module, "all"))
+        self._feature_cache: dict = {}
+
+    # -- inputs of the adapted module for stored observations ------------------------------------------
+    def _episode_features(self, mode: str, episode: int) -> torch.Tensor:
+        """Trunk features (T, 512) of every state of one stored episode, computed once (head adaptation)."""
+        key = (mode, episode)
+        if key not in self._feature_cache:
+            T = self.store.lengths(mode)[episode]
+            seg = self.store.segment(mode, episode, 0, T)
+            with torch.no_grad():
+                self._feature_cache[key] = torch.cat(
+                    [self.meta.trunk(preprocess(seg["obs"][i:i + 256])) for i in range(0, T, 256)])
+        return self._feature_cache[key]
+
+    def _inputs(self, mode: str, episode: int, t: int, seg: dict) -> torch.Tensor:
+        if self.cfg.params == "all":
+            return preprocess(seg["obs"])
+        return self._episode_features(mode, episode)[t:t + len(seg["actions"])]
+
+    def batch_at(self, t: int) -> SegmentBatch:
+        inputs, actions, weights, counts = {}, {}, {}, {}
+        for mode in MODES:
+            xs, acts, ws, n = [], [], [], 0
+            for ep in range(len(self.store.by_mode.get(mode, []))):
+                seg = self.store.segment(mode, ep, t, self.cfg.K)
+                if seg is None:
+                    continue
+                r = np.clip(seg["rewards"], -1.0, 1.0) if self.cfg.reward_clip else seg["rewards"]
+                xs.append(self._inputs(mode, ep, t, seg))
+                acts.append(torch.as_tensor(seg["actions"]))
+                ws.append(torch.as_tensor(reward_to_go(r), dtype=torch.float32))
+                n += 1
+            inputs[mode] = torch.cat(xs) if xs else torch.zeros(0)
+            actions[mode] = torch.cat(acts) if acts else torch.zeros(0, dtype=torch.long)
+            weights[mode] = torch.cat(ws) if ws else torch.zeros(0)
+            counts[mode] = n
+        return SegmentBatch(inputs, actions, weights, counts)
+
+    def gradient(self, batch: SegmentBatch, mode: str) -> torch.Tensor:
+        """g_hat_{z,t}: mean over segments of sum_h grad log pi(a_h|s_h) R^h (zero without segments)."""
+        params = trpo.select(self.module, "all")
+        if batch.counts[mode] == 0:
+            return torch.zeros_like(self.theta)
+        logp = torch.log_softmax(self.module(batch.inputs[mode]), -1)
+        obj = (logp.gather(1, batch.actions[mode][:, None])[:, 0] * batch.weights[mode]).sum() / batch.counts[mode]
+        grads = torch.autograd.grad(obj, list(params.values()))
+        return torch.cat([g.reshape(-1) for g in grads]).detach()
+
+    def fvp(self, batch: SegmentBatch):
+        x = batch.all_inputs
+        params = trpo.select(self.module, "all")
+        return lambda v: trpo.fisher_vector_product(self.module, params, x, v, self.cfg.damping)
+
+    def _step_scale(self, gAg: float) -> float:
+        if self.cfg.fixed_step is not None:
+            return float(self.cfg.fixed_step)
+        return float(np.sqrt(2.0 * self.cfg.max_kl / gAg)) if gAg > 0 else 0.0
+
+    def _apply(self, delta: torch.Tensor | None) -> None:
+        trpo.set_flat(self.adapt, self.theta if delta is None else self.theta + delta)
+
+    @torch.no_grad()
+    def act(self, obs, generator: torch.Generator | None = None) -> int:
+        probs = torch.softmax(self.actor(preprocess(obs))[0], 0)
+        return int(torch.multinomial(probs, 1, generator=generator))
+
+
+class ExactCOLA(COLABase):
+    """Algorithm 2 with the CG solve online at every step."""
+
+    def step(self, t: int, belief: np.ndarray) -> dict:
+        """Adapt theta_{t+1} from b_t. Returns diagnostics (step scale, |delta|)."""
+        batch = self.batch_at(t)
+        if batch.all_inputs is None:
+            self._apply(None)
+            return {"scale": 0.0, "norm": 0.0}
+        g = sum(float(belief[i]) * self.gradient(batch, m) for i, m in enumerate(MODES))
+        x = trpo.conjugate_gradient(self.fvp(batch), g, self.cfg.cg_iters)
+        scale = self._step_scale(float(g @ x))
+        delta = scale * x
+        self._apply(delta)
+        return {"scale": scale, "norm": float(delta.norm())}
+
+
+class FastCOLA(COLABase):
+    """Algorithm 2 from a precomputed store of d_{z,t} and G_t (``precompute``)."""
+
+    def precompute(self, horizon: int, progress: bool = True) -> None:
+        """d (T, 2, P) float32 and G (T, 2, 2) for t = 0 .. horizon."""
+        from tqdm import tqdm
+
+        if self.cfg.params != "head":
+            raise ValueError("the fast path stores d_{z,t} for every t: use params='head' (or the exact path)")
+        P = self.theta.numel()
+        self.d = np.zeros((horizon + 1, len(MODES), P), np.float32)
+        self.G = np.zeros((horizon + 1, len(MODES), len(MODES)))
+        self.valid = np.zeros(horizon + 1, bool)
+        for t in tqdm(range(horizon + 1), desc="COLA precompute", disable=not progress, leave=False):
+            batch = self.batch_at(t)
+            if batch.all_inputs is None:
+                continue
+            Av = self.fvp(batch)
+            gs = [self.gradient(batch, m) for m in MODES]
+            ds = [trpo.conjugate_gradient(Av, g, self.cfg.cg_iters) for g in gs]
+            for i in range(len(MODES)):
+                self.d[t, i] = ds[i].numpy()
+                for j in range(len(MODES)):
+                    self.G[t, i, j] = float(gs[i] @ ds[j])
+            self.valid[t] = True
+
+    def nbytes(self) -> int:
+        return int(self.d.nbytes + self.G.nbytes)
+
+    def step(self, t: int, belief: np.ndarray) -> dict:
+        if t >= len(self.valid) or not self.valid[t]:
+            self._apply(None)
+            return {"scale": 0.0, "norm": 0.0}
+        b = np.asarray(belief, dtype=np.float64)
+        direction = torch.from_numpy(b.astype(np.float32) @ self.d[t])
+        scale = self._step_scale(float(b @ self.G[t] @ b))
+        delta = scale * direction
+        self._apply(delta)
+        return {"scale": scale, "norm": float(delta.norm())}

@@ -1,0 +1,92 @@
+"""Baselines: Q-mix takes the mixture's argmax, MAML adapts on past data only, the oracle leaves the live env
+alone, and COLA acts then adapts."""
+
+import numpy as np
+import torch
+
+from colalib.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
+from colalib.belief import BayesFilter, VanillaBelief
+from colalib.cola import COLAConfig, ExactCOLA
+from colalib.env import DynamicWeatherDriving
+from colalib.nets import Actor, QNetwork
+
+
+class FixedClassifier:
+    def __init__(self, p_rainy):
+        self.p = p_rainy
+
+    def predict_proba(self, frame):
+        return np.array([1 - self.p, self.p])
+
+
+def _obs(seed, n=1):
+    return np.random.default_rng(seed).integers(0, 256, (n, 6, 84, 84), dtype=np.uint8)
+
+
+def test_qmix_takes_the_argmax_of_the_mixture():
+    torch.manual_seed(0)
+    q_c, q_r = QNetwork(), QNetwork()
+    agent = QMixAgent(q_c, q_r, FixedClassifier(0.3), VanillaBelief())
+    agent.reset(0)
+    obs = _obs(1)[0]
+    with torch.no_grad():
+        x = torch.as_tensor(obs[None]).float() / 127.5 - 1
+        mix = 0.7 * q_c(x)[0] + 0.3 * q_r(x)[0]
+    assert agent.act(obs) == int(mix.argmax())
+    assert agent.trace[-1]["belief"] == 0.3
+
+
+def test_maml_uses_only_past_transitions():
+    torch.manual_seed(0)
+    actor = Actor()
+    seq = list(_obs(2, 6))
+    params_at = []
+    for variant in range(2):
+        agent = MAMLAgent(actor, K=3, alpha=0.5)
+        agent.reset(0)
+        run = []
+        for t in range(5):
+            obs = seq[t] if (variant == 0 or t < 3) else _obs(9 + t)[0]  # variant 1 changes the future (t >= 3)
+            agent.act(obs)
+            run.append(agent.actor.head.weight.detach().clone())
+            agent.observe(1.0 if t % 2 else -1.0)
+        params_at.append(run)
+    torch.testing.assert_close(params_at[0][0], actor.head.weight)  # no past at t = 0: theta_MAML itself
+    for t in range(4):  # the parameters used at t depend on steps < t only (the runs differ from t = 3 on)
+        torch.testing.assert_close(params_at[0][t], params_at[1][t])
+    assert not torch.equal(params_at[0][4], params_at[1][4])
+    assert len(agent.past) <= 3
+
+
+def test_oracle_rollouts_leave_the_live_env_unchanged():
+    torch.manual_seed(0)
+    env = DynamicWeatherDriving(horizon=50)
+    twin = DynamicWeatherDriving(horizon=50)
+    obs, _ = env.reset(seed=4)
+    twin.reset(seed=4)
+    oracle = OracleAgent(ExactCOLA(Actor(), None, COLAConfig(K=3, cg_iters=5)), rollouts=2, replan=2)
+    oracle.reset(4, env)
+    for _ in range(3):
+        a = oracle.act(obs)
+        obs, *_ = env.step(a)
+        obs_t, *_ = twin.step(a)
+        np.testing.assert_array_equal(obs, obs_t)  # the rollouts never stepped the live env
+    assert len(oracle.trace) == 2 and oracle.trace[0]["norm"] > 0
+
+
+def test_cola_agent_acts_then_adapts(tmp_path):
+    from colalib.trajectories import DzStore, write_episode, write_index
+
+    rng = np.random.default_rng(0)
+    for mode in ("cloudy", "rainy"):
+        write_episode(tmp_path, mode, 0, rng.integers(0, 256, (9, 3, 84, 84), dtype=np.uint8), rng.integers(0, 18, 8),
+                      rng.normal(size=8), rng.uniform(0, 80, (9, 3)))
+    write_index(tmp_path)
+    torch.manual_seed(0)
+    actor = Actor()
+    agent = COLAAgent(ExactCOLA(actor, DzStore(tmp_path), COLAConfig(K=4, cg_iters=10)), FixedClassifier(0.9),
+                      BayesFilter())
+    agent.reset(0)
+    agent.act(_obs(3)[0])
+    assert agent.trace[0]["belief"] > 0.8 and agent.trace[0]["norm"] > 0
+    assert not torch.equal(agent.cola.actor.head.weight, actor.head.weight)  # theta_2 differs from theta
