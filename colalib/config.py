@@ -66,6 +66,17 @@ class Preset:
     """Trajectories of theta_meta stored in D_z per training mode."""
     q_epochs: int
     """Epochs of n-step TD fitting of Q_c and Q_r."""
+    # -- stages 03-06: COLA and the baselines (colalib.cola, colalib.baselines) --
+    cola_episodes: int
+    """Dynamic-weather evaluation episodes per method (paired seeds)."""
+    oracle_rollouts: int
+    """K-step futures the oracle rolls out per solve."""
+    oracle_replan: int
+    """The oracle re-solves every this many steps (cost saving; 1 = every step)."""
+    cola_K: int = 10
+    """Lookahead horizon K of the main results."""
+    cola_max_kl: float = 0.05
+    """Trust region delta of eq. (opa)."""
     seed: int = 0
     """Root seed; every other seed derives from it through ``colalib.seeding``."""
 
@@ -81,6 +92,7 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=3,
         imit_episodes=2, imit_steps=100, imit_epochs=1, a3c_workers=1, meta_steps=120, rl_steps=80,
         rl_max_episodes=None, eval_episodes=3, dz_episodes=2, q_epochs=1,
+        cola_episodes=2, oracle_rollouts=2, oracle_replan=10,
     ),
     "default": Preset(
         name="default", horizon=1200, delta_t=1.0, n_npc=6,
@@ -89,6 +101,7 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=40,
         imit_episodes=8, imit_steps=400, imit_epochs=3, a3c_workers=2, meta_steps=40_000, rl_steps=30_000,
         rl_max_episodes=None, eval_episodes=20, dz_episodes=8, q_epochs=2,
+        cola_episodes=20, oracle_rollouts=4, oracle_replan=5,
     ),
     "paper": Preset(
         name="paper", horizon=1200, delta_t=1.0, n_npc=6,
@@ -97,6 +110,7 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=500,
         imit_episodes=30, imit_steps=1200, imit_epochs=5, a3c_workers=12, meta_steps=1_000_000,
         rl_steps=1_000_000, rl_max_episodes=500, eval_episodes=500, dz_episodes=50, q_epochs=5,
+        cola_episodes=500, oracle_rollouts=8, oracle_replan=1,
     ),
 }
 

@@ -49,19 +49,30 @@ class Agent:
         return int(torch.multinomial(torch.softmax(logits, 0), 1, generator=self.gen))
 
 
-def run_episode(env, agent: Agent, seed: int, keep_trajectory: bool = False) -> tuple[dict, dict | None]:
-    """One episode from ``env.reset(seed)``. Returns (summary, trajectory or None).
+def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps: bool = False):
+    """One episode from ``env.reset(seed)``. Returns (summary, trajectory or None, step records or None).
 
-    The trajectory holds frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,) and z (T+1, 3).
+    The trajectory holds frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,) and z (T+1, 3). Step records
+    are one dict per step t = 0 .. T-1: the action taken at s_t, the reward it got, the mode z_t and label of s_t,
+    the speed and lane flags after the step, and the agent's belief b_t (when it has one).
     """
     obs, info = env.reset(seed=seed)
     agent.reset(seed, env)
     total, steps, speed, done = 0.0, 0, 0.0, False
     frames, actions, rewards, zs = [obs[3:]], [], [], [info["z"]]
+    records = []
     while not done:
         a = agent.act(obs, info)
+        z_t, label_t = info["z"], info["label"]
         obs, r, done, _, info = env.step(a)
         agent.observe(r)
+        if keep_steps:
+            trace = getattr(agent, "trace", None)
+            last = trace[-1] if trace and len(trace) == steps + 1 else {}
+            records.append({"t": steps, "action": a, "reward": r, "speed": info["speed"], "clouds": z_t[0],
+                            "rain": z_t[1], "puddles": z_t[2], "label": label_t, "out_of_lane": info["out_of_lane"],
+                            "collided": info["collided"], "belief": last.get("belief", np.nan),
+                            "step_scale": last.get("scale", np.nan)})
         total += r
         steps += 1
         speed += info["speed"]
@@ -76,22 +87,26 @@ def run_episode(env, agent: Agent, seed: int, keep_trajectory: bool = False) -> 
     if keep_trajectory:
         traj = {"frames": np.stack(frames), "actions": np.array(actions), "rewards": np.array(rewards, np.float32),
                 "z": np.stack(zs)}
-    return summary, traj
+    return summary, traj, (records if keep_steps else None)
 
 
-def _chunk(preset, mode, spec, seeds, keep, horizon):
+def _chunk(preset, mode, spec, seeds, keep, horizon, keep_steps=False):
     from colalib.env import make_env
 
     torch.set_num_threads(1)
     kw = {} if horizon is None else {"horizon": horizon}
     env = make_env(preset, mode, **kw)
-    agent = Agent(spec)
-    return [run_episode(env, agent, s, keep) for s in seeds]
+    agent = Agent(spec) if isinstance(spec, tuple) else spec
+    return [run_episode(env, agent, s, keep, keep_steps) for s in seeds]
 
 
-def evaluate(preset, mode: str, spec: tuple, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
-             horizon: int | None = None):
-    """Run ``spec`` on every seed in ``mode``. Returns (episodes DataFrame, trajectories list or None)."""
+def evaluate(preset, mode: str, spec, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
+             horizon: int | None = None, keep_steps: bool = False):
+    """Run an agent on every seed in ``mode``. ``spec``: an ``Agent`` spec tuple, or an agent object (with
+    ``reset(seed, env)``, ``act(obs, info)``, ``observe(reward)``; copied into each worker process).
+
+    Returns (episodes DataFrame, trajectories or None), or with ``keep_steps`` (episodes, steps DataFrame).
+    """
     from joblib import Parallel, delayed
 
     if len(seeds) == 0:
@@ -101,9 +116,12 @@ def evaluate(preset, mode: str, spec: tuple, seeds: list[int], n_jobs: int = 2, 
 
         preset = get_preset(preset)
     chunks = [seeds[i::n_jobs] for i in range(n_jobs)]
-    parts = Parallel(n_jobs=n_jobs)(delayed(_chunk)(preset, mode, spec, c, keep_trajectories, horizon)
+    parts = Parallel(n_jobs=n_jobs)(delayed(_chunk)(preset, mode, spec, c, keep_trajectories, horizon, keep_steps)
                                     for c in chunks if c)
     flat = {out[0]["seed"]: out for part in parts for out in part}
     ordered = [flat[s] for s in seeds]
     df = pd.DataFrame([o[0] for o in ordered])
+    if keep_steps:
+        steps = pd.DataFrame([{"seed": o[0]["seed"], **r} for o in ordered for r in o[2]])
+        return df, steps
     return df, ([o[1] for o in ordered] if keep_trajectories else None)

@@ -107,3 +107,38 @@ def fig_poor(summary):
     ax.legend(fontsize=6, frameon=False)
     fig.tight_layout()
     return fig
+
+
+METHOD_COLORS = {"COLA": "tab:green", "base": "0.5", "MAML": "tab:purple", "Q-mix": "tab:orange", "oracle": "k"}
+
+
+def fig_compare(summary):
+    """Fig. exp (b): mean episode reward (95 % CI) per method; ``summary``: method, mean, ci_lo, ci_hi."""
+    fig, ax = plt.subplots(figsize=(3.4, 2.3))
+    x = np.arange(len(summary))
+    err = np.vstack([summary["mean"] - summary["ci_lo"], summary["ci_hi"] - summary["mean"]])
+    ax.bar(x, summary["mean"], 0.6, yerr=err, capsize=2,
+           color=[METHOD_COLORS.get(m, "tab:blue") for m in summary["method"]])
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xticks(x, summary["method"])
+    ax.set_ylabel("mean episode reward (95 % CI)")
+    fig.tight_layout()
+    return fig
+
+
+def fig_regret(regret, exponents: dict):
+    """Fig. exp (c): Reg(T) per method with its bootstrap band, and a linear O(T) guide."""
+    fig, ax = plt.subplots(figsize=(3.6, 2.4))
+    top = 0.0
+    for m, g in regret.groupby("method", sort=False):
+        c = METHOD_COLORS.get(m, None)
+        ax.plot(g["T"], g["regret"], color=c, lw=1, label=f"{m} (beta={exponents.get(m, np.nan):.2f})")
+        ax.fill_between(g["T"], g["ci_lo"], g["ci_hi"], color=c, alpha=0.15, lw=0)
+        top = max(top, float(g["regret"].max()))
+    T = regret["T"].to_numpy()
+    ax.plot(T, T / T.max() * max(top, 1e-9), "k:", lw=0.8, label="linear O(T) guide")
+    ax.set_xlabel("T (steps)")
+    ax.set_ylabel("Reg(T) vs oracle")
+    ax.legend(fontsize=5.5, frameon=False)
+    fig.tight_layout()
+    return fig

@@ -65,3 +65,18 @@ def test_stats():
     assert d["mean"] == 2.0 and d["ci_lo"] == d["ci_hi"] == 2.0
     with pytest.raises(ValueError):
         stats.mean_std([])
+
+
+def test_regret_and_growth_exponent():
+    import pandas as pd
+
+    steps = pd.DataFrame({"seed": [1, 1, 1, 2, 2], "t": [0, 1, 2, 0, 1], "reward": [1.0, 1.0, 1.0, 2.0, -1.0]})
+    cum = stats.cumulative_rewards(steps, [1, 2], horizon=4)
+    np.testing.assert_allclose(cum, [[1, 2, 3, 3], [2, 1, 1, 1]])  # held after the episode ended
+    reg, lo, hi = stats.regret(cum, np.zeros_like(cum))
+    np.testing.assert_allclose(reg, [1.5, 1.5, 2.0, 2.0])
+    assert np.all(lo <= reg) and np.all(reg <= hi)
+    T = np.arange(1, 1001)
+    assert stats.growth_exponent(3.0 * T ** 0.5) == pytest.approx(0.5)
+    assert stats.growth_exponent(0.2 * T) == pytest.approx(1.0)
+    assert np.isnan(stats.growth_exponent(-T.astype(float)))
