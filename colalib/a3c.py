@@ -381,10 +381,9 @@ def _train_processes(cfg, checkpoint, init, progress):
     state = torch.load(checkpoint, weights_only=False) if checkpoint and Path(checkpoint).exists() else None
     if state is not None and state["cfg"] != asdict(cfg):
         state = None
-    actor, critic, opt_a, opt_c = _new_state(cfg, *(init if init and state is None else (None, None)))
-    if init and state is None:
-        actor.load_state_dict(init[0].state_dict())
-        critic.load_state_dict(init[1].state_dict())
+    # Copies: the global nets are trained in place, and the caller's warm start must stay what it was.
+    init = (copy.deepcopy(init[0]), copy.deepcopy(init[1])) if init and state is None else (None, None)
+    actor, critic, opt_a, opt_c = _new_state(cfg, *init)
     plateau = LrPlateau(cfg.lr_schedule, cfg.plateau_window, cfg.plateau_patience)
     curve, steps0, elapsed = [], 0, 0.0
     if state is not None:

@@ -33,8 +33,19 @@ def test_missing_model_names_the_make_target(tmp_results):
         models.train_rl(TINY, "theta_x", None)
 
 
-def test_two_worker_a3c_runs():
+def test_two_worker_a3c_runs_and_leaves_the_warm_start_alone():
+    import torch
+
+    from colalib.nets import Actor, Critic
+
+    torch.manual_seed(0)
+    init = (Actor(), Critic())
+    before = {k: v.clone() for k, v in init[0].state_dict().items()}
     cfg = a3c.A3CConfig(mode="cloudy", max_steps=60, workers=2, horizon=20, n_npc=2, seed=0)
-    actor, critic, curve = a3c.train(cfg, progress=False)
+    actor, critic, curve = a3c.train(cfg, init=init, progress=False)
     assert len(curve) >= 2 and {c["worker"] for c in curve} <= {0, 1}
     assert curve[-1]["steps"] >= 40
+    assert actor is not init[0]
+    for k, v in init[0].state_dict().items():  # the caller's nets are not trained in place
+        torch.testing.assert_close(v, before[k], rtol=0, atol=0)
+    assert any(not torch.equal(v, before[k]) for k, v in actor.state_dict().items())
