@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 LIB := $(wildcard colalib/*.py)
-NOTEBOOKS := 00_environment 01_meta_training 02_classifier 03_cola_vs_baselines
+NOTEBOOKS := 00_environment 01_meta_training 02_classifier 03_cola_vs_baselines 04_filter_ablation
 SMOKE_NBS := $(NOTEBOOKS:%=results/smoke/notebooks/%.ipynb)
 NBVAL := --nbval-lax --nbval-current-env --nbval-sanitize-with tests/nbval_sanitize.cfg
 
@@ -47,8 +47,12 @@ reproduce: setup
 	$(MAKE) figures PRESET=$(PRESET)
 
 # Unit tests, then nbval re-executes the smoke notebooks and compares their NBVAL_CHECK_OUTPUT cells.
-test: setup $(SMOKE_NBS)
-	$(PY) -m pytest tests $(SMOKE_NBS) $(NBVAL)
+test: setup
+	@start=$$(date +%s); \
+	$(MAKE) --no-print-directory $(SMOKE_NBS) && \
+	$(PY) -m pytest tests $(SMOKE_NBS) $(NBVAL) && \
+	mkdir -p results/benchmarks && \
+	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start ))}" > results/benchmarks/make_test.json
 
 unit: setup
 	$(PY) -m pytest tests

@@ -38,6 +38,8 @@ def block_bench() -> str | None:
 
 def block_stage_times() -> str | None:
     rows = []
+    t = _load("results/benchmarks/make_test.json")
+    note = f"\n\n`make test` (smoke notebooks + tests, after setup): {t['make_test_seconds']} s." if t else ""
     for preset in ("default",):
         for manifest in sorted((ROOT / "results" / preset).glob("*/manifest.json")):
             m = json.loads(manifest.read_text())
@@ -46,7 +48,7 @@ def block_stage_times() -> str | None:
             rows.append(f"| {manifest.parent.name} | {preset} | {m['wall_time_s']:.0f} s | `{short}` |")
     if not rows:
         return None
-    return "\n".join(["| stage | preset | wall time | commit |", "|---|---|---|---|", *rows])
+    return "\n".join(["| stage | preset | wall time | commit |", "|---|---|---|---|", *rows]) + note
 
 
 def block_mode_check() -> str | None:
