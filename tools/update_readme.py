@@ -122,7 +122,32 @@ def block_policies() -> str | None:
     return "\n".join(lines)
 
 
-BLOCKS = {"classifier": block_classifier, "policies": block_policies, "bench": block_bench,
+def block_cola() -> str | None:
+    m = _load("results/default/03_cola_vs_baselines/manifest.json")
+    path = ROOT / "results/default/03_cola_vs_baselines/summary.csv"
+    if m is None or not path.exists():
+        return None
+    import pandas as pd
+
+    s = pd.read_csv(path)
+    paired = pd.read_csv(ROOT / "results/default/03_cola_vs_baselines/paired_differences.csv")
+    ex = m["params"]["exponents"]
+    lines = ["| method | episodes | mean reward [95 % CI] | mean speed V | crash rate | regret exponent |",
+             "|---|---|---|---|---|---|"]
+    for r in s.itertuples():
+        beta = f"{ex[r.method]:.2f}" if r.method in ex else ""
+        lines.append(f"| {r.method} | {r.n} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | {r.mean_speed:.2f} | "
+                     f"{r.crash_rate:.2f} | {beta} |")
+    lines += ["", "| paired difference | mean [95 % CI] |", "|---|---|"]
+    lines += [f"| {r.comparison} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] |" for r in paired.itertuples()]
+    t = _load("results/default/04_filter_ablation/manifest.json")
+    if t is not None:
+        tab = (ROOT / "paper_figures/tab_episodic.md").read_text().strip()
+        lines += ["", "Table episodic (`paper_figures/tab_episodic.md`):", "", tab]
+    return "\n".join(lines)
+
+
+BLOCKS = {"classifier": block_classifier, "cola": block_cola, "policies": block_policies, "bench": block_bench,
           "stage-times": block_stage_times, "mode-check": block_mode_check}
 
 
