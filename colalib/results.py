@@ -101,11 +101,13 @@ def sha256(path: str | Path) -> str:
 
 
 def git_commit() -> str:
-    """HEAD commit, with ``+dirty`` when tracked files differ from it; ``unknown`` outside git."""
+    """HEAD commit, with ``+dirty`` when tracked code differs from it; ``unknown`` outside git."""
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                                 check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        # Regenerated outputs (results, figures, the README's generated blocks) do not make the code dirty.
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":!results", ":!paper_figures", ":!README.md"], cwd=ROOT,
                                capture_output=True, text=True, check=True).stdout.strip()
         return commit + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
