@@ -100,33 +100,43 @@ class COLABase:
         self._feature_cache: dict = {}
 
     # -- inputs of the adapted module for stored observations ------------------------------------------
-    def _episode_features(self, mode: str, episode: int) -> torch.Tensor:
-        """Trunk features (T, 512) of every state of one stored episode, computed once (head adaptation)."""
+    def _episode(self, mode: str, episode: int) -> dict:
+        """What the head path needs of one stored episode, read from D_z once: trunk features (T, 512),
+        actions (T,), rewards (T,). (Reading segments from the store at every t would decompress every
+        episode file about K times per step.)"""
         key = (mode, episode)
         if key not in self._feature_cache:
             T = self.store.lengths(mode)[episode]
             seg = self.store.segment(mode, episode, 0, T)
             with torch.no_grad():
-                self._feature_cache[key] = torch.cat(
-                    [self.meta.trunk(preprocess(seg["obs"][i:i + 256])) for i in range(0, T, 256)])
+                feats = torch.cat([self.meta.trunk(preprocess(seg["obs"][i:i + 256])) for i in range(0, T, 256)])
+            self._feature_cache[key] = {"features": feats, "actions": seg["actions"], "rewards": seg["rewards"]}
         return self._feature_cache[key]
 
-    def _inputs(self, mode: str, episode: int, t: int, seg: dict) -> torch.Tensor:
+    def _segment(self, mode: str, episode: int, t: int) -> tuple[torch.Tensor, np.ndarray, np.ndarray] | None:
+        """(inputs, actions, rewards) of tau_hat_t^K of one episode, or None when it had ended before t."""
         if self.cfg.params == "all":
-            return preprocess(seg["obs"])
-        return self._episode_features(mode, episode)[t:t + len(seg["actions"])]
+            seg = self.store.segment(mode, episode, t, self.cfg.K)
+            return None if seg is None else (preprocess(seg["obs"]), seg["actions"], seg["rewards"])
+        T = self.store.lengths(mode)[episode]
+        if t >= T:
+            return None
+        ep = self._episode(mode, episode)
+        k = min(self.cfg.K, T - t)
+        return ep["features"][t:t + k], ep["actions"][t:t + k], ep["rewards"][t:t + k]
 
     def batch_at(self, t: int) -> SegmentBatch:
         inputs, actions, weights, counts = {}, {}, {}, {}
         for mode in MODES:
             xs, acts, ws, n = [], [], [], 0
             for ep in range(len(self.store.by_mode.get(mode, []))):
-                seg = self.store.segment(mode, ep, t, self.cfg.K)
+                seg = self._segment(mode, ep, t)
                 if seg is None:
                     continue
-                r = np.clip(seg["rewards"], -1.0, 1.0) if self.cfg.reward_clip else seg["rewards"]
-                xs.append(self._inputs(mode, ep, t, seg))
-                acts.append(torch.as_tensor(seg["actions"]))
+                x, a, r = seg
+                r = np.clip(r, -1.0, 1.0) if self.cfg.reward_clip else r
+                xs.append(x)
+                acts.append(torch.as_tensor(a))
                 ws.append(torch.as_tensor(reward_to_go(r), dtype=torch.float32))
                 n += 1
             inputs[mode] = torch.cat(xs) if xs else torch.zeros(0)
