@@ -45,7 +45,13 @@ def block_stage_times() -> str | None:
             m = json.loads(manifest.read_text())
             commit = m["git_commit"]
             short = commit[:12] + ("+dirty" if commit.endswith("+dirty") else "")
-            rows.append(f"| {manifest.parent.name} | {preset} | {m['wall_time_s']:.0f} s | `{short}` |")
+            p = m.get("params") or {}
+            extra = ""
+            if "models" in p:  # stage 01 reuses cached models; their training time is in the model files
+                train = sum(v["seconds"] for v in p["models"].values()) + p["warmstart"]["seconds"]
+                train += sum(v["seconds"] for v in p.get("q", {}).values())
+                extra = f" (+ {train:.0f} s of model training, cached)"
+            rows.append(f"| {manifest.parent.name} | {preset} | {m['wall_time_s']:.0f} s{extra} | `{short}` |")
     if not rows:
         return None
     return "\n".join(["| stage | preset | wall time | commit |", "|---|---|---|---|", *rows]) + note
