@@ -10,7 +10,6 @@ Writes results/benchmarks/classifier_latency.json.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -63,9 +62,7 @@ def main(argv=None) -> dict:
     out = {"classifier_ms_per_frame": round(t_clf, 3), "classifier_plus_bayes_filter_ms": round(t_step, 3),
            "paper_actor_forward_ms": round(t_actor, 3), "ratio_classifier_to_actor": round(t_clf / t_actor, 2),
            "threads": torch.get_num_threads()}
-    out["provenance"] = results.provenance("bench", vars(args), [0], 0.0)
-    results.write_json(results.ROOT / "results" / "benchmarks" / "classifier_latency.json", out)
-    print(json.dumps({k: v for k, v in out.items() if k != "provenance"}, indent=2))
+    results.write_benchmark("classifier_latency", out, args)
     return out
 
 

@@ -12,7 +12,6 @@ depend on the weights). Prints ms per frame and the speed-up of the fast path ov
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
@@ -87,9 +86,7 @@ def main(argv=None) -> dict:
             n = args.naive_frames if name in ("naive_all", "exact_all") else args.frames
             out[f"{name}_ms_per_frame"] = round(per_frame_ms(COLAAgent(cola, clf, BayesFilter()), n), 3)
     out["speedup_fast_vs_naive"] = round(out["naive_all_ms_per_frame"] / out["fast_head_ms_per_frame"], 1)
-    out["provenance"] = results.provenance("bench", vars(args), [0], 0.0)
-    results.write_json(results.ROOT / "results" / "benchmarks" / "cola_step.json", out)
-    print(json.dumps({k: v for k, v in out.items() if k != "provenance"}, indent=2))
+    results.write_benchmark("cola_step", out, args)
     return out
 
 

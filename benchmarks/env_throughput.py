@@ -11,7 +11,6 @@ which the README's table is generated from (tools/update_readme.py).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -83,9 +82,7 @@ def main(argv=None) -> dict:
         "ratio": round(med["ours"] / med["racetrack"], 2),
         "weather_effect_us_per_80x80_frame": round(weather_cost_us(), 1),
     }
-    out["provenance"] = results.provenance("bench", vars(args), list(range(args.rounds)), 0.0)
-    results.write_json(results.ROOT / "results" / "benchmarks" / "env_throughput.json", out)
-    print(json.dumps({k: v for k, v in out.items() if k != "provenance"}, indent=2))
+    results.write_benchmark("env_throughput", out, args)
     return out
 
 

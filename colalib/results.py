@@ -157,3 +157,11 @@ def save_figure(fig, stem: str, preset: str) -> list[Path]:
             fig.savefig(tmp, format=ext, metadata=meta, dpi=150, bbox_inches="tight")
         out.append(path)
     return out
+
+
+def write_benchmark(name: str, measurements: dict, args) -> Path:
+    """Write ``results/benchmarks/<name>.json`` (measurements + provenance) and print the measurements."""
+    out = {**measurements, "provenance": provenance("bench", vars(args), [0], 0.0)}
+    path = write_json(ROOT / "results" / "benchmarks" / f"{name}.json", out)
+    print(json.dumps(measurements, indent=2))
+    return path

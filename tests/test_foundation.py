@@ -80,3 +80,13 @@ def test_regret_and_growth_exponent():
     assert stats.growth_exponent(3.0 * T ** 0.5) == pytest.approx(0.5)
     assert stats.growth_exponent(0.2 * T) == pytest.approx(1.0)
     assert np.isnan(stats.growth_exponent(-T.astype(float)))
+
+
+def test_write_benchmark(tmp_path, monkeypatch, capsys):
+    import argparse
+
+    monkeypatch.setattr(results, "ROOT", tmp_path)
+    path = results.write_benchmark("unit", {"ratio": 2.0}, argparse.Namespace(reps=3))
+    rec = json.loads(path.read_text())
+    assert rec["ratio"] == 2.0 and rec["provenance"]["params"] == {"reps": 3}
+    assert '"ratio": 2.0' in capsys.readouterr().out
