@@ -36,6 +36,24 @@ def block_bench() -> str | None:
     ])
 
 
+def block_cola_step() -> str | None:
+    b = _load("results/benchmarks/cola_step.json")
+    if b is None:
+        return None
+    return "\n".join([
+        "| online step (classifier + belief + adaptation + action), one thread, K = 10 | ms per frame |",
+        "|---|---|",
+        f"| fast path (precomputed d_z,t and G_t, head) | {b['fast_head_ms_per_frame']} |",
+        f"| exact path, head (CG online) | {b['exact_head_ms_per_frame']} |",
+        f"| exact path, all 1.68 M actor parameters (analytic Fisher products) | {b['exact_all_ms_per_frame']} |",
+        f"| naive reference (KL double-backprop, 10 CG iterations, all parameters) | {b['naive_all_ms_per_frame']} |",
+        "",
+        f"Fast path speed-up over the naive reference: {b['speedup_fast_vs_naive']}x; offline precompute "
+        f"{b['fast_precompute_s_per_step']} s per step; store {b['fast_store_mb_per_1201_steps']} MB for H = 1200 "
+        f"(`make bench`, commit `{b['provenance']['git_commit'][:12]}`).",
+    ])
+
+
 def block_stage_times() -> str | None:
     rows = []
     t = _load("results/benchmarks/make_test.json")
@@ -153,8 +171,9 @@ def block_cola() -> str | None:
     return "\n".join(lines)
 
 
-BLOCKS = {"classifier": block_classifier, "cola": block_cola, "policies": block_policies, "bench": block_bench,
-          "stage-times": block_stage_times, "mode-check": block_mode_check}
+BLOCKS = {"classifier": block_classifier, "cola": block_cola, "cola-step": block_cola_step,
+          "policies": block_policies, "bench": block_bench, "stage-times": block_stage_times,
+          "mode-check": block_mode_check}
 
 
 def main() -> int:
