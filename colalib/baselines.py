@@ -24,13 +24,8 @@ import torch
 
 from colalib import trpo
 from colalib.cola import COLABase, reward_to_go
+from colalib.evaluate import sample_action as _sample
 from colalib.nets import Actor, preprocess
-
-
-def _sample(actor: Actor, obs, gen: torch.Generator) -> int:
-    with torch.no_grad():
-        probs = torch.softmax(actor(preprocess(obs))[0], 0)
-    return int(torch.multinomial(probs, 1, generator=gen))
 
 
 class PolicyAgent:

@@ -168,10 +168,11 @@ class COLABase:
     def _apply(self, delta: torch.Tensor | None) -> None:
         trpo.set_flat(self.adapt, self.theta if delta is None else self.theta + delta)
 
-    @torch.no_grad()
     def act(self, obs, generator: torch.Generator | None = None) -> int:
-        probs = torch.softmax(self.actor(preprocess(obs))[0], 0)
-        return int(torch.multinomial(probs, 1, generator=generator))
+        """a ~ pi(.|s_t; theta_t)."""
+        from colalib.evaluate import sample_action
+
+        return sample_action(self.actor, obs, generator)
 
 
 class ExactCOLA(COLABase):

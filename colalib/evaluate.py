@@ -16,6 +16,13 @@ import torch
 from colalib.nets import Actor, preprocess
 
 
+@torch.no_grad()
+def sample_action(actor: Actor, obs, generator: torch.Generator) -> int:
+    """a ~ pi(.|s; theta) for one observation (6, 84, 84), drawn with ``generator``."""
+    probs = torch.softmax(actor(preprocess(obs))[0], 0)
+    return int(torch.multinomial(probs, 1, generator=generator))
+
+
 class Agent:
     """reset(seed) at the start of an episode, then act(obs, info) -> action index."""
 
@@ -42,11 +49,10 @@ class Agent:
             return int(self.rng.integers(18))
         if self.kind == "constant":
             return self.action
-        with torch.no_grad():
-            logits = self.actor(preprocess(obs))[0]
         if self.kind == "greedy":
-            return int(logits.argmax())
-        return int(torch.multinomial(torch.softmax(logits, 0), 1, generator=self.gen))
+            with torch.no_grad():
+                return int(self.actor(preprocess(obs))[0].argmax())
+        return sample_action(self.actor, obs, self.gen)
 
 
 def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps: bool = False):
