@@ -7,7 +7,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 LIB := $(wildcard colalib/*.py)
-NOTEBOOKS := 00_environment 01_meta_training 02_classifier 03_cola_vs_baselines 04_filter_ablation
+NOTEBOOKS := 00_environment 01_meta_training 02_classifier 03_cola_vs_baselines 04_filter_ablation 05_k_tradeoff \
+	06_knowledge_transfer
 SMOKE_NBS := $(NOTEBOOKS:%=results/smoke/notebooks/%.ipynb)
 NBVAL := --nbval-lax --nbval-current-env --nbval-sanitize-with tests/nbval_sanitize.cfg
 

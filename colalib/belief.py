@@ -141,3 +141,19 @@ def episodic_accuracy(pred: np.ndarray, true: np.ndarray, mask: np.ndarray | Non
     if mask.sum() == 0:
         raise ValueError("episodic_accuracy over no steps")
     return float(((pred == true) & mask).sum() / mask.sum())
+
+
+class FixedBelief:
+    """b_t = b at every t, whatever the camera shows. ``FixedBelief([1, 0])`` adapts the meta policy with
+    g_hat_c only and ``FixedBelief([0, 1])`` with g_hat_r only (paper Fig. rain-speed / cloudy-speed)."""
+
+    name = "fixed"
+
+    def __init__(self, belief):
+        self.belief = _check_probs(belief)
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, probs) -> np.ndarray:
+        return self.belief.copy()

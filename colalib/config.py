@@ -77,6 +77,12 @@ class Preset:
     """Lookahead horizon K of the main results."""
     cola_max_kl: float = 0.05
     """Trust region delta of eq. (opa)."""
+    k_values: tuple[int, ...] = (5, 10, 20)
+    """Lookahead horizons of Table K (stage 05)."""
+    all_params_episodes: int = 2
+    """Dynamic-weather episodes of the all-actor-parameters COLA variant (stage 05; exact path, ~2 s per step)."""
+    all_params_horizon: int = 50
+    """Horizon of those episodes (the head variant runs on the same seeds and horizon beside it)."""
     seed: int = 0
     """Root seed; every other seed derives from it through ``colalib.seeding``."""
 
@@ -92,7 +98,7 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=3,
         imit_episodes=2, imit_steps=100, imit_epochs=1, a3c_workers=1, meta_steps=120, rl_steps=80,
         rl_max_episodes=None, eval_episodes=3, dz_episodes=2, q_epochs=1,
-        cola_episodes=2, oracle_rollouts=2, oracle_replan=10,
+        cola_episodes=2, oracle_rollouts=2, oracle_replan=10, all_params_episodes=1, all_params_horizon=6,
     ),
     "default": Preset(
         name="default", horizon=1200, delta_t=1.0, n_npc=6,
@@ -101,7 +107,7 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=40,
         imit_episodes=8, imit_steps=400, imit_epochs=3, a3c_workers=2, meta_steps=40_000, rl_steps=30_000,
         rl_max_episodes=None, eval_episodes=20, dz_episodes=8, q_epochs=2,
-        cola_episodes=20, oracle_rollouts=4, oracle_replan=5,
+        cola_episodes=20, oracle_rollouts=4, oracle_replan=5, all_params_episodes=2, all_params_horizon=50,
     ),
     "paper": Preset(
         name="paper", horizon=1200, delta_t=1.0, n_npc=6,
@@ -110,7 +116,7 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=500,
         imit_episodes=30, imit_steps=1200, imit_epochs=5, a3c_workers=12, meta_steps=1_000_000,
         rl_steps=1_000_000, rl_max_episodes=500, eval_episodes=500, dz_episodes=50, q_epochs=5,
-        cola_episodes=500, oracle_rollouts=8, oracle_replan=1,
+        cola_episodes=500, oracle_rollouts=8, oracle_replan=1, all_params_episodes=20, all_params_horizon=1200,
     ),
 }
 

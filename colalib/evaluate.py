@@ -5,9 +5,15 @@ An agent is described by a picklable spec so episodes can run in worker processe
 ``("greedy", actor_state_dict)`` takes its argmax, ``("random",)`` acts uniformly, ``("constant", a)``
 repeats action a. Every method sees the SAME episode seeds (start, traffic, W(0)), so differences between
 methods are paired. Action sampling has its own generator seeded from the episode seed.
+
+Episodes run in parallel processes through one of two backends with the same code path (``_chunk``): joblib on
+this machine, or Ray on a cluster (``backend="ray"``, the default whenever ``RAY_ADDRESS`` is set). An episode's
+result depends only on its seed, never on which worker ran it, so both backends give identical numbers (tested).
 """
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pandas as pd
@@ -96,6 +102,17 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
     return summary, traj, (records if keep_steps else None)
 
 
+COLA_SEED_STREAM = 8
+"""Spawn-key of the dynamic-weather evaluation seeds shared by stages 03 to 06 (paired across stages)."""
+
+
+def cola_seeds(preset, n: int | None = None) -> list[int]:
+    """The paired evaluation seeds of stages 03-06: ``n`` (default ``preset.cola_episodes``) of them."""
+    from colalib.seeding import spawn_seeds
+
+    return spawn_seeds(preset.seed, preset.cola_episodes if n is None else n, COLA_SEED_STREAM)
+
+
 def _chunk(preset, mode, spec, seeds, keep, horizon, keep_steps=False):
     from colalib.env import make_env
 
@@ -106,24 +123,56 @@ def _chunk(preset, mode, spec, seeds, keep, horizon, keep_steps=False):
     return [run_episode(env, agent, s, keep, keep_steps) for s in seeds]
 
 
+def default_backend() -> str:
+    """``ray`` when a cluster address is set (``RAY_ADDRESS``), else ``joblib``."""
+    return "ray" if os.environ.get("RAY_ADDRESS") else "joblib"
+
+
+def _run_joblib(args_list, n_jobs):
+    from joblib import Parallel, delayed
+
+    return Parallel(n_jobs=n_jobs)(delayed(_chunk)(*args) for args in args_list)
+
+
+def _run_ray(args_list, n_jobs):
+    import ray
+
+    if not ray.is_initialized():
+        address = os.environ.get("RAY_ADDRESS")
+        # A cluster brings its own CPUs; locally start an instance with n_jobs CPUs.
+        ray.init(address=address, **({} if address else {"num_cpus": n_jobs}), include_dashboard=False,
+                 log_to_driver=False, configure_logging=False)
+    task = ray.remote(num_cpus=1)(_chunk)
+    # The agent (COLA's precomputed store can be ~100 MB) goes to the object store once, not once per task.
+    spec_ref = ray.put(args_list[0][2])
+    return ray.get([task.remote(a[0], a[1], spec_ref, *a[3:]) for a in args_list])
+
+
 def evaluate(preset, mode: str, spec, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
-             horizon: int | None = None, keep_steps: bool = False):
+             horizon: int | None = None, keep_steps: bool = False, backend: str | None = None):
     """Run an agent on every seed in ``mode``. ``spec``: an ``Agent`` spec tuple, or an agent object (with
     ``reset(seed, env)``, ``act(obs, info)``, ``observe(reward)``; copied into each worker process).
+    ``n_jobs``: parallel workers (joblib processes or Ray tasks). ``backend``: ``joblib`` | ``ray`` (default:
+    ``default_backend()``).
 
     Returns (episodes DataFrame, trajectories or None), or with ``keep_steps`` (episodes, steps DataFrame).
     """
-    from joblib import Parallel, delayed
-
     if len(seeds) == 0:
-        raise ValueError("evaluate needs at least one seed")
+        raise ValueError("evaluate needs at least one seed (got an empty seed list); pass e.g. "
+                         "colalib.evaluate.cola_seeds(preset)")
+    if int(n_jobs) < 1:
+        raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
+    backend = backend or default_backend()
+    runners = {"joblib": _run_joblib, "ray": _run_ray}
+    if backend not in runners:
+        raise ValueError(f"unknown backend {backend!r}; use 'joblib' or 'ray'")
     if isinstance(preset, str):
         from colalib.config import get_preset
 
         preset = get_preset(preset)
-    chunks = [seeds[i::n_jobs] for i in range(n_jobs)]
-    parts = Parallel(n_jobs=n_jobs)(delayed(_chunk)(preset, mode, spec, c, keep_trajectories, horizon, keep_steps)
-                                    for c in chunks if c)
+    chunks = [c for c in (seeds[i::n_jobs] for i in range(n_jobs)) if c]
+    parts = runners[backend]([(preset, mode, spec, c, keep_trajectories, horizon, keep_steps) for c in chunks],
+                             min(n_jobs, len(chunks)))
     flat = {out[0]["seed"]: out for part in parts for out in part}
     ordered = [flat[s] for s in seeds]
     df = pd.DataFrame([o[0] for o in ordered])

@@ -142,3 +142,69 @@ def fig_regret(regret, exponents: dict):
     ax.legend(fontsize=5.5, frameon=False)
     fig.tight_layout()
     return fig
+
+
+SPEED_COLORS = {"g_c only": "tab:red", "g_r only": "tab:blue", "none (meta)": "0.5"}
+
+
+def fig_speed(curves, mode: str, window: int = 20):
+    """Fig. rain-speed / cloudy-speed: per-step mean speed V of the meta policy adapted with g_hat_c only, with
+    g_hat_r only, or not at all, in ``mode``. ``curves``: mode, variant, t, speed (mean over the episodes still
+    running at t), n (how many). A centred rolling mean over ``window`` steps; dotted: the episodes running."""
+    fig, ax = plt.subplots(figsize=(3.6, 2.4))
+    g = curves[curves["mode"] == mode]
+    for variant, gv in g.groupby("variant", sort=False):
+        gv = gv.sort_values("t")
+        smooth = gv["speed"].rolling(window, center=True, min_periods=1).mean()
+        ax.plot(gv["t"], smooth, color=SPEED_COLORS.get(variant), lw=1, label=variant)
+    ax.set_xlabel("t (steps)")
+    ax.set_ylabel(f"mean speed V ({window}-step rolling mean)")
+    ax.set_title(f"{mode} weather")
+    ax2 = ax.twinx()
+    for variant, gv in g.groupby("variant", sort=False):
+        ax2.plot(gv["t"], gv["n"], color=SPEED_COLORS.get(variant), lw=0.6, ls=":")
+    ax2.set_ylabel("episodes still running (dotted)", fontsize=6)
+    ax2.set_ylim(0, max(1, g["n"].max()) * 1.05)
+    ax.legend(fontsize=6, frameon=False, loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def fig_off_policy(data: dict):
+    """Fig. off-tra: the online episode and the time-aligned D_z segments COLA reads at one step t.
+
+    ``data`` (from ``off_policy.npz``): t, K, online_reward (T,), online_frames (n, 84, 84, 3) at ``frame_t``
+    (n,), and per mode m in (cloudy, rainy): dz_<m>_reward (E, H) NaN after an episode ended and
+    dz_<m>_frames (E, n, 84, 84, 3) at the same ``frame_t``.
+    """
+    t, K, frame_t = int(data["t"]), int(data["K"]), data["frame_t"]
+    rows = [("online (dynamic)", data["online_frames"])]
+    for m in ("cloudy", "rainy"):
+        rows += [(f"D_z {m} #{e}", f) for e, f in enumerate(data[f"dz_{m}_frames"])]
+    n = len(frame_t)
+    fig = plt.figure(figsize=(1.0 * n + 3.6, 0.95 * len(rows) + 0.3))
+    gs = fig.add_gridspec(len(rows), n + 1, width_ratios=[1] * n + [3.4], wspace=0.08, hspace=0.25)
+    for i, (name, frames) in enumerate(rows):
+        for j in range(n):
+            ax = fig.add_subplot(gs[i, j])
+            ax.imshow(frames[j], interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(f"$s_{{{int(frame_t[j])}}}$", fontsize=6, pad=2)
+            if j == 0:
+                ax.set_ylabel(name, fontsize=5.5)
+    ax = fig.add_subplot(gs[:, n])
+    steps = np.arange(len(data["online_reward"]))
+    ax.plot(steps, np.cumsum(data["online_reward"]), color="k", lw=1.2, label="online episode")
+    for m, c in (("cloudy", "tab:red"), ("rainy", "tab:blue")):
+        for e, r in enumerate(data[f"dz_{m}_reward"]):
+            ax.plot(np.arange(len(r)), np.cumsum(r), color=c, lw=0.7, alpha=0.8,
+                    label=f"D_z {m}" if e == 0 else None)
+    ax.axvspan(t, t + K, color="tab:green", alpha=0.25, lw=0, label=f"[t, t+K], t={t}, K={K}")
+    ax.set_xlabel("t (steps)")
+    ax.set_ylabel("cumulative reward")
+    ax.yaxis.set_label_position("right")
+    ax.yaxis.tick_right()
+    ax.legend(fontsize=5.5, frameon=False)
+    return fig

@@ -34,6 +34,25 @@ def results_dir(preset: str, stage: str | None = None) -> Path:
     return path
 
 
+def require(preset: str, stage: str, name: str = "manifest.json") -> Path:
+    """``results/<preset>/<stage>/<name>`` of an upstream stage; missing, it names the make target to run.
+
+    A stage's manifest is written last, so a manifest means the stage finished; the file itself must be listed
+    in it with a matching sha256 (a truncated or edited file is not trusted).
+    """
+    stage_dir = ROOT / "results" / preset / stage
+    path, manifest = stage_dir / name, stage_dir / "manifest.json"
+    fix = f"run `make figures PRESET={preset}` (it runs stage {stage} first)"
+    if not manifest.exists() or not path.exists():
+        raise FileNotFoundError(f"missing upstream result {path.relative_to(ROOT)}; {fix}")
+    if name != "manifest.json":
+        recorded = json.loads(manifest.read_text())["outputs"].get(_rel(path))
+        if recorded is not None and recorded != sha256(path):
+            raise ValueError(f"upstream result {path.relative_to(ROOT)} does not match the sha256 in its manifest "
+                             f"(truncated or edited); {fix.replace('run', 'rerun', 1)}")
+    return path
+
+
 def figure_dir(preset: str) -> Path:
     """``paper_figures/`` for the default and paper presets, ``results/smoke/figures`` for smoke."""
     path = results_dir(preset, "figures") if preset == "smoke" else PAPER_FIGURES

@@ -1,0 +1,74 @@
+"""Evaluation: paired seeds, the Ray backend equals joblib, and bad input stops with a message naming the fix."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from colalib import results
+from colalib.belief import FixedBelief
+from colalib.config import get_preset
+from colalib.evaluate import cola_seeds, evaluate
+
+SMOKE = get_preset("smoke")
+
+
+def test_cola_seeds_are_a_fixed_prefix_of_one_stream():
+    """Stages 03-06 and the all-parameter variant (first n seeds) see the same episodes."""
+    full = cola_seeds(SMOKE, 5)
+    assert cola_seeds(SMOKE, 2) == full[:2]
+    assert cola_seeds(SMOKE) == full[:SMOKE.cola_episodes]
+    assert len(set(full)) == 5
+
+
+def test_fixed_belief_ignores_the_classifier():
+    b = FixedBelief([0.0, 1.0])
+    b.reset()
+    assert np.array_equal(b.update([0.9, 0.1]), [0.0, 1.0])
+    with pytest.raises(ValueError, match="probs"):
+        FixedBelief([1.0])
+
+
+def test_ray_backend_equals_joblib():
+    """The same small evaluation on a local 2-CPU Ray instance and in joblib processes: identical records."""
+    ray = pytest.importorskip("ray")
+    seeds = cola_seeds(SMOKE, 3)
+    spec = ("random",)
+    ep_j, st_j = evaluate(SMOKE, "dynamic", spec, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="joblib")
+    try:
+        ep_r, st_r = evaluate(SMOKE, "dynamic", spec, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="ray")
+    finally:
+        ray.shutdown()
+    pd.testing.assert_frame_equal(ep_j, ep_r)
+    pd.testing.assert_frame_equal(st_j, st_r)
+
+
+def test_bad_evaluation_input_names_the_value():
+    with pytest.raises(ValueError, match="empty seed list"):
+        evaluate(SMOKE, "dynamic", ("random",), [])
+    with pytest.raises(ValueError, match="unknown backend 'dask'"):
+        evaluate(SMOKE, "dynamic", ("random",), [1], backend="dask")
+    with pytest.raises(ValueError, match="n_jobs must be >= 1"):
+        evaluate(SMOKE, "dynamic", ("random",), [1], n_jobs=0)
+    with pytest.raises(ValueError, match="unknown preset 'tiny'.*make figures PRESET=smoke"):
+        evaluate("tiny", "dynamic", ("random",), [1])
+
+
+def test_missing_upstream_result_names_the_make_target(tmp_path, monkeypatch):
+    monkeypatch.setattr(results, "ROOT", tmp_path)
+    with pytest.raises(FileNotFoundError, match=r"make figures PRESET=smoke.*stage 03_cola_vs_baselines"):
+        results.require("smoke", "03_cola_vs_baselines", "episodes.csv")
+
+
+def test_upstream_result_with_a_wrong_hash_is_not_trusted(tmp_path, monkeypatch):
+    monkeypatch.setattr(results, "ROOT", tmp_path)
+    stage = tmp_path / "results" / "smoke" / "03_cola_vs_baselines"
+    stage.mkdir(parents=True)
+    path = results.write_csv(stage / "episodes.csv", pd.DataFrame({"reward": [1.0, 2.0]}))
+    results.write_json(stage / "manifest.json", {"outputs": {results._rel(path): results.sha256(path)}})
+    assert results.require("smoke", "03_cola_vs_baselines", "episodes.csv") == path
+    path.write_text(path.read_text()[:-3])  # truncated
+    with pytest.raises(ValueError, match="does not match the sha256"):
+        results.require("smoke", "03_cola_vs_baselines", "episodes.csv")
+    assert json.loads((stage / "manifest.json").read_text())["outputs"]
