@@ -6,9 +6,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-LIB := $(wildcard colalib/*.py)
-NOTEBOOKS := 00_environment 01_meta_training 02_classifier 03_cola_vs_baselines 04_filter_ablation 05_k_tradeoff \
-	06_knowledge_transfer
+NOTEBOOKS := $(basename $(notdir $(wildcard notebooks/[0-9][0-9]_*.ipynb)))
 SMOKE_NBS := $(NOTEBOOKS:%=results/smoke/notebooks/%.ipynb)
 NBVAL := --nbval-lax --nbval-current-env --nbval-sanitize-with tests/nbval_sanitize.cfg
 
@@ -18,7 +16,7 @@ export MKL_NUM_THREADS := 1
 export MPLBACKEND := Agg
 export PYDEVD_DISABLE_FILE_VALIDATION := 1
 
-.PHONY: setup test unit figures reproduce lab lint bench lock clean distclean
+.PHONY: setup test unit figures reproduce status lab lint bench lock clean distclean
 
 setup: $(STAMP)
 
@@ -29,28 +27,27 @@ $(STAMP): environment.lock pyproject.toml
 	$(PY) -m ipykernel install --sys-prefix --name colalib --display-name "Python (colalib)" >/dev/null
 	@touch $@
 
-# Executed notebooks: results/<preset>/notebooks/<stage>.ipynb. A stage reruns when its notebook or colalib
-# changed; papermill writes to a temporary name that is renamed only on success.
-define stage_rule
-results/$(1)/notebooks/%.ipynb: notebooks/%.ipynb $(LIB) $(STAMP)
-	@mkdir -p $$(@D)
-	$(PY) -m papermill --no-progress-bar $$< $$(@D)/.$$(@F).part.ipynb -p PRESET $(1) -k python3
-	@mv $$(@D)/.$$(@F).part.ipynb $$@
-endef
-$(foreach p,smoke default paper,$(eval $(call stage_rule,$(p))))
-
-figures: setup $(NOTEBOOKS:%=results/$(PRESET)/notebooks/%.ipynb)
+# `make figures` runs the stages (notebooks/NN_*.ipynb) in dependency order with papermill; a stage reruns only
+# when its input key (notebook code, the colalib modules it imports, the preset, environment.lock, upstream keys)
+# or one of its outputs' sha256 no longer matches its record (colalib/stages.py). Executed copies go to
+# results/<preset>/notebooks/.
+figures: setup
+	$(PY) -m colalib.stages run --preset $(PRESET)
 	$(PY) tools/update_readme.py
 	@echo "figures for preset $(PRESET) are in $(if $(filter smoke,$(PRESET)),results/smoke/figures,paper_figures)/"
 
+# Every stage again from scratch, trained models included.
 reproduce: setup
-	rm -f $(NOTEBOOKS:%=results/$(PRESET)/notebooks/%.ipynb)
-	$(MAKE) figures PRESET=$(PRESET)
+	$(PY) -m colalib.stages reproduce --preset $(PRESET)
+	$(PY) tools/update_readme.py
+
+status: setup
+	$(PY) -m colalib.stages status --preset $(PRESET)
 
 # Unit tests, then nbval re-executes the smoke notebooks and compares their NBVAL_CHECK_OUTPUT cells.
 test: setup
 	@start=$$(date +%s); \
-	$(MAKE) --no-print-directory $(SMOKE_NBS) && \
+	$(PY) -m colalib.stages run --preset smoke && \
 	$(PY) -m pytest tests $(SMOKE_NBS) $(NBVAL) && \
 	mkdir -p results/benchmarks && \
 	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start ))}" > results/benchmarks/make_test.json

@@ -1,0 +1,59 @@
+"""Evaluation throughput with 1 and 2 local workers, through the Ray backend and through joblib (goal: >= 1.8x).
+
+The workload is the evaluation's: episodes of a stochastic policy with the paper's actor (random weights) under
+dynamic weather, ``--episodes`` of at most ``--horizon`` steps on the paired evaluation seeds. An episode may end
+early at a collision, so throughput counts env steps per second of wall time. The ratio 2 workers / 1 worker is
+measured in one process, after a warm-up that starts the workers, so it does not depend on the machine's speed.
+Writes results/benchmarks/eval_scaling.json.
+
+    .venv/bin/python benchmarks/eval_scaling.py [--episodes 8 --horizon 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import torch
+
+from colalib import results
+from colalib.config import get_preset
+from colalib.evaluate import cola_seeds, evaluate
+from colalib.nets import Actor
+
+
+def throughput(preset, spec, seeds, horizon, n_jobs, backend) -> float:
+    t0 = time.perf_counter()
+    ep, _ = evaluate(preset, "dynamic", spec, seeds, n_jobs=n_jobs, horizon=horizon, backend=backend)
+    return float(ep["steps"].sum()) / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=8)
+    p.add_argument("--horizon", type=int, default=300)
+    args = p.parse_args(argv)
+    torch.manual_seed(0)
+    preset = get_preset("default")
+    spec = ("policy", Actor().state_dict())
+    seeds = cola_seeds(preset, args.episodes)
+    out = {}
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        for backend in ("ray", "joblib"):
+            throughput(preset, spec, seeds[:2], 20, 2, backend)  # warm-up: workers, imports
+            one = throughput(preset, spec, seeds, args.horizon, 1, backend)
+            two = throughput(preset, spec, seeds, args.horizon, 2, backend)
+            out[backend] = {"steps_per_s_1_worker": round(one, 1), "steps_per_s_2_workers": round(two, 1),
+                            "speedup": round(two / one, 2)}
+    finally:
+        ray.shutdown()
+    results.write_benchmark("eval_scaling", {**out, "episodes": args.episodes, "horizon": args.horizon}, args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,263 @@
+"""The pipeline: which notebook is which stage, what it depends on, and when its results can be trusted.
+
+``python -m colalib.stages run --preset P`` (what ``make figures`` calls) runs the stages in dependency order
+with papermill and skips a stage whose results are still valid. A stage's results are valid when
+
+1. its record ``results/<P>/<stage>/stage.json`` holds the stage's current *input key*: a sha256 over the
+   notebook's code cells, the source of every ``colalib`` module it imports (found by reading the imports,
+   transitively), the preset's fields, ``environment.lock`` and the keys of its upstream stages; and
+2. its ``manifest.json`` lists outputs that all exist with the recorded sha256 (a truncated, edited or deleted
+   result is detected and the stage reruns), and the executed notebook exists.
+
+A stage that must run needs its upstream stages' *artifacts* (model weights, D_z: not shipped in git); when
+they are missing the upstream stage runs again too, even if its own results are valid.
+
+Before a stage runs, its record and manifest are removed, so a stage killed half-way (SIGTERM, Ctrl-C) leaves no
+manifest: a later stage's ``results.require`` refuses its outputs and the next ``run`` repeats it. The runner
+forwards SIGTERM to papermill's process group, so no kernel keeps writing after it is gone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from colalib import results
+from colalib.config import get_preset
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    upstream: tuple[str, ...] = ()
+    artifacts: tuple[str, ...] = ()
+    """Files under ``results/<preset>/`` that downstream stages read but git does not ship."""
+
+
+_MODELS = tuple(f"models/{m}.pt" for m in ("theta_meta", "theta_c", "theta_r", "theta_base", "theta_maml",
+                                           "Q_c", "Q_r")) + ("models/D_z/index.json",)
+STAGES: dict[str, Stage] = {s.name: s for s in (
+    Stage("00_environment"),
+    Stage("01_meta_training", artifacts=_MODELS),
+    Stage("02_classifier", artifacts=("models/classifier.pt",)),
+    Stage("03_cola_vs_baselines", ("01_meta_training", "02_classifier")),
+    Stage("04_filter_ablation", ("01_meta_training", "02_classifier")),
+    Stage("05_k_tradeoff", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
+    Stage("06_knowledge_transfer", ("01_meta_training", "02_classifier", "05_k_tradeoff")),
+    Stage("07_report", ("00_environment", "01_meta_training", "02_classifier", "03_cola_vs_baselines",
+                        "04_filter_ablation", "05_k_tradeoff", "06_knowledge_transfer")),
+)}
+
+
+def _code_cells(notebook: Path) -> list[str]:
+    nb = json.loads(notebook.read_text())
+    return ["".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code"]
+
+
+def _colalib_imports(source: str, package: Path) -> set[str]:
+    """Names of ``colalib`` modules that ``source`` imports (any form, at any depth of the code)."""
+    # Notebook cells may hold IPython magics; they never import colalib, so drop them before parsing.
+    source = "\n".join(line for line in source.splitlines() if not line.lstrip().startswith(("%", "!")))
+    found = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found |= {a.name.split(".")[1] for a in node.names if a.name.startswith("colalib.")}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "colalib":
+            if node.module == "colalib":
+                found |= {a.name for a in node.names if (package / f"{a.name}.py").exists()}
+            else:
+                found.add(node.module.split(".")[1])
+    return found
+
+
+def modules_used(notebook: Path, package: Path | None = None) -> list[str]:
+    """Every ``colalib`` module the notebook's code reaches through imports, sorted."""
+    package = package or results.ROOT / "colalib"
+    todo = set().union(*(_colalib_imports(c, package) for c in _code_cells(notebook))) | {"__init__"}
+    seen: set[str] = set()
+    while todo:
+        mod = todo.pop()
+        if mod in seen or not (package / f"{mod}.py").exists():
+            continue
+        seen.add(mod)
+        todo |= _colalib_imports((package / f"{mod}.py").read_text(), package) - seen
+    if "models" in seen:  # models.py hashes its TRAIN_CODE files at run time to key its cached weights
+        tree = ast.parse((package / "models.py").read_text())
+        train_code = next(ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+                          and any(getattr(t, "id", None) == "TRAIN_CODE" for t in n.targets))
+        seen |= {name[:-3] for name in train_code}
+    return sorted(seen)
+
+
+class Pipeline:
+    """The stages of one preset under a repository root (``results.ROOT`` unless a test passes another)."""
+
+    def __init__(self, preset: str, root: Path | None = None, stages: dict[str, Stage] | None = None):
+        self.preset = get_preset(preset)
+        self.root = Path(root or results.ROOT)
+        self.stages = stages or STAGES
+        self._keys: dict[str, str] = {}
+
+    def stage(self, name: str) -> Stage:
+        if name not in self.stages:
+            raise ValueError(f"unknown stage {name!r}; choose from {list(self.stages)}")
+        return self.stages[name]
+
+    def notebook(self, name: str) -> Path:
+        return self.root / "notebooks" / f"{name}.ipynb"
+
+    def executed(self, name: str) -> Path:
+        return self.root / "results" / self.preset.name / "notebooks" / f"{name}.ipynb"
+
+    def stage_dir(self, name: str) -> Path:
+        return self.root / "results" / self.preset.name / name
+
+    def inputs(self, name: str) -> dict[str, str]:
+        """sha256 of every input file of a stage, by path relative to the root."""
+        files = [self.notebook(name)] + [self.root / "colalib" / f"{m}.py"
+                                         for m in modules_used(self.notebook(name), self.root / "colalib")]
+        files.append(self.root / "environment.lock")
+        out = {}
+        for f in files:
+            if f.exists():
+                rel = str(f.relative_to(self.root))
+                # The notebook counts by its code only: opening it in JupyterLab must not invalidate a stage.
+                data = "\n".join(_code_cells(f)).encode() if f.suffix == ".ipynb" else f.read_bytes()
+                out[rel] = hashlib.sha256(data).hexdigest()
+        return out
+
+    def key(self, name: str) -> str:
+        if name not in self._keys:
+            parts = {"stage": name, "inputs": self.inputs(name), "preset": self.preset.to_dict(),
+                     "upstream": {u: self.key(u) for u in self.stage(name).upstream}}
+            self._keys[name] = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:20]
+        return self._keys[name]
+
+    def problems(self, name: str) -> list[str]:
+        """Why the stage's results cannot be trusted (empty: valid)."""
+        record, manifest = self.stage_dir(name) / "stage.json", self.stage_dir(name) / "manifest.json"
+        if not record.exists():
+            return ["never run (no stage.json)"]
+        if json.loads(record.read_text()).get("key") != self.key(name):
+            return ["inputs changed (notebook, colalib code, preset, environment.lock or an upstream stage)"]
+        if not manifest.exists():
+            return ["no manifest.json"]
+        out = [] if self.executed(name).exists() else ["executed notebook missing"]
+        for rel, digest in json.loads(manifest.read_text())["outputs"].items():
+            path = self.root / rel
+            if not path.exists():
+                out.append(f"{rel} missing")
+            elif results.sha256(path) != digest:
+                out.append(f"{rel} does not match its sha256 (truncated or edited)")
+        return out
+
+    def missing_artifacts(self, name: str) -> list[str]:
+        base = self.root / "results" / self.preset.name
+        return [a for a in self.stage(name).artifacts if not (base / a).exists()]
+
+    def plan(self, targets: list[str] | None = None, force: bool = False) -> list[str]:
+        """Stages to run, in order, so that ``targets`` (default: all) end up valid."""
+        todo: list[str] = []
+
+        def need(name: str, because_downstream: bool) -> None:
+            if name in todo:
+                return
+            run = force or bool(self.problems(name)) or (because_downstream and self.missing_artifacts(name))
+            if run:
+                for u in self.stage(name).upstream:
+                    need(u, True)
+                todo.append(name)
+
+        for name in targets or list(self.stages):
+            need(self.stage(name).name, False)
+        order = list(self.stages)
+        return sorted(todo, key=order.index)
+
+    def run_stage(self, name: str, log=print) -> float:
+        """Execute one notebook with papermill; write its record only when it succeeded."""
+        for stale in (self.stage_dir(name) / "stage.json", self.stage_dir(name) / "manifest.json"):
+            stale.unlink(missing_ok=True)
+        out = self.executed(name)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        part = out.with_name(f".{out.name}.part.ipynb")
+        cmd = [sys.executable, "-m", "papermill", "--no-progress-bar", str(self.notebook(name)), str(part),
+               "-p", "PRESET", self.preset.name, "-k", "python3", "--cwd", str(self.root)]
+        start = time.perf_counter()
+        log(f"[stages] {self.preset.name}/{name}: running")
+        proc = subprocess.Popen(cmd, cwd=self.root, start_new_session=True)
+
+        def forward(signum, frame):  # take papermill and its kernel down with us
+            os.killpg(proc.pid, signal.SIGTERM)
+            raise SystemExit(128 + signum)
+
+        previous = signal.signal(signal.SIGTERM, forward)
+        try:
+            rc = proc.wait()
+        except BaseException:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+                proc.wait()
+            raise
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        seconds = time.perf_counter() - start
+        if rc != 0:
+            raise RuntimeError(f"stage {name} failed (papermill exit {rc}); its partial notebook is {part}")
+        os.replace(part, out)
+        results.write_json(self.stage_dir(name) / "stage.json", {
+            "stage": name, "key": self.key(name), "preset": self.preset.name, "inputs": self.inputs(name),
+            "upstream": {u: self.key(u) for u in self.stage(name).upstream}, "seconds": seconds,
+            "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        log(f"[stages] {self.preset.name}/{name}: done in {seconds:.0f} s")
+        return seconds
+
+    def run(self, targets: list[str] | None = None, force: bool = False, log=print) -> dict[str, float]:
+        todo = self.plan(targets, force)
+        for name in self.stages if not todo else ():
+            log(f"[stages] {self.preset.name}/{name}: up to date")
+        times = {}
+        for name in todo:
+            times[name] = self.run_stage(name, log)
+        return times
+
+    def status(self) -> list[dict]:
+        return [{"stage": n, "key": self.key(n), "problems": self.problems(n),
+                 "missing_artifacts": self.missing_artifacts(n)} for n in self.stages]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m colalib.stages", description=__doc__.splitlines()[0])
+    p.add_argument("command", choices=("run", "status", "plan", "reproduce"))
+    p.add_argument("--preset", default="default")
+    p.add_argument("stages", nargs="*", help="target stages (default: all)")
+    args = p.parse_args(argv)
+    pipe = Pipeline(args.preset)
+    if args.command == "status":
+        for row in pipe.status():
+            state = "valid" if not row["problems"] else "; ".join(row["problems"])
+            extra = f" (not here: {', '.join(row['missing_artifacts'])})" if row["missing_artifacts"] else ""
+            print(f"{row['stage']:24s} {state}{extra}")
+        return 0
+    if args.command == "plan":
+        print("\n".join(pipe.plan(args.stages)) or "nothing to run")
+        return 0
+    if args.command == "reproduce":  # from scratch: trained models too
+        shutil.rmtree(pipe.root / "results" / pipe.preset.name / "models", ignore_errors=True)
+    times = pipe.run(args.stages, force=args.command == "reproduce")
+    if times:
+        print("[stages] wall seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in times.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,53 @@
+"""Stage 07's pieces: the claims' verdict logic, the traced network table, the episode video frames."""
+
+import numpy as np
+import pandas as pd
+
+from colalib import claims, video
+from colalib.diagrams import layer_table
+from colalib.nets import Actor, Critic, n_params
+
+
+def test_verdicts_follow_the_confidence_intervals():
+    assert claims._side(0.1, 2.0) == "yes" and claims._side(-2.0, -0.1) == "no" and claims._side(-1, 1) == "?"
+    assert claims._side(92.0, 99.0, 91.7) == "yes"
+    assert claims._verdict(["yes", "yes"]) == "reproduced"
+    assert claims._verdict(["yes", "?"]) == "inconclusive"
+    assert claims._verdict(["yes", "no", "?"]) == "not reproduced"
+    assert claims._verdict([]) == "inconclusive"
+
+
+def test_std_difference_sees_the_wider_sample():
+    rng = np.random.default_rng(0)
+    wide, narrow = rng.normal(0, 5, 200), rng.normal(0, 1, 200)
+    d = claims._std_difference(wide, narrow)
+    assert d["ci_lo"] > 0 and abs(d["mean"] - (wide.std(ddof=1) - narrow.std(ddof=1))) < 1e-12
+
+
+def test_transient_share_counts_only_steps_where_the_beliefs_differ():
+    rows = []
+    for seed in range(4):
+        for t in range(10):
+            rows.append({"filter": "Bayesian filter", "seed": seed, "t": t, "correct": 1.0})
+            # the classifier is wrong at t = 0..2 in every episode, equal afterwards
+            rows.append({"filter": "vanilla classifier", "seed": seed, "t": t, "correct": float(t > 2)})
+    frac = claims._transient_fraction(pd.DataFrame(rows), 10)
+    assert frac["mean"] == 1.0 and frac["ci_lo"] == 1.0 and abs(frac["ties"] - 0.7) < 1e-12
+
+
+def test_network_table_is_traced_from_the_real_modules():
+    for net, out in ((Actor(), "18"), (Critic(), "1")):
+        table = layer_table(net)
+        assert table["params"].sum() == n_params(net)
+        assert table["output"].iloc[0] == "32x20x20" and table["output"].iloc[-1] == out
+
+
+def test_video_frames_have_the_camera_and_the_panels():
+    T = 9
+    frames = np.random.default_rng(0).integers(0, 255, (T + 1, 3, 84, 84), dtype=np.uint8)
+    steps = pd.DataFrame({"belief": np.linspace(0, 1, T), "step_scale": np.linspace(0.1, 0.2, T),
+                          "speed": np.ones(T), "label": np.arange(T) > 4, "rain": np.zeros(T)})
+    images = video.render_frames(frames, steps, every=2)
+    assert len(images) == 5 and images[0].shape == (84 * video.SCALE, 84 * video.SCALE + video.PANEL_W, 3)
+    # the left part is the camera frame, scaled up without interpolation
+    assert np.array_equal(images[1][0, 0], frames[2][:, 0, 0])

@@ -1,0 +1,124 @@
+"""The pipeline runner: input keys, plans, trust of results by hash, and a stage killed mid-run."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from colalib import results
+from colalib.stages import STAGES, Pipeline, Stage, modules_used
+
+FAKE_CODE = '''import hashlib, json, os, pathlib, time
+out = pathlib.Path("results") / PRESET / NAME
+out.mkdir(parents=True, exist_ok=True)
+(out / "a.csv").write_text("x\\n1\\n")
+pathlib.Path("started_" + NAME).write_text("1")
+time.sleep(float(os.environ.get("FAKE_SLEEP", "0")))
+digest = hashlib.sha256((out / "a.csv").read_bytes()).hexdigest()
+(out / "manifest.json").write_text(json.dumps({"outputs": {f"results/{PRESET}/{NAME}/a.csv": digest}}))'''
+FAKE_STAGES = {"s1": Stage("s1", artifacts=("s1/model.bin",)), "s2": Stage("s2", ("s1",))}
+
+
+def _fake_repo(root: Path) -> Path:
+    """A repository with two tiny notebook stages (s2 depends on s1) that write results like real ones."""
+    (root / "notebooks").mkdir(parents=True)
+    (root / "colalib").mkdir()
+    (root / "environment.lock").write_text("pandas==1\n")
+    for name in FAKE_STAGES:
+        nb = nbformat.v4.new_notebook()
+        params = nbformat.v4.new_code_cell('PRESET = "smoke"')
+        params.metadata["tags"] = ["parameters"]
+        nb.cells = [params, nbformat.v4.new_code_cell(f'NAME = "{name}"\n' + FAKE_CODE)]
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        nbformat.write(nb, root / "notebooks" / f"{name}.ipynb")
+    return root
+
+
+def _pipe(root):
+    return Pipeline("smoke", root=root, stages=FAKE_STAGES)
+
+
+def test_every_notebook_is_a_stage_and_upstreams_come_first():
+    names = sorted(p.stem for p in (results.ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+    assert names == list(STAGES)
+    order = list(STAGES)
+    for s in STAGES.values():
+        assert all(order.index(u) < order.index(s.name) for u in s.upstream)
+
+
+def test_modules_used_follows_imports_transitively():
+    used = modules_used(results.ROOT / "notebooks" / "03_cola_vs_baselines.ipynb")
+    assert {"cola", "trpo", "baselines", "belief", "nets", "env", "weather"} <= set(used)
+    assert "stages" not in used  # the runner itself is not an input of any stage
+
+
+def test_key_follows_code_not_notebook_metadata(tmp_path):
+    root = _fake_repo(tmp_path)
+    k1 = _pipe(root).key("s2")
+    nb = nbformat.read(root / "notebooks" / "s1.ipynb", as_version=4)
+    nb.metadata["opened_in"] = "jupyterlab"
+    nbformat.write(nb, root / "notebooks" / "s1.ipynb")
+    assert _pipe(root).key("s2") == k1
+    nb.cells[1].source += "\n# edited"
+    nbformat.write(nb, root / "notebooks" / "s1.ipynb")
+    assert _pipe(root).key("s2") != k1  # an upstream edit changes the downstream key too
+    (root / "environment.lock").write_text("pandas==2\n")
+    assert Pipeline("smoke", root=root, stages=FAKE_STAGES).key("s1") != k1
+
+
+def test_stage_killed_mid_run_leaves_nothing_trusted_then_reruns(tmp_path):
+    """SIGTERM to the runner while a stage sleeps: no record, no manifest, no executed notebook, the kernel is
+    gone; the next run finishes; a truncated output is then detected by its hash and recomputed."""
+    root = _fake_repo(tmp_path)
+    code = ("import sys; from pathlib import Path; from colalib.stages import Pipeline, Stage; "
+            f"Pipeline('smoke', root=Path({str(root)!r}), stages={{'s1': Stage('s1')}}).run()")
+    env = {**os.environ, "FAKE_SLEEP": "120"}
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=root, env=env)
+    deadline = time.time() + 90
+    while not (root / "started_s1").exists():
+        assert time.time() < deadline and proc.poll() is None, "the fake stage never started"
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) != 0
+    time.sleep(1.0)
+    stage_dir = root / "results" / "smoke" / "s1"
+    assert not (stage_dir / "manifest.json").exists() and not (stage_dir / "stage.json").exists()
+    assert not (root / "results" / "smoke" / "notebooks" / "s1.ipynb").exists()
+    pipe = _pipe(root)
+    assert pipe.problems("s1") and pipe.plan(["s1"]) == ["s1"]
+    os.environ.pop("FAKE_SLEEP", None)
+    pipe.run(["s1"])
+    assert pipe.problems("s1") == [] and pipe.plan(["s1"]) == []
+    (stage_dir / "a.csv").write_text("x\n")  # truncated
+    assert any("sha256" in p for p in pipe.problems("s1"))
+    assert pipe.plan(["s1"]) == ["s1"]
+    pipe.run(["s1"])
+    assert pipe.problems("s1") == []
+
+
+def test_a_stage_that_must_run_brings_back_missing_upstream_artifacts(tmp_path):
+    root = _fake_repo(tmp_path)
+    pipe = _pipe(root)
+    pipe.run()
+    assert pipe.plan() == []  # a no-op rerun runs nothing
+    assert pipe.missing_artifacts("s1") == ["s1/model.bin"]
+    nb = nbformat.read(root / "notebooks" / "s2.ipynb", as_version=4)
+    nb.cells[1].source += "\n# changed"
+    nbformat.write(nb, root / "notebooks" / "s2.ipynb")
+    assert _pipe(root).plan() == ["s1", "s2"]  # s1 is valid, but s2 needs its (unshipped) model
+    (root / "results" / "smoke" / "s1" / "model.bin").write_bytes(b"w")
+    assert _pipe(root).plan() == ["s2"]
+    assert json.loads((root / "results" / "smoke" / "s1" / "stage.json").read_text())["key"] == pipe.key("s1")
+
+
+def test_unknown_stage_and_preset_name_the_choices(tmp_path):
+    with pytest.raises(ValueError, match="unknown stage 'nope'"):
+        _pipe(_fake_repo(tmp_path)).plan(["nope"])
+    with pytest.raises(ValueError, match="unknown preset 'big'"):
+        Pipeline("big")
