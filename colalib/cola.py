@@ -195,12 +195,45 @@ class ExactCOLA(COLABase):
 class FastCOLA(COLABase):
     """Algorithm 2 from a precomputed store of d_{z,t} and G_t (``precompute``)."""
 
-    def precompute(self, horizon: int, progress: bool = True) -> None:
-        """d (T, 2, P) float32 and G (T, 2, 2) for t = 0 .. horizon."""
+    def cache_key(self, horizon: int) -> str:
+        """What the stored d_{z,t}, G_t depend on: theta (the whole actor: the trunk makes the head's inputs), D_z,
+        K, the CG settings, reward clipping and the horizon; not delta or the fixed step (applied online)."""
+        import hashlib
+
+        h = hashlib.sha256()
+        for name, tensor in sorted(self.meta.state_dict().items()):
+            h.update(name.encode())
+            h.update(tensor.detach().contiguous().numpy().tobytes())
+        h.update((self.store.root / "index.json").read_bytes())
+        key_file = self.store.root / "key.json"
+        if key_file.exists():
+            h.update(key_file.read_bytes())
+        cfg = {k: v for k, v in vars(self.cfg).items() if k not in ("max_kl", "fixed_step")}
+        h.update(repr((sorted(cfg.items()), int(horizon))).encode())
+        return h.hexdigest()[:20]
+
+    def precompute(self, horizon: int, progress: bool = True, cache_dir=None) -> None:
+        """d (T, 2, P) float32 and G (T, 2, 2) for t = 0 .. horizon.
+
+        With ``cache_dir`` the arrays are stored there under ``cache_key`` and reused by any later stage that asks
+        for the same precompute (stages 03 to 07 share theta, D_z and K); a file that does not load is recomputed.
+        """
+        from pathlib import Path
+
         from tqdm import tqdm
 
         if self.cfg.params != "head":
             raise ValueError("the fast path stores d_{z,t} for every t: use params='head' (or the exact path)")
+        path = None if cache_dir is None else Path(cache_dir) / f"fast_{self.cache_key(horizon)}.npz"
+        if path is not None and path.exists():
+            try:
+                with np.load(path) as f:
+                    self.d, self.G, self.valid = f["d"], f["G"], f["valid"]
+                self.from_cache = True
+                return
+            except (OSError, ValueError, KeyError):
+                pass
+        self.from_cache = False
         P = self.theta.numel()
         self.d = np.zeros((horizon + 1, len(MODES), P), np.float32)
         self.G = np.zeros((horizon + 1, len(MODES), len(MODES)))
@@ -217,6 +250,12 @@ class FastCOLA(COLABase):
                 for j in range(len(MODES)):
                     self.G[t, i, j] = float(gs[i] @ ds[j])
             self.valid[t] = True
+        if path is not None:
+            from colalib import results
+
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with results.atomic_path(path) as tmp, open(tmp, "wb") as f:
+                np.savez(f, d=self.d, G=self.G, valid=self.valid)
 
     def nbytes(self) -> int:
         return int(self.d.nbytes + self.G.nbytes)

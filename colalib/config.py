@@ -81,8 +81,12 @@ class Preset:
     """Lookahead horizons of Table K (stage 05)."""
     all_params_episodes: int = 2
     """Dynamic-weather episodes of the all-actor-parameters COLA variant (stage 05; exact path, ~2 s per step)."""
-    all_params_horizon: int = 50
+    all_params_horizon: int = 30
     """Horizon of those episodes (the head variant runs on the same seeds and horizon beside it)."""
+    sens_max_kl: tuple[float, ...] = (0.01, 0.2)
+    """Other trust-region sizes delta tried for COLA beside ``cola_max_kl`` (stage 05; delta was not tuned)."""
+    sens_maml_alpha: tuple[float, ...] = (0.0, 0.001)
+    """Other online step sizes alpha tried for the MAML baseline beside its training value (stage 05)."""
     seed: int = 0
     """Root seed; every other seed derives from it through ``colalib.seeding``."""
 
@@ -107,7 +111,7 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=40,
         imit_episodes=8, imit_steps=400, imit_epochs=3, a3c_workers=2, meta_steps=40_000, rl_steps=30_000,
         rl_max_episodes=None, eval_episodes=20, dz_episodes=8, q_epochs=2,
-        cola_episodes=20, oracle_rollouts=4, oracle_replan=5, all_params_episodes=2, all_params_horizon=50,
+        cola_episodes=20, oracle_rollouts=4, oracle_replan=5, all_params_episodes=2, all_params_horizon=30,
     ),
     "paper": Preset(
         name="paper", horizon=1200, delta_t=1.0, n_npc=6,

@@ -81,3 +81,23 @@ def test_bad_config():
         COLAConfig(K=0)
     with pytest.raises(ValueError, match="params"):
         COLAConfig(params="trunk")
+
+
+def test_precompute_cache_is_reused_and_keyed(store, actor, tmp_path):
+    """A cached precompute gives the same arrays; delta is applied online so it shares the cache, K does not;
+    an unreadable cache file is recomputed, not trusted."""
+    cfg = COLAConfig(K=3, cg_iters=20, max_kl=0.05)
+    first = FastCOLA(actor, store, cfg)
+    first.precompute(12, progress=False, cache_dir=tmp_path)
+    assert not first.from_cache and len(list(tmp_path.glob("fast_*.npz"))) == 1
+    again = FastCOLA(actor, store, COLAConfig(K=3, cg_iters=20, max_kl=0.2))
+    again.precompute(12, progress=False, cache_dir=tmp_path)
+    assert again.from_cache
+    assert np.array_equal(first.d, again.d) and np.array_equal(first.G, again.G)
+    other_K = FastCOLA(actor, store, COLAConfig(K=4, cg_iters=20))
+    assert other_K.cache_key(12) != first.cache_key(12)
+    path = next(tmp_path.glob("fast_*.npz"))
+    path.write_bytes(b"not an npz")
+    broken = FastCOLA(actor, store, cfg)
+    broken.precompute(12, progress=False, cache_dir=tmp_path)
+    assert not broken.from_cache and np.array_equal(broken.d, first.d)

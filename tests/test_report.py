@@ -51,3 +51,20 @@ def test_video_frames_have_the_camera_and_the_panels():
     assert len(images) == 5 and images[0].shape == (84 * video.SCALE, 84 * video.SCALE + video.PANEL_W, 3)
     # the left part is the camera frame, scaled up without interpolation
     assert np.array_equal(images[1][0, 0], frames[2][:, 0, 0])
+
+
+def test_figures_and_tables_are_byte_identical_when_redrawn(tmp_path, monkeypatch):
+    """Deterministic metadata: no creation date or software version in the PDF/PNG, so an unchanged figure does
+    not change its sha256 (the stage manifests and the runner rely on that)."""
+    from colalib import results, tables
+    from colalib.diagrams import fig_network
+
+    monkeypatch.setattr(results, "PAPER_FIGURES", tmp_path)
+    digests = []
+    for _ in range(2):
+        paths = results.save_figure(fig_network(), "fig_network", "default")
+        paths += tables.save_table(pd.DataFrame({"K": [5], "Cloudy": ["1.0 ± 0.1"]}), "tab", "default")
+        digests.append([results.sha256(p) for p in paths])
+    assert digests[0] == digests[1]
+    pdf = (tmp_path / "fig_network.pdf").read_bytes()
+    assert b"CreationDate" not in pdf and b"Matplotlib v" not in pdf

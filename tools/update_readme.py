@@ -57,22 +57,26 @@ def block_cola_step() -> str | None:
 def block_stage_times() -> str | None:
     rows = []
     t = _load("results/benchmarks/make_test.json")
-    note = f"\n\n`make test` (smoke notebooks + tests, after setup): {t['make_test_seconds']} s." if t else ""
+    cold = _load("results/benchmarks/make_figures_cold.json")
     for preset in ("default",):
         for manifest in sorted((ROOT / "results" / preset).glob("*/manifest.json")):
             m = json.loads(manifest.read_text())
+            record = _load(str((manifest.parent / "stage.json").relative_to(ROOT))) or {}
             commit = m["git_commit"]
             short = commit[:12] + ("+dirty" if commit.endswith("+dirty") else "")
-            p = m.get("params") or {}
-            extra = ""
-            if "models" in p:  # stage 01 reuses cached models; their training time is in the model files
-                train = sum(v["seconds"] for v in p["models"].values()) + p["warmstart"]["seconds"]
-                train += sum(v["seconds"] for v in p.get("q", {}).values())
-                extra = f" (+ {train:.0f} s of model training, cached)"
-            rows.append(f"| {manifest.parent.name} | {preset} | {m['wall_time_s']:.0f} s{extra} | `{short}` |")
+            stage_s = f"{record['seconds']:.0f} s" if "seconds" in record else "(no stage record)"
+            rows.append(f"| {manifest.parent.name} | {preset} | {stage_s} | {m['wall_time_s']:.0f} s | `{short}` |")
     if not rows:
         return None
-    return "\n".join(["| stage | preset | wall time | commit |", "|---|---|---|---|", *rows]) + note
+    lines = ["| stage | preset | papermill run (kernel start to end) | notebook's own wall time | commit |",
+             "|---|---|---|---|---|", *rows]
+    if cold:
+        lines += ["", f"Cold `make figures PRESET={cold['preset']}` on a fresh clone of `{cold['commit'][:12]}` "
+                  f"(`tools/cold_figures.py`, {cold['cpus']} CPUs): **{cold['total_seconds'] / 60:.1f} min** in all, "
+                  f"of which setup (venv from `environment.lock`) {cold['setup_seconds']:.0f} s."]
+    if t:
+        lines += ["", f"`make test` (smoke stages + unit tests + nbval, after setup): {t['make_test_seconds']} s."]
+    return "\n".join(lines)
 
 
 def block_mode_check() -> str | None:
@@ -171,9 +175,102 @@ def block_cola() -> str | None:
     return "\n".join(lines)
 
 
-BLOCKS = {"classifier": block_classifier, "cola": block_cola, "cola-step": block_cola_step,
-          "policies": block_policies, "bench": block_bench, "stage-times": block_stage_times,
-          "mode-check": block_mode_check}
+def _figure_md(name: str) -> str | None:
+    path = ROOT / "paper_figures" / name
+    return path.read_text().strip() if path.exists() else None
+
+
+def block_claims() -> str | None:
+    text = _figure_md("claims.md")
+    if text is None:
+        return None
+    return text[text.index("| claim"):]
+
+
+def block_k_tradeoff() -> str | None:
+    tab = _figure_md("tab_k_tradeoff.md")
+    cost = ROOT / "results/default/05_k_tradeoff/params_cost.csv"
+    if tab is None or not cost.exists():
+        return None
+    import pandas as pd
+
+    c = pd.read_csv(cost)
+    lines = ["Table K (`paper_figures/tab_k_tradeoff.md`, COLA reward mean ± std over the paired episodes):", "",
+             tab, "", "Which parameters adapt (same seeds, short episodes, one process):", "",
+             "| variant | adapted parameters | episodes x steps | mean reward | seconds per step |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {r.variant} | {r.adapted_parameters:,} | {r.episodes} x {r.steps // max(r.episodes, 1)} | "
+              f"{r.reward_mean:.1f} | {r.seconds_per_step:.3f} |" for r in c.itertuples()]
+    sens = ROOT / "results/default/05_k_tradeoff/sensitivity.csv"
+    if sens.exists():
+        lines += ["", "Step-size sensitivity (dynamic weather, the same seeds as notebook 03):", "",
+                  "| method | setting | mean reward [95 % CI] | mean speed V | crash rate |", "|---|---|---|---|---|"]
+        lines += [f"| {r.method} | {r.setting} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | {r.mean_speed:.2f} | "
+                  f"{r.crash_rate:.2f} |" for r in pd.read_csv(sens).itertuples()]
+    return "\n".join(lines)
+
+
+def block_speed() -> str | None:
+    tab = _figure_md("tab_speed.md")
+    path = ROOT / "results/default/06_knowledge_transfer/summary.csv"
+    if tab is None or not path.exists():
+        return None
+    import pandas as pd
+
+    s = pd.read_csv(path)
+    lines = ["Table speed (`paper_figures/tab_speed.md`; paper: 1.26 / 1.07 / 1.53):", "", tab, "",
+             "| weather | adaptation | mean speed V [95 % CI] | mean reward | crash rate |", "|---|---|---|---|---|"]
+    lines += [f"| {r.mode} | {r.variant} | {r.mean:.3f} [{r.ci_lo:.3f}, {r.ci_hi:.3f}] | {r.reward_mean:.1f} | "
+              f"{r.crash_rate:.2f} |" for r in s.itertuples()]
+    return "\n".join(lines)
+
+
+def block_scaling() -> str | None:
+    b = _load("results/benchmarks/eval_scaling.json")
+    if b is None:
+        return None
+    lines = ["| backend | env steps/s, 1 worker | 2 workers | speed-up (goal >= 1.8) |", "|---|---|---|---|"]
+    lines += [f"| {k} | {b[k]['steps_per_s_1_worker']} | {b[k]['steps_per_s_2_workers']} | {b[k]['speedup']} |"
+              for k in ("ray", "joblib") if k in b]
+    lines += ["", f"`benchmarks/eval_scaling.py`: {b['episodes']} episodes of at most {b['horizon']} steps, commit "
+              f"`{b['provenance']['git_commit'][:12]}`."]
+    return "\n".join(lines)
+
+
+def block_paper_cost() -> str | None:
+    m3 = _load("results/default/03_cola_vs_baselines/manifest.json")
+    m1 = _load("results/default/01_meta_training/manifest.json")
+    if m3 is None or m1 is None:
+        return None
+    import sys as _sys
+
+    _sys.path.insert(0, str(ROOT))
+    from colalib.config import get_preset
+
+    d, p = get_preset("default"), get_preset("paper")
+    scale = p.cola_episodes / d.cola_episodes
+    workers = 2  # the default run's evaluation processes
+    lines = ["| work | default run (measured) | paper preset (x episodes or steps) | CPU-hours at paper scale |",
+             "|---|---|---|---|"]
+    # The paper preset's oracle also rolls out more futures and re-solves more often.
+    oracle = (p.oracle_rollouts / d.oracle_rollouts) * (d.oracle_replan / p.oracle_replan)
+    for method, sec in m3["params"]["seconds"].items():
+        f = scale * (oracle if method == "oracle" else 1.0)
+        lines.append(f"| stage 03 evaluation, {method} | {sec:.0f} s x {workers} processes, "
+                     f"{d.cola_episodes} episodes | x {f:.0f} | {sec * workers * f / 3600:.1f} |")
+    models = m1["params"]["models"]
+    per_step = sum(v["seconds"] for v in models.values()) * d.a3c_workers / (
+        sum(v["config"]["max_steps"] for v in models.values()))
+    total_steps = 3 * p.rl_steps + 2 * p.meta_steps
+    lines.append(f"| stage 01 RL (5 runs) | {per_step * 1000:.1f} CPU-ms per env step | {total_steps:,} steps | "
+                 f"{per_step * total_steps / 3600:.0f} |")
+    return "\n".join(lines)
+
+
+BLOCKS = {"paper-cost": block_paper_cost, "claims": block_claims, "k-tradeoff": block_k_tradeoff,
+          "speed": block_speed, "scaling": block_scaling, "classifier": block_classifier, "cola": block_cola,
+          "cola-step": block_cola_step, "policies": block_policies, "bench": block_bench,
+          "stage-times": block_stage_times, "mode-check": block_mode_check}
 
 
 def main() -> int:

@@ -1,0 +1,78 @@
+"""Measure a cold `make figures` the way a researcher meets it: a fresh clone of HEAD, no venv, no models.
+
+    python3 tools/cold_figures.py [--preset default] [--adopt]
+
+Clones the repository's HEAD into a temporary folder, runs `make figures PRESET=<preset>` there (setup
+included), and writes ``results/benchmarks/make_figures_cold.json`` here: total wall seconds, setup seconds, each
+stage's seconds (from the clone's ``stage.json`` records), the commit and the machine. With ``--adopt`` it then
+copies the clone's results (``results/<preset>/`` without models, and for default also ``paper_figures/``) into
+this checkout, so the shipped results are exactly those of the measured run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="default")
+    p.add_argument("--adopt", action="store_true", help="copy the clone's results into this checkout")
+    p.add_argument("--keep", action="store_true", help="keep the clone (its path is printed)")
+    args = p.parse_args(argv)
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                            check=True).stdout.strip()
+    work = Path(tempfile.mkdtemp(prefix="cola-cold-"))
+    clone = work / "repo"
+    subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("VIRTUAL_ENV", "PYTHONPATH"))}
+    start = time.perf_counter()
+    subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
+    setup_s = time.perf_counter() - start
+    subprocess.run(["make", "figures", f"PRESET={args.preset}"], cwd=clone, env=env, check=True)
+    total_s = time.perf_counter() - start
+    stages = {}
+    for record in sorted((clone / "results" / args.preset).glob("*/stage.json")):
+        stages[record.parent.name] = round(json.loads(record.read_text())["seconds"], 1)
+    out = {"preset": args.preset, "commit": commit, "total_seconds": round(total_s, 1),
+           "setup_seconds": round(setup_s, 1), "stage_seconds": stages, "cpus": os.cpu_count(),
+           "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    bench = ROOT / "results" / "benchmarks"
+    bench.mkdir(parents=True, exist_ok=True)
+    tmp = bench / ".make_figures_cold.json.tmp"
+    tmp.write_text(json.dumps(out, indent=2) + "\n")
+    os.replace(tmp, bench / "make_figures_cold.json")
+    print(json.dumps(out, indent=2))
+    if args.adopt:
+        src = clone / "results" / args.preset
+        dst = ROOT / "results" / args.preset
+        for item in src.iterdir():
+            if item.name == "models":
+                continue
+            target = dst / item.name
+            if target.exists():
+                shutil.rmtree(target) if target.is_dir() else target.unlink()
+            shutil.copytree(item, target) if item.is_dir() else shutil.copy2(item, target)
+        if args.preset != "smoke":
+            shutil.copytree(clone / "paper_figures", ROOT / "paper_figures", dirs_exist_ok=True)
+        print(f"adopted results/{args.preset}/ and paper_figures/ from {clone}")
+    if args.keep:
+        print(f"clone kept at {clone}")
+    else:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
