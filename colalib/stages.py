@@ -10,7 +10,8 @@ with papermill and skips a stage whose results are still valid. A stage's result
    result is detected and the stage reruns), and the executed notebook exists.
 
 A stage that must run needs its upstream stages' *artifacts* (model weights, D_z: not shipped in git); when
-they are missing the upstream stage runs again too, even if its own results are valid.
+they are missing the upstream stage runs again too, even if its own results are valid, and then so does every
+stage downstream of a stage that reran (their results would otherwise come from other models).
 
 Before a stage runs, its record and manifest are removed, so a stage killed half-way (SIGTERM, Ctrl-C) leaves no
 manifest: a later stage's ``results.require`` refuses its outputs and the next ``run`` repeats it. The runner
@@ -145,11 +146,16 @@ class Pipeline:
 
     def problems(self, name: str) -> list[str]:
         """Why the stage's results cannot be trusted (empty: valid)."""
-        record, manifest = self.stage_dir(name) / "stage.json", self.stage_dir(name) / "manifest.json"
+        record = self.stage_dir(name) / "stage.json"
         if not record.exists():
             return ["never run (no stage.json)"]
         if json.loads(record.read_text()).get("key") != self.key(name):
             return ["inputs changed (notebook, colalib code, preset, environment.lock or an upstream stage)"]
+        return self.output_problems(name)
+
+    def output_problems(self, name: str) -> list[str]:
+        """Outputs listed in the stage's manifest that are missing or differ from their recorded sha256."""
+        manifest = self.stage_dir(name) / "manifest.json"
         if not manifest.exists():
             return ["no manifest.json"]
         out = [] if self.executed(name).exists() else ["executed notebook missing"]
@@ -180,6 +186,12 @@ class Pipeline:
 
         for name in targets or list(self.stages):
             need(self.stage(name).name, False)
+        # A stage that reruns makes new artifacts (retrained models differ run to run with several A3C workers),
+        # so every stage downstream of it reruns too, even where its key still matches: no mixed results.
+        wanted = set(targets or self.stages)
+        for name in self.stages:
+            if name in wanted and name not in todo and any(u in todo for u in self.stage(name).upstream):
+                todo.append(name)
         order = list(self.stages)
         return sorted(todo, key=order.index)
 

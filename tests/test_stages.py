@@ -22,7 +22,8 @@ pathlib.Path("started_" + NAME).write_text("1")
 time.sleep(float(os.environ.get("FAKE_SLEEP", "0")))
 digest = hashlib.sha256((out / "a.csv").read_bytes()).hexdigest()
 (out / "manifest.json").write_text(json.dumps({"outputs": {f"results/{PRESET}/{NAME}/a.csv": digest}}))'''
-FAKE_STAGES = {"s1": Stage("s1", artifacts=("s1/model.bin",)), "s2": Stage("s2", ("s1",))}
+FAKE_STAGES = {"s1": Stage("s1", artifacts=("s1/model.bin",)), "s2": Stage("s2", ("s1",)),
+               "s3": Stage("s3", ("s1",))}
 
 
 def _fake_repo(root: Path) -> Path:
@@ -111,7 +112,8 @@ def test_a_stage_that_must_run_brings_back_missing_upstream_artifacts(tmp_path):
     nb = nbformat.read(root / "notebooks" / "s2.ipynb", as_version=4)
     nb.cells[1].source += "\n# changed"
     nbformat.write(nb, root / "notebooks" / "s2.ipynb")
-    assert _pipe(root).plan() == ["s1", "s2"]  # s1 is valid, but s2 needs its (unshipped) model
+    # s1 is valid, but s2 needs its (unshipped) model; s3 then reruns on the new model too
+    assert _pipe(root).plan() == ["s1", "s2", "s3"]
     (root / "results" / "smoke" / "s1" / "model.bin").write_bytes(b"w")
     assert _pipe(root).plan() == ["s2"]
     assert json.loads((root / "results" / "smoke" / "s1" / "stage.json").read_text())["key"] == pipe.key("s1")
@@ -122,3 +124,38 @@ def test_unknown_stage_and_preset_name_the_choices(tmp_path):
         _pipe(_fake_repo(tmp_path)).plan(["nope"])
     with pytest.raises(ValueError, match="unknown preset 'big'"):
         Pipeline("big")
+
+
+def test_shipped_results_match_their_manifests():
+    """Every shipped stage output (results/default, paper_figures) still has the sha256 its manifest records:
+    a file edited or truncated after the run is caught here, not only by `make figures`."""
+    pipe = Pipeline("default")
+    checked = 0
+    for name in STAGES:
+        if not (pipe.stage_dir(name) / "stage.json").exists():
+            continue
+        assert pipe.output_problems(name) == [], name
+        checked += 1
+    if checked == 0:
+        pytest.skip("no shipped stage records (results/default/*/stage.json)")
+
+
+@pytest.mark.parametrize("preset, message", [
+    ("tiny", "unknown preset 'tiny'; choose one of ['default', 'paper', 'smoke']"),
+    ("paper", "no model 'theta_meta' for preset 'paper'; run `make figures PRESET=paper`"),
+])
+def test_a_stage_with_bad_input_stops_with_the_fix(tmp_path, preset, message):
+    """A real stage notebook run with an unknown preset, or with its upstream results missing, stops in its first
+    cells with a message that names the value and the fix (for a missing upstream: the make target)."""
+    paper_dir = results.ROOT / "results" / "paper"
+    existed = paper_dir.exists()
+    out = tmp_path / "out.ipynb"
+    proc = subprocess.run([sys.executable, "-m", "papermill", "--no-progress-bar", "-k", "python3",
+                           str(results.ROOT / "notebooks" / "05_k_tradeoff.ipynb"), str(out), "-p", "PRESET", preset],
+                          capture_output=True, text=True, cwd=results.ROOT)
+    if not existed and paper_dir.exists():  # the stage made its (empty) result folders before it stopped
+        import shutil
+
+        shutil.rmtree(paper_dir)
+    assert proc.returncode != 0
+    assert message in proc.stderr + out.read_text()
