@@ -205,8 +205,18 @@ def block_k_tradeoff() -> str | None:
     if sens.exists():
         lines += ["", "Step-size sensitivity (dynamic weather, the same seeds as notebook 03):", "",
                   "| method | setting | mean reward [95 % CI] | mean speed V | crash rate |", "|---|---|---|---|---|"]
+        sv = pd.read_csv(sens)
         lines += [f"| {r.method} | {r.setting} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | {r.mean_speed:.2f} | "
-                  f"{r.crash_rate:.2f} |" for r in pd.read_csv(sens).itertuples()]
+                  f"{r.crash_rate:.2f} |" for r in sv.itertuples()]
+        main = sv[sv["setting"].str.endswith("(main)")].set_index("method")["mean"]
+        best = sv.loc[sv.groupby("method")["mean"].idxmax()].set_index("method")
+        beaten = [m for m in best.index if m != "COLA" and best.loc[m, "mean"] > main["COLA"]]
+        lines += ["", "Best setting per method: " + "; ".join(
+            f"{m} {best.loc[m, 'setting']} ({best.loc[m, 'mean']:.1f})" for m in best.index) + "."]
+        if beaten:
+            lines.append(f"At its best step size {', '.join(beaten)} scores above COLA's main setting "
+                         f"({main['COLA']:.1f}): Fig. compare and the claims table use the main settings, so "
+                         "their COLA - MAML difference reflects an untuned baseline step.")
     return "\n".join(lines)
 
 
@@ -279,8 +289,8 @@ def main() -> int:
         body = fn()
         if body is None:
             continue
-        pattern = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(\n<!-- END {name} -->)", re.S)
-        text, n = pattern.subn(lambda m, body=body: m.group(1) + body + m.group(2), text)
+        pattern = re.compile(rf"(<!-- BEGIN {name} -->\n)(?:.*?\n)?(<!-- END {name} -->)", re.S)
+        text, n = pattern.subn(lambda m, body=body: m.group(1) + body + "\n" + m.group(2), text)
         if n == 0:
             print(f"README has no block {name!r}", file=sys.stderr)
     README.write_text(text)
