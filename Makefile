@@ -65,6 +65,7 @@ bench: setup
 	$(PY) benchmarks/env_throughput.py
 	$(PY) benchmarks/classifier_latency.py
 	$(PY) benchmarks/cola_step.py
+	$(PY) benchmarks/eval_scaling.py
 	$(PY) tools/update_readme.py
 
 # Regenerate environment.lock from requirements.in in a throw-away venv.
