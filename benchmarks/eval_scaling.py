@@ -6,12 +6,13 @@ early at a collision, so throughput counts env steps per second of wall time. Th
 measured in one process, after a warm-up that starts the workers, so it does not depend on the machine's speed.
 Writes results/benchmarks/eval_scaling.json.
 
-    .venv/bin/python benchmarks/eval_scaling.py [--episodes 8 --horizon 300]
+    .venv/bin/python benchmarks/eval_scaling.py [--episodes 16 --horizon 400 --repeats 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import time
 
@@ -31,27 +32,39 @@ def throughput(preset, spec, seeds, horizon, n_jobs, backend) -> float:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=8)
-    p.add_argument("--horizon", type=int, default=300)
+    p.add_argument("--episodes", type=int, default=16)
+    p.add_argument("--horizon", type=int, default=400)
+    p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args(argv)
     torch.manual_seed(0)
     preset = get_preset("default")
     spec = ("policy", Actor().state_dict())
     seeds = cola_seeds(preset, args.episodes)
     out = {}
+
+    def measure(backend):
+        throughput(preset, spec, seeds[:2], 20, 2, backend)  # warm-up: workers, imports
+        # Alternate 1- and 2-worker runs so that drifts of the machine hit both; report medians.
+        ones, twos = [], []
+        for _ in range(args.repeats):
+            ones.append(throughput(preset, spec, seeds, args.horizon, 1, backend))
+            twos.append(throughput(preset, spec, seeds, args.horizon, 2, backend))
+        ratios = [b / a for a, b in zip(ones, twos)]
+        out[backend] = {"steps_per_s_1_worker": round(statistics.median(ones), 1),
+                        "steps_per_s_2_workers": round(statistics.median(twos), 1),
+                        "speedup": round(statistics.median(ratios), 2),
+                        "speedup_min_max": [round(min(ratios), 2), round(max(ratios), 2)]}
+
+    measure("joblib")  # before Ray starts, so its daemons do not share the cores with joblib's run
     import ray
 
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     try:
-        for backend in ("ray", "joblib"):
-            throughput(preset, spec, seeds[:2], 20, 2, backend)  # warm-up: workers, imports
-            one = throughput(preset, spec, seeds, args.horizon, 1, backend)
-            two = throughput(preset, spec, seeds, args.horizon, 2, backend)
-            out[backend] = {"steps_per_s_1_worker": round(one, 1), "steps_per_s_2_workers": round(two, 1),
-                            "speedup": round(two / one, 2)}
+        measure("ray")
     finally:
         ray.shutdown()
-    results.write_benchmark("eval_scaling", {**out, "episodes": args.episodes, "horizon": args.horizon}, args)
+    results.write_benchmark("eval_scaling", {**out, "episodes": args.episodes, "horizon": args.horizon,
+                                             "repeats": args.repeats}, args)
     return 0
 
 

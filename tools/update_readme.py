@@ -239,11 +239,15 @@ def block_scaling() -> str | None:
     b = _load("results/benchmarks/eval_scaling.json")
     if b is None:
         return None
-    lines = ["| backend | env steps/s, 1 worker | 2 workers | speed-up (goal >= 1.8) |", "|---|---|---|---|"]
-    lines += [f"| {k} | {b[k]['steps_per_s_1_worker']} | {b[k]['steps_per_s_2_workers']} | {b[k]['speedup']} |"
-              for k in ("ray", "joblib") if k in b]
-    lines += ["", f"`benchmarks/eval_scaling.py`: {b['episodes']} episodes of at most {b['horizon']} steps, commit "
-              f"`{b['provenance']['git_commit'][:12]}`."]
+    lines = ["| backend | env steps/s, 1 worker | 2 workers | speed-up (goal >= 1.8) | speed-up min - max |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {k} | {b[k]['steps_per_s_1_worker']} | {b[k]['steps_per_s_2_workers']} | {b[k]['speedup']} | "
+              f"{' - '.join(str(x) for x in b[k].get('speedup_min_max', []))} |" for k in ("ray", "joblib") if k in b]
+    lines += ["", f"`benchmarks/eval_scaling.py`: {b['episodes']} episodes of at most {b['horizon']} steps, medians "
+              f"of {b.get('repeats', 1)} alternating repeats, commit `{b['provenance']['git_commit'][:12]}`. Median "
+              "speed-up >= 1.8: " + "; ".join(f"{k} {'yes' if b[k]['speedup'] >= 1.8 else 'no'}"
+                                              for k in ("ray", "joblib") if k in b)
+              + ". The spread between repeats is large on this machine (its speed drifts between runs)."]
     return "\n".join(lines)
 
 
