@@ -68,3 +68,36 @@ def test_figures_and_tables_are_byte_identical_when_redrawn(tmp_path, monkeypatc
     assert digests[0] == digests[1]
     pdf = (tmp_path / "fig_network.pdf").read_bytes()
     assert b"CreationDate" not in pdf and b"Matplotlib v" not in pdf
+
+
+def test_shipped_claims_are_generated_from_the_shipped_results():
+    """paper_figures/claims.md is exactly what colalib.claims makes of results/default: never edited by hand."""
+    import pytest
+
+    from colalib import results
+
+    shipped = results.PAPER_FIGURES / "claims.md"
+    if not (results.ROOT / "results/default/07_report/manifest.json").exists():
+        pytest.skip("no shipped default results")
+    assert claims.to_markdown(claims.claims("default")) == shipped.read_text()
+
+
+def test_readme_blocks_are_up_to_date_with_the_result_files():
+    """Every generated README block equals what tools/update_readme.py makes of the result files now (but
+    stage-times, which quotes the last `make test` wall time, rewritten at the end of every `make test`)."""
+    import importlib.util
+    import re
+
+    from colalib import results
+
+    spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = mod.README.read_text()
+    for name, fn in mod.BLOCKS.items():
+        body = fn()
+        if body is None or name == "stage-times":
+            continue
+        found = re.search(rf"<!-- BEGIN {name} -->\n(.*?)\n?<!-- END {name} -->", text, re.S)
+        assert found is not None, f"README has no block {name!r}"
+        assert found.group(1).rstrip("\n") == body, f"README block {name!r} is stale: run tools/update_readme.py"
