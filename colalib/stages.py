@@ -108,6 +108,7 @@ class Pipeline:
         self.root = Path(root or results.ROOT)
         self.stages = stages or STAGES
         self._keys: dict[str, str] = {}
+        self._inputs: dict[str, dict[str, str]] = {}
 
     def stage(self, name: str) -> Stage:
         if name not in self.stages:
@@ -124,7 +125,9 @@ class Pipeline:
         return self.root / "results" / self.preset.name / name
 
     def inputs(self, name: str) -> dict[str, str]:
-        """sha256 of every input file of a stage, by path relative to the root."""
+        """sha256 of every input file of a stage, by path relative to the root (computed once per pipeline)."""
+        if name in self._inputs:
+            return self._inputs[name]
         files = [self.notebook(name)] + [self.root / "colalib" / f"{m}.py"
                                          for m in modules_used(self.notebook(name), self.root / "colalib")]
         files.append(self.root / "environment.lock")
@@ -135,6 +138,7 @@ class Pipeline:
                 # The notebook counts by its code only: opening it in JupyterLab must not invalidate a stage.
                 data = "\n".join(_code_cells(f)).encode() if f.suffix == ".ipynb" else f.read_bytes()
                 out[rel] = hashlib.sha256(data).hexdigest()
+        self._inputs[name] = out
         return out
 
     def key(self, name: str) -> str:
@@ -235,8 +239,9 @@ class Pipeline:
 
     def run(self, targets: list[str] | None = None, force: bool = False, log=print) -> dict[str, float]:
         todo = self.plan(targets, force)
-        for name in self.stages if not todo else ():
-            log(f"[stages] {self.preset.name}/{name}: up to date")
+        if not todo:
+            for name in targets or self.stages:
+                log(f"[stages] {self.preset.name}/{name}: up to date")
         times = {}
         for name in todo:
             times[name] = self.run_stage(name, log)

@@ -168,9 +168,8 @@ def block_cola() -> str | None:
                      f"{r.crash_rate:.2f} | {beta} |")
     lines += ["", "| paired difference | mean [95 % CI] |", "|---|---|"]
     lines += [f"| {r.comparison} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] |" for r in paired.itertuples()]
-    t = _load("results/default/04_filter_ablation/manifest.json")
-    if t is not None:
-        tab = (ROOT / "paper_figures/tab_episodic.md").read_text().strip()
+    tab = _figure_md("tab_episodic.md") if _load("results/default/04_filter_ablation/manifest.json") else None
+    if tab is not None:
         lines += ["", "Table episodic (`paper_figures/tab_episodic.md`):", "", tab]
     return "\n".join(lines)
 
