@@ -117,7 +117,7 @@ class MAMLAgent(PolicyAgent):
         return torch.cat([g.reshape(-1) for g in grads])
 
     def act(self, obs, info=None) -> int:
-        if self.past:
+        if self.past and self.alpha != 0:  # alpha = 0 leaves theta_MAML as it is: no gradient to pay for
             trpo.set_flat(self.params, self.theta + self.alpha * self.gradient())
         a = _sample(self.actor, obs, self.gen)
         self.past.append((obs, a, None))

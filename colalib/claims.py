@@ -18,7 +18,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from colalib import results, stats
+from colalib import belief, results, stats
 
 PAPER = {
     "transfer": "Fig. exp (a): a policy trained in one mode does poorly in the other",
@@ -199,33 +199,29 @@ def _std_difference(a: np.ndarray, b: np.ndarray, seed: int = 0) -> dict:
 def _transient_fraction(steps: pd.DataFrame, horizon: int, seed: int = 0) -> dict:
     """Among the steps t at which the transient accuracies (over the episodes still running at t) differ, the
     share where the filter's is higher (0.5 when they never differ), and the share of ties; bootstrap over
-    episodes."""
-    mats = {}
+    episodes. ``steps``: filter, seed, t, correct (1 where the belief's label was right)."""
+    hits, masks = {}, {}
     for f in ("Bayesian filter", "vanilla classifier"):
-        g = steps[steps["filter"] == f]
-        seeds = sorted(g["seed"].unique())
-        m = np.full((len(seeds), horizon), np.nan)
-        for i, (_, e) in enumerate(g.groupby("seed", sort=True)):
-            t = e["t"].to_numpy()
-            m[i, t[t < horizon]] = e["correct"].to_numpy()[t < horizon]
-        mats[f] = m
-    bf, vc = mats["Bayesian filter"], mats["vanilla classifier"]
+        g = steps[(steps["filter"] == f) & (steps["t"] < horizon)]
+        row = {s: i for i, s in enumerate(sorted(g["seed"].unique()))}
+        i, t = g["seed"].map(row).to_numpy(), g["t"].to_numpy()
+        hits[f], masks[f] = np.zeros((len(row), horizon), int), np.zeros((len(row), horizon), bool)
+        hits[f][i, t], masks[f][i, t] = g["correct"].to_numpy(), True
+
+    def accuracy(f, rows):  # colalib.belief's transient accuracy of the resampled episodes
+        return belief.transient_accuracy(hits[f][rows], np.ones_like(hits[f][rows]), masks[f][rows])
 
     def share(rows):
-        with np.errstate(invalid="ignore"):
-            a, b = np.nanmean(bf[rows], 0), np.nanmean(vc[rows], 0)
+        a, b = accuracy("Bayesian filter", rows), accuracy("vanilla classifier", rows)
         ok = np.isfinite(a) & np.isfinite(b)
         differ = ok & (a != b)
         higher = float(np.mean(a[differ] > b[differ])) if differ.any() else 0.5
         return higher, float(np.mean(a[ok] == b[ok]))
 
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        point, ties = share(np.arange(len(bf)))
-        rng = np.random.default_rng(seed)
-        boots = [share(rng.integers(0, len(bf), len(bf)))[0] for _ in range(N_BOOT // 4)]
+    n = len(hits["Bayesian filter"])
+    point, ties = share(np.arange(n))
+    rng = np.random.default_rng(seed)
+    boots = [share(rng.integers(0, n, n))[0] for _ in range(N_BOOT // 4)]
     lo, hi = np.quantile(boots, [0.025, 0.975])
     return {"mean": point, "ci_lo": float(lo), "ci_hi": float(hi), "ties": ties}
 

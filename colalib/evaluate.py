@@ -9,11 +9,19 @@ methods are paired. Action sampling has its own generator seeded from the episod
 Episodes run in parallel processes through one of two backends with the same code path (``_chunk``): joblib on
 this machine, or Ray on a cluster (``backend="ray"``, the default whenever ``RAY_ADDRESS`` is set). An episode's
 result depends only on its seed, never on which worker ran it, so both backends give identical numbers (tested).
+The seeds are cut into about ``tasks_per_worker`` tasks per worker, so an early-finishing worker takes the next
+task (episodes that crash early are short) and the progress bar moves as episodes finish. A large agent object
+(COLA's precomputed store) is pickled once per call to a temporary file, and each worker process loads it once,
+not once per task.
 """
 
 from __future__ import annotations
 
+import math
 import os
+import pickle
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -113,13 +121,45 @@ def cola_seeds(preset, n: int | None = None) -> list[int]:
     return spawn_seeds(preset.seed, preset.cola_episodes if n is None else n, COLA_SEED_STREAM)
 
 
-def _chunk(preset, mode, spec, seeds, keep, horizon, keep_steps=False):
+_WORKER_CACHE: dict = {}
+"""Per worker process: the last environment and the last agent loaded from file (tasks of one call share them)."""
+
+
+def _worker_env(preset, mode, horizon):
     from colalib.env import make_env
 
+    key = ("env", preset, mode, horizon)
+    if key not in _WORKER_CACHE:
+        for k in [k for k in _WORKER_CACHE if isinstance(k, tuple)]:
+            _WORKER_CACHE.pop(k).close()
+        _WORKER_CACHE[key] = make_env(preset, mode, **({} if horizon is None else {"horizon": horizon}))
+    return _WORKER_CACHE[key]
+
+
+def _worker_agent(spec):
+    if isinstance(spec, tuple):
+        return Agent(spec)
+    if isinstance(spec, _AgentFile):
+        if _WORKER_CACHE.get("agent_path") != spec.path:
+            _WORKER_CACHE["agent"] = pickle.loads(Path(spec.path).read_bytes())
+            _WORKER_CACHE["agent_path"] = spec.path
+        return _WORKER_CACHE["agent"]
+    return spec
+
+
+class _AgentFile:
+    """An agent pickled to a file that each worker process reads once (instead of once per task)."""
+
+    def __init__(self, path: str):
+        self.path = path
+
+
+def _chunk(preset, mode, spec, seeds, keep, horizon, keep_steps=False):
+    """Run the episodes of ``seeds`` in this process. Episodes reset the env and the agent from their own seed,
+    so reusing both across tasks changes no number (tested)."""
     torch.set_num_threads(1)
-    kw = {} if horizon is None else {"horizon": horizon}
-    env = make_env(preset, mode, **kw)
-    agent = Agent(spec) if isinstance(spec, tuple) else spec
+    env = _worker_env(preset, mode, horizon)
+    agent = _worker_agent(spec)
     return [run_episode(env, agent, s, keep, keep_steps) for s in seeds]
 
 
@@ -128,13 +168,28 @@ def default_backend() -> str:
     return "ray" if os.environ.get("RAY_ADDRESS") else "joblib"
 
 
-def _run_joblib(args_list, n_jobs):
+def _run_joblib(args_list, n_jobs, bar):
     from joblib import Parallel, delayed
 
-    return Parallel(n_jobs=n_jobs)(delayed(_chunk)(*args) for args in args_list)
+    if n_jobs == 1:  # in this process: the agent object itself, no pickling
+        for args in args_list:
+            part = _chunk(*args)
+            bar.update(len(part))
+            yield part
+        return
+    spec = args_list[0][2]
+    with tempfile.TemporaryDirectory(prefix="cola-eval-") as tmp:
+        if not isinstance(spec, tuple):
+            path = Path(tmp) / "agent.pkl"
+            path.write_bytes(pickle.dumps(spec, protocol=pickle.HIGHEST_PROTOCOL))
+            spec = _AgentFile(str(path))
+        jobs = (delayed(_chunk)(a[0], a[1], spec, *a[3:]) for a in args_list)
+        for part in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(jobs):
+            bar.update(len(part))
+            yield part
 
 
-def _run_ray(args_list, n_jobs):
+def _run_ray(args_list, n_jobs, bar):
     import ray
 
     if not ray.is_initialized():
@@ -145,23 +200,34 @@ def _run_ray(args_list, n_jobs):
     task = ray.remote(num_cpus=1)(_chunk)
     # The agent (COLA's precomputed store can be ~100 MB) goes to the object store once, not once per task.
     spec_ref = ray.put(args_list[0][2])
-    return ray.get([task.remote(a[0], a[1], spec_ref, *a[3:]) for a in args_list])
+    pending = [task.remote(a[0], a[1], spec_ref, *a[3:]) for a in args_list]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        part = ray.get(done[0])
+        bar.update(len(part))
+        yield part
 
 
 def evaluate(preset, mode: str, spec, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
-             horizon: int | None = None, keep_steps: bool = False, backend: str | None = None):
+             horizon: int | None = None, keep_steps: bool = False, backend: str | None = None,
+             tasks_per_worker: int = 4, progress: bool = True, desc: str | None = None):
     """Run an agent on every seed in ``mode``. ``spec``: an ``Agent`` spec tuple, or an agent object (with
     ``reset(seed, env)``, ``act(obs, info)``, ``observe(reward)``; copied into each worker process).
     ``n_jobs``: parallel workers (joblib processes or Ray tasks). ``backend``: ``joblib`` | ``ray`` (default:
-    ``default_backend()``).
+    ``default_backend()``). ``tasks_per_worker``: the seeds are cut into about this many tasks per worker (load
+    balance and progress; the numbers do not depend on it). ``progress``: a tqdm bar over episodes.
 
     Returns (episodes DataFrame, trajectories or None), or with ``keep_steps`` (episodes, steps DataFrame).
     """
+    from tqdm import tqdm
+
     if len(seeds) == 0:
         raise ValueError("evaluate needs at least one seed (got an empty seed list); pass e.g. "
                          "colalib.evaluate.cola_seeds(preset)")
     if int(n_jobs) < 1:
         raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
+    if int(tasks_per_worker) < 1:
+        raise ValueError(f"tasks_per_worker must be >= 1, got {tasks_per_worker!r}")
     backend = backend or default_backend()
     runners = {"joblib": _run_joblib, "ray": _run_ray}
     if backend not in runners:
@@ -170,9 +236,14 @@ def evaluate(preset, mode: str, spec, seeds: list[int], n_jobs: int = 2, keep_tr
         from colalib.config import get_preset
 
         preset = get_preset(preset)
-    chunks = [c for c in (seeds[i::n_jobs] for i in range(n_jobs)) if c]
-    parts = runners[backend]([(preset, mode, spec, c, keep_trajectories, horizon, keep_steps) for c in chunks],
-                             min(n_jobs, len(chunks)))
+    seeds = [int(s) for s in seeds]
+    size = max(1, math.ceil(len(seeds) / (int(n_jobs) * int(tasks_per_worker))))
+    chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
+    args = [(preset, mode, spec, c, keep_trajectories, horizon, keep_steps) for c in chunks]
+    name = desc or f"{type(spec).__name__ if not isinstance(spec, tuple) else spec[0]} {mode}"
+    with tqdm(total=len(seeds), desc=name, unit="episode", disable=not progress, leave=False,
+              mininterval=5.0) as bar:
+        parts = list(runners[backend](args, min(int(n_jobs), len(chunks)), bar))
     flat = {out[0]["seed"]: out for part in parts for out in part}
     ordered = [flat[s] for s in seeds]
     df = pd.DataFrame([o[0] for o in ordered])

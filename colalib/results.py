@@ -60,10 +60,24 @@ def figure_dir(preset: str) -> Path:
     return path
 
 
+_READ_ONLY = False
+
+
+def set_read_only(flag: bool) -> None:
+    """While set (a notebook showing shipped results), every write here goes to a scratch file and is dropped."""
+    global _READ_ONLY
+    _READ_ONLY = bool(flag)
+
+
 @contextmanager
 def atomic_path(path: str | Path):
-    """Yield a temporary path next to ``path``; on success rename it onto ``path``, on error delete it."""
+    """Yield a temporary path next to ``path``; on success rename it onto ``path``, on error delete it.
+    In read-only mode the temporary path is in a scratch directory and is deleted instead."""
     path = Path(path)
+    if _READ_ONLY:
+        with tempfile.TemporaryDirectory(prefix="cola-readonly-") as scratch:
+            yield Path(scratch) / path.name
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
@@ -176,6 +190,13 @@ def save_figure(fig, stem: str, preset: str) -> list[Path]:
             fig.savefig(tmp, format=ext, metadata=meta, dpi=150, bbox_inches="tight")
         out.append(path)
     return out
+
+
+def save_png(fig, path: str | Path, dpi: int = 130) -> Path:
+    """A stage's own diagnostic figure as PNG with deterministic metadata, atomically."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
+    return Path(path)
 
 
 def write_benchmark(name: str, measurements: dict, args) -> Path:

@@ -13,6 +13,11 @@ A stage that must run needs its upstream stages' *artifacts* (model weights, D_z
 they are missing the upstream stage runs again too, even if its own results are valid, and then so does every
 stage downstream of a stage that reran (their results would otherwise come from other models).
 
+Opened in JupyterLab, a stage notebook calls ``shipped(PRESET, stage, RECOMPUTE)`` first: when the stage's
+results are valid it loads them instead of recomputing (its heavy cells start with ``%%compute`` and are skipped;
+results are read-only meanwhile), so a reader sees the figures in seconds. The runner executes notebooks with
+``RECOMPUTE=True``.
+
 Before a stage runs, its record and manifest are removed, so a stage killed half-way (SIGTERM, Ctrl-C) leaves no
 manifest: a later stage's ``results.require`` refuses its outputs and the next ``run`` repeats it. The runner
 forwards SIGTERM to papermill's process group, so no kernel keeps writing after it is gone.
@@ -52,7 +57,7 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("01_meta_training", artifacts=_MODELS),
     Stage("02_classifier", artifacts=("models/classifier.pt",)),
     Stage("03_cola_vs_baselines", ("01_meta_training", "02_classifier")),
-    Stage("04_filter_ablation", ("01_meta_training", "02_classifier")),
+    Stage("04_filter_ablation", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
     Stage("05_k_tradeoff", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
     Stage("06_knowledge_transfer", ("01_meta_training", "02_classifier", "05_k_tradeoff")),
     Stage("07_report", ("00_environment", "01_meta_training", "02_classifier", "03_cola_vs_baselines",
@@ -81,6 +86,11 @@ def _colalib_imports(source: str, package: Path) -> set[str]:
     return found
 
 
+NOT_INPUTS = {"stages"}
+"""Modules a notebook imports that are not inputs of its results: the runner decides whether a stage runs (and a
+notebook asks it whether to load shipped results), never what a stage computes."""
+
+
 def modules_used(notebook: Path, package: Path | None = None) -> list[str]:
     """Every ``colalib`` module the notebook's code reaches through imports, sorted."""
     package = package or results.ROOT / "colalib"
@@ -92,6 +102,7 @@ def modules_used(notebook: Path, package: Path | None = None) -> list[str]:
             continue
         seen.add(mod)
         todo |= _colalib_imports((package / f"{mod}.py").read_text(), package) - seen
+    seen -= NOT_INPUTS
     if "models" in seen:  # models.py hashes its TRAIN_CODE files at run time to key its cached weights
         tree = ast.parse((package / "models.py").read_text())
         train_code = next(ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
@@ -207,7 +218,7 @@ class Pipeline:
         out.parent.mkdir(parents=True, exist_ok=True)
         part = out.with_name(f".{out.name}.part.ipynb")
         cmd = [sys.executable, "-m", "papermill", "--no-progress-bar", str(self.notebook(name)), str(part),
-               "-p", "PRESET", self.preset.name, "-k", "python3", "--cwd", str(self.root)]
+               "-p", "PRESET", self.preset.name, "-p", "RECOMPUTE", "True", "-k", "python3", "--cwd", str(self.root)]
         start = time.perf_counter()
         log(f"[stages] {self.preset.name}/{name}: running")
         proc = subprocess.Popen(cmd, cwd=self.root, start_new_session=True)
@@ -250,6 +261,61 @@ class Pipeline:
     def status(self) -> list[dict]:
         return [{"stage": n, "key": self.key(n), "problems": self.problems(n),
                  "missing_artifacts": self.missing_artifacts(n)} for n in self.stages]
+
+
+def shipped(preset: str, stage: str, recompute: bool | None = None) -> bool:
+    """Whether a notebook should load its stage's results instead of computing them.
+
+    ``recompute``: ``True`` computes (what the runner passes), ``False`` insists on loading (an error names the
+    fix when the results are not valid), ``None`` loads when they are valid and computes otherwise. When loading,
+    the ``%%compute`` cells are skipped and ``colalib.results`` writes nothing (the shipped files stay as they
+    are). Prints which it is and why.
+    """
+    from colalib import results
+
+    pipe = Pipeline(preset)
+    pipe.stage(stage)
+    problems = [] if recompute else pipe.problems(stage)
+    reuse = not recompute and not problems
+    results.set_read_only(reuse)
+    _register_compute_magic(reuse, stage)
+    if reuse:
+        record = json.loads((pipe.stage_dir(stage) / "stage.json").read_text())
+        print(f"Loading the results of {preset}/{stage} made {record.get('finished_utc', '?')} "
+              f"({record.get('seconds', 0):.0f} s): valid for this code, preset and environment.lock. "
+              "%%compute cells are skipped and nothing is written; set RECOMPUTE = True to rerun them.")
+    elif recompute is False:
+        raise RuntimeError(f"RECOMPUTE = False, but the results of {preset}/{stage} are not valid "
+                           f"({'; '.join(problems)}); run `make figures PRESET={preset}` or set RECOMPUTE = None")
+    elif problems:
+        print(f"Computing {preset}/{stage}: {'; '.join(problems)}.")
+    return reuse
+
+
+def _register_compute_magic(skip: bool, stage: str) -> None:
+    """``%%compute``: run the cell, or (when loading shipped results) skip it with a note."""
+    try:
+        from IPython import get_ipython
+    except ImportError:
+        return
+    shell = get_ipython()
+    if shell is None:
+        return
+
+    def compute(line, cell):
+        if skip:
+            print(f"(skipped: the shipped results of {stage} are loaded below)")
+            return None
+        # Like %%time: run the body in the user namespace, errors propagate (papermill stops), and the value of
+        # a final expression is returned so that IPython displays it.
+        tree = ast.parse(shell.transform_cell(cell))
+        last = tree.body.pop() if tree.body and isinstance(tree.body[-1], ast.Expr) else None
+        exec(compile(tree, "<%%compute cell>", "exec"), shell.user_ns)
+        if last is not None:
+            return eval(compile(ast.Expression(last.value), "<%%compute cell>", "eval"), shell.user_ns)
+        return None
+
+    shell.register_magic_function(compute, magic_kind="cell", magic_name="compute")
 
 
 def main(argv=None) -> int:

@@ -35,12 +35,19 @@ def _strip(canvas, x0, y0, w, h, values, t, color, limits, title, extra=None):
                 cv2.LINE_AA)
 
 
+def _top(values: np.ndarray) -> float:
+    """Upper plot limit: 10 % above the largest finite value; 1 when there is none (all NaN, e.g. no step yet)."""
+    finite = values[np.isfinite(values)]
+    top = float(finite.max()) * 1.1 if finite.size else 0.0
+    return top if top > 0 else 1.0
+
+
 def render_frames(frames: np.ndarray, steps: pd.DataFrame, every: int = 2, max_steps: int | None = None):
     """frames (T+1, 3, 84, 84) uint8 (the current camera half of each observation); ``steps``: one row per t with
     belief, step_scale, speed, label, rain. Returns a list of (H, W, 3) uint8 RGB images, one per ``every`` steps."""
     T = len(steps) if max_steps is None else min(len(steps), max_steps)
     series = {k: steps[k].to_numpy(dtype=float) for k, *_ in STRIPS}
-    limits = {k: lim or (0.0, float(np.nanmax(series[k][:T])) * 1.1 or 1.0) for k, _, _, lim in STRIPS}
+    limits = {k: lim or (0.0, _top(series[k][:T])) for k, _, _, lim in STRIPS}
     label = steps["label"].to_numpy()
     side = 84 * SCALE
     out = []

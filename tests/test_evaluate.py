@@ -44,6 +44,32 @@ def test_ray_backend_equals_joblib():
     pd.testing.assert_frame_equal(st_j, st_r)
 
 
+class _Recorder:
+    """A stateful agent object (pickled to the workers): acts from its own per-episode generator."""
+
+    def reset(self, seed, env=None):
+        self.rng = np.random.default_rng(seed)
+
+    def observe(self, reward):
+        pass
+
+    def act(self, obs, info=None):
+        return int(self.rng.integers(18))
+
+
+def test_results_do_not_depend_on_workers_tasks_or_episode_order():
+    """One process running the seeds in reverse in one task, vs two workers with one task per episode (env and
+    agent reused across tasks in each worker): identical per-step records."""
+    seeds = cola_seeds(SMOKE, 4)
+    kw = dict(horizon=20, keep_steps=True, progress=False)
+    ep_a, st_a = evaluate(SMOKE, "dynamic", _Recorder(), seeds[::-1], n_jobs=1, tasks_per_worker=1, **kw)
+    ep_b, st_b = evaluate(SMOKE, "dynamic", _Recorder(), seeds, n_jobs=2, tasks_per_worker=2, **kw)
+    ep_a = ep_a.set_index("seed").loc[seeds].reset_index()
+    st_a = st_a.set_index("seed").loc[seeds].reset_index()
+    pd.testing.assert_frame_equal(ep_a, ep_b)
+    pd.testing.assert_frame_equal(st_a, st_b)
+
+
 def test_bad_evaluation_input_names_the_value():
     with pytest.raises(ValueError, match="empty seed list"):
         evaluate(SMOKE, "dynamic", ("random",), [])
@@ -51,6 +77,8 @@ def test_bad_evaluation_input_names_the_value():
         evaluate(SMOKE, "dynamic", ("random",), [1], backend="dask")
     with pytest.raises(ValueError, match="n_jobs must be >= 1"):
         evaluate(SMOKE, "dynamic", ("random",), [1], n_jobs=0)
+    with pytest.raises(ValueError, match="tasks_per_worker must be >= 1"):
+        evaluate(SMOKE, "dynamic", ("random",), [1], tasks_per_worker=0)
     with pytest.raises(ValueError, match="unknown preset 'tiny'.*make figures PRESET=smoke"):
         evaluate("tiny", "dynamic", ("random",), [1])
 

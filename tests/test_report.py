@@ -53,6 +53,21 @@ def test_video_frames_have_the_camera_and_the_panels():
     assert np.array_equal(images[1][0, 0], frames[2][:, 0, 0])
 
 
+def test_video_panel_without_any_step_size_draws_without_warnings():
+    """An episode where COLA never took a step (step_scale all NaN) still renders: the strip gets limits [0, 1]."""
+    import warnings
+
+    T = 4
+    frames = np.zeros((T + 1, 3, 84, 84), np.uint8)
+    steps = pd.DataFrame({"belief": np.full(T, 0.5), "step_scale": np.full(T, np.nan), "speed": np.zeros(T),
+                          "label": np.zeros(T, bool), "rain": np.zeros(T)})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        images = video.render_frames(frames, steps, every=1)
+    assert len(images) == T
+    assert video._top(np.array([np.nan, 2.0])) == 2.2 and video._top(np.zeros(3)) == 1.0
+
+
 def test_figures_and_tables_are_byte_identical_when_redrawn(tmp_path, monkeypatch):
     """Deterministic metadata: no creation date or software version in the PDF/PNG, so an unchanged figure does
     not change its sha256 (the stage manifests and the runner rely on that)."""

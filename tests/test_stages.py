@@ -159,3 +159,53 @@ def test_a_stage_with_bad_input_stops_with_the_fix(tmp_path, preset, message):
         shutil.rmtree(paper_dir)
     assert proc.returncode != 0
     assert message in proc.stderr + out.read_text()
+
+
+def test_compute_magic_runs_or_skips_and_errors_propagate():
+    """%%compute runs its cell (a failing cell fails, a final expression is the cell's value) or, when shipped
+    results are loaded, skips it."""
+    from IPython.core.interactiveshell import InteractiveShell
+
+    from colalib.stages import _register_compute_magic
+
+    shell = InteractiveShell.instance()
+    try:
+        _register_compute_magic(False, "03_cola_vs_baselines")
+        ok = shell.run_cell("%%compute\nx = 2\nx * 21")
+        assert ok.success and ok.result == 42 and shell.user_ns["x"] == 2
+        bad = shell.run_cell("%%compute\nraise ValueError('boom')")
+        assert isinstance(bad.error_in_exec, ValueError)
+        _register_compute_magic(True, "03_cola_vs_baselines")
+        skipped = shell.run_cell("%%compute\ny = 1")
+        assert skipped.success and "y" not in shell.user_ns
+    finally:
+        InteractiveShell.clear_instance()
+
+
+def test_shipped_names_the_fix_when_results_cannot_be_loaded(tmp_path, monkeypatch):
+    from colalib import stages
+
+    monkeypatch.setattr(results, "ROOT", tmp_path)
+    (tmp_path / "notebooks").mkdir()
+    (tmp_path / "notebooks" / "03_cola_vs_baselines.ipynb").write_text(json.dumps({"cells": []}))
+    try:
+        with pytest.raises(RuntimeError, match=r"RECOMPUTE = False.*never run.*make figures PRESET=smoke"):
+            stages.shipped("smoke", "03_cola_vs_baselines", recompute=False)
+        assert stages.shipped("smoke", "03_cola_vs_baselines") is False  # computes: nothing valid to load
+        assert stages.shipped("smoke", "03_cola_vs_baselines", recompute=True) is False
+        with pytest.raises(ValueError, match="unknown stage 'nope'"):
+            stages.shipped("smoke", "nope")
+    finally:
+        results.set_read_only(False)
+
+
+def test_read_only_mode_writes_nothing(tmp_path):
+    results.set_read_only(True)
+    try:
+        results.write_csv(tmp_path / "a.csv", __import__("pandas").DataFrame({"x": [1]}))
+        results.write_json(tmp_path / "m.json", {"a": 1})
+    finally:
+        results.set_read_only(False)
+    assert list(tmp_path.iterdir()) == []
+    results.write_json(tmp_path / "m.json", {"a": 1})
+    assert (tmp_path / "m.json").exists()

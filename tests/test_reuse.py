@@ -1,0 +1,62 @@
+"""JupyterLab exploration: a notebook whose stage results are valid loads them instead of recomputing.
+
+Each stage notebook is executed as a reader would run it (``RECOMPUTE`` left at ``None``): it must run top to
+bottom, say that it loads, write nothing, and print the same rounded metrics (its ``# NBVAL_CHECK_OUTPUT`` cell)
+as the run that made the results. For ``default`` these are the shipped results, in a clone with no model weights.
+"""
+
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from colalib import results
+from colalib.stages import STAGES, Pipeline
+
+ROOT = results.ROOT
+
+
+def _tree_digest(paths) -> dict:
+    out = {}
+    for base in paths:
+        for p in sorted(Path(base).rglob("*")):
+            if p.is_file() and "models" not in p.relative_to(ROOT).parts:
+                out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def _check_output(nb) -> str:
+    cell = next(c for c in nb.cells if c.cell_type == "code" and c.source.startswith("# NBVAL_CHECK_OUTPUT"))
+    return "".join(o.get("text", "") for o in cell.outputs if o.output_type == "stream")
+
+
+def _stderr_and_text(nb) -> str:
+    return "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs
+                   if o.output_type == "stream")
+
+
+@pytest.mark.parametrize("preset", ["smoke", "default"])
+def test_notebooks_load_valid_results_instead_of_recomputing(preset, tmp_path):
+    pipe = Pipeline(preset)
+    if preset == "smoke" and not (pipe.stage_dir("07_report") / "stage.json").exists():
+        pytest.skip("no smoke results: `make test` runs the smoke pipeline before the tests")
+    problems = {s: pipe.problems(s) for s in STAGES}
+    assert not any(problems.values()), (
+        f"{preset} results are not valid for this code: {problems}; run `make figures PRESET={preset}`")
+    watched = [ROOT / "results" / preset, results.figure_dir(preset)]
+    before = _tree_digest(watched)
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYDEVD_DISABLE_FILE_VALIDATION": "1"}
+    for stage in STAGES:
+        out = tmp_path / f"{stage}.ipynb"
+        subprocess.run([sys.executable, "-m", "papermill", "--no-progress-bar", "-k", "python3", "--cwd", str(ROOT),
+                        str(ROOT / "notebooks" / f"{stage}.ipynb"), str(out), "-p", "PRESET", preset],
+                       check=True, env=env, capture_output=True)
+        ran = nbformat.read(out, as_version=4)
+        assert f"Loading the results of {preset}/{stage}" in _stderr_and_text(ran), stage
+        made = nbformat.read(pipe.executed(stage), as_version=4)
+        assert _check_output(ran) == _check_output(made), stage
+    assert _tree_digest(watched) == before, "a notebook showing shipped results wrote into the results"
