@@ -74,6 +74,10 @@ def block_stage_times() -> str | None:
         lines += ["", f"Cold `make figures PRESET={cold['preset']}` on a fresh clone of `{cold['commit'][:12]}` "
                   f"(`tools/cold_figures.py`, {cold['cpus']} CPUs): **{cold['total_seconds'] / 60:.1f} min** in all, "
                   f"of which setup (venv from `environment.lock`) {cold['setup_seconds']:.0f} s."]
+        if "speed_probe_conv_per_s" in cold:
+            probe = cold["speed_probe_conv_per_s"]
+            lines[-1] += (f" Machine speed that day (`tools/cold_figures.py` PROBE, the actor's first convolution on "
+                          f"a batch of 32, one thread): {probe['before']:.1f}/s before, {probe['after']:.1f}/s after.")
     if t:
         lines += ["", f"`make test` (smoke stages + unit tests + nbval, after setup): {t['make_test_seconds']} s."]
     return "\n".join(lines)
