@@ -271,8 +271,6 @@ def shipped(preset: str, stage: str, recompute: bool | None = None) -> bool:
     the ``%%compute`` cells are skipped and ``colalib.results`` writes nothing (the shipped files stay as they
     are). Prints which it is and why.
     """
-    from colalib import results
-
     pipe = Pipeline(preset)
     pipe.stage(stage)
     problems = [] if recompute else pipe.problems(stage)
