@@ -42,13 +42,26 @@ def main(argv=None) -> int:
     seeds = cola_seeds(preset, args.episodes)
     out = {}
 
+    def run(backend, n_jobs):
+        if backend != "ray":
+            return throughput(preset, spec, seeds, args.horizon, n_jobs, backend)
+        # A Ray instance runs as many tasks at once as it has CPUs, whatever n_jobs says (n_jobs only sets the
+        # task count), so "n workers" is an instance with n CPUs, warmed up before the timed run.
+        ray.init(num_cpus=n_jobs, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        try:
+            throughput(preset, spec, seeds[:2 * n_jobs], 20, n_jobs, backend)  # warm-up: workers, imports
+            return throughput(preset, spec, seeds, args.horizon, n_jobs, backend)
+        finally:
+            ray.shutdown()
+
     def measure(backend):
-        throughput(preset, spec, seeds[:2], 20, 2, backend)  # warm-up: workers, imports
+        if backend != "ray":
+            throughput(preset, spec, seeds[:2], 20, 2, backend)  # warm-up: workers, imports
         # Alternate 1- and 2-worker runs so that drifts of the machine hit both; report medians.
         ones, twos = [], []
         for _ in range(args.repeats):
-            ones.append(throughput(preset, spec, seeds, args.horizon, 1, backend))
-            twos.append(throughput(preset, spec, seeds, args.horizon, 2, backend))
+            ones.append(run(backend, 1))
+            twos.append(run(backend, 2))
         ratios = [b / a for a, b in zip(ones, twos)]
         out[backend] = {"steps_per_s_1_worker": round(statistics.median(ones), 1),
                         "steps_per_s_2_workers": round(statistics.median(twos), 1),
@@ -58,11 +71,7 @@ def main(argv=None) -> int:
     measure("joblib")  # before Ray starts, so its daemons do not share the cores with joblib's run
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    try:
-        measure("ray")
-    finally:
-        ray.shutdown()
+    measure("ray")
     results.write_benchmark("eval_scaling", {**out, "episodes": args.episodes, "horizon": args.horizon,
                                              "repeats": args.repeats}, args)
     return 0
