@@ -2,6 +2,8 @@
 # Both set up .venv from environment.lock first. PRESET selects the scale: smoke | default | paper.
 
 PRESET ?= default
+# Stages run at the same time by `make figures` (each stage's evaluation has its own 2 worker processes).
+JOBS ?= 2
 PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -32,13 +34,13 @@ $(STAMP): environment.lock pyproject.toml
 # or one of its outputs' sha256 no longer matches its record (colalib/stages.py). Executed copies go to
 # results/<preset>/notebooks/.
 figures: setup
-	$(PY) -m colalib.stages run --preset $(PRESET)
+	$(PY) -m colalib.stages run --preset $(PRESET) --jobs $(JOBS)
 	$(PY) tools/update_readme.py
 	@echo "figures for preset $(PRESET) are in $(if $(filter smoke,$(PRESET)),results/smoke/figures,paper_figures)/"
 
 # Every stage again from scratch, trained models included.
 reproduce: setup
-	$(PY) -m colalib.stages reproduce --preset $(PRESET)
+	$(PY) -m colalib.stages reproduce --preset $(PRESET) --jobs $(JOBS)
 	$(PY) tools/update_readme.py
 
 status: setup
@@ -47,7 +49,7 @@ status: setup
 # Unit tests, then nbval re-executes the smoke notebooks and compares their NBVAL_CHECK_OUTPUT cells.
 test: setup
 	@start=$$(date +%s); \
-	$(PY) -m colalib.stages run --preset smoke && \
+	$(PY) -m colalib.stages run --preset smoke --jobs $(JOBS) && \
 	$(PY) -m pytest tests $(SMOKE_NBS) $(NBVAL) && \
 	mkdir -p results/benchmarks && \
 	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start ))}" > results/benchmarks/make_test.json

@@ -134,12 +134,12 @@ def mode_check(preset, n_jobs: int = 2):
     import pandas as pd
     from joblib import Parallel, delayed
 
+    from colalib.evaluate import split_tasks
     from colalib.seeding import spawn_seeds
 
     seeds = spawn_seeds(preset.seed, preset.check_episodes, 1)
     # Tasks of a few episodes each, so a worker that drew short (crashing) episodes takes the next task.
-    size = max(1, -(-len(seeds) // 4))
-    cells = [(m, v, seeds[i:i + size]) for m in ("cloudy", "rainy") for v in (FAST_MPS, SLOW_MPS)
-             for i in range(0, len(seeds), size)]
+    cells = [(m, v, chunk) for m in ("cloudy", "rainy") for v in (FAST_MPS, SLOW_MPS)
+             for chunk in split_tasks(seeds, n_jobs, 2)]
     chunks = Parallel(n_jobs=n_jobs)(delayed(_mode_check_cell)(preset, m, v, s) for m, v, s in cells)
     return pd.DataFrame([row for chunk in chunks for row in chunk])

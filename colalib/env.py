@@ -44,13 +44,12 @@ from typing import Any
 import cv2
 import gymnasium as gym
 import numpy as np
-from highway_env.road.road import Road
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from colalib import weather
 from colalib.camera import Camera, render
-from colalib.track import LANE_WIDTH, N_LANES, TRAVEL_LANE, Track, get_track
+from colalib.track import LANE_WIDTH, N_LANES, TRAVEL_LANE, LoopRoad, Track, get_track
 
 DT = 0.05
 """Seconds per step (20 Hz, the paper's frame interval)."""
@@ -209,7 +208,7 @@ class DynamicWeatherDriving(gym.Env):
         self.render_camera = Camera(size=render_size)
         self.action_space = gym.spaces.Discrete(len(ACTIONS))
         self.observation_space = gym.spaces.Box(0, 255, (6, 84, 84), np.uint8)
-        self.road: Road | None = None
+        self.road: LoopRoad | None = None
         self.ego: EgoVehicle | None = None
         self._done = True
 
@@ -227,7 +226,7 @@ class DynamicWeatherDriving(gym.Env):
         rng = self.np_random
         self.w0 = float(options["w0"]) if "w0" in options else weather.sample_w0(rng)
         # Connected-lane neighbour search: without it IDM cars miss the car ahead across a segment joint.
-        self.road = Road(network=self.track.network, np_random=np.random.RandomState(rng.integers(2**31)),
+        self.road = LoopRoad(network=self.track.network, np_random=np.random.RandomState(rng.integers(2**31)),
                          neighbour_vehicles_connected_lanes=True)
         s_ego = float(rng.uniform(0.0, self.track.length))
         pos, heading, _ = self.track.pose_at(s_ego, TRAVEL_LANE)

@@ -21,6 +21,7 @@ import math
 import os
 import pickle
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -69,13 +70,18 @@ class Agent:
         return sample_action(self.actor, obs, self.gen)
 
 
-def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps: bool = False):
+def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps: bool = False,
+                timed: bool = False):
     """One episode from ``env.reset(seed)``. Returns (summary, trajectory or None, step records or None).
+
+    ``timed`` adds the episode's wall ``seconds`` to the summary (a cost measurement; off by default because a
+    time is not reproducible and the summaries are).
 
     The trajectory holds frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,) and z (T+1, 3). Step records
     are one dict per step t = 0 .. T-1: the action taken at s_t, the reward it got, the mode z_t and label of s_t,
     the speed and lane flags after the step, and the agent's belief b_t (when it has one).
     """
+    start = time.perf_counter()
     obs, info = env.reset(seed=seed)
     agent.reset(seed, env)
     total, steps, speed, done = 0.0, 0, 0.0, False
@@ -103,6 +109,8 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
             zs.append(info["z"])
     summary = {"seed": seed, "reward": total, "steps": steps, "mean_speed": speed / max(steps, 1),
                "collided": bool(info["collided"]), "n_out": int(info["n_out"])}
+    if timed:
+        summary["seconds"] = time.perf_counter() - start
     traj = None
     if keep_trajectory:
         traj = {"frames": np.stack(frames), "actions": np.array(actions), "rewards": np.array(rewards, np.float32),
@@ -121,29 +129,38 @@ def cola_seeds(preset, n: int | None = None) -> list[int]:
     return spawn_seeds(preset.seed, preset.cola_episodes if n is None else n, COLA_SEED_STREAM)
 
 
-_WORKER_CACHE: dict = {}
-"""Per worker process: the last environment and the last agent loaded from file (tasks of one call share them)."""
+class _Slot:
+    """The last object a worker process built for a key (one env, one agent file), rebuilt when the key changes."""
+
+    def __init__(self, on_evict=None):
+        self.key, self.value, self.on_evict = None, None, on_evict
+
+    def get(self, key, build):
+        if self.value is None or self.key != key:
+            if self.value is not None and self.on_evict is not None:
+                self.on_evict(self.value)
+            self.key, self.value = key, build()
+        return self.value
+
+
+_ENV_SLOT = _Slot(on_evict=lambda env: env.close())
+"""Per worker process: the environment of the last (preset, mode, horizon) (tasks of one call share it)."""
+_AGENT_SLOT = _Slot()
+"""Per worker process: the agent loaded from the last ``_AgentFile`` (read once per call, not once per task)."""
 
 
 def _worker_env(preset, mode, horizon):
     from colalib.env import make_env
 
-    key = ("env", preset, mode, horizon)
-    if key not in _WORKER_CACHE:
-        for k in [k for k in _WORKER_CACHE if isinstance(k, tuple)]:
-            _WORKER_CACHE.pop(k).close()
-        _WORKER_CACHE[key] = make_env(preset, mode, **({} if horizon is None else {"horizon": horizon}))
-    return _WORKER_CACHE[key]
+    return _ENV_SLOT.get((preset, mode, horizon),
+                         lambda: make_env(preset, mode, **({} if horizon is None else {"horizon": horizon})))
 
 
 def _worker_agent(spec):
     if isinstance(spec, tuple):
         return Agent(spec)
     if isinstance(spec, _AgentFile):
-        if _WORKER_CACHE.get("agent_path") != spec.path:
-            _WORKER_CACHE["agent"] = pickle.loads(Path(spec.path).read_bytes())
-            _WORKER_CACHE["agent_path"] = spec.path
-        return _WORKER_CACHE["agent"]
+        return _AGENT_SLOT.get(spec.path, lambda: pickle.loads(Path(spec.path).read_bytes()))
     return spec
 
 
@@ -154,13 +171,19 @@ class _AgentFile:
         self.path = path
 
 
-def _chunk(preset, mode, spec, seeds, keep, horizon, keep_steps=False):
+def _chunk(preset, mode, spec, seeds, keep, horizon, keep_steps=False, timed=False):
     """Run the episodes of ``seeds`` in this process. Episodes reset the env and the agent from their own seed,
     so reusing both across tasks changes no number (tested)."""
     torch.set_num_threads(1)
     env = _worker_env(preset, mode, horizon)
     agent = _worker_agent(spec)
-    return [run_episode(env, agent, s, keep, keep_steps) for s in seeds]
+    return [run_episode(env, agent, s, keep, keep_steps, timed) for s in seeds]
+
+
+def split_tasks(seeds: list, n_jobs: int, tasks_per_worker: int) -> list[list]:
+    """Contiguous chunks of ``seeds``, about ``tasks_per_worker`` per worker (at least one seed each)."""
+    size = max(1, math.ceil(len(seeds) / (int(n_jobs) * int(tasks_per_worker))))
+    return [seeds[i:i + size] for i in range(0, len(seeds), size)]
 
 
 def default_backend() -> str:
@@ -200,9 +223,14 @@ def _run_ray(args_list, n_jobs, bar):
     task = ray.remote(num_cpus=1)(_chunk)
     # The agent (COLA's precomputed store can be ~100 MB) goes to the object store once, not once per task.
     spec_ref = ray.put(args_list[0][2])
-    pending = [task.remote(a[0], a[1], spec_ref, *a[3:]) for a in args_list]
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
+    queue = list(args_list)
+    in_flight = []
+    # At most n_jobs tasks at a time (as joblib), whatever the instance's CPU count: n_jobs means workers.
+    while queue or in_flight:
+        while queue and len(in_flight) < n_jobs:
+            a = queue.pop(0)
+            in_flight.append(task.remote(a[0], a[1], spec_ref, *a[3:]))
+        done, in_flight = ray.wait(in_flight, num_returns=1)
         part = ray.get(done[0])
         bar.update(len(part))
         yield part
@@ -210,12 +238,13 @@ def _run_ray(args_list, n_jobs, bar):
 
 def evaluate(preset, mode: str, spec, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
              horizon: int | None = None, keep_steps: bool = False, backend: str | None = None,
-             tasks_per_worker: int = 4, progress: bool = True, desc: str | None = None):
+             tasks_per_worker: int = 4, progress: bool = True, desc: str | None = None, timed: bool = False):
     """Run an agent on every seed in ``mode``. ``spec``: an ``Agent`` spec tuple, or an agent object (with
     ``reset(seed, env)``, ``act(obs, info)``, ``observe(reward)``; copied into each worker process).
-    ``n_jobs``: parallel workers (joblib processes or Ray tasks). ``backend``: ``joblib`` | ``ray`` (default:
+    ``n_jobs``: parallel workers (joblib processes, or Ray tasks in flight). ``backend``: ``joblib`` | ``ray`` (default:
     ``default_backend()``). ``tasks_per_worker``: the seeds are cut into about this many tasks per worker (load
-    balance and progress; the numbers do not depend on it). ``progress``: a tqdm bar over episodes.
+    balance and progress; the numbers do not depend on it). ``progress``: a tqdm bar over episodes. ``timed``:
+    each episode's wall ``seconds`` as a column (measured in the worker that ran it).
 
     Returns (episodes DataFrame, trajectories or None), or with ``keep_steps`` (episodes, steps DataFrame).
     """
@@ -237,9 +266,8 @@ def evaluate(preset, mode: str, spec, seeds: list[int], n_jobs: int = 2, keep_tr
 
         preset = get_preset(preset)
     seeds = [int(s) for s in seeds]
-    size = max(1, math.ceil(len(seeds) / (int(n_jobs) * int(tasks_per_worker))))
-    chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
-    args = [(preset, mode, spec, c, keep_trajectories, horizon, keep_steps) for c in chunks]
+    chunks = split_tasks(seeds, n_jobs, tasks_per_worker)
+    args = [(preset, mode, spec, c, keep_trajectories, horizon, keep_steps, timed) for c in chunks]
     name = desc or f"{type(spec).__name__ if not isinstance(spec, tuple) else spec[0]} {mode}"
     with tqdm(total=len(seeds), desc=name, unit="episode", disable=not progress, leave=False,
               mininterval=5.0) as bar:

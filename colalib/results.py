@@ -182,14 +182,11 @@ def _rel(path) -> str:
 
 def save_figure(fig, stem: str, preset: str) -> list[Path]:
     """Save ``fig`` as ``<figure_dir>/<stem>.pdf`` and ``.png`` with deterministic metadata."""
-    out = []
-    for ext, meta in (("pdf", {"CreationDate": None, "Producer": None, "Creator": None}),
-                      ("png", {"Software": None})):
-        path = figure_dir(preset) / f"{stem}.{ext}"
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=ext, metadata=meta, dpi=150, bbox_inches="tight")
-        out.append(path)
-    return out
+    pdf = figure_dir(preset) / f"{stem}.pdf"
+    with atomic_path(pdf) as tmp:
+        fig.savefig(tmp, format="pdf", metadata={"CreationDate": None, "Producer": None, "Creator": None},
+                    dpi=150, bbox_inches="tight")
+    return [pdf, save_png(fig, figure_dir(preset) / f"{stem}.png", dpi=150)]
 
 
 def save_png(fig, path: str | Path, dpi: int = 130) -> Path:

@@ -210,8 +210,8 @@ class Pipeline:
         order = list(self.stages)
         return sorted(todo, key=order.index)
 
-    def run_stage(self, name: str, log=print) -> float:
-        """Execute one notebook with papermill; write its record only when it succeeded."""
+    def _start(self, name: str, log=print) -> tuple[subprocess.Popen, Path, float]:
+        """Launch one notebook with papermill in its own process group; its old record goes first."""
         for stale in (self.stage_dir(name) / "stage.json", self.stage_dir(name) / "manifest.json"):
             stale.unlink(missing_ok=True)
         out = self.executed(name)
@@ -219,28 +219,15 @@ class Pipeline:
         part = out.with_name(f".{out.name}.part.ipynb")
         cmd = [sys.executable, "-m", "papermill", "--no-progress-bar", str(self.notebook(name)), str(part),
                "-p", "PRESET", self.preset.name, "-p", "RECOMPUTE", "True", "-k", "python3", "--cwd", str(self.root)]
-        start = time.perf_counter()
         log(f"[stages] {self.preset.name}/{name}: running")
-        proc = subprocess.Popen(cmd, cwd=self.root, start_new_session=True)
+        return subprocess.Popen(cmd, cwd=self.root, start_new_session=True), part, time.perf_counter()
 
-        def forward(signum, frame):  # take papermill and its kernel down with us
-            os.killpg(proc.pid, signal.SIGTERM)
-            raise SystemExit(128 + signum)
-
-        previous = signal.signal(signal.SIGTERM, forward)
-        try:
-            rc = proc.wait()
-        except BaseException:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-                proc.wait()
-            raise
-        finally:
-            signal.signal(signal.SIGTERM, previous)
+    def _finish(self, name: str, rc: int, part: Path, start: float, log=print) -> float:
+        """Write the stage's record, only when papermill succeeded."""
         seconds = time.perf_counter() - start
         if rc != 0:
             raise RuntimeError(f"stage {name} failed (papermill exit {rc}); its partial notebook is {part}")
-        os.replace(part, out)
+        os.replace(part, self.executed(name))
         results.write_json(self.stage_dir(name) / "stage.json", {
             "stage": name, "key": self.key(name), "preset": self.preset.name, "inputs": self.inputs(name),
             "upstream": {u: self.key(u) for u in self.stage(name).upstream}, "seconds": seconds,
@@ -248,14 +235,63 @@ class Pipeline:
         log(f"[stages] {self.preset.name}/{name}: done in {seconds:.0f} s")
         return seconds
 
-    def run(self, targets: list[str] | None = None, force: bool = False, log=print) -> dict[str, float]:
+    def run(self, targets: list[str] | None = None, force: bool = False, log=print,
+            jobs: int = 1) -> dict[str, float]:
+        """Run the planned stages, up to ``jobs`` at a time, each once all its planned upstream stages are done.
+
+        Stages whose upstreams are done start in pipeline order. Two at a time fills the core that one stage
+        leaves idle in its single-process phases (fitting Q, training the classifier, COLA's precompute). A
+        failed stage lets the running ones finish and then raises; SIGTERM takes every running stage down.
+        Returns wall seconds per stage (with jobs > 1 they overlap, so their sum exceeds the total).
+        """
+        if int(jobs) < 1:
+            raise ValueError(f"jobs must be >= 1, got {jobs!r} (e.g. `make figures JOBS=2`)")
         todo = self.plan(targets, force)
         if not todo:
             for name in targets or self.stages:
                 log(f"[stages] {self.preset.name}/{name}: up to date")
-        times = {}
-        for name in todo:
-            times[name] = self.run_stage(name, log)
+        pending, running, times, failure = list(todo), {}, {}, None
+
+        def kill_all():
+            for proc, _, _ in running.values():
+                if proc.poll() is None:
+                    os.killpg(proc.pid, signal.SIGTERM)
+            for proc, _, _ in running.values():
+                proc.wait()
+
+        def forward(signum, frame):  # take papermill and its kernel down with us
+            kill_all()
+            raise SystemExit(128 + signum)
+
+        previous = signal.signal(signal.SIGTERM, forward)
+        try:
+            while pending or running:
+                for name in list(pending):
+                    if failure is not None or len(running) >= int(jobs):
+                        break
+                    if all(u in times or u not in todo for u in self.stage(name).upstream):
+                        pending.remove(name)
+                        running[name] = self._start(name, log)
+                if not running:  # a failure left stages that can no longer start
+                    break
+                time.sleep(0.2)
+                for name, (proc, part, start) in list(running.items()):
+                    rc = proc.poll()
+                    if rc is None:
+                        continue
+                    del running[name]
+                    try:
+                        times[name] = self._finish(name, rc, part, start, log)
+                    except RuntimeError as exc:
+                        failure = failure or exc
+                        log(f"[stages] {exc}")
+        except BaseException:
+            kill_all()
+            raise
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        if failure is not None:
+            raise failure
         return times
 
     def status(self) -> list[dict]:
@@ -320,6 +356,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m colalib.stages", description=__doc__.splitlines()[0])
     p.add_argument("command", choices=("run", "status", "plan", "reproduce"))
     p.add_argument("--preset", default="default")
+    p.add_argument("--jobs", type=int, default=1, help="stages run at the same time (each uses its own workers)")
     p.add_argument("stages", nargs="*", help="target stages (default: all)")
     args = p.parse_args(argv)
     pipe = Pipeline(args.preset)
@@ -334,9 +371,11 @@ def main(argv=None) -> int:
         return 0
     if args.command == "reproduce":  # from scratch: trained models too
         shutil.rmtree(pipe.root / "results" / pipe.preset.name / "models", ignore_errors=True)
-    times = pipe.run(args.stages, force=args.command == "reproduce")
+    start = time.perf_counter()
+    times = pipe.run(args.stages, force=args.command == "reproduce", jobs=args.jobs)
     if times:
-        print("[stages] wall seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in times.items()))
+        print("[stages] wall seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in times.items())
+              + f"; total {time.perf_counter() - start:.0f}")
     return 0
 
 

@@ -19,7 +19,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 from highway_env.road.lane import CircularLane, LineType, StraightLane
-from highway_env.road.road import RoadNetwork
+from highway_env.road.road import Road, RoadNetwork
+from highway_env.vehicle.objects import Landmark
 
 LANE_WIDTH = 4.0
 N_LANES = 2
@@ -57,7 +58,7 @@ class LoopNetwork(RoadNetwork):
         # The network is static and process-wide: pickles and deep copies refer to it, never copy it.
         return (_track_network, (self._resolution,))
 
-    def build_index(self, lo: np.ndarray, hi: np.ndarray, resolution: float, radius: float = 16.0) -> None:
+    def build_index(self, lo: np.ndarray, hi: np.ndarray, resolution: float, radius: float = 8.0) -> None:
         self._resolution = resolution
         self._lo = lo
         self._radius = radius
@@ -79,6 +80,32 @@ class LoopNetwork(RoadNetwork):
         for r, c in zip(*np.nonzero(stack.any(axis=0))):
             self._cells[(int(r), int(c))] = [self._all[k] for k in np.flatnonzero(stack[:, r, c])]
 
+    def searched_lanes(self, lane_index) -> list:
+        """(lane, offset, on-lane box) in the order ``Road.neighbour_vehicles`` searches them with connected
+        lanes: the lane, the next segments' lanes, the previous segments' lanes (computed once per index)."""
+        cache = self.__dict__.setdefault("_searched", {})
+        if lane_index not in cache:
+            lane = self.get_lane(lane_index)
+            _from, _to, _id = lane_index
+            found = [(lane, 0)]
+            for next_lanes in self.graph.get(_to, {}).values():
+                if _id < len(next_lanes):
+                    found.append((next_lanes[_id], lane.length))
+                elif next_lanes:
+                    found.append((next_lanes[0], lane.length))
+            for to_dict in self.graph.values():
+                if _from in to_dict:
+                    prev_lanes = to_dict[_from]
+                    if _id < len(prev_lanes):
+                        prev_lane = prev_lanes[_id]
+                    elif prev_lanes:
+                        prev_lane = prev_lanes[0]
+                    else:
+                        continue
+                    found.append((prev_lane, -prev_lane.length))
+            cache[lane_index] = [(ln, off, _on_lane_box(ln)) for ln, off in found]
+        return cache[lane_index]
+
     def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None):
         cell = np.floor((np.asarray(position) - self._lo) / self.CELL).astype(int)
         candidates = self._cells.get((int(cell[1]), int(cell[0])))
@@ -89,6 +116,60 @@ class LoopNetwork(RoadNetwork):
             if distances[k] < self._radius - 1.5 * self.CELL:
                 return candidates[k]
         return super().get_closest_lane_index(position, heading)
+
+
+def _on_lane_box(lane, margin: float = 1.0, step: float = 0.1) -> tuple[float, float, float, float]:
+    """An axis-aligned box holding every point for which ``lane.on_lane(p, margin=margin)`` can be true.
+
+    on_lane means -VEHICLE_LENGTH <= s < length + VEHICLE_LENGTH and |lat| <= width / 2 + margin: the lane's
+    centre line extended by a car length at both ends, widened. The box bounds that region's edges sampled every
+    ``step`` metres, padded by 0.25 m (far more than the chord error of a 0.1 m step on any of our arcs).
+    """
+    half = lane.width_at(0.0) / 2 + margin
+    s = np.arange(-lane.VEHICLE_LENGTH, lane.length + lane.VEHICLE_LENGTH + step, step)
+    pts = np.array([lane.position(v, lat) for v in s for lat in (-half, half)])
+    lo, hi = pts.min(0) - 0.25, pts.max(0) + 0.25
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+class LoopRoad(Road):
+    """highway-env's ``Road`` with a faster ``neighbour_vehicles`` on the static loop network.
+
+    The stock search projects every other car onto every searched lane (the lane, the next and the previous
+    segment) at every call: most of an IDM car's decision time. Here the searched lanes of each lane index are
+    listed once, and a car outside a lane's ``_on_lane_box`` is skipped without the projection, because
+    ``on_lane`` is false for it anyway. Same cars, same order, same arithmetic: identical results (tested
+    against the stock method on recorded traffic).
+    """
+
+    def neighbour_vehicles(self, vehicle, lane_index=None):
+        lane_index = lane_index or vehicle.lane_index
+        if not lane_index or not self.neighbour_vehicles_connected_lanes or not isinstance(self.network, LoopNetwork):
+            return super().neighbour_vehicles(vehicle, lane_index)
+        lane = self.network.get_lane(lane_index)
+        s = lane.local_coordinates(vehicle.position)[0]
+        s_front = s_rear = None
+        v_front = v_rear = None
+        searched = self.network.searched_lanes(lane_index)
+        for v in self.vehicles + self.objects:
+            if v is vehicle or isinstance(v, Landmark):
+                continue
+            x, y = v.position[0], v.position[1]
+            for search_lane, offset, (x0, y0, x1, y1) in searched:
+                if x < x0 or x > x1 or y < y0 or y > y1:
+                    continue
+                s_v, lat_v = search_lane.local_coordinates(v.position)
+                if not search_lane.on_lane(v.position, s_v, lat_v, margin=1):
+                    continue
+                s_v += offset
+                if s <= s_v and (s_front is None or s_v <= s_front):
+                    s_front = s_v
+                    v_front = v
+                if s_v < s and (s_rear is None or s_v > s_rear):
+                    s_rear = s_v
+                    v_rear = v
+                break
+        return v_front, v_rear
 
 
 @dataclass

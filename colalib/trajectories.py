@@ -65,6 +65,11 @@ class DzStore:
         self._cache: OrderedDict = OrderedDict()
         self._cache_size = cache_episodes
 
+    def __getstate__(self) -> dict:
+        # A copy sent to a worker process re-reads episodes from the files: the cache (hundreds of MB of raw
+        # frames on the all-parameter path) is not pickled.
+        return {**self.__dict__, "_cache": OrderedDict()}
+
     @property
     def modes(self) -> list[str]:
         return sorted(self.by_mode)

@@ -4,13 +4,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from highway_env.road.road import RoadNetwork
+from highway_env.road.road import Road, RoadNetwork
 
 import colalib
 from colalib import weather
 from colalib.drivers import FAST_MPS, SLOW_MPS, LaneFollower, nearest_action, run_episode
 from colalib.env import ACTION_NAMES, ACTIONS, DynamicWeatherDriving, f_cp, f_dts, f_smr
-from colalib.track import get_track
+from colalib.track import N_LANES, get_track
 
 
 def make(**kw):
@@ -207,6 +207,33 @@ def test_fast_lane_lookup_equals_highway_env():
     for _ in range(500):
         p, h = rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)
         assert track.network.get_closest_lane_index(p, h) == RoadNetwork.get_closest_lane_index(track.network, p, h)
+    for _ in range(500):  # where the cars are: on and near the road, any heading
+        p, h0, _ = track.pose_at(rng.uniform(0.0, track.length), int(rng.integers(N_LANES)))
+        p, h = p + rng.normal(0.0, 3.0, 2), h0 + rng.normal(0.0, 0.5)
+        assert track.network.get_closest_lane_index(p, h) == RoadNetwork.get_closest_lane_index(track.network, p, h)
+
+
+def test_fast_neighbour_search_equals_highway_env():
+    """LoopRoad.neighbour_vehicles vs the stock Road method on recorded traffic, for every car and every lane of
+    its segment (10 IDM cars, so cars meet on shared and connected lanes)."""
+    env = DynamicWeatherDriving(mode="rainy", horizon=300, n_npc=10)
+    driver, checked, with_front = LaneFollower(), 0, 0
+    for seed in range(2):
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            for v in env.road.vehicles:
+                a, b, _ = v.lane_index
+                for lane_index in {*((a, b, i) for i in range(N_LANES)), getattr(v, "target_lane_index", None)}:
+                    if lane_index is None:
+                        continue
+                    ours = env.road.neighbour_vehicles(v, lane_index)
+                    stock = Road.neighbour_vehicles(env.road, v, lane_index)
+                    assert ours[0] is stock[0] and ours[1] is stock[1]
+                    checked += 1
+                    with_front += ours[0] is not None
+            _, _, done, _, _ = env.step(driver.act(env))
+    assert checked > 5000 and with_front > 1000
 
 
 def test_track_is_a_closed_two_lane_loop_with_curves():

@@ -9,7 +9,7 @@ import pytest
 from colalib import results
 from colalib.belief import FixedBelief
 from colalib.config import get_preset
-from colalib.evaluate import cola_seeds, evaluate
+from colalib.evaluate import cola_seeds, evaluate, split_tasks
 
 SMOKE = get_preset("smoke")
 
@@ -68,6 +68,21 @@ def test_results_do_not_depend_on_workers_tasks_or_episode_order():
     st_a = st_a.set_index("seed").loc[seeds].reset_index()
     pd.testing.assert_frame_equal(ep_a, ep_b)
     pd.testing.assert_frame_equal(st_a, st_b)
+
+
+def test_split_tasks_covers_every_seed_in_order():
+    seeds = list(range(20))
+    for n_jobs, per_worker, n_tasks in ((2, 4, 7), (2, 1, 2), (1, 1, 1), (2, 20, 20), (4, 2, 7)):
+        chunks = split_tasks(seeds, n_jobs, per_worker)
+        assert sum(chunks, []) == seeds and len(chunks) == n_tasks and all(chunks)
+
+
+def test_timed_episodes_carry_their_seconds_and_untimed_do_not():
+    seeds = cola_seeds(SMOKE, 2)
+    timed, _ = evaluate(SMOKE, "dynamic", ("random",), seeds, n_jobs=2, horizon=5, timed=True, progress=False)
+    plain, _ = evaluate(SMOKE, "dynamic", ("random",), seeds, n_jobs=1, horizon=5, progress=False)
+    assert (timed["seconds"] > 0).all() and "seconds" not in plain
+    pd.testing.assert_frame_equal(timed.drop(columns="seconds"), plain)
 
 
 def test_bad_evaluation_input_names_the_value():

@@ -119,6 +119,27 @@ def test_a_stage_that_must_run_brings_back_missing_upstream_artifacts(tmp_path):
     assert json.loads((root / "results" / "smoke" / "s1" / "stage.json").read_text())["key"] == pipe.key("s1")
 
 
+def test_two_jobs_run_independent_stages_at_once_and_a_failure_lets_the_others_finish(tmp_path, monkeypatch):
+    root = _fake_repo(tmp_path)
+    monkeypatch.setenv("FAKE_SLEEP", "3")
+    times = _pipe(root).run(jobs=2)
+    assert sorted(times) == ["s1", "s2", "s3"] and _pipe(root).plan() == []
+    smoke = root / "results" / "smoke"
+    # s2 and s3 both wait for s1 only: each started before the other had finished
+    assert (root / "started_s3").stat().st_mtime < (smoke / "s2" / "manifest.json").stat().st_mtime
+    assert (root / "started_s2").stat().st_mtime < (smoke / "s3" / "manifest.json").stat().st_mtime
+    assert (root / "started_s2").stat().st_mtime >= (smoke / "s1" / "manifest.json").stat().st_mtime
+    nb = nbformat.read(root / "notebooks" / "s2.ipynb", as_version=4)
+    nb.cells[1].source += "\nraise RuntimeError('s2 breaks')"
+    nbformat.write(nb, root / "notebooks" / "s2.ipynb")
+    (smoke / "s3" / "a.csv").write_text("x\n")  # s3 must rerun too
+    with pytest.raises(RuntimeError, match="stage s2 failed"):
+        _pipe(root).run(["s2", "s3"], jobs=2)
+    assert _pipe(root).problems("s2") and _pipe(root).problems("s3") == []
+    with pytest.raises(ValueError, match="jobs must be >= 1, got 0"):
+        _pipe(root).run(jobs=0)
+
+
 def test_unknown_stage_and_preset_name_the_choices(tmp_path):
     with pytest.raises(ValueError, match="unknown stage 'nope'"):
         _pipe(_fake_repo(tmp_path)).plan(["nope"])

@@ -1,5 +1,7 @@
 """D_z file format and segments; n-step TD targets of the Q fit; evaluation on paired seeds."""
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -39,6 +41,10 @@ def test_dz_roundtrip_and_time_aligned_segments(tmp_path):
     assert len(at) == 1 and at[0]["t"][0] == 20  # only the episode still running at t = 20
     with pytest.raises(ValueError, match="K must be >= 1"):
         store.segment("cloudy", 0, 0, 0)
+    # A copy for a worker process carries no cached frames and reads the same segments from the files.
+    copy = pickle.loads(pickle.dumps(store))
+    assert store._cache and not copy._cache
+    np.testing.assert_array_equal(copy.segment("cloudy", 0, 7, 10)["obs"], seg["obs"])
 
 
 def test_dz_missing_names_the_make_target(tmp_path):
