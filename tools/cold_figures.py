@@ -53,6 +53,7 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="default")
     p.add_argument("--adopt", action="store_true", help="copy the clone's results into this checkout")
     p.add_argument("--keep", action="store_true", help="keep the clone (its path is printed)")
+    p.add_argument("--jobs", type=int, default=2, help="stages at a time (make figures JOBS=...)")
     args = p.parse_args(argv)
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                             check=True).stdout.strip()
@@ -65,14 +66,15 @@ def main(argv=None) -> int:
     setup_s = time.perf_counter() - start
     probe_before = _speed_probe(clone / ".venv" / "bin" / "python", clone)
     start_figures = time.perf_counter()
-    subprocess.run(["make", "figures", f"PRESET={args.preset}"], cwd=clone, env=env, check=True)
+    subprocess.run(["make", "figures", f"PRESET={args.preset}", f"JOBS={args.jobs}"], cwd=clone, env=env,
+                   check=True)
     total_s = setup_s + time.perf_counter() - start_figures  # the probe's seconds are not the researcher's
     probe_after = _speed_probe(clone / ".venv" / "bin" / "python", clone)
     stages = {}
     for record in sorted((clone / "results" / args.preset).glob("*/stage.json")):
         stages[record.parent.name] = round(json.loads(record.read_text())["seconds"], 1)
     out = {"preset": args.preset, "commit": commit, "total_seconds": round(total_s, 1),
-           "setup_seconds": round(setup_s, 1), "stage_seconds": stages, "cpus": os.cpu_count(),
+           "setup_seconds": round(setup_s, 1), "stage_seconds": stages, "jobs": args.jobs, "cpus": os.cpu_count(),
            "speed_probe_conv_per_s": {"before": probe_before, "after": probe_after},
            "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     bench = ROOT / "results" / "benchmarks"

@@ -74,6 +74,9 @@ def block_stage_times() -> str | None:
         lines += ["", f"Cold `make figures PRESET={cold['preset']}` on a fresh clone of `{cold['commit'][:12]}` "
                   f"(`tools/cold_figures.py`, {cold['cpus']} CPUs): **{cold['total_seconds'] / 60:.1f} min** in all, "
                   f"of which setup (venv from `environment.lock`) {cold['setup_seconds']:.0f} s."]
+        if cold.get("jobs", 1) > 1:
+            lines[-1] += (f" Stages ran up to {cold['jobs']} at a time (`JOBS={cold['jobs']}`), so the stage times "
+                          "above overlap and add up to more than the total.")
         if "speed_probe_conv_per_s" in cold:
             probe = cold["speed_probe_conv_per_s"]
             lines[-1] += (f" Machine speed that day (`tools/cold_figures.py` PROBE, the actor's first convolution on "
