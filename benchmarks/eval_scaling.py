@@ -24,9 +24,10 @@ from colalib.evaluate import cola_seeds, evaluate
 from colalib.nets import Actor
 
 
-def throughput(preset, spec, seeds, horizon, n_jobs, backend) -> float:
+def throughput(preset, spec, seeds, horizon, n_jobs, backend, tasks_per_worker=4) -> float:
     t0 = time.perf_counter()
-    ep, _ = evaluate(preset, "dynamic", spec, seeds, n_jobs=n_jobs, horizon=horizon, backend=backend)
+    ep, _ = evaluate(preset, "dynamic", spec, seeds, n_jobs=n_jobs, horizon=horizon, backend=backend,
+                     tasks_per_worker=tasks_per_worker)
     return float(ep["steps"].sum()) / (time.perf_counter() - t0)
 
 
@@ -45,8 +46,7 @@ def main(argv=None) -> int:
     def run(backend, n_jobs):
         if backend != "ray":
             return throughput(preset, spec, seeds, args.horizon, n_jobs, backend)
-        # A Ray instance runs as many tasks at once as it has CPUs, whatever n_jobs says (n_jobs only sets the
-        # task count), so "n workers" is an instance with n CPUs, warmed up before the timed run.
+        # "n workers" is an instance with n CPUs (and at most n_jobs tasks in flight), warmed up before the run.
         ray.init(num_cpus=n_jobs, include_dashboard=False, log_to_driver=False, configure_logging=False)
         try:
             throughput(preset, spec, seeds[:2 * n_jobs], 20, n_jobs, backend)  # warm-up: workers, imports
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
         finally:
             ray.shutdown()
 
-    def measure(backend):
+    def measure(backend, name=None, run=run):
         if backend != "ray":
             throughput(preset, spec, seeds[:2], 20, 2, backend)  # warm-up: workers, imports
         # Alternate 1- and 2-worker runs so that drifts of the machine hit both; report medians.
@@ -63,12 +63,17 @@ def main(argv=None) -> int:
             ones.append(run(backend, 1))
             twos.append(run(backend, 2))
         ratios = [b / a for a, b in zip(ones, twos)]
-        out[backend] = {"steps_per_s_1_worker": round(statistics.median(ones), 1),
+        out[name or backend] = {"steps_per_s_1_worker": round(statistics.median(ones), 1),
                         "steps_per_s_2_workers": round(statistics.median(twos), 1),
                         "speedup": round(statistics.median(ratios), 2),
                         "speedup_min_max": [round(min(ratios), 2), round(max(ratios), 2)]}
 
     measure("joblib")  # before Ray starts, so its daemons do not share the cores with joblib's run
+    # The same with one episode per task: how much of the shortfall is the tail of unequal episodes (an episode
+    # ends at a crash) left to one worker at the end of a run. Not what the stages use (about 4 tasks per worker).
+    measure("joblib", "joblib, one episode per task",
+            lambda backend, n_jobs: throughput(preset, spec, seeds, args.horizon, n_jobs, backend,
+                                               tasks_per_worker=max(1, len(seeds) // n_jobs)))
     import ray
 
     measure("ray")
