@@ -3,8 +3,8 @@
 Both envs step with uniformly random actions and reset on termination; the two are timed in alternating
 rounds in the same process and the ratio of their median rates is printed (goal: >= 1.0). Also times our env
 with highway-env's stock ``Road.neighbour_vehicles`` in place of ``colalib.track.LoopRoad``'s (same results,
-tested) in the same rounds, and the weather effect alone on an 80x80 frame (goal: well under 1 ms). Writes results/benchmarks/env_throughput.json,
-which the README's table is generated from (tools/update_readme.py).
+tested) in the same rounds, and the weather effect alone on an 80x80 frame (goal: well under 1 ms). Writes
+results/benchmarks/env_throughput.json, which the README's table is generated from (tools/update_readme.py).
 
     .venv/bin/python benchmarks/env_throughput.py [--steps 600] [--rounds 3]
 """

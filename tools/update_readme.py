@@ -206,9 +206,10 @@ def block_k_tradeoff() -> str | None:
 
     c = pd.read_csv(cost)
     lines = ["Table K (`paper_figures/tab_k_tradeoff.md`, COLA reward mean ± std over the paired episodes):", "",
-             tab, "", ("Which parameters adapt (same seeds, short episodes, one episode per worker process; seconds per step = "
-              "each episode's wall time in its worker over its steps, so on these 30-step episodes the exact paths' "
-              "figures include the worker's one-time read and decompression of D_z):"), "",
+             tab, "", ("Which parameters adapt (same seeds, short episodes, one episode per worker process; seconds "
+                       "per step = each episode's wall time in its worker over its steps, so on these 30-step "
+                       "episodes the exact paths' figures include the worker's one-time read and decompression of "
+                       "D_z):"), "",
              "| variant | adapted parameters | episodes x steps | mean reward | seconds per step |",
              "|---|---|---|---|---|"]
     lines += [f"| {r.variant} | {r.adapted_parameters:,} | {r.episodes} x {r.steps // max(r.episodes, 1)} | "
@@ -247,6 +248,9 @@ def block_speed() -> str | None:
     return "\n".join(lines)
 
 
+SCALING_ROWS = ("ray", "joblib", "joblib, one episode per task")
+
+
 def block_scaling() -> str | None:
     b = _load("results/benchmarks/eval_scaling.json")
     if b is None:
@@ -254,11 +258,11 @@ def block_scaling() -> str | None:
     lines = ["| backend | env steps/s, 1 worker | 2 workers | speed-up (goal >= 1.8) | speed-up min - max |",
              "|---|---|---|---|---|"]
     lines += [f"| {k} | {b[k]['steps_per_s_1_worker']} | {b[k]['steps_per_s_2_workers']} | {b[k]['speedup']} | "
-              f"{' - '.join(str(x) for x in b[k].get('speedup_min_max', []))} |" for k in ("ray", "joblib", "joblib, one episode per task") if k in b]
+              f"{' - '.join(str(x) for x in b[k].get('speedup_min_max', []))} |" for k in SCALING_ROWS if k in b]
     lines += ["", f"`benchmarks/eval_scaling.py`: {b['episodes']} episodes of at most {b['horizon']} steps, medians "
               f"of {b.get('repeats', 1)} alternating repeats, commit `{b['provenance']['git_commit'][:12]}`. Median "
               "speed-up >= 1.8: " + "; ".join(f"{k} {'yes' if b[k]['speedup'] >= 1.8 else 'no'}"
-                                              for k in ("ray", "joblib", "joblib, one episode per task") if k in b)
+                                              for k in SCALING_ROWS if k in b)
               + ". The spread between repeats is large on this machine (its speed drifts between runs)."]
     return "\n".join(lines)
 
