@@ -1,7 +1,8 @@
 """The pipeline: which notebook is which stage, what it depends on, and when its results can be trusted.
 
-``python -m colalib.stages run --preset P`` (what ``make figures`` calls) runs the stages in dependency order
-with papermill and skips a stage whose results are still valid. A stage's results are valid when
+``python -m colalib.stages run --preset P [--jobs N]`` (what ``make figures`` calls, with N = 2) runs the stages
+with papermill, up to N at a time, each once its upstream stages are done, and skips a stage whose results are
+still valid. A stage's results are valid when
 
 1. its record ``results/<P>/<stage>/stage.json`` holds the stage's current *input key*: a sha256 over the
    notebook's code cells, the source of every ``colalib`` module it imports (found by reading the imports,
