@@ -43,25 +43,25 @@ def main(argv=None) -> int:
     seeds = cola_seeds(preset, args.episodes)
     out = {}
 
-    def run(backend, n_jobs):
+    def run(backend, n_jobs, tasks_per_worker):
         if backend != "ray":
-            return throughput(preset, spec, seeds, args.horizon, n_jobs, backend)
+            return throughput(preset, spec, seeds, args.horizon, n_jobs, backend, tasks_per_worker)
         # "n workers" is an instance with n CPUs (and at most n_jobs tasks in flight), warmed up before the run.
         ray.init(num_cpus=n_jobs, include_dashboard=False, log_to_driver=False, configure_logging=False)
         try:
             throughput(preset, spec, seeds[:2 * n_jobs], 20, n_jobs, backend)  # warm-up: workers, imports
-            return throughput(preset, spec, seeds, args.horizon, n_jobs, backend)
+            return throughput(preset, spec, seeds, args.horizon, n_jobs, backend, tasks_per_worker)
         finally:
             ray.shutdown()
 
-    def measure(backend, name=None, run=run):
+    def measure(backend, name=None, tasks_per_worker=4):
         if backend != "ray":
             throughput(preset, spec, seeds[:2], 20, 2, backend)  # warm-up: workers, imports
         # Alternate 1- and 2-worker runs so that drifts of the machine hit both; report medians.
         ones, twos = [], []
         for _ in range(args.repeats):
-            ones.append(run(backend, 1))
-            twos.append(run(backend, 2))
+            ones.append(run(backend, 1, tasks_per_worker))
+            twos.append(run(backend, 2, tasks_per_worker))
         ratios = [b / a for a, b in zip(ones, twos)]
         out[name or backend] = {"steps_per_s_1_worker": round(statistics.median(ones), 1),
                         "steps_per_s_2_workers": round(statistics.median(twos), 1),
@@ -71,9 +71,7 @@ def main(argv=None) -> int:
     measure("joblib")  # before Ray starts, so its daemons do not share the cores with joblib's run
     # The same with one episode per task: how much of the shortfall is the tail of unequal episodes (an episode
     # ends at a crash) left to one worker at the end of a run. Not what the stages use (about 4 tasks per worker).
-    measure("joblib", "joblib, one episode per task",
-            lambda backend, n_jobs: throughput(preset, spec, seeds, args.horizon, n_jobs, backend,
-                                               tasks_per_worker=max(1, len(seeds) // n_jobs)))
+    measure("joblib", "joblib, one episode per task", tasks_per_worker=len(seeds))  # one seed per task
     import ray
 
     measure("ray")

@@ -260,8 +260,7 @@ class Pipeline:
             for proc, _, _ in running.values():
                 proc.wait()
 
-        def forward(signum, frame):  # take papermill and its kernel down with us
-            kill_all()
+        def forward(signum, frame):  # the except clause below takes papermill and its kernel down with us
             raise SystemExit(128 + signum)
 
         previous = signal.signal(signal.SIGTERM, forward)
