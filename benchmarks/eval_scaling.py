@@ -24,7 +24,7 @@ from colalib.evaluate import cola_seeds, evaluate
 from colalib.nets import Actor
 
 
-def throughput(preset, spec, seeds, horizon, n_jobs, backend, tasks_per_worker=4) -> float:
+def throughput(preset, spec, seeds, horizon, n_jobs, backend, tasks_per_worker=None) -> float:
     t0 = time.perf_counter()
     ep, _ = evaluate(preset, "dynamic", spec, seeds, n_jobs=n_jobs, horizon=horizon, backend=backend,
                      tasks_per_worker=tasks_per_worker)
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
         finally:
             ray.shutdown()
 
-    def measure(backend, name=None, tasks_per_worker=4):
+    def measure(backend, name=None, tasks_per_worker=None):
         if backend != "ray":
             throughput(preset, spec, seeds[:2], 20, 2, backend)  # warm-up: workers, imports
         # Alternate 1- and 2-worker runs so that drifts of the machine hit both; report medians.
@@ -68,10 +68,12 @@ def main(argv=None) -> int:
                         "speedup": round(statistics.median(ratios), 2),
                         "speedup_min_max": [round(min(ratios), 2), round(max(ratios), 2)]}
 
-    measure("joblib")  # before Ray starts, so its daemons do not share the cores with joblib's run
-    # The same with one episode per task: how much of the shortfall is the tail of unequal episodes (an episode
-    # ends at a crash) left to one worker at the end of a run. Not what the stages use (about 4 tasks per worker).
-    measure("joblib", "joblib, one episode per task", tasks_per_worker=len(seeds))  # one seed per task
+    # The stages' split (evaluate's default): one episode per task. Before Ray starts, so that its daemons do not
+    # share the cores with joblib's run.
+    measure("joblib")
+    # The same with about 4 tasks per worker (the split before the one-episode default): what the tail of unequal
+    # chunks (an episode ends at a crash) left to one worker at the end of a run cost.
+    measure("joblib", "joblib, 4 tasks per worker", tasks_per_worker=4)
     import ray
 
     measure("ray")

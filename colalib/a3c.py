@@ -101,10 +101,18 @@ def segment_losses(actor: Actor, critic: Critic, obs: torch.Tensor, actions: tor
 
 def mean_gradients(grads: list[list[torch.Tensor | None]]) -> list[torch.Tensor | None]:
     """Algorithm 1's average over the mode batch: per parameter, (1/|Z|) sum_z g_z."""
+    if len(grads) == 1:  # one mode: the average is the gradient itself (no copy)
+        return list(grads[0])
     out = []
     for per_param in zip(*grads):
         present = [g for g in per_param if g is not None]
-        out.append(None if not present else torch.stack(present).sum(0) / len(per_param))
+        if not present:
+            out.append(None)
+            continue
+        total = present[0] + present[1] if len(present) > 1 else present[0].clone()
+        for g in present[2:]:
+            total += g
+        out.append(total.div_(len(per_param)))
     return out
 
 
@@ -244,7 +252,8 @@ class Worker:
         self.critic.zero_grad()
         actor_loss.backward()
         critic_loss.backward()
-        return ([p.grad.clone() for p in self.actor.parameters()], [p.grad.clone() for p in self.critic.parameters()])
+        # zero_grad() above sets the grads to None, so the next backward allocates new ones: no copy needed here.
+        return [p.grad for p in self.actor.parameters()], [p.grad for p in self.critic.parameters()]
 
     def _maml_segment(self, s: _Stream, finished: list) -> tuple[list, list]:
         """First-order MAML on one mode: adapt on one segment, take the gradient at theta' on the next."""

@@ -28,6 +28,14 @@ from colalib.evaluate import sample_action as _sample
 from colalib.nets import Actor, preprocess
 
 
+@torch.no_grad()
+def _sample_batch(actor: Actor, obs: np.ndarray, generator: torch.Generator) -> list[int]:
+    """a_i ~ pi(.|s_i; theta) for a batch of observations (B, 6, 84, 84), one forward pass, drawn with
+    ``generator`` in row order."""
+    probs = torch.softmax(actor(preprocess(obs)), 1)
+    return [int(a) for a in torch.multinomial(probs, 1, generator=generator)[:, 0]]
+
+
 class PolicyAgent:
     name = "policy"
 
@@ -50,6 +58,9 @@ class COLAAgent(PolicyAgent):
 
     def __init__(self, cola: COLABase, classifier, belief):
         self.cola, self.classifier, self.belief = cola, classifier, belief
+
+    def warm_up(self) -> None:
+        self.cola.warm_up()
 
     def reset(self, seed: int, env=None) -> None:
         super().reset(seed, env)
@@ -147,24 +158,28 @@ class OracleAgent(PolicyAgent):
         self.rng = torch.Generator().manual_seed(int(seed) + 1)
 
     def futures(self, live_obs) -> tuple[list, list, list]:
-        """K-step futures from clones of the live env under the meta policy theta (true weather)."""
-        obs_l, act_l, w_l = [], [], []
-        for _ in range(self.rollouts):
-            sim = self.env.clone()
-            obs = live_obs
-            xs, acts, rs = [], [], []
-            for _ in range(self.cola.cfg.K):
-                a = _sample(self.cola.meta, obs, self.rng)
-                xs.append(obs)
-                acts.append(a)
-                obs, r, done, _, _ = sim.step(a)
-                rs.append(float(np.clip(r, -1, 1)))
-                if done:
-                    break
-            obs_l.append(np.stack(xs))
-            act_l.append(np.array(acts))
-            w_l.append(reward_to_go(rs))
-        return obs_l, act_l, w_l
+        """K-step futures from clones of the live env under the meta policy theta (true weather): lists of
+        observations (k_i, 6, 84, 84), actions (k_i,) and reward-to-go (k_i,), one per rollout i (k_i <= K: a
+        rollout ends where its clone's episode ended). The clones step in lockstep, so the actions of all running
+        rollouts come from one batched forward pass."""
+        sims = [self.env.clone() for _ in range(self.rollouts)]
+        obs = [live_obs] * self.rollouts
+        xs, acts, rs = ([[] for _ in sims] for _ in range(3))
+        running = list(range(self.rollouts))
+        for _ in range(self.cola.cfg.K):
+            actions = _sample_batch(self.cola.meta, np.stack([obs[i] for i in running]), self.rng)
+            still = []
+            for i, a in zip(running, actions):
+                xs[i].append(obs[i])
+                acts[i].append(a)
+                obs[i], r, done, _, _ = sims[i].step(a)
+                rs[i].append(float(np.clip(r, -1, 1)))
+                if not done:
+                    still.append(i)
+            running = still
+            if not running:
+                break
+        return [np.stack(x) for x in xs], [np.array(a) for a in acts], [reward_to_go(r) for r in rs]
 
     def solve(self, live_obs) -> dict:
         from colalib.cola import SegmentBatch

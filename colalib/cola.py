@@ -99,6 +99,19 @@ class COLABase:
         self.theta = trpo.get_flat(trpo.select(self.module, "all"))
         self._feature_cache: dict = {}
 
+    def warm_up(self) -> None:
+        """Read what the online steps need of D_z now (the head path's trunk features, the all-parameter path's
+        frames) instead of at the first steps; ``evaluate`` calls it in each worker before the first episode, so a
+        timed episode measures steps, not this one-time read. Changes no number."""
+        if self.store is None:
+            return
+        for mode in MODES:
+            for episode in range(len(self.store.by_mode.get(mode, []))):
+                if self.cfg.params == "all":
+                    self.store.segment(mode, episode, 0, 1)  # loads the episode's frames into the store's cache
+                else:
+                    self._episode(mode, episode)
+
     # -- inputs of the adapted module for stored observations ------------------------------------------
     def _episode(self, mode: str, episode: int) -> dict:
         """What the head path needs of one stored episode, read from D_z once: trunk features (T, 512),
@@ -194,6 +207,9 @@ class ExactCOLA(COLABase):
 
 class FastCOLA(COLABase):
     """Algorithm 2 from a precomputed store of d_{z,t} and G_t (``precompute``)."""
+
+    def warm_up(self) -> None:
+        """Nothing to read: the online steps use only the precomputed d_{z,t}, G_t."""
 
     def cache_key(self, horizon: int) -> str:
         """What the stored d_{z,t}, G_t depend on: theta (the whole actor: the trunk makes the head's inputs), D_z,

@@ -44,6 +44,7 @@ from typing import Any
 import cv2
 import gymnasium as gym
 import numpy as np
+from highway_env import utils
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -143,8 +144,50 @@ class EgoVehicle(Vehicle):
         self.on_state_update()
 
 
+def _clip(x, lo, hi):
+    """``np.clip`` of one number: the same value (NaN stays NaN) without numpy's ~5 us call overhead."""
+    return min(max(x, lo), hi)
+
+
 class TrafficVehicle(IDMVehicle):
-    """highway-env IDM car that never reverses (stock IDM lets speed go negative when it brakes to a stop)."""
+    """highway-env IDM car that never reverses (stock IDM lets speed go negative when it brakes to a stop).
+
+    ``act`` and ``steering_control`` are highway-env 1.12.1's (``IDMVehicle.act``, ``ControlledVehicle.
+    steering_control``; no lane changes here) with scalar clips: the same numbers, tested against the stock
+    methods on recorded traffic (``tests/test_env.py``); each car calls them every step.
+    """
+
+    def steering_control(self, target_lane_index) -> float:
+        target_lane = self.road.network.get_lane(target_lane_index)
+        lane_coords = target_lane.local_coordinates(self.position)
+        lane_next_coords = lane_coords[0] + self.speed * self.TAU_PURSUIT
+        lane_future_heading = target_lane.heading_at(lane_next_coords)
+        lateral_speed_command = -self.KP_LATERAL * lane_coords[1]
+        heading_command = np.arcsin(_clip(lateral_speed_command / utils.not_zero(self.speed), -1, 1))
+        heading_ref = lane_future_heading + _clip(heading_command, -np.pi / 4, np.pi / 4)
+        heading_rate_command = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)
+        slip_angle = np.arcsin(_clip(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate_command, -1, 1))
+        steering_angle = np.arctan(2 * np.tan(slip_angle))
+        return float(_clip(steering_angle, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
+
+    def act(self, action=None) -> None:
+        if self.crashed:
+            return
+        if self.enable_lane_change:  # not used by this env: the stock method, lane changes included
+            return IDMVehicle.act(self, action)
+        action = {}
+        self.follow_road()
+        action["steering"] = _clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
+                                   self.MAX_STEERING_ANGLE)
+        front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.lane_index)
+        action["acceleration"] = self.acceleration(ego_vehicle=self, front_vehicle=front_vehicle,
+                                                   rear_vehicle=rear_vehicle)
+        if self.lane_index != self.target_lane_index:
+            front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.target_lane_index)
+            action["acceleration"] = min(action["acceleration"], self.acceleration(
+                ego_vehicle=self, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle))
+        action["acceleration"] = _clip(action["acceleration"], -self.ACC_MAX, self.ACC_MAX)
+        Vehicle.act(self, action)
 
     def step(self, dt: float) -> None:
         super().step(dt)
@@ -217,6 +260,9 @@ class DynamicWeatherDriving(gym.Env):
         """Hidden mode at step t (simulated time t * DT)."""
         if self.fixed_z is not None:
             return self.fixed_z.copy()
+        table = getattr(self, "_z_table", None)
+        if table is not None and 0 <= t < len(table):
+            return table[t].copy()
         return weather.mode_at(t * DT, self.w0, self.delta_t)
 
     # -- gymnasium API -------------------------------------------------------------------------------
@@ -225,6 +271,9 @@ class DynamicWeatherDriving(gym.Env):
         options = options or {}
         rng = self.np_random
         self.w0 = float(options["w0"]) if "w0" in options else weather.sample_w0(rng)
+        # z_t for the whole episode at once (the same numbers as one t at a time: elementwise IEEE operations).
+        self._z_table = (None if self.fixed_z is not None else
+                         weather.mode_at(np.arange(self.horizon + 2) * DT, self.w0, self.delta_t))
         # Connected-lane neighbour search: without it IDM cars miss the car ahead across a segment joint.
         self.road = LoopRoad(network=self.track.network, np_random=np.random.RandomState(rng.integers(2**31)),
                          neighbour_vehicles_connected_lanes=True)
@@ -342,6 +391,8 @@ class DynamicWeatherDriving(gym.Env):
     def clone(self) -> DynamicWeatherDriving:
         """An independent copy of the live env (vehicles, weather, RNG state); static road data is shared."""
         memo = {id(self.track): self.track, id(self.track.network): self.track.network}
+        if getattr(self, "_z_table", None) is not None:  # read-only during the episode
+            memo[id(self._z_table)] = self._z_table
         for lane in self.track.network.lanes_list():
             memo[id(lane)] = lane
         return copy.deepcopy(self, memo)

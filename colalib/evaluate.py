@@ -9,14 +9,16 @@ methods are paired. Action sampling has its own generator seeded from the episod
 Episodes run in parallel processes through one of two backends with the same code path (``_chunk``): joblib on
 this machine, or Ray on a cluster (``backend="ray"``, the default whenever ``RAY_ADDRESS`` is set). An episode's
 result depends only on its seed, never on which worker ran it, so both backends give identical numbers (tested).
-The seeds are cut into about ``tasks_per_worker`` tasks per worker, so an early-finishing worker takes the next
-task (episodes that crash early are short) and the progress bar moves as episodes finish. A large agent object
+Each episode is its own task by default, so a worker that finishes early takes the next episode (episodes that
+crash early are short: with a few tasks per worker the tail of unequal chunks left a core idle) and the progress
+bar moves as episodes finish. A large agent object
 (COLA's precomputed store) is pickled once per call to a temporary file, and each worker process loads it once,
 not once per task.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import pickle
@@ -177,11 +179,16 @@ def _chunk(preset, mode, spec, seeds, keep, horizon, keep_steps=False, timed=Fal
     torch.set_num_threads(1)
     env = _worker_env(preset, mode, horizon)
     agent = _worker_agent(spec)
+    if hasattr(agent, "warm_up"):  # one-time reads (D_z) before the first episode, outside its timer
+        agent.warm_up()
     return [run_episode(env, agent, s, keep, keep_steps, timed) for s in seeds]
 
 
-def split_tasks(seeds: list, n_jobs: int, tasks_per_worker: int) -> list[list]:
-    """Contiguous chunks of ``seeds``, about ``tasks_per_worker`` per worker (at least one seed each)."""
+def split_tasks(seeds: list, n_jobs: int, tasks_per_worker: int | None = None) -> list[list]:
+    """Contiguous chunks of ``seeds``, about ``tasks_per_worker`` per worker (at least one seed each);
+    ``None``: one seed per chunk."""
+    if tasks_per_worker is None:
+        return [[s] for s in seeds]
     size = max(1, math.ceil(len(seeds) / (int(n_jobs) * int(tasks_per_worker))))
     return [seeds[i:i + size] for i in range(0, len(seeds), size)]
 
@@ -223,12 +230,12 @@ def _run_ray(args_list, n_jobs, bar):
     task = ray.remote(num_cpus=1)(_chunk)
     # The agent (COLA's precomputed store can be ~100 MB) goes to the object store once, not once per task.
     spec_ref = ray.put(args_list[0][2])
-    queue = list(args_list)
+    queue = collections.deque(args_list)
     in_flight = []
     # At most n_jobs tasks at a time (as joblib), whatever the instance's CPU count: n_jobs means workers.
     while queue or in_flight:
         while queue and len(in_flight) < n_jobs:
-            a = queue.pop(0)
+            a = queue.popleft()
             in_flight.append(task.remote(a[0], a[1], spec_ref, *a[3:]))
         done, in_flight = ray.wait(in_flight, num_returns=1)
         part = ray.get(done[0])
@@ -238,13 +245,14 @@ def _run_ray(args_list, n_jobs, bar):
 
 def evaluate(preset, mode: str, spec, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
              horizon: int | None = None, keep_steps: bool = False, backend: str | None = None,
-             tasks_per_worker: int = 4, progress: bool = True, desc: str | None = None, timed: bool = False):
+             tasks_per_worker: int | None = None, progress: bool = True, desc: str | None = None, timed: bool = False):
     """Run an agent on every seed in ``mode``. ``spec``: an ``Agent`` spec tuple, or an agent object (with
     ``reset(seed, env)``, ``act(obs, info)``, ``observe(reward)``; copied into each worker process).
     ``n_jobs``: parallel workers (joblib processes, or Ray tasks in flight). ``backend``: ``joblib`` | ``ray`` (default:
-    ``default_backend()``). ``tasks_per_worker``: the seeds are cut into about this many tasks per worker (load
-    balance and progress; the numbers do not depend on it). ``progress``: a tqdm bar over episodes. ``timed``:
-    each episode's wall ``seconds`` as a column (measured in the worker that ran it).
+    ``default_backend()``). ``tasks_per_worker``: cut the seeds into about this many tasks per worker instead of one
+    task per episode (the default; load balance and progress only: the numbers do not depend on it).
+    ``progress``: a tqdm bar over episodes. ``timed``: each episode's wall ``seconds`` as a column (measured in the
+    worker that ran it, after the agent's one-time ``warm_up``, if it has one).
 
     Returns (episodes DataFrame, trajectories or None), or with ``keep_steps`` (episodes, steps DataFrame).
     """
@@ -255,7 +263,7 @@ def evaluate(preset, mode: str, spec, seeds: list[int], n_jobs: int = 2, keep_tr
                          "colalib.evaluate.cola_seeds(preset)")
     if int(n_jobs) < 1:
         raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
-    if int(tasks_per_worker) < 1:
+    if tasks_per_worker is not None and int(tasks_per_worker) < 1:
         raise ValueError(f"tasks_per_worker must be >= 1, got {tasks_per_worker!r}")
     backend = backend or default_backend()
     runners = {"joblib": _run_joblib, "ray": _run_ray}

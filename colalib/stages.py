@@ -60,7 +60,8 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("03_cola_vs_baselines", ("01_meta_training", "02_classifier")),
     Stage("04_filter_ablation", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
     Stage("05_k_tradeoff", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
-    Stage("06_knowledge_transfer", ("01_meta_training", "02_classifier", "05_k_tradeoff")),
+    # 06 waits for 03 only because 03 writes the K = 10 fast-path precompute it reads (not for 03's results).
+    Stage("06_knowledge_transfer", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
     Stage("07_report", ("00_environment", "01_meta_training", "02_classifier", "03_cola_vs_baselines",
                         "04_filter_ablation", "05_k_tradeoff", "06_knowledge_transfer")),
 )}

@@ -74,6 +74,21 @@ def test_oracle_rollouts_leave_the_live_env_unchanged():
     assert len(oracle.trace) == 2 and oracle.trace[0]["norm"] > 0
 
 
+def test_oracle_futures_run_in_lockstep_and_stop_where_a_clone_ends():
+    torch.manual_seed(0)
+    env = DynamicWeatherDriving(horizon=6)
+    obs, _ = env.reset(seed=2)
+    oracle = OracleAgent(ExactCOLA(Actor(), None, COLAConfig(K=4, cg_iters=5)), rollouts=3, replan=1)
+    oracle.reset(2, env)
+    for _ in range(3):
+        obs, *_ = env.step(oracle.act(obs))
+    # 3 steps left before the horizon: every clone's episode ends after 3 of the K = 4 steps
+    xs, acts, ws = oracle.futures(obs)
+    assert [len(x) for x in xs] == [len(a) for a in acts] == [len(w) for w in ws] == [3, 3, 3]
+    assert all(x.shape[1:] == (6, 84, 84) for x in xs)
+    np.testing.assert_array_equal(xs[0][0], obs)  # every rollout starts at the live observation
+
+
 def test_cola_agent_acts_then_adapts(tmp_path):
     from colalib.trajectories import DzStore, write_episode, write_index
 

@@ -101,3 +101,21 @@ def test_precompute_cache_is_reused_and_keyed(store, actor, tmp_path):
     broken = FastCOLA(actor, store, cfg)
     broken.precompute(12, progress=False, cache_dir=tmp_path)
     assert not broken.from_cache and np.array_equal(broken.d, first.d)
+
+
+@pytest.mark.parametrize("params", ["head", "all"])
+def test_warm_up_reads_d_z_ahead_and_changes_no_step(store, actor, params):
+    cfg = COLAConfig(K=4, cg_iters=20, params=params)
+    cold, warm = ExactCOLA(actor, DzStore(store.root, cache_episodes=8), cfg), \
+        ExactCOLA(actor, DzStore(store.root, cache_episodes=8), cfg)
+    warm.warm_up()
+    if params == "head":  # the trunk features of every stored episode are there before the first step
+        assert len(warm._feature_cache) == 4 and not cold._feature_cache
+    else:  # every episode's frames are in the store's cache
+        assert len(warm.store._cache) == 4 and not cold.store._cache
+    for t in (0, 5, 11):
+        assert cold.step(t, np.array([0.3, 0.7])) == warm.step(t, np.array([0.3, 0.7]))
+    torch.testing.assert_close(trpo.get_flat(cold.adapt), trpo.get_flat(warm.adapt), rtol=0, atol=0)
+    fast = FastCOLA(actor, DzStore(store.root), cfg if params == "head" else COLAConfig(K=4))
+    fast.warm_up()  # nothing to read: the online steps use the precomputed arrays
+    assert not fast._feature_cache

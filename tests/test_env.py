@@ -213,6 +213,57 @@ def test_fast_lane_lookup_equals_highway_env():
         assert track.network.get_closest_lane_index(p, h) == RoadNetwork.get_closest_lane_index(track.network, p, h)
 
 
+def test_loop_arcs_equal_highway_env_circular_lanes():
+    from highway_env.road.lane import CircularLane
+
+    from colalib.track import LoopArc
+
+    arcs = [lane for lane in get_track().network.lanes_list() if isinstance(lane, CircularLane)]
+    assert arcs and all(isinstance(lane, LoopArc) for lane in arcs)
+    rng = np.random.default_rng(0)
+    for lane in arcs:
+        for p in lane.center + rng.normal(0.0, 1.5 * lane.radius, (2000, 2)):  # on, near and far from the arc
+            assert lane.local_coordinates(p) == CircularLane.local_coordinates(lane, p)
+        for s, r in zip(rng.uniform(-20.0, lane.length + 20.0, 2000), rng.normal(0.0, 4.0, 2000)):
+            np.testing.assert_array_equal(lane.position(s, r), CircularLane.position(lane, s, r))
+
+
+def test_weather_table_equals_the_schedule():
+    env = make(horizon=300, delta_t=0.7)
+    for w0 in (-150.0, -20.5, 99.9):
+        env.reset(seed=1, options={"w0": w0})
+        for t in range(env.horizon + 4):  # the table's steps, then past its end
+            np.testing.assert_array_equal(env.z_at(t), weather.mode_at(t * 0.05, w0, 0.7))
+        z = env.z_at(5)
+        z[:] = -1.0  # a copy: the caller cannot change the schedule
+        np.testing.assert_array_equal(env.z_at(5), weather.mode_at(5 * 0.05, w0, 0.7))
+
+
+def test_traffic_cars_drive_as_highway_env_idm(monkeypatch):
+    """TrafficVehicle's act / steering_control (scalar clips) vs highway-env's: every car's state after every step
+    is the same (10 cars, so they follow, brake and crash)."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from colalib.env import TrafficVehicle
+
+    def record():
+        env = DynamicWeatherDriving(mode="dynamic", horizon=400, n_npc=10)
+        driver, states = LaneFollower(), []
+        for seed in range(2):
+            env.reset(seed=seed)
+            done = False
+            while not done:
+                _, _, done, _, _ = env.step(driver.act(env))
+                states.append([(*v.position, v.heading, v.speed, v.crashed) for v in env.road.vehicles])
+        return states
+
+    ours = record()
+    monkeypatch.setattr(TrafficVehicle, "act", IDMVehicle.act)
+    monkeypatch.setattr(TrafficVehicle, "steering_control", IDMVehicle.steering_control)
+    stock = record()
+    assert len(ours) > 400 and ours == stock
+
+
 def test_fast_neighbour_search_equals_highway_env():
     """LoopRoad.neighbour_vehicles vs the stock Road method on recorded traffic, for every car and every lane of
     its segment (10 IDM cars, so cars meet on shared and connected lanes)."""
@@ -239,7 +290,7 @@ def test_fast_neighbour_search_equals_highway_env():
 def test_track_is_a_closed_two_lane_loop_with_curves():
     track = get_track()
     kinds = {type(seg.lanes[0]).__name__ for seg in track.segments}
-    assert kinds == {"StraightLane", "CircularLane"}
+    assert kinds == {"StraightLane", "LoopArc"}  # LoopArc: highway-env's CircularLane, faster (same numbers)
     assert all(len(seg.lanes) == 2 for seg in track.segments)
     start, _, _ = track.pose_at(0.0)
     end, _, _ = track.pose_at(track.length - 1e-6)

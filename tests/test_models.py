@@ -49,3 +49,32 @@ def test_two_worker_a3c_runs_and_leaves_the_warm_start_alone():
     for k, v in init[0].state_dict().items():  # the caller's nets are not trained in place
         torch.testing.assert_close(v, before[k], rtol=0, atol=0)
     assert any(not torch.equal(v, before[k]) for k, v in actor.state_dict().items())
+
+
+def test_q_fits_in_two_processes_equal_one_after_the_other(tmp_results):
+    import numpy as np
+    import torch
+
+    from colalib.nets import Critic
+
+    rng = np.random.default_rng(0)
+    critic = Critic()
+    jobs = {}
+    for name in ("Q_c", "Q_r"):
+        trajs = [{"frames": rng.integers(0, 256, (T + 1, 3, 84, 84), dtype=np.uint8), "actions": rng.integers(0, 18, T),
+                  "rewards": rng.normal(0.0, 0.5, T).astype(np.float32)} for T in (30, 20)]
+        jobs[name] = (trajs, critic, f"parent-{name}")
+    serial = models.fit_q_models(TINY, jobs, n_jobs=1, progress=False)
+    for name in jobs:
+        (tmp_results / "results" / "unit-tiny" / "models" / f"{name}.pt").unlink()
+    parallel = models.fit_q_models(TINY, jobs, n_jobs=2)
+    for name in jobs:
+        for (k, a), b in zip(serial[name][0].state_dict().items(), parallel[name][0].state_dict().values()):
+            torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)
+        assert serial[name][1]["key"] == parallel[name][1]["key"] and parallel[name][1]["samples"] == 50
+    path = tmp_results / "results" / "unit-tiny" / "models" / "Q_c.pt"
+    mtime = path.stat().st_mtime_ns
+    models.fit_q_models(TINY, jobs, n_jobs=2)  # both cached: loaded, not refitted
+    assert path.stat().st_mtime_ns == mtime
+    with pytest.raises(ValueError, match="n_jobs must be >= 1"):
+        models.fit_q_models(TINY, jobs, n_jobs=0)

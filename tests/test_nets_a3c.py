@@ -57,6 +57,12 @@ def test_algorithm1_update_is_the_mean_of_per_mode_gradients():
     expected = (2 * (theta - centres[0]) + 2 * (theta - centres[1])).detach() / 2
     torch.testing.assert_close(g, expected)
     assert a3c.mean_gradients([[None], [None]]) == [None]
+    assert a3c.mean_gradients(grads[:1])[0] is grads[0][0]  # one mode: the gradient itself
+    three = a3c.mean_gradients([*grads, [torch.tensor([3.0, 3.0])]])[0]
+    torch.testing.assert_close(three, (grads[0][0] + grads[1][0] + torch.tensor([3.0, 3.0])) / 3)
+    mixed = a3c.mean_gradients([[grads[0][0]], [None]])[0]  # a mode without a gradient counts as zero
+    torch.testing.assert_close(mixed, grads[0][0] / 2)
+    assert not torch.equal(mixed, grads[0][0])  # and the input is not modified in place
 
 
 def test_lr_plateau():

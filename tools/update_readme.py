@@ -248,7 +248,7 @@ def block_speed() -> str | None:
     return "\n".join(lines)
 
 
-SCALING_ROWS = ("ray", "joblib", "joblib, one episode per task")
+SCALING_ROWS = ("ray", "joblib", "joblib, 4 tasks per worker")
 
 
 def block_scaling() -> str | None:
