@@ -207,9 +207,10 @@ def block_k_tradeoff() -> str | None:
     c = pd.read_csv(cost)
     lines = ["Table K (`paper_figures/tab_k_tradeoff.md`, COLA reward mean ± std over the paired episodes):", "",
              tab, "", ("Which parameters adapt (same seeds, short episodes, one episode per worker process; seconds "
-                       "per step = each episode's wall time in its worker over its steps, so on these 30-step "
-                       "episodes the exact paths' figures include the worker's one-time read and decompression of "
-                       "D_z):"), "",
+                       "per step = each episode's wall time in its worker over its steps, after the worker has read "
+                       "what the variant needs of D_z (`warm_up`: the head's trunk features, the all-parameter "
+                       "path's frames), so the figures are the online steps' cost; with `JOBS=2` another stage "
+                       "may have shared the cores, which slows all three alike):"), "",
              "| variant | adapted parameters | episodes x steps | mean reward | seconds per step |",
              "|---|---|---|---|---|"]
     lines += [f"| {r.variant} | {r.adapted_parameters:,} | {r.episodes} x {r.steps // max(r.episodes, 1)} | "
