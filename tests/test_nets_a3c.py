@@ -60,9 +60,10 @@ def test_algorithm1_update_is_the_mean_of_per_mode_gradients():
     assert a3c.mean_gradients(grads[:1])[0] is grads[0][0]  # one mode: the gradient itself
     three = a3c.mean_gradients([*grads, [torch.tensor([3.0, 3.0])]])[0]
     torch.testing.assert_close(three, (grads[0][0] + grads[1][0] + torch.tensor([3.0, 3.0])) / 3)
+    before = grads[0][0].clone()
     mixed = a3c.mean_gradients([[grads[0][0]], [None]])[0]  # a mode without a gradient counts as zero
-    torch.testing.assert_close(mixed, grads[0][0] / 2)
-    assert not torch.equal(mixed, grads[0][0])  # and the input is not modified in place
+    torch.testing.assert_close(mixed, before / 2)
+    torch.testing.assert_close(grads[0][0], before, rtol=0, atol=0)  # the input is not modified in place
 
 
 def test_lr_plateau():
