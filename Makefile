@@ -31,25 +31,25 @@ $(STAMP): environment.lock pyproject.toml
 
 # `make figures` runs the stages (notebooks/NN_*.ipynb) in dependency order with papermill; a stage reruns only
 # when its input key (notebook code, the colalib modules it imports, the preset, environment.lock, upstream keys)
-# or one of its outputs' sha256 no longer matches its record (colalib/stages.py). Executed copies go to
+# or one of its outputs' sha256 no longer matches its record (colalib/pipeline/stages.py). Executed copies go to
 # results/<preset>/notebooks/.
 figures: setup
-	$(PY) -m colalib.stages run --preset $(PRESET) --jobs $(JOBS)
+	$(PY) -m colalib.pipeline run --preset $(PRESET) --jobs $(JOBS)
 	$(PY) tools/update_readme.py
 	@echo "figures for preset $(PRESET) are in $(if $(filter smoke,$(PRESET)),results/smoke/figures,paper_figures)/"
 
 # Every stage again from scratch, trained models included.
 reproduce: setup
-	$(PY) -m colalib.stages reproduce --preset $(PRESET) --jobs $(JOBS)
+	$(PY) -m colalib.pipeline reproduce --preset $(PRESET) --jobs $(JOBS)
 	$(PY) tools/update_readme.py
 
 status: setup
-	$(PY) -m colalib.stages status --preset $(PRESET)
+	$(PY) -m colalib.pipeline status --preset $(PRESET)
 
 # Unit tests, then nbval re-executes the smoke notebooks and compares their NBVAL_CHECK_OUTPUT cells.
 test: setup
 	@start=$$(date +%s); \
-	$(PY) -m colalib.stages run --preset smoke --jobs $(JOBS) && \
+	$(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) && \
 	$(PY) -m pytest tests $(SMOKE_NBS) $(NBVAL) && \
 	mkdir -p results/benchmarks && \
 	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start ))}" > results/benchmarks/make_test.json
@@ -57,11 +57,15 @@ test: setup
 unit: setup
 	$(PY) -m pytest tests
 
+# JupyterLab refuses to run as root unless told; these machines run as root.
 lab: setup
-	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root,)
 
+# ruff over the library, tests, tools and the notebooks' jupytext pairs (notebooks/NN_*.py); every pair must match
+# its .ipynb (edit either in JupyterLab with jupytext, or run `.venv/bin/jupytext --sync notebooks/*.ipynb`).
 lint: setup
-	$(VENV)/bin/ruff check colalib tests benchmarks tools
+	$(VENV)/bin/ruff check colalib tests benchmarks tools notebooks
+	$(PY) tools/check_pairs.py
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py

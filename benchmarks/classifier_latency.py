@@ -18,9 +18,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from colalib import results
-from colalib.belief import BayesFilter
-from colalib.classifier import WeatherClassifier
+from colalib.adapt.belief import BayesFilter
+from colalib.learn.classifier import WeatherClassifier
+from colalib.pipeline import results
 
 
 def paper_actor() -> nn.Module:

@@ -21,13 +21,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from colalib import results, trpo
-from colalib.baselines import COLAAgent
-from colalib.belief import BayesFilter
-from colalib.classifier import WeatherClassifier
-from colalib.cola import COLAConfig, ExactCOLA, FastCOLA
-from colalib.nets import Actor
-from colalib.trajectories import DzStore, write_episode, write_index
+from colalib.adapt import trpo
+from colalib.adapt.baselines import COLAAgent
+from colalib.adapt.belief import BayesFilter
+from colalib.adapt.cola import COLAConfig, ExactCOLA, FastCOLA
+from colalib.learn.classifier import WeatherClassifier
+from colalib.learn.nets import Actor
+from colalib.learn.trajectories import DzStore, write_episode, write_index
+from colalib.pipeline import results
 
 
 class NaiveCOLA(ExactCOLA):

@@ -2,7 +2,7 @@
 
 Both envs step with uniformly random actions and reset on termination; the two are timed in alternating
 rounds in the same process and the ratio of their median rates is printed (goal: >= 1.0). Also times our env
-with highway-env's stock ``Road.neighbour_vehicles`` in place of ``colalib.track.LoopRoad``'s (same results,
+with highway-env's stock ``Road.neighbour_vehicles`` in place of ``colalib.sim.track.LoopRoad``'s (same results,
 tested) in the same rounds, and the weather effect alone on an 80x80 frame (goal: well under 1 ms). Writes
 results/benchmarks/env_throughput.json, which the README's table is generated from (tools/update_readme.py).
 
@@ -21,9 +21,10 @@ import gymnasium as gym
 import numpy as np
 
 import colalib  # noqa: F401  (registers the env)
-from colalib import results, weather
-from colalib.env import make_env
-from colalib.track import LoopRoad
+from colalib.pipeline import results
+from colalib.sim import weather
+from colalib.sim.env import make_env
+from colalib.sim.road import LoopRoad
 
 
 def racetrack():

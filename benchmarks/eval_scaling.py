@@ -18,10 +18,12 @@ import time
 
 import torch
 
-from colalib import results
-from colalib.config import get_preset
-from colalib.evaluate import cola_seeds, evaluate
-from colalib.nets import Actor
+from colalib.learn.agents import PolicyAgent
+from colalib.learn.nets import Actor
+from colalib.pipeline import results
+from colalib.pipeline.config import get_preset
+from colalib.pipeline.seeding import cola_seeds
+from colalib.sim.rollout import evaluate
 
 
 def throughput(preset, spec, seeds, horizon, n_jobs, backend, tasks_per_worker=None) -> float:
@@ -39,7 +41,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     torch.manual_seed(0)
     preset = get_preset("default")
-    spec = ("policy", Actor().state_dict())
+    spec = PolicyAgent(Actor())
     seeds = cola_seeds(preset, args.episodes)
     out = {}
 

@@ -7,4 +7,4 @@ __version__ = "0.1.0"
 ENV_ID = "colalib/DynamicWeatherDriving-v0"
 
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="colalib.env:DynamicWeatherDriving")
+    gym.register(id=ENV_ID, entry_point="colalib.sim.env:DynamicWeatherDriving")

@@ -4,11 +4,11 @@ alone, and COLA acts then adapts."""
 import numpy as np
 import torch
 
-from colalib.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
-from colalib.belief import BayesFilter, VanillaBelief
-from colalib.cola import COLAConfig, ExactCOLA
-from colalib.env import DynamicWeatherDriving
-from colalib.nets import Actor, QNetwork
+from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
+from colalib.adapt.belief import BayesFilter, VanillaBelief
+from colalib.adapt.cola import COLAConfig, ExactCOLA
+from colalib.learn.nets import Actor, QNetwork
+from colalib.sim.env import DynamicWeatherDriving
 
 
 class FixedClassifier:
@@ -90,7 +90,7 @@ def test_oracle_futures_run_in_lockstep_and_stop_where_a_clone_ends():
 
 
 def test_cola_agent_acts_then_adapts(tmp_path):
-    from colalib.trajectories import DzStore, write_episode, write_index
+    from colalib.learn.trajectories import DzStore, write_episode, write_index
 
     rng = np.random.default_rng(0)
     for mode in ("cloudy", "rainy"):

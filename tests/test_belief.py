@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from colalib.belief import (
+from colalib.adapt.belief import (
     BayesFilter,
     SwitchingBayesFilter,
     VanillaBelief,

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from colalib import classifier, weather
-from colalib.config import get_preset
+from colalib.learn import classifier
+from colalib.pipeline.config import get_preset
+from colalib.sim import weather
 
 TINY = dataclasses.replace(get_preset("smoke"), cls_episodes_stationary=5, cls_episodes_dynamic=3, cls_steps=60,
                            cls_frame_every=2)

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from colalib import trpo
-from colalib.cola import COLAConfig, ExactCOLA, FastCOLA, reward_to_go
-from colalib.nets import Actor
-from colalib.trajectories import DzStore, write_episode, write_index
+from colalib.adapt import trpo
+from colalib.adapt.cola import COLAConfig, ExactCOLA, FastCOLA, reward_to_go
+from colalib.learn.nets import Actor
+from colalib.learn.trajectories import DzStore, write_episode, write_index
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,12 @@ from gymnasium.utils.env_checker import check_env
 from highway_env.road.road import Road, RoadNetwork
 
 import colalib
-from colalib import weather
-from colalib.drivers import FAST_MPS, SLOW_MPS, LaneFollower, nearest_action, run_episode
-from colalib.env import ACTION_NAMES, ACTIONS, DynamicWeatherDriving, f_cp, f_dts, f_smr
-from colalib.track import N_LANES, get_track
+from colalib.sim import weather
+from colalib.sim.actions import ACTION_NAMES, ACTIONS, nearest_action
+from colalib.sim.drivers import FAST_MPS, SLOW_MPS, LaneFollower, run_episode
+from colalib.sim.env import DynamicWeatherDriving
+from colalib.sim.reward import f_cp, f_dts, f_smr
+from colalib.sim.track import N_LANES, get_track
 
 
 def make(**kw):
@@ -67,7 +69,7 @@ def test_horizon_ends_episode_with_completion_bonus():
     env.reset(seed=1)
     driver = LaneFollower(SLOW_MPS)
     for t in range(30):
-        _, r, terminated, _, info = env.step(driver.act(env))
+        _, r, terminated, _, info = env.step(driver.action(env))
         assert terminated == (t == 29)
     assert info["f_cp"] == pytest.approx(-0.1 * info["n_out"]) and not info["collided"]
 
@@ -142,18 +144,18 @@ def test_clone_is_independent_and_faithful():
     twin.reset(seed=9)
     driver = LaneFollower(SLOW_MPS)
     for _ in range(20):
-        a = driver.act(env)
+        a = driver.action(env)
         env.step(a)
         twin.step(a)
     clone = env.clone()
     assert clone.track is env.track and clone.road is not env.road and clone.ego is not env.ego
     future = []
     for _ in range(30):  # stepping the clone must not move the original
-        obs, r, *_ = clone.step(driver.act(clone))
+        obs, r, *_ = clone.step(driver.action(clone))
         future.append((obs, r))
     np.testing.assert_array_equal(env.ego.position, twin.ego.position)
     for obs_c, r_c in future:  # and the original then has exactly the clone's future
-        a = driver.act(env)
+        a = driver.action(env)
         obs, r, *_ = env.step(a)
         obs_t, r_t, *_ = twin.step(a)
         np.testing.assert_array_equal(obs, obs_t)
@@ -214,21 +216,27 @@ def test_fast_lane_lookup_equals_highway_env():
 
 
 def test_loop_arcs_equal_highway_env_circular_lanes():
+    """LoopArc's scalar math vs CircularLane's numpy: the same formulas, but numpy's vectorised norm/arctan2 and
+    the math module's scalar ones may round differently in the last bit on some CPUs (seen on one with AVX-512),
+    so the two code paths are compared to 1e-12 relative (a wrong formula is off by far more)."""
     from highway_env.road.lane import CircularLane
 
-    from colalib.track import LoopArc
+    from colalib.sim.road import LoopArc
 
     arcs = [lane for lane in get_track().network.lanes_list() if isinstance(lane, CircularLane)]
     assert arcs and all(isinstance(lane, LoopArc) for lane in arcs)
     rng = np.random.default_rng(0)
     for lane in arcs:
         for p in lane.center + rng.normal(0.0, 1.5 * lane.radius, (2000, 2)):  # on, near and far from the arc
-            assert lane.local_coordinates(p) == CircularLane.local_coordinates(lane, p)
+            np.testing.assert_allclose(lane.local_coordinates(p), CircularLane.local_coordinates(lane, p),
+                                       rtol=1e-12, atol=1e-12)
         for s, r in zip(rng.uniform(-20.0, lane.length + 20.0, 2000), rng.normal(0.0, 4.0, 2000)):
-            np.testing.assert_array_equal(lane.position(s, r), CircularLane.position(lane, s, r))
+            np.testing.assert_allclose(lane.position(s, r), CircularLane.position(lane, s, r), rtol=1e-12, atol=1e-12)
 
 
 def test_weather_table_equals_the_schedule():
+    """The per-episode table is weather.mode_at on a vector of times, the schedule the same function on one time:
+    one code path (only exactly rounded IEEE operations: *, /, floor, mod, abs, clip), so equal to the bit."""
     env = make(horizon=300, delta_t=0.7)
     for w0 in (-150.0, -20.5, 99.9):
         env.reset(seed=1, options={"w0": w0})
@@ -241,10 +249,11 @@ def test_weather_table_equals_the_schedule():
 
 def test_traffic_cars_drive_as_highway_env_idm(monkeypatch):
     """TrafficVehicle's act / steering_control (scalar clips) vs highway-env's: every car's state after every step
-    is the same (10 cars, so they follow, brake and crash)."""
+    is the same (10 cars, so they follow, brake and crash). Equal to the bit on any CPU: a clip returns one of its
+    inputs (no rounding), and every other operation is the same call in both."""
     from highway_env.vehicle.behavior import IDMVehicle
 
-    from colalib.env import TrafficVehicle
+    from colalib.sim.vehicles import TrafficVehicle
 
     def record():
         env = DynamicWeatherDriving(mode="dynamic", horizon=400, n_npc=10)
@@ -253,7 +262,7 @@ def test_traffic_cars_drive_as_highway_env_idm(monkeypatch):
             env.reset(seed=seed)
             done = False
             while not done:
-                _, _, done, _, _ = env.step(driver.act(env))
+                _, _, done, _, _ = env.step(driver.action(env))
                 states.append([(*v.position, v.heading, v.speed, v.crashed) for v in env.road.vehicles])
         return states
 
@@ -283,7 +292,7 @@ def test_fast_neighbour_search_equals_highway_env():
                     assert ours[0] is stock[0] and ours[1] is stock[1]
                     checked += 1
                     with_front += ours[0] is not None
-            _, _, done, _, _ = env.step(driver.act(env))
+            _, _, done, _, _ = env.step(driver.action(env))
     assert checked > 5000 and with_front > 1000
 
 

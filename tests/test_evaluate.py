@@ -6,10 +6,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from colalib import results
-from colalib.belief import FixedBelief
-from colalib.config import get_preset
-from colalib.evaluate import cola_seeds, evaluate, split_tasks
+from colalib.adapt.belief import FixedBelief
+from colalib.pipeline import results
+from colalib.pipeline.config import get_preset
+from colalib.pipeline.parallel import split_tasks
+from colalib.pipeline.seeding import cola_seeds
+from colalib.sim.agent import BaseAgent, RandomAgent
+from colalib.sim.rollout import evaluate
 
 SMOKE = get_preset("smoke")
 
@@ -34,24 +37,22 @@ def test_ray_backend_equals_joblib():
     """The same small evaluation on a local 2-CPU Ray instance and in joblib processes: identical records."""
     ray = pytest.importorskip("ray")
     seeds = cola_seeds(SMOKE, 3)
-    spec = ("random",)
-    ep_j, st_j = evaluate(SMOKE, "dynamic", spec, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="joblib")
+    agent = RandomAgent(18)
+    ep_j, st_j = evaluate(SMOKE, "dynamic", agent, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="joblib")
     try:
-        ep_r, st_r = evaluate(SMOKE, "dynamic", spec, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="ray")
+        ep_r, st_r = evaluate(SMOKE, "dynamic", agent, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="ray")
     finally:
         ray.shutdown()
     pd.testing.assert_frame_equal(ep_j, ep_r)
     pd.testing.assert_frame_equal(st_j, st_r)
 
 
-class _Recorder:
+class _Recorder(BaseAgent):
     """A stateful agent object (pickled to the workers): acts from its own per-episode generator."""
 
     def reset(self, seed, env=None):
+        super().reset(seed, env)
         self.rng = np.random.default_rng(seed)
-
-    def observe(self, reward):
-        pass
 
     def act(self, obs, info=None):
         return int(self.rng.integers(18))
@@ -79,23 +80,23 @@ def test_split_tasks_covers_every_seed_in_order():
 
 def test_timed_episodes_carry_their_seconds_and_untimed_do_not():
     seeds = cola_seeds(SMOKE, 2)
-    timed, _ = evaluate(SMOKE, "dynamic", ("random",), seeds, n_jobs=2, horizon=5, timed=True, progress=False)
-    plain, _ = evaluate(SMOKE, "dynamic", ("random",), seeds, n_jobs=1, horizon=5, progress=False)
+    timed, _ = evaluate(SMOKE, "dynamic", RandomAgent(18), seeds, n_jobs=2, horizon=5, timed=True, progress=False)
+    plain, _ = evaluate(SMOKE, "dynamic", RandomAgent(18), seeds, n_jobs=1, horizon=5, progress=False)
     assert (timed["seconds"] > 0).all() and "seconds" not in plain
     pd.testing.assert_frame_equal(timed.drop(columns="seconds"), plain)
 
 
 def test_bad_evaluation_input_names_the_value():
     with pytest.raises(ValueError, match="empty seed list"):
-        evaluate(SMOKE, "dynamic", ("random",), [])
+        evaluate(SMOKE, "dynamic", RandomAgent(18), [])
     with pytest.raises(ValueError, match="unknown backend 'dask'"):
-        evaluate(SMOKE, "dynamic", ("random",), [1], backend="dask")
+        evaluate(SMOKE, "dynamic", RandomAgent(18), [1], backend="dask")
     with pytest.raises(ValueError, match="n_jobs must be >= 1"):
-        evaluate(SMOKE, "dynamic", ("random",), [1], n_jobs=0)
+        evaluate(SMOKE, "dynamic", RandomAgent(18), [1], n_jobs=0)
     with pytest.raises(ValueError, match="tasks_per_worker must be >= 1"):
-        evaluate(SMOKE, "dynamic", ("random",), [1], tasks_per_worker=0)
+        evaluate(SMOKE, "dynamic", RandomAgent(18), [1], tasks_per_worker=0)
     with pytest.raises(ValueError, match="unknown preset 'tiny'.*make figures PRESET=smoke"):
-        evaluate("tiny", "dynamic", ("random",), [1])
+        evaluate("tiny", "dynamic", RandomAgent(18), [1])
 
 
 def test_missing_upstream_result_names_the_make_target(tmp_path, monkeypatch):

@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from colalib import results, stats
-from colalib.config import PRESETS, get_preset
-from colalib.seeding import seed_everything, spawn_seeds
+from colalib.pipeline import results
+from colalib.pipeline.config import PRESETS, get_preset
+from colalib.pipeline.seeding import seed_everything, spawn_seeds
+from colalib.report import stats
 
 
 def test_presets():

@@ -4,8 +4,9 @@ import dataclasses
 
 import pytest
 
-from colalib import a3c, models, results
-from colalib.config import get_preset
+from colalib.learn import a3c, models
+from colalib.pipeline import results
+from colalib.pipeline.config import get_preset
 
 TINY = dataclasses.replace(get_preset("smoke"), name="unit-tiny", imit_episodes=1, imit_steps=20, imit_epochs=1)
 
@@ -36,7 +37,7 @@ def test_missing_model_names_the_make_target(tmp_results):
 def test_two_worker_a3c_runs_and_leaves_the_warm_start_alone():
     import torch
 
-    from colalib.nets import Actor, Critic
+    from colalib.learn.nets import Actor, Critic
 
     torch.manual_seed(0)
     init = (Actor(), Critic())
@@ -55,7 +56,7 @@ def test_q_fits_in_two_processes_equal_one_after_the_other(tmp_results):
     import numpy as np
     import torch
 
-    from colalib.nets import Critic
+    from colalib.learn.nets import Critic
 
     rng = np.random.default_rng(0)
     critic = Critic()

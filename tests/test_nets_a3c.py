@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from colalib import a3c
-from colalib.nets import Actor, Critic, QNetwork, n_params, preprocess
+from colalib.learn import a3c, actor_critic, meta
+from colalib.learn.nets import Actor, Critic, QNetwork, n_params, preprocess
 
 
 def test_shapes_and_parameter_counts():
@@ -29,8 +29,8 @@ def test_preprocess_scales_to_unit_interval():
 
 def test_n_step_returns_hand_computed():
     # r = [1, 0, 2], gamma = 0.5, bootstrap 4: R2 = 2 + 0.5*4 = 4, R1 = 0 + 0.5*4 = 2, R0 = 1 + 0.5*2 = 2
-    np.testing.assert_allclose(a3c.n_step_returns([1.0, 0.0, 2.0], 4.0, 0.5), [2.0, 2.0, 4.0])
-    np.testing.assert_allclose(a3c.n_step_returns([1.0, 1.0], 0.0, 0.9), [1.9, 1.0])  # episode ended
+    np.testing.assert_allclose(actor_critic.n_step_returns([1.0, 0.0, 2.0], 4.0, 0.5), [2.0, 2.0, 4.0])
+    np.testing.assert_allclose(actor_critic.n_step_returns([1.0, 1.0], 0.0, 0.9), [1.9, 1.0])  # episode ended
 
 
 def test_segment_advantage_hand_computed():
@@ -38,7 +38,7 @@ def test_segment_advantage_hand_computed():
     actor, critic = Actor(), Critic()
     obs = preprocess(torch.randint(0, 256, (2, 6, 84, 84), dtype=torch.uint8))
     actions, returns = torch.tensor([3, 5]), torch.tensor([1.0, -0.5])
-    actor_loss, critic_loss, _ = a3c.segment_losses(actor, critic, obs, actions, returns, entropy_beta=0.0)
+    actor_loss, critic_loss, _ = actor_critic.segment_losses(actor, critic, obs, actions, returns, entropy_beta=0.0)
     v = critic(obs).detach()
     logp = torch.log_softmax(actor(obs), 1).detach()[[0, 1], [3, 5]]
     torch.testing.assert_close(actor_loss, -(logp * (returns - v)).mean())
@@ -53,21 +53,21 @@ def test_algorithm1_update_is_the_mean_of_per_mode_gradients():
     for c in centres:
         loss = ((theta - c) ** 2).sum()  # -J_z
         grads.append([torch.autograd.grad(loss, theta)[0]])
-    g = a3c.mean_gradients(grads)[0]
+    g = meta.mean_gradients(grads)[0]
     expected = (2 * (theta - centres[0]) + 2 * (theta - centres[1])).detach() / 2
     torch.testing.assert_close(g, expected)
-    assert a3c.mean_gradients([[None], [None]]) == [None]
-    assert a3c.mean_gradients(grads[:1])[0] is grads[0][0]  # one mode: the gradient itself
-    three = a3c.mean_gradients([*grads, [torch.tensor([3.0, 3.0])]])[0]
+    assert meta.mean_gradients([[None], [None]]) == [None]
+    assert meta.mean_gradients(grads[:1])[0] is grads[0][0]  # one mode: the gradient itself
+    three = meta.mean_gradients([*grads, [torch.tensor([3.0, 3.0])]])[0]
     torch.testing.assert_close(three, (grads[0][0] + grads[1][0] + torch.tensor([3.0, 3.0])) / 3)
     before = grads[0][0].clone()
-    mixed = a3c.mean_gradients([[grads[0][0]], [None]])[0]  # a mode without a gradient counts as zero
+    mixed = meta.mean_gradients([[grads[0][0]], [None]])[0]  # a mode without a gradient counts as zero
     torch.testing.assert_close(mixed, before / 2)
     torch.testing.assert_close(grads[0][0], before, rtol=0, atol=0)  # the input is not modified in place
 
 
 def test_lr_plateau():
-    p = a3c.LrPlateau((1e-4, 1e-5, 1e-6), window=2, patience=3)
+    p = actor_critic.LrPlateau((1e-4, 1e-5, 1e-6), window=2, patience=3)
     for r in (1, 2, 3, 4):
         assert p.observe(r) == 1e-4
     for _ in range(3):

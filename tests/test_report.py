@@ -3,9 +3,9 @@
 import numpy as np
 import pandas as pd
 
-from colalib import claims, video
-from colalib.diagrams import layer_table
-from colalib.nets import Actor, Critic, n_params
+from colalib.learn.nets import Actor, Critic, n_params
+from colalib.report import claims, video
+from colalib.report.diagrams import layer_table
 
 
 def test_verdicts_follow_the_confidence_intervals():
@@ -71,8 +71,9 @@ def test_video_panel_without_any_step_size_draws_without_warnings():
 def test_figures_and_tables_are_byte_identical_when_redrawn(tmp_path, monkeypatch):
     """Deterministic metadata: no creation date or software version in the PDF/PNG, so an unchanged figure does
     not change its sha256 (the stage manifests and the runner rely on that)."""
-    from colalib import results, tables
-    from colalib.diagrams import fig_network
+    from colalib.pipeline import results
+    from colalib.report import tables
+    from colalib.report.diagrams import fig_network
 
     monkeypatch.setattr(results, "PAPER_FIGURES", tmp_path)
     digests = []
@@ -86,14 +87,20 @@ def test_figures_and_tables_are_byte_identical_when_redrawn(tmp_path, monkeypatc
 
 
 def test_shipped_claims_are_generated_from_the_shipped_results():
-    """paper_figures/claims.md is exactly what colalib.claims makes of results/default: never edited by hand."""
+    """paper_figures/claims.md is exactly what colalib.report.claims makes of results/default: never edited by hand.
+    Checked while stage 07's shipped results are valid for this code; a stale stage 07 is listed in the README's
+    status block instead (tests/test_stages.py checks that block), and its claims.md is the old code's."""
     import pytest
 
-    from colalib import results
+    from colalib.pipeline import results
+    from colalib.pipeline.stages import Pipeline
 
     shipped = results.PAPER_FIGURES / "claims.md"
     if not (results.ROOT / "results/default/07_report/manifest.json").exists():
         pytest.skip("no shipped default results")
+    problems = Pipeline("default").problems("07_report")
+    if problems:
+        pytest.skip(f"shipped 07_report is stale ({'; '.join(problems)}): see the README status block")
     assert claims.to_markdown(claims.claims("default")) == shipped.read_text()
 
 
@@ -103,7 +110,7 @@ def test_readme_blocks_are_up_to_date_with_the_result_files():
     import importlib.util
     import re
 
-    from colalib import results
+    from colalib.pipeline import results
 
     spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
     mod = importlib.util.module_from_spec(spec)

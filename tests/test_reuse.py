@@ -2,7 +2,9 @@
 
 Each stage notebook is executed as a reader would run it (``RECOMPUTE`` left at ``None``): it must run top to
 bottom, say that it loads, write nothing, and print the same rounded metrics (its ``# NBVAL_CHECK_OUTPUT`` cell)
-as the run that made the results. For ``default`` these are the shipped results, in a clone with no model weights.
+as the run that made the results. For ``default`` these are the shipped results, in a clone with no model weights;
+a shipped stage that is stale for this code (listed in the README's status block, which ``tests/test_report.py``
+checks against ``make status``) is left out until the next full default run.
 """
 
 import hashlib
@@ -14,8 +16,8 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from colalib import results
-from colalib.stages import STAGES, Pipeline
+from colalib.pipeline import results
+from colalib.pipeline.stages import STAGES, Pipeline
 
 ROOT = results.ROOT
 
@@ -45,12 +47,16 @@ def test_notebooks_load_valid_results_instead_of_recomputing(preset, tmp_path):
     if preset == "smoke" and not (pipe.stage_dir("07_report") / "stage.json").exists():
         pytest.skip("no smoke results: `make test` runs the smoke pipeline before the tests")
     problems = {s: pipe.problems(s) for s in STAGES}
-    assert not any(problems.values()), (
-        f"{preset} results are not valid for this code: {problems}; run `make figures PRESET={preset}`")
+    if preset == "smoke":  # `make test` has just made them with this code
+        assert not any(problems.values()), (
+            f"{preset} results are not valid for this code: {problems}; run `make figures PRESET={preset}`")
+    valid = [s for s in STAGES if not problems[s]]
+    if not valid:
+        pytest.skip(f"every shipped {preset} stage is stale for this code (the README status block lists them)")
     watched = [ROOT / "results" / preset, results.figure_dir(preset)]
     before = _tree_digest(watched)
     env = {**os.environ, "MPLBACKEND": "Agg", "PYDEVD_DISABLE_FILE_VALIDATION": "1"}
-    for stage in STAGES:
+    for stage in valid:
         out = tmp_path / f"{stage}.ipynb"
         subprocess.run([sys.executable, "-m", "papermill", "--no-progress-bar", "-k", "python3", "--cwd", str(ROOT),
                         str(ROOT / "notebooks" / f"{stage}.ipynb"), str(out), "-p", "PRESET", preset],

@@ -11,8 +11,8 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from colalib import results
-from colalib.stages import STAGES, Pipeline, Stage, modules_used
+from colalib.pipeline import notebook, results, runner
+from colalib.pipeline.stages import STAGES, Pipeline, Stage, modules_used
 
 FAKE_CODE = '''import hashlib, json, os, pathlib, time
 out = pathlib.Path("results") / PRESET / NAME
@@ -55,8 +55,10 @@ def test_every_notebook_is_a_stage_and_upstreams_come_first():
 
 def test_modules_used_follows_imports_transitively():
     used = modules_used(results.ROOT / "notebooks" / "03_cola_vs_baselines.ipynb")
-    assert {"cola", "trpo", "baselines", "belief", "nets", "env", "weather"} <= set(used)
-    assert "stages" not in used  # the runner itself is not an input of any stage
+    assert {f"colalib.{m}" for m in ("adapt.cola", "adapt.trpo", "adapt.baselines", "adapt.belief", "learn.nets",
+                                     "sim.env", "sim.weather", "pipeline.notebook", "adapt", "sim")} <= set(used)
+    # the stage graph and runner decide whether a stage runs, never what it computes: not inputs
+    assert not {"colalib.pipeline.stages", "colalib.pipeline.runner"} & set(used)
 
 
 def test_key_follows_code_not_notebook_metadata(tmp_path):
@@ -77,8 +79,9 @@ def test_stage_killed_mid_run_leaves_nothing_trusted_then_reruns(tmp_path):
     """SIGTERM to the runner while a stage sleeps: no record, no manifest, no executed notebook, the kernel is
     gone; the next run finishes; a truncated output is then detected by its hash and recomputed."""
     root = _fake_repo(tmp_path)
-    code = ("import sys; from pathlib import Path; from colalib.stages import Pipeline, Stage; "
-            f"Pipeline('smoke', root=Path({str(root)!r}), stages={{'s1': Stage('s1')}}).run()")
+    code = ("import sys; from pathlib import Path; from colalib.pipeline import runner; "
+            "from colalib.pipeline.stages import Pipeline, Stage; "
+            f"runner.run(Pipeline('smoke', root=Path({str(root)!r}), stages={{'s1': Stage('s1')}}))")
     env = {**os.environ, "FAKE_SLEEP": "120"}
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=root, env=env)
     deadline = time.time() + 90
@@ -94,19 +97,19 @@ def test_stage_killed_mid_run_leaves_nothing_trusted_then_reruns(tmp_path):
     pipe = _pipe(root)
     assert pipe.problems("s1") and pipe.plan(["s1"]) == ["s1"]
     os.environ.pop("FAKE_SLEEP", None)
-    pipe.run(["s1"])
+    runner.run(pipe, ["s1"])
     assert pipe.problems("s1") == [] and pipe.plan(["s1"]) == []
     (stage_dir / "a.csv").write_text("x\n")  # truncated
     assert any("sha256" in p for p in pipe.problems("s1"))
     assert pipe.plan(["s1"]) == ["s1"]
-    pipe.run(["s1"])
+    runner.run(pipe, ["s1"])
     assert pipe.problems("s1") == []
 
 
 def test_a_stage_that_must_run_brings_back_missing_upstream_artifacts(tmp_path):
     root = _fake_repo(tmp_path)
     pipe = _pipe(root)
-    pipe.run()
+    runner.run(pipe)
     assert pipe.plan() == []  # a no-op rerun runs nothing
     assert pipe.missing_artifacts("s1") == ["s1/model.bin"]
     nb = nbformat.read(root / "notebooks" / "s2.ipynb", as_version=4)
@@ -122,7 +125,7 @@ def test_a_stage_that_must_run_brings_back_missing_upstream_artifacts(tmp_path):
 def test_two_jobs_run_independent_stages_at_once_and_a_failure_lets_the_others_finish(tmp_path, monkeypatch):
     root = _fake_repo(tmp_path)
     monkeypatch.setenv("FAKE_SLEEP", "3")
-    times = _pipe(root).run(jobs=2)
+    times = runner.run(_pipe(root), jobs=2)
     assert sorted(times) == ["s1", "s2", "s3"] and _pipe(root).plan() == []
     smoke = root / "results" / "smoke"
     # s2 and s3 both wait for s1 only: each started before the other had finished
@@ -134,10 +137,10 @@ def test_two_jobs_run_independent_stages_at_once_and_a_failure_lets_the_others_f
     nbformat.write(nb, root / "notebooks" / "s2.ipynb")
     (smoke / "s3" / "a.csv").write_text("x\n")  # s3 must rerun too
     with pytest.raises(RuntimeError, match="stage s2 failed"):
-        _pipe(root).run(["s2", "s3"], jobs=2)
+        runner.run(_pipe(root), ["s2", "s3"], jobs=2)
     assert _pipe(root).problems("s2") and _pipe(root).problems("s3") == []
     with pytest.raises(ValueError, match="jobs must be >= 1, got 0"):
-        _pipe(root).run(jobs=0)
+        runner.run(_pipe(root), jobs=0)
 
 
 def test_unknown_stage_and_preset_name_the_choices(tmp_path):
@@ -187,7 +190,7 @@ def test_compute_magic_runs_or_skips_and_errors_propagate():
     results are loaded, skips it."""
     from IPython.core.interactiveshell import InteractiveShell
 
-    from colalib.stages import _register_compute_magic
+    from colalib.pipeline.notebook import _register_compute_magic
 
     shell = InteractiveShell.instance()
     try:
@@ -204,18 +207,17 @@ def test_compute_magic_runs_or_skips_and_errors_propagate():
 
 
 def test_shipped_names_the_fix_when_results_cannot_be_loaded(tmp_path, monkeypatch):
-    from colalib import stages
 
     monkeypatch.setattr(results, "ROOT", tmp_path)
     (tmp_path / "notebooks").mkdir()
     (tmp_path / "notebooks" / "03_cola_vs_baselines.ipynb").write_text(json.dumps({"cells": []}))
     try:
         with pytest.raises(RuntimeError, match=r"RECOMPUTE = False.*never run.*make figures PRESET=smoke"):
-            stages.shipped("smoke", "03_cola_vs_baselines", recompute=False)
-        assert stages.shipped("smoke", "03_cola_vs_baselines") is False  # computes: nothing valid to load
-        assert stages.shipped("smoke", "03_cola_vs_baselines", recompute=True) is False
+            notebook.shipped("smoke", "03_cola_vs_baselines", recompute=False)
+        assert notebook.shipped("smoke", "03_cola_vs_baselines") is False  # computes: nothing valid to load
+        assert notebook.shipped("smoke", "03_cola_vs_baselines", recompute=True) is False
         with pytest.raises(ValueError, match="unknown stage 'nope'"):
-            stages.shipped("smoke", "nope")
+            notebook.shipped("smoke", "nope")
     finally:
         results.set_read_only(False)
 

@@ -5,10 +5,11 @@ import pickle
 import numpy as np
 import pytest
 
-from colalib.config import get_preset
-from colalib.evaluate import Agent, evaluate
-from colalib.qlearning import n_step_targets_parts
-from colalib.trajectories import DzStore, write_episode, write_index
+from colalib.learn.qlearning import n_step_targets_parts
+from colalib.learn.trajectories import DzStore, write_episode, write_index
+from colalib.pipeline.config import get_preset
+from colalib.sim.agent import Agent, BaseAgent, ConstantAgent, RandomAgent
+from colalib.sim.rollout import evaluate
 
 
 def _episode(T, rng):
@@ -68,25 +69,34 @@ def test_n_step_targets_hand_computed():
 def test_paired_seeds_are_identical_across_methods():
     preset = get_preset("smoke")
     seeds = [11, 12]
-    a, _ = evaluate(preset, "dynamic", ("random",), seeds, n_jobs=1, horizon=20)
-    b, trajs = evaluate(preset, "dynamic", ("constant", 4), seeds, n_jobs=2, horizon=20, keep_trajectories=True)
-    c, trajs2 = evaluate(preset, "dynamic", ("constant", 4), seeds, n_jobs=1, horizon=20, keep_trajectories=True)
+    a, _ = evaluate(preset, "dynamic", RandomAgent(18), seeds, n_jobs=1, horizon=20)
+    b, trajs = evaluate(preset, "dynamic", ConstantAgent(4), seeds, n_jobs=2, horizon=20, keep_trajectories=True)
+    c, trajs2 = evaluate(preset, "dynamic", ConstantAgent(4), seeds, n_jobs=1, horizon=20, keep_trajectories=True)
     assert list(a["seed"]) == list(b["seed"]) == seeds
     pd_equal = b.drop(columns=[]).equals(c)
     assert pd_equal  # process count does not change results
     for t1, t2 in zip(trajs, trajs2):
         np.testing.assert_array_equal(t1["frames"], t2["frames"])
     # Same seed -> same first frame for any method (same start, traffic and W(0)).
-    from colalib.env import make_env
+    from colalib.sim.env import make_env
 
     env = make_env(preset, "dynamic", horizon=20)
     obs, _ = env.reset(seed=11)
     np.testing.assert_array_equal(trajs[0]["frames"][0], obs[3:])
 
 
-def test_agent_kinds():
-    with pytest.raises(ValueError, match="unknown agent kind 'smart'"):
-        Agent(("smart",))
-    ag = Agent(("constant", 5))
+def test_agents_follow_the_protocol_and_evaluate_names_the_fix_for_other_objects():
+    ag = ConstantAgent(5)
     ag.reset(0)
-    assert ag.act(None) == 5
+    assert ag.act(None) == 5 and ag.diagnostics(0) == {} and isinstance(ag, Agent)
+    with pytest.raises(TypeError, match="derive it from colalib.sim.agent.BaseAgent"):
+        evaluate(get_preset("smoke"), "dynamic", ("constant", 5), [1])
+
+    class Tracing(BaseAgent):  # records at steps 0 and 2 only: diagnostics reports step 0's record only
+        def act(self, obs, info=None):
+            if len(self.trace) < 2 and info["t"] in (0, 2):
+                self.trace.append({"belief": float(info["t"])})
+            return 0
+
+    _, steps = evaluate(get_preset("smoke"), "dynamic", Tracing(), [3], n_jobs=1, horizon=4, keep_steps=True)
+    assert steps["belief"].iloc[0] == 0.0 and steps["belief"].iloc[1:].isna().all()

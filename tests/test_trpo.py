@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from colalib import trpo
+from colalib.adapt import trpo
 
 
 class Tiny(nn.Module):
@@ -88,7 +88,7 @@ def test_flat_views(tiny):
 
 
 def test_fvp_on_the_paper_cnn_head_matches_reference():
-    from colalib.nets import Actor
+    from colalib.learn.nets import Actor
 
     torch.manual_seed(0)
     actor = Actor()

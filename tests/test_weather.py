@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from colalib import weather
+from colalib.sim import weather
 
 
 def test_first_interval_is_w0():

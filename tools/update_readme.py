@@ -90,6 +90,27 @@ def block_stage_times() -> str | None:
     return "\n".join(lines)
 
 
+def block_status() -> str | None:
+    """Which shipped default stages are valid for the code of this checkout (``make status PRESET=default``)."""
+    sys.path.insert(0, str(ROOT))
+    from colalib.pipeline.stages import Pipeline
+
+    pipe = Pipeline("default", root=ROOT)
+    rows, stale = [], 0
+    for row in pipe.status():
+        manifest = _load(str((pipe.stage_dir(row["stage"]) / "manifest.json").relative_to(ROOT)))
+        commit = manifest["git_commit"] if manifest else None
+        short = f"`{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}`" if commit else "(none)"
+        state = "valid" if not row["problems"] else "**stale**: " + "; ".join(row["problems"])
+        stale += bool(row["problems"])
+        rows.append(f"| {row['stage']} | {state} | {short} |")
+    head = ("All shipped default results are valid for this code." if not stale else
+            f"**{stale} of {len(rows)} shipped default stages are stale**: their results come from the commit named "
+            "beside them, and the code has changed since (`make figures` reruns them).")
+    return "\n".join([head, "", "| stage | shipped results (`make status PRESET=default`) | made at commit |",
+                      "|---|---|---|", *rows])
+
+
 def block_mode_check() -> str | None:
     path = ROOT / "results/default/00_environment/mode_check_summary.csv"
     if not path.exists():
@@ -276,7 +297,7 @@ def block_paper_cost() -> str | None:
     import sys as _sys
 
     _sys.path.insert(0, str(ROOT))
-    from colalib.config import get_preset
+    from colalib.pipeline.config import get_preset
 
     d, p = get_preset("default"), get_preset("paper")
     scale = p.cola_episodes / d.cola_episodes
@@ -301,7 +322,7 @@ def block_paper_cost() -> str | None:
 BLOCKS = {"paper-cost": block_paper_cost, "claims": block_claims, "k-tradeoff": block_k_tradeoff,
           "speed": block_speed, "scaling": block_scaling, "classifier": block_classifier, "cola": block_cola,
           "cola-step": block_cola_step, "policies": block_policies, "bench": block_bench,
-          "stage-times": block_stage_times, "mode-check": block_mode_check}
+          "stage-times": block_stage_times, "mode-check": block_mode_check, "status": block_status}
 
 
 def main() -> int:

@@ -1,0 +1,135 @@
+"""Experiment presets: the one place where sizes live (notebooks and the Makefile only name a preset).
+
+``smoke`` runs the whole pipeline in minutes (CI, nbval); ``default`` is what ``make figures`` runs on a
+2-core laptop; ``paper`` records the paper's scale (H = 1200, 500 episodes, 10 seeds) for a cluster.
+Later stages add their fields here, documented the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of every stage for one scale."""
+
+    name: str
+    # -- environment (all stages) --
+    horizon: int
+    """H: steps per episode at 20 Hz (paper: 1200 = 60 s)."""
+    delta_t: float
+    """Weather update interval dT in seconds for dynamic weather (the paper leaves it unstated; 1 s here)."""
+    n_npc: int
+    """Number of IDM traffic cars on the 578 m loop."""
+    # -- stage 00: environment figures and the "mode matters" check --
+    fig_frames: int
+    """Frames in the Fig. 2 strip."""
+    video_steps: int
+    """Steps in the episode GIF (every 2nd frame is kept)."""
+    check_episodes: int
+    """Episodes per (scripted driver, weather) cell of the fast-vs-slow check."""
+    check_horizon: int
+    """Horizon of the fast-vs-slow check episodes."""
+    # -- stage 02: weather classifier and beliefs --
+    cls_episodes_stationary: int
+    """Dataset episodes in each stationary mode (cloudy, rainy); 15 % each go to validation and test."""
+    cls_episodes_dynamic: int
+    """Dataset episodes under dynamic weather (W(0) drawn per episode)."""
+    cls_steps: int
+    """Steps per dataset episode."""
+    cls_frame_every: int
+    """Keep every n-th frame of a dataset episode."""
+    cls_epochs: int
+    """Classifier training epochs (one OneCycleLR cycle over all of them)."""
+    belief_episodes: int
+    """Dynamic-weather episodes (horizon H) on which the beliefs' transient accuracy is measured."""
+    # -- stage 01: policies (colalib.learn.models) --
+    imit_episodes: int
+    """Teacher episodes per weather (cloudy, rainy, dynamic) for the behaviour-cloning warm start."""
+    imit_steps: int
+    """Steps per teacher episode."""
+    imit_epochs: int
+    """Behaviour-cloning epochs."""
+    a3c_workers: int
+    """A3C worker processes (paper: 12). 1 makes training deterministic."""
+    meta_steps: int
+    """Env steps of Algorithm 1 (theta_meta) and of MAML (theta_maml)."""
+    rl_steps: int
+    """Env steps of each single-mode A3C run (theta_c, theta_r, theta_base)."""
+    rl_max_episodes: int | None
+    """Also stop each RL run after this many episodes (paper: 500); None: steps only."""
+    eval_episodes: int
+    """Evaluation episodes per (policy, weather) cell, on paired seeds."""
+    dz_episodes: int
+    """Trajectories of theta_meta stored in D_z per training mode."""
+    q_epochs: int
+    """Epochs of n-step TD fitting of Q_c and Q_r."""
+    # -- stages 03-06: COLA and the baselines (colalib.adapt.cola, colalib.adapt.baselines) --
+    cola_episodes: int
+    """Dynamic-weather evaluation episodes per method (paired seeds)."""
+    oracle_rollouts: int
+    """K-step futures the oracle rolls out per solve."""
+    oracle_replan: int
+    """The oracle re-solves every this many steps (cost saving; 1 = every step)."""
+    cola_K: int = 10
+    """Lookahead horizon K of the main results."""
+    cola_max_kl: float = 0.05
+    """Trust region delta of eq. (opa)."""
+    k_values: tuple[int, ...] = (5, 10, 20)
+    """Lookahead horizons of Table K (stage 05)."""
+    all_params_episodes: int = 2
+    """Dynamic-weather episodes of the all-actor-parameters COLA variant (stage 05; exact path, ~2 s per step)."""
+    all_params_horizon: int = 30
+    """Horizon of those episodes (the head variant runs on the same seeds and horizon beside it)."""
+    sens_max_kl: tuple[float, ...] = (0.01, 0.2)
+    """Other trust-region sizes delta tried for COLA beside ``cola_max_kl`` (stage 05; delta was not tuned)."""
+    sens_maml_alpha: tuple[float, ...] = (0.0, 0.001)
+    """Other online step sizes alpha tried for the MAML baseline beside its training value (stage 05)."""
+    seed: int = 0
+    """Root seed; every other seed derives from it through ``colalib.pipeline.seeding``."""
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+PRESETS: dict[str, Preset] = {
+    "smoke": Preset(
+        name="smoke", horizon=200, delta_t=1.0, n_npc=6,
+        fig_frames=6, video_steps=40, check_episodes=4, check_horizon=600,
+        cls_episodes_stationary=3, cls_episodes_dynamic=6, cls_steps=120, cls_frame_every=3, cls_epochs=1,
+        belief_episodes=3,
+        imit_episodes=2, imit_steps=100, imit_epochs=1, a3c_workers=1, meta_steps=120, rl_steps=80,
+        rl_max_episodes=None, eval_episodes=3, dz_episodes=2, q_epochs=1,
+        cola_episodes=2, oracle_rollouts=2, oracle_replan=10, all_params_episodes=1, all_params_horizon=6,
+    ),
+    "default": Preset(
+        name="default", horizon=1200, delta_t=1.0, n_npc=6,
+        fig_frames=8, video_steps=400, check_episodes=20, check_horizon=1200,
+        cls_episodes_stationary=16, cls_episodes_dynamic=48, cls_steps=600, cls_frame_every=2, cls_epochs=6,
+        belief_episodes=40,
+        imit_episodes=8, imit_steps=400, imit_epochs=3, a3c_workers=2, meta_steps=40_000, rl_steps=30_000,
+        rl_max_episodes=None, eval_episodes=20, dz_episodes=8, q_epochs=2,
+        cola_episodes=20, oracle_rollouts=4, oracle_replan=5, all_params_episodes=2, all_params_horizon=30,
+    ),
+    "paper": Preset(
+        name="paper", horizon=1200, delta_t=1.0, n_npc=6,
+        fig_frames=8, video_steps=1200, check_episodes=100, check_horizon=1200,
+        cls_episodes_stationary=100, cls_episodes_dynamic=300, cls_steps=1200, cls_frame_every=2, cls_epochs=20,
+        belief_episodes=500,
+        imit_episodes=30, imit_steps=1200, imit_epochs=5, a3c_workers=12, meta_steps=1_000_000,
+        rl_steps=1_000_000, rl_max_episodes=500, eval_episodes=500, dz_episodes=50, q_epochs=5,
+        cola_episodes=500, oracle_rollouts=8, oracle_replan=1, all_params_episodes=20, all_params_horizon=1200,
+    ),
+}
+
+
+def get_preset(name: str) -> Preset:
+    """The preset called ``name``; an unknown name raises with the valid choices."""
+    try:
+        return PRESETS[name]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"unknown preset {name!r}; choose one of {sorted(PRESETS)} (e.g. `make figures PRESET=smoke`)"
+        ) from None

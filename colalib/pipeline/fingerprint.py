@@ -1,0 +1,98 @@
+"""One fingerprint scheme for everything that is cached: stage keys, model keys, the classifier's run key and
+COLA's fast-path store.
+
+What a computation depends on is the code it runs. Here that is read off the imports: ``closure(names)`` is every
+``colalib`` module that the modules ``names`` import, at any depth of their code (a function-level import counts),
+transitively, together with the ``__init__`` of every package on the way (Python runs them). ``code_hash(names)``
+is a sha256 over the relative path and source of each of those files. A cached result whose key holds its
+``code_hash`` can therefore not outlive an edit of any module it imports, and no list of files is kept by hand.
+
+Imports inside ``colalib`` are absolute (``ruff``'s TID252 bans relative ones), so a module name is its file:
+``colalib.sim.env`` is ``colalib/sim/env.py``, ``colalib.sim`` is ``colalib/sim/__init__.py``.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+from collections.abc import Iterable
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1]
+"""The ``colalib`` package folder of this checkout."""
+
+
+def module_file(name: str, package: Path = PACKAGE) -> Path | None:
+    """The file of module ``name`` (``colalib.a.b``) under ``package``, or None when there is no such module."""
+    parts = name.split(".")
+    if parts[0] != "colalib":
+        return None
+    base = package.joinpath(*parts[1:])
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _with_parents(name: str) -> list[str]:
+    parts = name.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts) + 1)]
+
+
+def imported_modules(source: str, package: Path = PACKAGE) -> set[str]:
+    """The ``colalib`` modules that ``source`` imports (any form, at any depth of the code), with their parents."""
+    # Notebook cells may hold IPython magics and shell escapes; they never import colalib.
+    source = "\n".join(line for line in source.splitlines() if not line.lstrip().startswith(("%", "!")))
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            raise ValueError(f"relative import (line {node.lineno}): colalib uses absolute imports only")
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names if a.name.split(".")[0] == "colalib"]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "colalib":
+            # ``from colalib.x import y``: y is a submodule or a name defined in colalib.x.
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names
+                                     if module_file(f"{node.module}.{a.name}", package) is not None]
+        else:
+            continue
+        for name in names:
+            found.update(m for m in _with_parents(name) if module_file(m, package) is not None)
+    return found
+
+
+def closure(names: Iterable[str], package: Path = PACKAGE, sources: Iterable[str] = (),
+            exclude: Iterable[str] = ()) -> list[str]:
+    """Every ``colalib`` module reached from the modules ``names`` (and from code ``sources``, e.g. notebook cells)
+    through imports, sorted. Modules in ``exclude`` are left out and not followed."""
+    exclude = set(exclude)
+    todo = {m for name in names for m in _with_parents(name)}
+    for source in sources:
+        todo |= imported_modules(source, package)
+    seen: set[str] = set()
+    while todo:
+        name = todo.pop()
+        if name in seen or name in exclude:
+            continue
+        path = module_file(name, package)
+        if path is None:
+            raise ValueError(f"no module {name!r} under {package}")
+        seen.add(name)
+        todo |= imported_modules(path.read_text(), package) - seen
+    return sorted(seen)
+
+
+def files(names: Iterable[str], package: Path = PACKAGE, sources: Iterable[str] = (),
+          exclude: Iterable[str] = ()) -> list[Path]:
+    """The files of ``closure(names, ...)``."""
+    return [module_file(m, package) for m in closure(names, package, sources, exclude)]
+
+
+def code_hash(*names: str, package: Path = PACKAGE) -> str:
+    """sha256 (16 hex digits) over the path and source of every module in ``closure(names)``."""
+    if not names:
+        raise ValueError("code_hash needs at least one module name, e.g. code_hash('colalib.learn.a3c')")
+    h = hashlib.sha256()
+    for path in files(names, package):
+        h.update(str(path.relative_to(package)).encode() + b"\0")
+        h.update(path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]

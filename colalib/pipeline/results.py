@@ -1,0 +1,204 @@
+"""Where results go, how they are written (atomically) and what provenance they carry.
+
+Layout: ``results/<preset>/<stage>/...`` for data, ``paper_figures/`` for the figures and tables of the
+``default`` and ``paper`` presets (``smoke`` figures go to ``results/smoke/figures`` so CI never overwrites
+the shipped ones). Every write goes to a temporary file in the same folder and is renamed into place, so a
+killed run never leaves a half-written file that a later stage would trust.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from importlib import metadata
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER_FIGURES = ROOT / "paper_figures"
+PACKAGES = ("torch", "numpy", "gymnasium", "highway-env", "opencv-python-headless", "matplotlib", "pandas",
+            "papermill", "nbval")
+
+
+def results_dir(preset: str, stage: str | None = None) -> Path:
+    """``results/<preset>[/<stage>]``, created if missing."""
+    path = ROOT / "results" / preset / (stage or "")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def require(preset: str, stage: str, name: str = "manifest.json") -> Path:
+    """``results/<preset>/<stage>/<name>`` of an upstream stage; missing, it names the make target to run.
+
+    A stage's manifest is written last, so a manifest means the stage finished; the file itself must be listed
+    in it with a matching sha256 (a truncated or edited file is not trusted).
+    """
+    stage_dir = ROOT / "results" / preset / stage
+    path, manifest = stage_dir / name, stage_dir / "manifest.json"
+    fix = f"run `make figures PRESET={preset}` (it runs stage {stage} first)"
+    if not manifest.exists() or not path.exists():
+        raise FileNotFoundError(f"missing upstream result {path.relative_to(ROOT)}; {fix}")
+    if name != "manifest.json":
+        recorded = json.loads(manifest.read_text())["outputs"].get(_rel(path))
+        if recorded is not None and recorded != sha256(path):
+            raise ValueError(f"upstream result {path.relative_to(ROOT)} does not match the sha256 in its manifest "
+                             f"(truncated or edited); {fix.replace('run', 'rerun', 1)}")
+    return path
+
+
+def figure_dir(preset: str) -> Path:
+    """``paper_figures/`` for the default and paper presets, ``results/smoke/figures`` for smoke."""
+    path = results_dir(preset, "figures") if preset == "smoke" else PAPER_FIGURES
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+_READ_ONLY = False
+
+
+def set_read_only(flag: bool) -> None:
+    """While set (a notebook showing shipped results), every write here goes to a scratch file and is dropped."""
+    global _READ_ONLY
+    _READ_ONLY = bool(flag)
+
+
+@contextmanager
+def atomic_path(path: str | Path):
+    """Yield a temporary path next to ``path``; on success rename it onto ``path``, on error delete it.
+    In read-only mode the temporary path is in a scratch directory and is deleted instead."""
+    path = Path(path)
+    if _READ_ONLY:
+        with tempfile.TemporaryDirectory(prefix="cola-readonly-") as scratch:
+            yield Path(scratch) / path.name
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; results are ordinary files
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def write_json(path: str | Path, obj) -> Path:
+    return write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n").encode())
+
+
+def write_csv(path: str | Path, frame) -> Path:
+    """Write a pandas DataFrame as CSV, atomically."""
+    buf = io.StringIO()
+    frame.to_csv(buf, index=False, float_format="%.6g")
+    return write_bytes(path, buf.getvalue().encode())
+
+
+def _jsonable(obj):
+    try:
+        import numpy as np
+
+        if isinstance(obj, np.generic):
+            return obj.item()
+        if isinstance(obj, np.ndarray):
+            return obj.tolist()
+    except ImportError:
+        pass
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
+def sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def git_commit() -> str:
+    """HEAD commit, with ``+dirty`` when tracked code differs from it; ``unknown`` outside git."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                                check=True).stdout.strip()
+        # Regenerated outputs (results, figures, the README's generated blocks) do not make the code dirty.
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":!results", ":!paper_figures", ":!README.md"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return commit + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def package_versions() -> dict:
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def provenance(preset, params: dict, seeds, wall_time_s: float, outputs=()) -> dict:
+    """The record every stage writes beside its results (``manifest.json``)."""
+    return {
+        "preset": preset.name if hasattr(preset, "name") else str(preset),
+        "preset_fields": preset.to_dict() if hasattr(preset, "to_dict") else None,
+        "params": params,
+        "seeds": list(seeds),
+        "git_commit": git_commit(),
+        "packages": package_versions(),
+        "platform": platform.platform(),
+        "argv": sys.argv[:1],
+        "wall_time_s": round(float(wall_time_s), 3),
+        "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "outputs": {_rel(p): sha256(p) for p in outputs},
+    }
+
+
+def _rel(path) -> str:
+    """Path relative to the repository when inside it (manifests stay valid in any clone)."""
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def save_figure(fig, stem: str, preset: str) -> list[Path]:
+    """Save ``fig`` as ``<figure_dir>/<stem>.pdf`` and ``.png`` with deterministic metadata."""
+    pdf = figure_dir(preset) / f"{stem}.pdf"
+    with atomic_path(pdf) as tmp:
+        fig.savefig(tmp, format="pdf", metadata={"CreationDate": None, "Producer": None, "Creator": None},
+                    dpi=150, bbox_inches="tight")
+    return [pdf, save_png(fig, figure_dir(preset) / f"{stem}.png", dpi=150)]
+
+
+def save_png(fig, path: str | Path, dpi: int = 130) -> Path:
+    """A stage's own diagnostic figure as PNG with deterministic metadata, atomically."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
+    return Path(path)
+
+
+def write_benchmark(name: str, measurements: dict, args) -> Path:
+    """Write ``results/benchmarks/<name>.json`` (measurements + provenance) and print the measurements."""
+    out = {**measurements, "provenance": provenance("bench", vars(args), [0], 0.0)}
+    path = write_json(ROOT / "results" / "benchmarks" / f"{name}.json", out)
+    print(json.dumps(measurements, indent=2))
+    return path

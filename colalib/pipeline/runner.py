@@ -1,0 +1,138 @@
+"""The stage runner and its command line: ``python -m colalib.pipeline run|status|plan|reproduce``.
+
+``run --preset P [--jobs N]`` (what ``make figures`` calls, with N = 2) executes the planned stages
+(``colalib.pipeline.stages.Pipeline.plan``) with papermill, up to N at a time, each once its upstream stages are
+done, and skips a stage whose results are still valid. Executed copies go to ``results/<P>/notebooks/``.
+
+Before a stage runs, its record and manifest are removed, so a stage killed half-way (SIGTERM, Ctrl-C) leaves no
+manifest: a later stage's ``results.require`` refuses its outputs and the next ``run`` repeats it. The runner
+forwards SIGTERM to papermill's process group, so no kernel keeps writing after it is gone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from colalib.pipeline import results
+from colalib.pipeline.stages import Pipeline
+
+
+def _start(pipe: Pipeline, name: str, log=print) -> tuple[subprocess.Popen, Path, float]:
+    """Launch one notebook with papermill in its own process group; its old record goes first."""
+    for stale in (pipe.stage_dir(name) / "stage.json", pipe.stage_dir(name) / "manifest.json"):
+        stale.unlink(missing_ok=True)
+    out = pipe.executed(name)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    part = out.with_name(f".{out.name}.part.ipynb")
+    cmd = [sys.executable, "-m", "papermill", "--no-progress-bar", str(pipe.notebook(name)), str(part),
+           "-p", "PRESET", pipe.preset.name, "-p", "RECOMPUTE", "True", "-k", "python3", "--cwd", str(pipe.root)]
+    log(f"[stages] {pipe.preset.name}/{name}: running")
+    return subprocess.Popen(cmd, cwd=pipe.root, start_new_session=True), part, time.perf_counter()
+
+
+def _finish(pipe: Pipeline, name: str, rc: int, part: Path, start: float, log=print) -> float:
+    """Write the stage's record, only when papermill succeeded."""
+    seconds = time.perf_counter() - start
+    if rc != 0:
+        raise RuntimeError(f"stage {name} failed (papermill exit {rc}); its partial notebook is {part}")
+    os.replace(part, pipe.executed(name))
+    results.write_json(pipe.stage_dir(name) / "stage.json", {
+        "stage": name, "key": pipe.key(name), "preset": pipe.preset.name, "inputs": pipe.inputs(name),
+        "upstream": {u: pipe.key(u) for u in pipe.stage(name).upstream}, "seconds": seconds,
+        "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    log(f"[stages] {pipe.preset.name}/{name}: done in {seconds:.0f} s")
+    return seconds
+
+
+def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, log=print,
+        jobs: int = 1) -> dict[str, float]:
+    """Run the planned stages, up to ``jobs`` at a time, each once all its planned upstream stages are done.
+
+    Stages whose upstreams are done start in pipeline order. Two at a time fills the core that one stage
+    leaves idle in its single-process phases (fitting Q, training the classifier, COLA's precompute). A
+    failed stage lets the running ones finish and then raises; SIGTERM takes every running stage down.
+    Returns wall seconds per stage (with jobs > 1 they overlap, so their sum exceeds the total).
+    """
+    if int(jobs) < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs!r} (e.g. `make figures JOBS=2`)")
+    todo = pipe.plan(targets, force)
+    if not todo:
+        for name in targets or pipe.stages:
+            log(f"[stages] {pipe.preset.name}/{name}: up to date")
+    pending, running, times, failure = list(todo), {}, {}, None
+
+    def kill_all():
+        for proc, _, _ in running.values():
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc, _, _ in running.values():
+            proc.wait()
+
+    def forward(signum, frame):  # the except clause below takes papermill and its kernel down with us
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, forward)
+    try:
+        while pending or running:
+            for name in list(pending):
+                if failure is not None or len(running) >= int(jobs):
+                    break
+                if all(u in times or u not in todo for u in pipe.stage(name).upstream):
+                    pending.remove(name)
+                    running[name] = _start(pipe, name, log)
+            if not running:  # a failure left stages that can no longer start
+                break
+            time.sleep(0.2)
+            for name, (proc, part, start) in list(running.items()):
+                rc = proc.poll()
+                if rc is None:
+                    continue
+                del running[name]
+                try:
+                    times[name] = _finish(pipe, name, rc, part, start, log)
+                except RuntimeError as exc:
+                    failure = failure or exc
+                    log(f"[stages] {exc}")
+    except BaseException:
+        kill_all()
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if failure is not None:
+        raise failure
+    return times
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m colalib.pipeline", description=__doc__.splitlines()[0])
+    p.add_argument("command", choices=("run", "status", "plan", "reproduce"))
+    p.add_argument("--preset", default="default")
+    p.add_argument("--jobs", type=int, default=1, help="stages run at the same time (each uses its own workers)")
+    p.add_argument("stages", nargs="*", help="target stages (default: all)")
+    args = p.parse_args(argv)
+    pipe = Pipeline(args.preset)
+    if args.command == "status":
+        for row in pipe.status():
+            state = "valid" if not row["problems"] else "; ".join(row["problems"])
+            extra = f" (not here: {', '.join(row['missing_artifacts'])})" if row["missing_artifacts"] else ""
+            print(f"{row['stage']:24s} {state}{extra}")
+        return 0
+    if args.command == "plan":
+        print("\n".join(pipe.plan(args.stages)) or "nothing to run")
+        return 0
+    if args.command == "reproduce":  # from scratch: trained models too
+        shutil.rmtree(pipe.root / "results" / pipe.preset.name / "models", ignore_errors=True)
+    start = time.perf_counter()
+    times = run(pipe, args.stages, force=args.command == "reproduce", jobs=args.jobs)
+    if times:
+        print("[stages] wall seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in times.items())
+              + f"; total {time.perf_counter() - start:.0f}")
+    return 0
+

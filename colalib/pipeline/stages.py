@@ -1,0 +1,173 @@
+"""The stage graph: which notebook is which stage, what it depends on, and when its results can be trusted.
+
+A stage's results are valid when
+
+1. its record ``results/<P>/<stage>/stage.json`` holds the stage's current *input key*: a sha256 over the
+   notebook's code cells, the source of every ``colalib`` module it imports (``colalib.pipeline.fingerprint``:
+   read from the imports, transitively), the preset's fields, ``environment.lock`` and the keys of its upstream
+   stages; and
+2. its ``manifest.json`` lists outputs that all exist with the recorded sha256 (a truncated, edited or deleted
+   result is detected and the stage reruns), and the executed notebook exists.
+
+A stage that must run needs its upstream stages' *artifacts* (model weights, D_z: not shipped in git); when
+they are missing the upstream stage runs again too, even if its own results are valid, and then so does every
+stage downstream of a stage that reran (their results would otherwise come from other models).
+
+Running the stages is ``colalib.pipeline.runner`` (``python -m colalib.pipeline run``); a notebook asks
+``colalib.pipeline.notebook.shipped`` whether to load its stage's results instead of computing them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from colalib.pipeline import fingerprint, results
+from colalib.pipeline.config import get_preset
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    upstream: tuple[str, ...] = ()
+    artifacts: tuple[str, ...] = ()
+    """Files under ``results/<preset>/`` that downstream stages read but git does not ship."""
+
+
+_MODELS = tuple(f"models/{m}.pt" for m in ("theta_meta", "theta_c", "theta_r", "theta_base", "theta_maml",
+                                           "Q_c", "Q_r")) + ("models/D_z/index.json",)
+STAGES: dict[str, Stage] = {s.name: s for s in (
+    Stage("00_environment"),
+    Stage("01_meta_training", artifacts=_MODELS),
+    Stage("02_classifier", artifacts=("models/classifier.pt",)),
+    Stage("03_cola_vs_baselines", ("01_meta_training", "02_classifier")),
+    Stage("04_filter_ablation", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
+    Stage("05_k_tradeoff", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
+    # 06 waits for 03 only because 03 writes the K = 10 fast-path precompute it reads (not for 03's results).
+    Stage("06_knowledge_transfer", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
+    Stage("07_report", ("00_environment", "01_meta_training", "02_classifier", "03_cola_vs_baselines",
+                        "04_filter_ablation", "05_k_tradeoff", "06_knowledge_transfer")),
+)}
+
+
+def _code_cells(notebook: Path) -> list[str]:
+    nb = json.loads(notebook.read_text())
+    return ["".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code"]
+
+
+NOT_INPUTS = ("colalib.pipeline.stages", "colalib.pipeline.runner", "colalib.pipeline.__main__")
+"""Modules a notebook reaches that are not inputs of its results: the stage graph and the runner decide whether
+a stage runs (and a notebook asks them whether to load shipped results), never what a stage computes."""
+
+
+def modules_used(notebook: Path, package: Path | None = None) -> list[str]:
+    """Every ``colalib`` module the notebook's code reaches through imports (``fingerprint.closure``), sorted."""
+    return fingerprint.closure([], package or results.ROOT / "colalib", sources=_code_cells(notebook),
+                               exclude=NOT_INPUTS)
+
+
+class Pipeline:
+    """The stages of one preset under a repository root (``results.ROOT`` unless a test passes another)."""
+
+    def __init__(self, preset: str, root: Path | None = None, stages: dict[str, Stage] | None = None):
+        self.preset = get_preset(preset)
+        self.root = Path(root or results.ROOT)
+        self.stages = stages or STAGES
+        self._keys: dict[str, str] = {}
+        self._inputs: dict[str, dict[str, str]] = {}
+
+    def stage(self, name: str) -> Stage:
+        if name not in self.stages:
+            raise ValueError(f"unknown stage {name!r}; choose from {list(self.stages)}")
+        return self.stages[name]
+
+    def notebook(self, name: str) -> Path:
+        return self.root / "notebooks" / f"{name}.ipynb"
+
+    def executed(self, name: str) -> Path:
+        return self.root / "results" / self.preset.name / "notebooks" / f"{name}.ipynb"
+
+    def stage_dir(self, name: str) -> Path:
+        return self.root / "results" / self.preset.name / name
+
+    def inputs(self, name: str) -> dict[str, str]:
+        """sha256 of every input file of a stage, by path relative to the root (computed once per pipeline)."""
+        if name in self._inputs:
+            return self._inputs[name]
+        package = self.root / "colalib"
+        files = [self.notebook(name)] + [fingerprint.module_file(m, package)
+                                         for m in modules_used(self.notebook(name), package)]
+        files.append(self.root / "environment.lock")
+        out = {}
+        for f in files:
+            if f.exists():
+                rel = str(f.relative_to(self.root))
+                # The notebook counts by its code only: opening it in JupyterLab must not invalidate a stage.
+                data = "\n".join(_code_cells(f)).encode() if f.suffix == ".ipynb" else f.read_bytes()
+                out[rel] = hashlib.sha256(data).hexdigest()
+        self._inputs[name] = out
+        return out
+
+    def key(self, name: str) -> str:
+        if name not in self._keys:
+            parts = {"stage": name, "inputs": self.inputs(name), "preset": self.preset.to_dict(),
+                     "upstream": {u: self.key(u) for u in self.stage(name).upstream}}
+            self._keys[name] = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:20]
+        return self._keys[name]
+
+    def problems(self, name: str) -> list[str]:
+        """Why the stage's results cannot be trusted (empty: valid)."""
+        record = self.stage_dir(name) / "stage.json"
+        if not record.exists():
+            return ["never run (no stage.json)"]
+        if json.loads(record.read_text()).get("key") != self.key(name):
+            return ["inputs changed (notebook, colalib code, preset, environment.lock or an upstream stage)"]
+        return self.output_problems(name)
+
+    def output_problems(self, name: str) -> list[str]:
+        """Outputs listed in the stage's manifest that are missing or differ from their recorded sha256."""
+        manifest = self.stage_dir(name) / "manifest.json"
+        if not manifest.exists():
+            return ["no manifest.json"]
+        out = [] if self.executed(name).exists() else ["executed notebook missing"]
+        for rel, digest in json.loads(manifest.read_text())["outputs"].items():
+            path = self.root / rel
+            if not path.exists():
+                out.append(f"{rel} missing")
+            elif results.sha256(path) != digest:
+                out.append(f"{rel} does not match its sha256 (truncated or edited)")
+        return out
+
+    def missing_artifacts(self, name: str) -> list[str]:
+        base = self.root / "results" / self.preset.name
+        return [a for a in self.stage(name).artifacts if not (base / a).exists()]
+
+    def plan(self, targets: list[str] | None = None, force: bool = False) -> list[str]:
+        """Stages to run, in order, so that ``targets`` (default: all) end up valid."""
+        todo: list[str] = []
+
+        def need(name: str, because_downstream: bool) -> None:
+            if name in todo:
+                return
+            run = force or bool(self.problems(name)) or (because_downstream and self.missing_artifacts(name))
+            if run:
+                for u in self.stage(name).upstream:
+                    need(u, True)
+                todo.append(name)
+
+        for name in targets or list(self.stages):
+            need(self.stage(name).name, False)
+        # A stage that reruns makes new artifacts (retrained models differ run to run with several A3C workers),
+        # so every stage downstream of it reruns too, even where its key still matches: no mixed results.
+        wanted = set(targets or self.stages)
+        for name in self.stages:
+            if name in wanted and name not in todo and any(u in todo for u in self.stage(name).upstream):
+                todo.append(name)
+        order = list(self.stages)
+        return sorted(todo, key=order.index)
+
+    def status(self) -> list[dict]:
+        return [{"stage": n, "key": self.key(n), "problems": self.problems(n),
+                 "missing_artifacts": self.missing_artifacts(n)} for n in self.stages]

@@ -1,0 +1,237 @@
+"""The paper's claims, each tested on our result files: the paper's number, ours with a 95 % CI, and a verdict.
+
+Every test is a paired bootstrap over episodes (all methods of a stage share the episode seeds). The verdicts:
+
+- ``reproduced``: every part of the claim holds with its 95 % CI on the claimed side (e.g. the CI of a paired
+  difference above 0);
+- ``not reproduced``: some part holds the other way round with its CI on the far side;
+- ``inconclusive``: otherwise (some CI straddles the boundary).
+
+Nothing here is written by hand: ``claims(preset)`` reads ``results/<preset>/<stage>/`` and ``paper`` holds the
+paper's reported numbers (with where they are in the paper).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+
+from colalib.adapt import belief
+from colalib.pipeline import results
+from colalib.report import stats
+
+PAPER = {
+    "transfer": "Fig. exp (a): a policy trained in one mode does poorly in the other",
+    "cola_beats": "Fig. exp (b): COLA above base, MAML and Q-mix",
+    "cola_oracle": "Fig. exp (b): COLA close to the oracle",
+    "qmix_worst": "Fig. exp (b): Q-mix the worst of all",
+    "regret": "Fig. exp (c): only COLA's Reg(T) grows sub-linearly",
+    "transient": "Fig. exp (d): filter above the classifier for most t",
+    "episodic_acc": "Table episodic: filter 91.18 % vs classifier 90.41 %",
+    "episodic_reward": "Table episodic: filter 152.37 ± 49.58 vs classifier 122.44 ± 54.80",
+    "speed": "Fig. rain-/cloudy-speed: g_c faster, g_r slower than the meta policy, in any mode",
+    "k_best": "Table K: K = 10 best in dynamic weather (159.89 vs 109.72 at K = 5, 124.03 at K = 20)",
+    "k_variance": "Table K: K = 5 the largest std in every weather (47.80 / 60.83 / 57.45)",
+    "classifier": "Appendix: classifier test accuracy 91.7 %",
+}
+N_BOOT = 2000
+
+
+def _verdict(parts: list[str]) -> str:
+    if parts and all(p == "yes" for p in parts):
+        return "reproduced"
+    if any(p == "no" for p in parts):
+        return "not reproduced"
+    return "inconclusive"
+
+
+def _side(lo: float, hi: float, threshold: float = 0.0) -> str:
+    """'yes' when the CI is above ``threshold``, 'no' when below, '?' when it straddles it."""
+    return "yes" if lo > threshold else "no" if hi < threshold else "?"
+
+
+def _diff(a, b) -> dict:
+    return stats.paired_difference(np.asarray(a, float), np.asarray(b, float))
+
+
+def _fmt(d: dict, unit: str = "") -> str:
+    return f"{d['mean']:+.1f}{unit} [{d['ci_lo']:+.1f}, {d['ci_hi']:+.1f}]"
+
+
+def _paired(frame: pd.DataFrame, key: str, value: str = "reward") -> dict:
+    """{group: values ordered by seed} for groups that share the same seeds."""
+    seeds = sorted(set.intersection(*(set(g["seed"]) for _, g in frame.groupby(key))))
+    return {k: g.set_index("seed").loc[seeds, value].to_numpy() for k, g in frame.groupby(key)}
+
+
+def _row(claim: str, key: str, ours: str, test: str, parts: list[str]) -> dict:
+    return {"claim": claim, "paper": PAPER[key], "ours (95 % CI)": ours, "test": test, "verdict": _verdict(parts)}
+
+
+def _bootstrap_exponents(cum: dict, seed: int = 0) -> dict:
+    """Growth exponent of Reg(T) per method and its bootstrap CI (episodes resampled jointly)."""
+    rng = np.random.default_rng(seed)
+    n = len(cum["oracle"])
+    idx = rng.integers(0, n, (N_BOOT // 4, n))
+    out = {}
+    for m, c in cum.items():
+        if m == "oracle":
+            continue
+        diff = cum["oracle"] - c
+        point = stats.growth_exponent(diff.mean(0))
+        boots = np.array([stats.growth_exponent(diff[i].mean(0)) for i in idx])
+        boots = boots[np.isfinite(boots)]
+        lo, hi = np.quantile(boots, [0.025, 0.975]) if boots.size else (np.nan, np.nan)
+        out[m] = {"mean": point, "ci_lo": float(lo), "ci_hi": float(hi)}
+    return out
+
+
+def claims(preset: str) -> pd.DataFrame:
+    """One row per claim of the paper, from the result files of ``preset`` (stages 01 to 06)."""
+    rows = []
+
+    ev = pd.read_csv(results.require(preset, "01_meta_training", "evaluation_episodes.csv"))
+    by = _paired(ev.assign(cell=ev["policy"] + "@" + ev["mode"]), "cell")
+    dc = _diff(by["theta_c@cloudy"], by["theta_r@cloudy"])
+    dr = _diff(by["theta_r@rainy"], by["theta_c@rainy"])
+    rows.append(_row("Specialists do not transfer", "transfer",
+                     f"cloudy: theta_c - theta_r {_fmt(dc)}; rainy: theta_r - theta_c {_fmt(dr)}",
+                     "each mode's specialist beats the other's (paired reward difference > 0)",
+                     [_side(dc["ci_lo"], dc["ci_hi"]), _side(dr["ci_lo"], dr["ci_hi"])]))
+
+    ep3 = pd.read_csv(results.require(preset, "03_cola_vs_baselines", "episodes.csv"))
+    by3 = _paired(ep3, "method")
+    ds = {m: _diff(by3["COLA"], by3[m]) for m in ("base", "MAML", "Q-mix")}
+    rows.append(_row("COLA beats base, MAML and Q-mix", "cola_beats",
+                     "; ".join(f"COLA - {m} {_fmt(d)}" for m, d in ds.items()),
+                     "paired reward difference COLA - baseline > 0 for each",
+                     [_side(d["ci_lo"], d["ci_hi"]) for d in ds.values()]))
+    do = _diff(by3["COLA"], by3["oracle"])
+    margin = 0.1 * abs(float(np.mean(by3["oracle"])))
+    within = "yes" if do["ci_lo"] > -margin and do["ci_hi"] < margin else \
+        "no" if do["ci_hi"] < -margin or do["ci_lo"] > margin else "?"
+    rows.append(_row("COLA close to the oracle", "cola_oracle", f"COLA - oracle {_fmt(do)} (margin ±{margin:.1f})",
+                     "CI of COLA - oracle inside ±10 % of |oracle mean reward|", [within]))
+    dq = {m: _diff(by3[m], by3["Q-mix"]) for m in by3 if m != "Q-mix"}
+    rows.append(_row("Q-mix is the worst", "qmix_worst", "; ".join(f"{m} - Q-mix {_fmt(d)}" for m, d in dq.items()),
+                     "paired reward difference method - Q-mix > 0 for every other method",
+                     [_side(d["ci_lo"], d["ci_hi"]) for d in dq.values()]))
+
+    st3 = pd.read_parquet(results.require(preset, "03_cola_vs_baselines", "steps.parquet"))
+    seeds3 = sorted(set(ep3["seed"]))
+    H = int(json.loads(results.require(preset, "03_cola_vs_baselines").read_text())["preset_fields"]["horizon"])
+    cum = {m: stats.cumulative_rewards(st3[st3["method"] == m], seeds3, H) for m in by3}
+    ex = _bootstrap_exponents(cum)
+    parts = [_side(1.0 - ex["COLA"]["ci_hi"], 1.0 - ex["COLA"]["ci_lo"])]  # COLA: beta < 1
+    parts += ["no" if e["ci_hi"] < 1 else "yes" if e["ci_lo"] >= 1 else "?" for m, e in ex.items() if m != "COLA"]
+    rows.append(_row("Only COLA's regret is sub-linear", "regret",
+                     "; ".join(f"{m} beta {e['mean']:.2f} [{e['ci_lo']:.2f}, {e['ci_hi']:.2f}]" for m, e in ex.items()),
+                     "fitted exponent beta of Reg(T) ~ T^beta: COLA's CI below 1, every baseline's at or above 1",
+                     parts))
+
+    st4 = pd.read_parquet(results.require(preset, "04_filter_ablation", "steps.parquet"))
+    st4 = st4.assign(correct=((st4["belief"] > 0.5).astype(int) == st4["label"]).astype(float))
+    acc = _paired(st4.groupby(["filter", "seed"], as_index=False)["correct"].mean(), "filter", "correct")
+    da = _diff(100 * acc["Bayesian filter"], 100 * acc["vanilla classifier"])
+    frac = _transient_fraction(st4, H)
+    rows.append(_row("Filter above the classifier in transient accuracy", "transient",
+                     f"filter higher at {frac['mean']:.2f} [{frac['ci_lo']:.2f}, {frac['ci_hi']:.2f}] of the steps "
+                     f"where they differ (equal at {frac['ties']:.2f} of all steps)",
+                     "among steps where the two transient accuracies differ, the share where the filter's is "
+                     "higher: CI above 0.5",
+                     [_side(frac["ci_lo"], frac["ci_hi"], 0.5)]))
+    rows.append(_row("Filter above the classifier in episodic accuracy", "episodic_acc",
+                     f"filter - classifier {_fmt(da, ' pp')}",
+                     "paired per-episode accuracy difference > 0", [_side(da["ci_lo"], da["ci_hi"])]))
+    ep4 = pd.read_csv(results.require(preset, "04_filter_ablation", "episodes.csv"))
+    by4 = _paired(ep4, "filter")
+    dw = _diff(by4["Bayesian filter"], by4["vanilla classifier"])
+    rows.append(_row("Filter above the classifier in reward", "episodic_reward", f"filter - classifier {_fmt(dw)}",
+                     "paired reward difference > 0", [_side(dw["ci_lo"], dw["ci_hi"])]))
+
+    ep6 = pd.read_csv(results.require(preset, "06_knowledge_transfer", "episodes.csv"))
+    parts, text = [], []
+    for mode, g in ep6.groupby("mode", sort=False):
+        v = _paired(g, "variant", "mean_speed")
+        up, down = _diff(v["g_c only"], v["none (meta)"]), _diff(v["none (meta)"], v["g_r only"])
+        parts += [_side(up["ci_lo"], up["ci_hi"]), _side(down["ci_lo"], down["ci_hi"])]
+        text.append(f"{mode}: g_c - meta {up['mean']:+.3f} [{up['ci_lo']:+.3f}, {up['ci_hi']:+.3f}], "
+                    f"meta - g_r {down['mean']:+.3f} [{down['ci_lo']:+.3f}, {down['ci_hi']:+.3f}]")
+    rows.append(_row("g_c aggressive, g_r conservative in any mode", "speed", "; ".join(text),
+                     "paired mean-speed differences g_c - meta > 0 and meta - g_r > 0 in every mode", parts))
+
+    ep5 = pd.read_csv(results.require(preset, "05_k_tradeoff", "episodes.csv"))
+    K0 = int(json.loads(results.require(preset, "05_k_tradeoff").read_text())["preset_fields"]["cola_K"])
+    dyn = _paired(ep5[ep5["mode"] == "dynamic"], "K")
+    dk = {K: _diff(dyn[K0], dyn[K]) for K in dyn if K != K0}
+    rows.append(_row(f"K = {K0} best in dynamic weather", "k_best",
+                     "; ".join(f"K={K0} - K={K} {_fmt(d)}" for K, d in dk.items()),
+                     f"paired reward difference K={K0} - K > 0 for every other K",
+                     [_side(d["ci_lo"], d["ci_hi"]) for d in dk.values()]))
+    Kmin = min(dyn)
+    parts, text = [], []
+    for mode, g in ep5.groupby("mode", sort=False):
+        v = _paired(g, "K")
+        for K in v:
+            if K == Kmin:
+                continue
+            d = _std_difference(v[Kmin], v[K])
+            parts.append(_side(d["ci_lo"], d["ci_hi"]))
+            text.append(f"{mode} std(K={Kmin}) - std(K={K}) {_fmt(d)}")
+    rows.append(_row(f"K = {Kmin} has the largest variance", "k_variance", "; ".join(text),
+                     "paired bootstrap of the std difference > 0, every mode and K", parts))
+
+    m2 = json.loads(results.require(preset, "02_classifier").read_text())["params"]
+    a, (lo, hi) = 100 * m2["test_accuracy"], (100 * x for x in m2["test_accuracy_ci_episodes"])
+    rows.append(_row("Classifier accuracy >= 91.7 %", "classifier", f"{a:.2f} % [{lo:.2f}, {hi:.2f}]",
+                     "test accuracy CI (over test episodes) above 91.7 %", [_side(lo, hi, 91.7)]))
+    return pd.DataFrame(rows)
+
+
+def _std_difference(a: np.ndarray, b: np.ndarray, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(a), (N_BOOT, len(a)))
+    boots = np.std(a[idx], axis=1, ddof=1) - np.std(b[idx], axis=1, ddof=1)
+    lo, hi = np.quantile(boots, [0.025, 0.975])
+    return {"mean": float(np.std(a, ddof=1) - np.std(b, ddof=1)), "ci_lo": float(lo), "ci_hi": float(hi)}
+
+
+def _transient_fraction(steps: pd.DataFrame, horizon: int, seed: int = 0) -> dict:
+    """Among the steps t at which the transient accuracies (over the episodes still running at t) differ, the
+    share where the filter's is higher (0.5 when they never differ), and the share of ties; bootstrap over
+    episodes. ``steps``: filter, seed, t, correct (1 where the belief's label was right)."""
+    hits, masks = {}, {}
+    for f in ("Bayesian filter", "vanilla classifier"):
+        g = steps[(steps["filter"] == f) & (steps["t"] < horizon)]
+        row = {s: i for i, s in enumerate(sorted(g["seed"].unique()))}
+        i, t = g["seed"].map(row).to_numpy(), g["t"].to_numpy()
+        hits[f], masks[f] = np.zeros((len(row), horizon), int), np.zeros((len(row), horizon), bool)
+        hits[f][i, t], masks[f][i, t] = g["correct"].to_numpy(), True
+
+    def accuracy(f, rows):  # colalib.adapt.belief's transient accuracy of the resampled episodes
+        return belief.transient_accuracy(hits[f][rows], np.ones_like(hits[f][rows]), masks[f][rows])
+
+    def share(rows):
+        a, b = accuracy("Bayesian filter", rows), accuracy("vanilla classifier", rows)
+        ok = np.isfinite(a) & np.isfinite(b)
+        differ = ok & (a != b)
+        higher = float(np.mean(a[differ] > b[differ])) if differ.any() else 0.5
+        return higher, float(np.mean(a[ok] == b[ok]))
+
+    n = len(hits["Bayesian filter"])
+    point, ties = share(np.arange(n))
+    rng = np.random.default_rng(seed)
+    boots = [share(rng.integers(0, n, n))[0] for _ in range(N_BOOT // 4)]
+    lo, hi = np.quantile(boots, [0.025, 0.975])
+    return {"mean": point, "ci_lo": float(lo), "ci_hi": float(hi), "ties": ties}
+
+
+def to_markdown(table: pd.DataFrame) -> str:
+    from colalib.report.tables import to_markdown as md
+
+    head = ("# The paper's claims, tested on our runs\n\nGenerated by `colalib.report.claims` from the result files "
+            "(never by hand). Verdicts: *reproduced* (every part's 95 % CI on the claimed side), *not reproduced* "
+            "(some part's CI on the opposite side), *inconclusive* (otherwise).\n\n")
+    return head + md(table)

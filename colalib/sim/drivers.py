@@ -1,0 +1,156 @@
+"""Scripted drivers with privileged state (lane geometry, speed, the car ahead).
+
+They are not agents of the paper: they show that the hidden mode matters for control (a driver that keeps
+its cloudy-weather speed in the rain does worse than one that slows down), drive the classifier's dataset,
+teach the behaviour-cloning warm start, and serve as sanity baselines. Each picks, among the paper's 18 discrete
+actions, the one nearest to a continuous [throttle/brake, steer] command.
+
+``action(env)`` is the driver's choice in the env's current state (what a teacher labels a state with); as an
+agent of ``colalib.sim.agent`` it reads the env it was ``reset`` with.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from highway_env.road.lane import CircularLane
+
+from colalib.sim.actions import nearest_action
+from colalib.sim.agent import BaseAgent
+from colalib.sim.env import DT, DynamicWeatherDriving
+from colalib.sim.track import TRAVEL_LANE
+from colalib.sim.vehicles import A_MAX, DELTA_MAX, DRAG
+from colalib.sim.weather import MODES
+
+
+@dataclass
+class LaneFollower(BaseAgent):
+    """Follows the travel lane at ``target_speed`` m/s, keeping a time gap to the car ahead."""
+
+    target_speed: float = 9.0
+    k_lat: float = 0.35
+    k_heading: float = 1.6
+    time_gap: float = 1.5
+
+    def command(self, env: DynamicWeatherDriving) -> tuple[float, float]:
+        env = env.unwrapped
+        ego, track = env.ego, env.track
+        seg = track.segment_of(ego.lane_index)
+        lane = track.lane(seg, TRAVEL_LANE)
+        s, lat = lane.local_coordinates(ego.position)
+        heading_err = (ego.heading - lane.heading_at(s) + np.pi) % (2 * np.pi) - np.pi
+        curvature = lane.direction / lane.radius if isinstance(lane, CircularLane) else 0.0
+        v = max(ego.speed, 1.0)
+        yaw_rate = v * curvature - self.k_lat * lat - self.k_heading * heading_err
+        # Small-angle kinematic bicycle: yaw_rate = v * delta / LENGTH.
+        steer = float(np.clip(yaw_rate * ego.LENGTH / v / DELTA_MAX, -1.0, 1.0))
+
+        target = self.target_speed
+        front, _ = env.road.neighbour_vehicles(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
+        if front is not None:
+            gap = lane.local_coordinates(front.position)[0] - s - ego.LENGTH
+            safe = 6.0 + self.time_gap * ego.speed
+            if gap < safe:
+                target = min(target, front.speed * gap / safe)
+        throttle = DRAG * target / A_MAX + 0.5 * (target - ego.speed)
+        return float(np.clip(throttle, -1.0, 1.0)), steer
+
+    def action(self, env: DynamicWeatherDriving) -> int:
+        """The discrete action nearest to ``command(env)``."""
+        return nearest_action(*self.command(env))
+
+    def reset(self, seed: int, env=None) -> None:
+        if env is None:
+            raise ValueError("a scripted driver reads the live env: reset(seed, env)")
+        super().reset(seed, env)
+        self.env = env
+
+    def act(self, obs, info=None) -> int:
+        return self.action(self.env)
+
+
+def run_episode(env, driver, seed: int, max_steps: int | None = None) -> dict:
+    """Drive one episode; returns total reward, steps, mean speed (paper units) and whether it crashed."""
+    obs, info = env.reset(seed=seed)
+    total, steps, speeds = 0.0, 0, []
+    terminated = False
+    while not terminated and (max_steps is None or steps < max_steps):
+        obs, r, terminated, _, info = env.step(driver.action(env))
+        total += r
+        steps += 1
+        speeds.append(info["speed"])
+    return {"reward": total, "steps": steps, "mean_speed": float(np.mean(speeds)), "collided": info["collided"],
+            "n_out": info["n_out"]}
+
+
+def find_switching_seed(env: DynamicWeatherDriving, root_seed: int, max_tries: int = 200) -> int:
+    """First seed (of a spawned stream) whose dynamic-weather label changes within the horizon.
+
+    The change must come after the second interval: W jumps from W(0) to the periodic formula at t = dT
+    (as the paper defines it), and a figure of that jump alone would not show weather evolving.
+    """
+    from colalib.pipeline.seeding import spawn_seeds
+    from colalib.sim import weather
+
+    times = np.arange(env.unwrapped.horizon + 1) * DT
+    for seed in spawn_seeds(root_seed, max_tries, 0):
+        _, info = env.reset(seed=seed)
+        labels = weather.label(weather.mode_at(times, info["w0"], env.unwrapped.delta_t))
+        late = labels[times >= 2 * env.unwrapped.delta_t]
+        if late.size and late.min() != late.max():
+            return seed
+    raise RuntimeError(f"no label change in {max_tries} episodes; is delta_t={env.unwrapped.delta_t} too long?")
+
+
+def record_episode(env, driver, seed: int, steps: int, render: bool = False) -> tuple[list, list, list]:
+    """Drive up to ``steps`` steps from ``reset(seed)``.
+
+    Returns (info dicts, 80x80 camera frames, views); views are ``render()`` images when ``render`` (the env
+    then needs ``render_mode='rgb_array'``), else empty.
+    """
+    _, info = env.reset(seed=seed)
+    infos, frames, views = [info], [env.unwrapped.last_frame], [env.render()] if render else []
+    for _ in range(steps):
+        _, _, terminated, _, info = env.step(driver.action(env))
+        infos.append(info)
+        frames.append(env.unwrapped.last_frame)
+        if render:
+            views.append(env.render())
+        if terminated:
+            break
+    return infos, frames, views
+
+
+def _mode_check_cell(preset, mode: str, speed: float, seeds: list[int]) -> list[dict]:
+    from colalib.sim.env import make_env
+
+    env = make_env(preset, mode, horizon=preset.check_horizon)
+    rows = []
+    for seed in seeds:
+        out = run_episode(env, LaneFollower(speed), seed)
+        rows.append({"mode": mode, "driver_speed_mps": speed, "seed": seed, **out})
+    return rows
+
+
+FAST_MPS, SLOW_MPS = 14.0, 8.0
+"""The fast driver keeps a good cloudy-weather speed; the slow one is safe on a wet road."""
+
+
+def mode_check(preset, n_jobs: int = 2):
+    """Fast vs slow scripted drivers in cloudy and rainy weather, on the same episode seeds.
+
+    Returns a pandas DataFrame with one row per episode.
+    """
+    import pandas as pd
+    from joblib import Parallel, delayed
+
+    from colalib.pipeline.parallel import split_tasks
+    from colalib.pipeline.seeding import spawn_seeds
+
+    seeds = spawn_seeds(preset.seed, preset.check_episodes, 1)
+    # Tasks of a few episodes each, so a worker that drew short (crashing) episodes takes the next task.
+    cells = [(m, v, chunk) for m in MODES for v in (FAST_MPS, SLOW_MPS)
+             for chunk in split_tasks(seeds, n_jobs, 2)]
+    chunks = Parallel(n_jobs=n_jobs)(delayed(_mode_check_cell)(preset, m, v, s) for m, v, s in cells)
+    return pd.DataFrame([row for chunk in chunks for row in chunk])

@@ -1,0 +1,171 @@
+"""The architecture holds: layers import downward only, modules stay small, one mode set, one agent protocol,
+one fingerprint scheme, and thin notebooks whose jupytext pairs match them."""
+
+import ast
+import importlib
+import importlib.util
+import shutil
+from pathlib import Path
+
+import pytest
+
+from colalib.pipeline import fingerprint, results
+
+PACKAGE = results.ROOT / "colalib"
+LAYERS = ("pipeline", "sim", "learn", "adapt", "report")
+"""Bottom to top: a module may import its own layer and the ones before it."""
+
+
+def _modules() -> list[str]:
+    out = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = path.relative_to(PACKAGE).with_suffix("").parts
+        out.append(".".join(("colalib", *(parts[:-1] if parts[-1] == "__init__" else parts))))
+    return out
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")
+    return -1 if len(parts) == 1 else LAYERS.index(parts[1])
+
+
+def test_every_module_lives_in_a_layer_subpackage():
+    top = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert top == ["__init__.py"], f"modules outside the layer subpackages: {top}"
+    assert sorted(p.name for p in PACKAGE.iterdir() if p.is_dir() and p.name != "__pycache__") == sorted(LAYERS)
+
+
+@pytest.mark.parametrize("module", _modules())
+def test_layers_import_only_themselves_and_lower_layers(module):
+    source = fingerprint.module_file(module).read_text()
+    upward = sorted(m for m in fingerprint.imported_modules(source) if _layer(m) > _layer(module))
+    assert not upward, f"{module} (layer {LAYERS[_layer(module)] if _layer(module) >= 0 else 'root'}) imports {upward}"
+
+
+def test_no_module_is_over_400_lines():
+    long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > 400}
+    assert not long, long
+
+
+def test_the_mode_set_is_defined_once():
+    """("cloudy", "rainy") is written only in colalib.sim.weather (MODES, WEATHERS); everything else reads it."""
+    found = []
+    for path in PACKAGE.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+                values = {e.value for e in node.elts if isinstance(e, ast.Constant)}
+                if {"cloudy", "rainy"} <= values:
+                    found.append(f"{path.relative_to(PACKAGE)}:{node.lineno}")
+    assert found == [f"sim/weather.py:{_line_of('MODES = (')}"], found
+
+
+def _line_of(prefix: str) -> int:
+    lines = (PACKAGE / "sim" / "weather.py").read_text().splitlines()
+    return next(i for i, line in enumerate(lines, 1) if line.startswith(prefix))
+
+
+def test_the_action_table_is_defined_once():
+    from colalib.learn.nets import Actor
+    from colalib.sim import actions, env
+
+    assert env.ACTIONS is actions.ACTIONS and Actor().head.out_features == actions.N_ACTIONS == len(actions.ACTIONS)
+    def has_18(path):
+        return any(isinstance(n, ast.Constant) and n.value == 18 for n in ast.walk(ast.parse(path.read_text())))
+
+    # where actions are used (the video's pixel offsets in colalib.report are not action counts)
+    literal_18 = [str(p.relative_to(PACKAGE)) for layer in ("sim", "learn", "adapt")
+                  for p in (PACKAGE / layer).rglob("*.py") if p.name != "actions.py" and has_18(p)]
+    assert literal_18 == [], f"the action count written as a literal in {literal_18}"
+
+
+def test_every_agent_implements_the_protocol_and_evaluation_has_no_probes():
+    from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
+    from colalib.learn.agents import GreedyAgent, PolicyAgent
+    from colalib.sim.agent import Agent, ConstantAgent, RandomAgent
+    from colalib.sim.drivers import LaneFollower
+
+    for cls in (PolicyAgent, GreedyAgent, COLAAgent, MAMLAgent, QMixAgent, OracleAgent, LaneFollower, RandomAgent,
+                ConstantAgent):
+        assert issubclass(cls, Agent), cls
+    tree = ast.parse((PACKAGE / "sim" / "rollout.py").read_text())
+    probes = [n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+              and n.func.id in ("hasattr", "getattr")]
+    assert probes == [], "the episode runner asks the agent protocol, it does not probe attributes"
+
+
+def test_closure_follows_every_import_form_and_package_inits(tmp_path):
+    pkg = tmp_path / "colalib"
+    for rel, text in {
+        "__init__.py": "",
+        "a/__init__.py": "from colalib.a.x import X\n",
+        "a/x.py": "X = 1\n",
+        "a/y.py": "def f():\n    from colalib.b import z\n    import colalib.b.w\n",
+        "b/__init__.py": "",
+        "b/z.py": "from colalib.a import x\n",
+        "b/w.py": "",
+        "b/unused.py": "",
+    }.items():
+        (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
+        (pkg / rel).write_text(text)
+    assert fingerprint.closure(["colalib.a.y"], pkg) == [
+        "colalib", "colalib.a", "colalib.a.x", "colalib.a.y", "colalib.b", "colalib.b.w", "colalib.b.z"]
+    assert fingerprint.closure([], pkg, sources=["%%time\nfrom colalib.b import w"]) == ["colalib", "colalib.b",
+                                                                                          "colalib.b.w"]
+    assert "colalib.b.z" not in fingerprint.closure(["colalib.a.y"], pkg, exclude=["colalib.b.z"])
+    before = fingerprint.code_hash("colalib.a.y", package=pkg)
+    (pkg / "b" / "unused.py").write_text("# edited\n")
+    assert fingerprint.code_hash("colalib.a.y", package=pkg) == before  # not imported: not an input
+    (pkg / "b" / "z.py").write_text("from colalib.a import x  # edited\n")
+    assert fingerprint.code_hash("colalib.a.y", package=pkg) != before  # imported inside a function: an input
+    (pkg / "b" / "w.py").write_text("from . import z\n")
+    with pytest.raises(ValueError, match="absolute imports only"):
+        fingerprint.closure(["colalib.b.w"], pkg)
+    with pytest.raises(ValueError, match="no module 'colalib.nope'"):
+        fingerprint.closure(["colalib.nope"], pkg)
+    with pytest.raises(ValueError, match="at least one module"):
+        fingerprint.code_hash()
+
+
+def test_model_keys_follow_the_trainers_imports(tmp_path, monkeypatch):
+    """The model cache keys hash the closure of the module that trains: editing the env retrains the policies,
+    editing a report module does not."""
+    copy = tmp_path / "colalib"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = {m: fingerprint.code_hash(m, package=copy) for m in ("colalib.learn.a3c", "colalib.learn.imitation")}
+    (copy / "report" / "plots.py").write_text((copy / "report" / "plots.py").read_text() + "\n# edited\n")
+    assert {m: fingerprint.code_hash(m, package=copy) for m in before} == before
+    (copy / "sim" / "env.py").write_text((copy / "sim" / "env.py").read_text() + "\n# edited\n")
+    assert all(fingerprint.code_hash(m, package=copy) != h for m, h in before.items())
+
+
+def test_notebooks_are_thin_and_their_jupytext_pairs_match():
+    spec = importlib.util.spec_from_file_location("check_pairs", results.ROOT / "tools" / "check_pairs.py")
+    check_pairs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(check_pairs)
+    assert check_pairs.mismatches() == []
+    for pair in sorted((results.ROOT / "notebooks").glob("[0-9][0-9]_*.py")):
+        text = pair.read_text()
+        assert f'notebook.open_stage(PRESET, "{pair.stem}", RECOMPUTE)' in text, pair.name
+        assert text.count("stage.finish(") == 1 and "results.provenance(" not in text, pair.name
+
+
+def test_a_drifted_pair_is_reported(tmp_path):
+    spec = importlib.util.spec_from_file_location("check_pairs", results.ROOT / "tools" / "check_pairs.py")
+    check_pairs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(check_pairs)
+    (tmp_path / "notebooks").mkdir()
+    for f in ("00_environment.ipynb", "00_environment.py"):
+        shutil.copy(results.ROOT / "notebooks" / f, tmp_path / "notebooks" / f)
+    assert check_pairs.mismatches(tmp_path) == []
+    py = tmp_path / "notebooks" / "00_environment.py"
+    py.write_text(py.read_text().replace("import json", "import json  # drifted", 1))
+    assert check_pairs.mismatches(tmp_path) == ["notebooks/00_environment.py differs from 00_environment.ipynb "
+                                                "from cell 2 on"]
+
+
+def test_subpackages_re_export_their_entry_points():
+    for name in ("colalib.sim", "colalib.learn", "colalib.adapt"):
+        mod = importlib.import_module(name)
+        assert mod.__all__ and all(hasattr(mod, n) for n in mod.__all__), name
+    assert Path(fingerprint.__file__).parent.name == "pipeline"
