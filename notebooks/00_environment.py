@@ -58,7 +58,7 @@ t_all = np.array([i["time_s"] for i in infos])
 labels = np.array([i["label"] for i in infos])
 pick = np.linspace(0, len(frames) - 1, preset.fig_frames).round().astype(int)
 fig = plots.fig_image_input([frames[i] for i in pick], z_all[pick], t_all[pick], labels[pick], z_all, t_all)
-fig_paths = results.save_figure(fig, "fig_image_input", PRESET)
+fig_paths = stage.save_figure(fig, "fig_image_input")
 trajectory = pd.DataFrame({
     "t": [i["t"] for i in infos], "time_s": t_all, "clouds": z_all[:, 0], "rain": z_all[:, 1],
     "puddles": z_all[:, 2], "label": labels, "speed": [i["speed"] for i in infos],
@@ -110,7 +110,7 @@ summary = pd.DataFrame([
 ])
 results.write_csv(out / "mode_check_summary.csv", summary)
 fig = plots.fig_mode_check(summary)
-results.save_png(fig, out / "mode_check.png", dpi=150)
+stage.save_png(fig, out / "mode_check.png", dpi=150)
 summary.round(2)
 
 

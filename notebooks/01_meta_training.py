@@ -54,13 +54,14 @@ for name in models.RL_MODELS:
     steps = info["curve"][-1]["steps"] if info["curve"] else 0
     print(f"{name:11s} {len(info['curve']):4d} episodes, {steps:7d} steps, "
           f"{info['seconds']:6.0f} s")
+# The episodes' wall times stay in the model files: a result file holds only what a rerun reproduces.
 curves = pd.DataFrame([{"model": n, **c} for n, (_, _, i) in trained.items() for c in i["curve"]])
-results.write_csv(out / "learning_curves.csv", curves)
+results.write_csv(out / "learning_curves.csv", curves.drop(columns=["seconds", "wall_s"]))
 
 # %%
 curves = pd.read_csv(out / "learning_curves.csv")
 fig = plots.fig_learning_curves(curves)
-results.save_png(fig, out / "learning_curves.png")
+stage.save_png(fig, out / "learning_curves.png")
 
 # %% [markdown]
 # ## Evaluation on paired seeds: Fig. poor and evidence that the policies learned
@@ -95,7 +96,7 @@ summary.round(2)
 
 # %%
 fig = plots.fig_poor(summary[summary["policy"].isin(["theta_c", "theta_r"])])
-fig_paths = results.save_figure(fig, "fig_poor", PRESET)
+fig_paths = stage.save_figure(fig, "fig_poor")
 s = summary.set_index(["policy", "mode"])
 def beats(p, mode, ref):
     return s.loc[(p, mode), "ci_lo"] > s.loc[(ref, mode), "ci_hi"]
@@ -167,3 +168,9 @@ manifest = json.loads((out / "manifest.json").read_text())
 for row in summary.itertuples():
     print(row.policy, row.mode, "reward", round(row.mean, 1), "speed", round(row.mean_speed, 2))
 print("D_z episodes", {m: len(v) for m, v in manifest["params"]["dz"]["episodes"].items()})
+
+# %%
+# NBVAL_CHECK_OUTPUT
+print("learned", learned)
+for k, d in diffs.items():
+    print("transfer", k, round(d["mean"], 1), [round(d["ci_lo"], 1), round(d["ci_hi"], 1)])

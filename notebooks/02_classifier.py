@@ -68,7 +68,7 @@ for row, lab in enumerate((0, 1)):
         ax.axis("off")
     axes[row, 0].text(-10, 42, MODES[lab], rotation=90, va="center", ha="right", fontsize=8)
 fig.tight_layout()
-results.save_png(fig, out / "dataset_examples.png")
+stage.save_png(fig, out / "dataset_examples.png")
 
 # %%
 if REUSE:
@@ -84,7 +84,7 @@ t0 = time.perf_counter()
 model, curve = classifier.train(data, cfg, checkpoint=models / "classifier.ckpt")
 t_train = time.perf_counter() - t0
 model_path = classifier.save_model(model, models / "classifier.pt")
-results.write_csv(out / "training_curve.csv", pd.DataFrame(curve))
+results.write_csv(out / "training_curve.csv", pd.DataFrame(curve).drop(columns="seconds"))  # times: manifest
 print(f"trained {cfg.epochs} epochs in {t_train:.0f} s")
 
 # %%
@@ -99,7 +99,7 @@ ax[1].plot(curve["epoch"], curve["val_accuracy"], "o-")
 ax[1].set_xlabel("epoch")
 ax[1].set_ylabel("validation accuracy")
 fig.tight_layout()
-results.save_png(fig, out / "training_curve.png")
+stage.save_png(fig, out / "training_curve.png")
 
 # %% [markdown]
 # ## Test accuracy, confusion matrix, and where the errors are
@@ -146,7 +146,7 @@ ax.set_ylabel("test accuracy")
 ax.axhline(PAPER_ACCURACY, color="k", ls=":", lw=0.8, label="paper 91.7 %")
 ax.legend(frameon=False, fontsize=6)
 fig.tight_layout()
-results.save_png(fig, out / "accuracy_by_margin.png")
+stage.save_png(fig, out / "accuracy_by_margin.png")
 verdict = ("meets (the whole CI is at or above)" if ep_ci[0] >= PAPER_ACCURACY
            else "is inconclusive against (the CI contains)" if ep_ci[1] >= PAPER_ACCURACY
            else "falls short of (the whole CI is below)")
@@ -205,7 +205,7 @@ ax.set_xlabel("t (s)")
 ax.set_ylabel("transient accuracy (1 s mean)")
 ax.legend(frameon=False, fontsize=6)
 fig.tight_layout()
-results.save_png(fig, out / "belief_transient.png")
+stage.save_png(fig, out / "belief_transient.png")
 summary.round(4)
 
 # %%

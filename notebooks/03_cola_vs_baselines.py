@@ -92,7 +92,7 @@ paired = pd.DataFrame([{"comparison": f"COLA - {m}", **stats.paired_difference(b
                        for m in METHODS if m != "COLA"])
 results.write_csv(out / "paired_differences.csv", paired)
 fig = plots.fig_compare(summary)
-fig_paths = results.save_figure(fig, "fig_compare", PRESET)
+fig_paths = stage.save_figure(fig, "fig_compare")
 paired.round(2)
 
 # %% [markdown]
@@ -111,7 +111,7 @@ for m in METHODS:
 regret = pd.concat(reg_rows, ignore_index=True)
 results.write_csv(out / "regret.csv", regret)
 fig = plots.fig_regret(regret, exponents)
-fig_paths += results.save_figure(fig, "fig_regret", PRESET)
+fig_paths += stage.save_figure(fig, "fig_regret")
 display(Markdown("Fitted growth exponents beta of Reg(T) ~ T^beta (beta < 1: sub-linear): " +
                  ", ".join(f"{m} {b:.2f}" for m, b in exponents.items()) + "."))
 
@@ -129,3 +129,9 @@ stage.finish({
 # NBVAL_CHECK_OUTPUT
 for row in summary.itertuples():
     print(row.method, "reward", round(row.mean, 1), "speed", round(row.mean_speed, 2))
+
+# %%
+# NBVAL_CHECK_OUTPUT
+for row in paired.itertuples():
+    print(row.comparison, round(row.mean, 1), [round(row.ci_lo, 1), round(row.ci_hi, 1)])
+print("growth exponents", {m: round(b, 2) for m, b in exponents.items()})

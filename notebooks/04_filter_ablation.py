@@ -93,7 +93,7 @@ ax.set_xlabel("t (s)")
 ax.set_ylabel("transient accuracy (1 s mean)")
 ax.legend(fontsize=6, frameon=False)
 fig.tight_layout()
-fig_paths = results.save_figure(fig, "fig_transient", PRESET)
+fig_paths = stage.save_figure(fig, "fig_transient")
 paper = {"Bayesian filter": ("91.18 %", "152.37 ± 49.58"), "vanilla classifier": ("90.41 %", "122.44 ± 54.80"),
          "switching filter": ("(not in the paper)", "")}
 table = pd.DataFrame([{"belief": r.filter, "episodic accuracy (paper)": paper[r.filter][0],
@@ -122,3 +122,7 @@ stage.finish({"beliefs": {"bayes_floor": 0.01, "switching_rate": 0.01}, "cola_K"
 # NBVAL_CHECK_OUTPUT
 for row in summary.itertuples():
     print(row.filter, "episodic accuracy", round(row.episodic_accuracy, 3), "reward", round(row.reward_mean, 1))
+
+# %%
+# NBVAL_CHECK_OUTPUT
+print("filter above classifier at a fraction of steps", round(frac, 3))

@@ -158,10 +158,13 @@ for name, cola in variants.items():
                     "reward_std": ep["reward"].std(ddof=1) if len(ep) > 1 else np.nan,
                     "mean_speed": ep["mean_speed"].mean(), "seconds_per_step": ep["seconds"].sum() / ep["steps"].sum()})
 results.write_csv(out / "params_episodes.csv", pd.concat(ap_episodes, ignore_index=True))
-results.write_csv(out / "params_cost.csv", pd.DataFrame(ap_rows))
+# The reward columns reproduce; the measured cost goes to a timing file of its own (the manifest's "timings").
+ap_rows = pd.DataFrame(ap_rows)
+results.write_csv(out / "params_cost.csv", ap_rows.drop(columns="seconds_per_step"))
+results.write_csv(out / "params_timing.csv", ap_rows[["variant", "seconds_per_step"]])
 
 # %%
-ap = pd.read_csv(out / "params_cost.csv")
+ap = pd.read_csv(out / "params_cost.csv").merge(pd.read_csv(out / "params_timing.csv"), on="variant")
 display(Markdown(f"Horizon {preset.all_params_horizon}, {preset.all_params_episodes} episode(s) per variant. "
                  "Seconds per step include the env, the classifier and the filter; the fast path's offline precompute "
                  "(once per K for the whole horizon; stage 03 measured it) is not in them."))
@@ -210,7 +213,7 @@ stage.finish({
     "reused": "03_cola_vs_baselines COLA (K = cola_K, dynamic) and MAML (main alpha)", "seconds": seconds,
     "all_params": {"episodes": preset.all_params_episodes, "horizon": preset.all_params_horizon},
     "sensitivity": {"max_kl": list(preset.sens_max_kl), "maml_alpha": [alpha0, *preset.sens_maml_alpha]}},
-    seeds, outputs)
+    seeds, outputs, timings=[out / "params_timing.csv"])
 
 # %%
 # NBVAL_CHECK_OUTPUT

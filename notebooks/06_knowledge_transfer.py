@@ -82,8 +82,8 @@ summary.round(3)
 # differences of the episode mean speeds (same seeds) test "g_c faster, g_r slower, in any weather".
 
 # %%
-fig_paths = results.save_figure(plots.fig_speed(curves, "cloudy"), "fig_cloudy_speed", PRESET)
-fig_paths += results.save_figure(plots.fig_speed(curves, "rainy"), "fig_rain_speed", PRESET)
+fig_paths = stage.save_figure(plots.fig_speed(curves, "cloudy"), "fig_cloudy_speed")
+fig_paths += stage.save_figure(plots.fig_speed(curves, "rainy"), "fig_rain_speed")
 fig = plots.fig_speed(curves, "dynamic")
 by = {(m, v): g.set_index("seed").loc[seeds, "mean_speed"].to_numpy()
       for (m, v), g in episodes.groupby(["mode", "variant"])}
@@ -139,7 +139,7 @@ print(f"t = {t_sel}: {alive.max() if alive.size else 0} stored trajectories runn
 # %%
 with np.load(out / "off_policy.npz") as f:  # the figure is drawn from the result file
     fig = plots.fig_off_policy(dict(f))
-fig_paths += results.save_figure(fig, "fig_off_policy", PRESET)
+fig_paths += stage.save_figure(fig, "fig_off_policy")
 
 # %%
 # %%compute
@@ -153,3 +153,8 @@ stage.finish({
 # NBVAL_CHECK_OUTPUT
 for row in summary.itertuples():
     print(row.mode, row.variant, "speed", round(row.mean, 2))
+
+# %%
+# NBVAL_CHECK_OUTPUT
+for row in paired.itertuples():
+    print(row.mode, row.comparison, round(row.mean, 3), [round(row.ci_lo, 3), round(row.ci_hi, 3)])

@@ -37,7 +37,7 @@ preset, out, REUSE = stage.preset, stage.out, stage.reuse
 # ## Fig. network
 
 # %%
-fig_paths = results.save_figure(fig_network(), "fig_network", PRESET)
+fig_paths = stage.save_figure(fig_network(), "fig_network")
 layer_table(Actor())
 
 # %% [markdown]

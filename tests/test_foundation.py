@@ -54,6 +54,19 @@ def test_provenance_fields(tmp_path):
         assert key in rec
     assert rec["outputs"][str(f)] == results.sha256(f)
     assert rec["packages"]["torch"] is not None
+    # every package the lock pins, at its installed version (torch's local "+cpu" tag aside), and the lock's digest
+    pins = results.locked_packages()
+    assert len(pins) > 100 and set(pins) <= set(rec["packages"])
+    assert all(rec["packages"][n].split("+")[0] == v for n, v in pins.items()), "the venv differs from the lock"
+    assert rec["packages"]["environment.lock sha256"] == results.sha256(results.LOCK)
+
+
+def test_locked_packages_reads_pins_and_skips_comments(tmp_path):
+    lock = tmp_path / "environment.lock"
+    lock.write_text("# generated\nnumpy==2.4.6\n\nPyYAML==6.0.4\n")
+    assert results.locked_packages(lock) == {"numpy": "2.4.6", "PyYAML": "6.0.4"}
+    versions = results.package_versions(lock)
+    assert versions["numpy"] is not None and versions["environment.lock sha256"] == results.sha256(lock)
 
 
 def test_stats():

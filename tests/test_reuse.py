@@ -8,6 +8,7 @@ checks against ``make status``) is left out until the next full default run.
 """
 
 import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -31,9 +32,9 @@ def _tree_digest(paths) -> dict:
     return out
 
 
-def _check_output(nb) -> str:
-    cell = next(c for c in nb.cells if c.cell_type == "code" and c.source.startswith("# NBVAL_CHECK_OUTPUT"))
-    return "".join(o.get("text", "") for o in cell.outputs if o.output_type == "stream")
+def _check_output(nb) -> list[str]:
+    return ["".join(o.get("text", "") for o in c.outputs if o.output_type == "stream") for c in nb.cells
+            if c.cell_type == "code" and c.source.startswith("# NBVAL_CHECK_OUTPUT")]
 
 
 def _stderr_and_text(nb) -> str:
@@ -66,3 +67,17 @@ def test_notebooks_load_valid_results_instead_of_recomputing(preset, tmp_path):
         made = nbformat.read(pipe.executed(stage), as_version=4)
         assert _check_output(ran) == _check_output(made), stage
     assert _tree_digest(watched) == before, "a notebook showing shipped results wrote into the results"
+
+
+def test_executed_notebooks_show_every_figure_they_save():
+    """Each executed smoke notebook carries an image output for every PNG its stage saves (stage.save_figure and
+    stage.save_png display what they write), so a reader of results/<preset>/notebooks/ sees the figures."""
+    pipe = Pipeline("smoke")
+    if not (pipe.stage_dir("07_report") / "stage.json").exists():
+        pytest.skip("no smoke results: `make test` runs the smoke pipeline before the tests")
+    for stage in STAGES:
+        manifest = json.loads((pipe.stage_dir(stage) / "manifest.json").read_text())
+        saved = [p for p in manifest["outputs"] if p.endswith(".png")]
+        nb = nbformat.read(pipe.executed(stage), as_version=4)
+        shown = sum("image/png" in o.get("data", {}) for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+        assert shown >= len(saved), f"{stage}: saves {len(saved)} PNGs, shows {shown}"

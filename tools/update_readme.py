@@ -20,6 +20,11 @@ def _load(rel: str):
     return json.loads(path.read_text()) if path.exists() else None
 
 
+def _commit(commit: str) -> str:
+    """A commit as the README shows it: 12 hex digits, and ``+dirty`` when the run's tree had uncommitted code."""
+    return commit[:12] + ("+dirty" if commit.endswith("+dirty") else "")
+
+
 def block_bench() -> str | None:
     b = _load("results/benchmarks/env_throughput.json")
     if b is None:
@@ -36,7 +41,7 @@ def block_bench() -> str | None:
            f"| speed-up of `LoopRoad`'s neighbour search (identical results) | {b['neighbour_search_speedup']} |"]
           if "neighbour_search_speedup" in b else []),
         "",
-        f"Measured by `make bench` at commit `{b['provenance']['git_commit'][:12]}`.",
+        f"Measured by `make bench` at commit `{_commit(b['provenance']['git_commit'])}`.",
     ])
 
 
@@ -54,7 +59,7 @@ def block_cola_step() -> str | None:
         "",
         f"Fast path speed-up over the naive reference: {b['speedup_fast_vs_naive']}x; offline precompute "
         f"{b['fast_precompute_s_per_step']} s per step; store {b['fast_store_mb_per_1201_steps']} MB for H = 1200 "
-        f"(`make bench`, commit `{b['provenance']['git_commit'][:12]}`).",
+        f"(`make bench`, commit `{_commit(b['provenance']['git_commit'])}`).",
     ])
 
 
@@ -66,8 +71,7 @@ def block_stage_times() -> str | None:
         for manifest in sorted((ROOT / "results" / preset).glob("*/manifest.json")):
             m = json.loads(manifest.read_text())
             record = _load(str((manifest.parent / "stage.json").relative_to(ROOT))) or {}
-            commit = m["git_commit"]
-            short = commit[:12] + ("+dirty" if commit.endswith("+dirty") else "")
+            short = _commit(m["git_commit"])
             stage_s = f"{record['seconds']:.0f} s" if "seconds" in record else "(no stage record)"
             rows.append(f"| {manifest.parent.name} | {preset} | {stage_s} | {m['wall_time_s']:.0f} s | `{short}` |")
     if not rows:
@@ -100,7 +104,7 @@ def block_status() -> str | None:
     for row in pipe.status():
         manifest = _load(str((pipe.stage_dir(row["stage"]) / "manifest.json").relative_to(ROOT)))
         commit = manifest["git_commit"] if manifest else None
-        short = f"`{commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}`" if commit else "(none)"
+        short = f"`{_commit(commit)}`" if commit else "(none)"
         state = "valid" if not row["problems"] else "**stale**: " + "; ".join(row["problems"])
         stale += bool(row["problems"])
         rows.append(f"| {row['stage']} | {state} | {short} |")
@@ -226,6 +230,9 @@ def block_k_tradeoff() -> str | None:
     import pandas as pd
 
     c = pd.read_csv(cost)
+    timing = cost.with_name("params_timing.csv")  # results made before the cost moved to its own file carry it here
+    if "seconds_per_step" not in c and timing.exists():
+        c = c.merge(pd.read_csv(timing), on="variant")
     lines = ["Table K (`paper_figures/tab_k_tradeoff.md`, COLA reward mean ± std over the paired episodes):", "",
              tab, "", ("Which parameters adapt (same seeds, short episodes, one episode per worker process; seconds "
                        "per step = each episode's wall time in its worker over its steps, after the worker has read "
@@ -282,7 +289,8 @@ def block_scaling() -> str | None:
     lines += [f"| {k} | {b[k]['steps_per_s_1_worker']} | {b[k]['steps_per_s_2_workers']} | {b[k]['speedup']} | "
               f"{' - '.join(str(x) for x in b[k].get('speedup_min_max', []))} |" for k in SCALING_ROWS if k in b]
     lines += ["", f"`benchmarks/eval_scaling.py`: {b['episodes']} episodes of at most {b['horizon']} steps, medians "
-              f"of {b.get('repeats', 1)} alternating repeats, commit `{b['provenance']['git_commit'][:12]}`. Median "
+              f"of {b.get('repeats', 1)} alternating repeats, commit `{_commit(b['provenance']['git_commit'])}`. "
+              "Median "
               "speed-up >= 1.8: " + "; ".join(f"{k} {'yes' if b[k]['speedup'] >= 1.8 else 'no'}"
                                               for k in SCALING_ROWS if k in b)
               + ". The spread between repeats is large on this machine (its speed drifts between runs)."]

@@ -10,7 +10,8 @@
 preset's root seed with one torch thread, creates ``results/<preset>/<stage>/``, asks the runner whether the
 stage's shipped results are valid (``shipped``: then they are loaded, the ``%%compute`` cells are skipped and
 nothing is written) and starts the stage's wall-time clock. ``finish`` writes ``manifest.json`` (provenance and
-the sha256 of every output, ``colalib.pipeline.results.provenance``) and prints the wall time.
+the sha256 of every output, ``colalib.pipeline.results.provenance``) and prints the wall time. ``save_figure`` and
+``save_png`` save a figure and show it inline, so an executed notebook carries every figure its stage saves.
 """
 
 from __future__ import annotations
@@ -42,13 +43,36 @@ class StageRun:
         """Seconds since ``open_stage``."""
         return time.perf_counter() - self.started
 
-    def finish(self, params: dict, seeds, outputs) -> dict:
-        """Write the stage's ``manifest.json`` (written last: a manifest means the stage finished)."""
+    def save_figure(self, fig, stem: str) -> list:
+        """A paper figure: ``results.save_figure`` (PDF and PNG) and shown in the notebook (the same PNG bytes)."""
+        paths = results.save_figure(fig, stem, self.preset.name)
+        show(fig, dpi=150)
+        return paths
+
+    def save_png(self, fig, path, dpi: int = 130):
+        """A stage's diagnostic figure: ``results.save_png`` and shown in the notebook (the same PNG bytes)."""
+        saved = results.save_png(fig, path, dpi=dpi)
+        show(fig, dpi=dpi)
+        return saved
+
+    def finish(self, params: dict, seeds, outputs, timings=()) -> dict:
+        """Write the stage's ``manifest.json`` (written last: a manifest means the stage finished). ``outputs``
+        reproduce to the bit; ``timings`` are files of measured wall times (``results.provenance``)."""
         wall = self.wall
-        manifest = results.provenance(self.preset, params, seeds, wall, outputs)
+        manifest = results.provenance(self.preset, params, seeds, wall, outputs, timings)
         results.write_json(self.out / "manifest.json", manifest)
         print(f"stage {self.name[:2]} wall time {wall:.1f} s")
         return manifest
+
+
+def show(fig, dpi: int = 130) -> None:
+    """Display ``fig`` as the PNG the stage saves (whatever matplotlib backend the kernel runs: papermill's Agg or
+    JupyterLab's inline), then close it so the inline backend does not show it a second time."""
+    import matplotlib.pyplot as plt
+    from IPython.display import Image, display
+
+    display(Image(data=results.png_bytes(fig, dpi)))
+    plt.close(fig)
 
 
 def open_stage(preset: str, stage: str, recompute: bool | None = None) -> StageRun:

@@ -23,8 +23,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_FIGURES = ROOT / "paper_figures"
-PACKAGES = ("torch", "numpy", "gymnasium", "highway-env", "opencv-python-headless", "matplotlib", "pandas",
-            "papermill", "nbval")
+LOCK = ROOT / "environment.lock"
 
 
 def results_dir(preset: str, stage: str | None = None) -> Path:
@@ -147,9 +146,22 @@ def git_commit() -> str:
         return "unknown"
 
 
-def package_versions() -> dict:
-    out = {"python": platform.python_version()}
-    for name in PACKAGES:
+def locked_packages(lock: Path = LOCK) -> dict[str, str]:
+    """name -> pinned version of every package in ``environment.lock``."""
+    pins = {}
+    for line in lock.read_text().splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            pins[name] = version
+    return pins
+
+
+def package_versions(lock: Path = LOCK) -> dict:
+    """The Python version, the sha256 of ``environment.lock``, and the installed version of every package it pins
+    (None for one that is not installed; a version that differs from its pin shows the environment drifted)."""
+    out = {"python": platform.python_version(), "environment.lock sha256": sha256(lock) if lock.exists() else None}
+    for name in (locked_packages(lock) if lock.exists() else {}):
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
@@ -157,8 +169,12 @@ def package_versions() -> dict:
     return out
 
 
-def provenance(preset, params: dict, seeds, wall_time_s: float, outputs=()) -> dict:
-    """The record every stage writes beside its results (``manifest.json``)."""
+def provenance(preset, params: dict, seeds, wall_time_s: float, outputs=(), timings=()) -> dict:
+    """The record every stage writes beside its results (``manifest.json``).
+
+    ``outputs``: the stage's results, which the same code, preset and seed reproduce to the bit on one machine.
+    ``timings``: files that hold measured wall times (a cost table), which no rerun reproduces; kept apart so a
+    reproduction can be compared file by file. Both are listed with their sha256 (integrity checks cover both)."""
     return {
         "preset": preset.name if hasattr(preset, "name") else str(preset),
         "preset_fields": preset.to_dict() if hasattr(preset, "to_dict") else None,
@@ -171,6 +187,7 @@ def provenance(preset, params: dict, seeds, wall_time_s: float, outputs=()) -> d
         "wall_time_s": round(float(wall_time_s), 3),
         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "outputs": {_rel(p): sha256(p) for p in outputs},
+        "timings": {_rel(p): sha256(p) for p in timings},
     }
 
 
@@ -189,11 +206,16 @@ def save_figure(fig, stem: str, preset: str) -> list[Path]:
     return [pdf, save_png(fig, figure_dir(preset) / f"{stem}.png", dpi=150)]
 
 
+def png_bytes(fig, dpi: int = 130) -> bytes:
+    """``fig`` as PNG bytes with deterministic metadata (what ``save_png`` writes, and what a notebook shows)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
+    return buf.getvalue()
+
+
 def save_png(fig, path: str | Path, dpi: int = 130) -> Path:
     """A stage's own diagnostic figure as PNG with deterministic metadata, atomically."""
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
-    return Path(path)
+    return write_bytes(path, png_bytes(fig, dpi))
 
 
 def write_benchmark(name: str, measurements: dict, args) -> Path:

@@ -132,7 +132,8 @@ class Pipeline:
         if not manifest.exists():
             return ["no manifest.json"]
         out = [] if self.executed(name).exists() else ["executed notebook missing"]
-        for rel, digest in json.loads(manifest.read_text())["outputs"].items():
+        record = json.loads(manifest.read_text())
+        for rel, digest in {**record["outputs"], **record.get("timings", {})}.items():
             path = self.root / rel
             if not path.exists():
                 out.append(f"{rel} missing")

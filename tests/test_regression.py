@@ -1,0 +1,112 @@
+"""Regressions are caught: the smoke run reproduces the committed reference, and nbval fails on a moved metric.
+
+``tests/reference/smoke.json`` (``tools/smoke_reference.py record``) holds, per CPU kind, the sha256 of every smoke
+stage output and the text of every ``# NBVAL_CHECK_OUTPUT`` cell. ``make test`` runs the smoke stages in this
+clone, so comparing their outputs with the reference is two independent runs of the same code compared file by
+file (end-to-end determinism); ``make test``'s nbval step compares the checked cells after re-executing them.
+"""
+
+import importlib.util
+import json
+import shutil
+import subprocess
+import sys
+
+import nbformat
+import pytest
+
+from colalib.pipeline import results
+from colalib.pipeline.stages import STAGES, Pipeline
+
+ROOT = results.ROOT
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("smoke_reference", ROOT / "tools" / "smoke_reference.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _smoke_ran() -> bool:
+    pipe = Pipeline("smoke")
+    return all(not pipe.problems(s) for s in STAGES)
+
+
+def _reference():
+    tool = _tool()
+    entry = tool.load().get(tool.cpu_kind())
+    if entry is None:
+        pytest.skip("no smoke reference for this CPU kind; `python tools/smoke_reference.py record` adds one")
+    return tool, entry
+
+
+def test_smoke_outputs_reproduce_the_reference_to_the_bit():
+    if not _smoke_ran():
+        pytest.skip("no valid smoke results: `make test` runs the smoke pipeline before the tests")
+    tool, entry = _reference()
+    now = tool.output_digests(ROOT)
+    moved = sorted(p for p in set(now) | set(entry["outputs"]) if now.get(p) != entry["outputs"].get(p))
+    assert not moved, (f"{len(moved)} smoke outputs differ from the reference recorded at {entry['commit']} "
+                       f"(first: {moved[:5]}); if the change is intended, record a new reference "
+                       "(`make reference`) and commit it with the change")
+    claims = [p for p in now if p.endswith("claims.csv")]
+    assert claims, "the claims table is among the compared outputs"
+
+
+def test_timings_are_kept_apart_from_the_outputs():
+    """Files of measured wall times are listed under the manifests' ``timings``, so the outputs can reproduce."""
+    if not _smoke_ran():
+        pytest.skip("no valid smoke results")
+    timings = {}
+    for stage in STAGES:
+        timings.update(json.loads((Pipeline("smoke").stage_dir(stage) / "manifest.json").read_text())["timings"])
+    assert "results/smoke/05_k_tradeoff/params_timing.csv" in timings
+    assert not set(timings) & set(_tool().output_digests(ROOT))
+
+
+@pytest.fixture
+def reference_copy(tmp_path):
+    """07_report's prepared nbval notebook (the current code, the reference's checked outputs) in a scratch dir."""
+    if not _smoke_ran():
+        pytest.skip("no valid smoke results")
+    _reference()
+    src = ROOT / "results" / "smoke" / "nbval" / "07_report.ipynb"
+    if not src.exists():
+        pytest.skip("`make test` prepares results/smoke/nbval/ (tools/smoke_reference.py prepare) before pytest")
+    dst = tmp_path / "07_report.ipynb"
+    shutil.copy(src, dst)
+    return dst
+
+
+def _nbval(path):
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "--nbval-lax",
+                           "--nbval-current-env", "--nbval-sanitize-with", str(ROOT / "tests" / "nbval_sanitize.cfg"),
+                           str(path)], cwd=path.parent, capture_output=True, text=True)
+
+
+def test_nbval_passes_on_the_reference_and_fails_when_a_checked_metric_changes(reference_copy):
+    ok = _nbval(reference_copy)
+    assert ok.returncode == 0, ok.stdout[-2000:]
+    nb = nbformat.read(reference_copy, as_version=4)
+    cell = next(c for c in nb.cells if c.cell_type == "code" and c.source.startswith("# NBVAL_CHECK_OUTPUT"))
+    text = cell.outputs[0]["text"]
+    lines = text.splitlines(keepends=True)
+    lines[0] = lines[0].rstrip("\n") + " (a deliberately changed metric)\n"
+    cell.outputs[0]["text"] = "".join(lines)
+    nbformat.write(nb, reference_copy)
+    bad = _nbval(reference_copy)
+    assert bad.returncode != 0 and "mismatch" in bad.stdout.lower(), bad.stdout[-2000:]
+
+
+def test_prepare_refuses_a_reference_whose_checked_cells_do_not_match(tmp_path, monkeypatch):
+    if not _smoke_ran():
+        pytest.skip("no valid smoke results")
+    tool, entry = _reference()
+    broken = {tool.cpu_kind(): {**entry, "check_outputs": {**entry["check_outputs"], "03_cola_vs_baselines": []}}}
+    ref = tmp_path / "smoke.json"
+    ref.write_text(json.dumps(broken))
+    scratch = tmp_path / "repo"
+    shutil.copytree(ROOT / "results" / "smoke" / "notebooks", scratch / "results" / "smoke" / "notebooks")
+    with pytest.raises(SystemExit, match="03_cola_vs_baselines.ipynb has 2 checked cells, the reference 0"):
+        tool.prepare(scratch, ref, log=lambda *_: None)

@@ -1,0 +1,124 @@
+"""The committed smoke reference: what a fresh smoke run must reproduce, so that a changed number fails `make test`.
+
+    python tools/smoke_reference.py record    # after a smoke run (`make test` or `make figures PRESET=smoke`)
+    python tools/smoke_reference.py prepare   # what `make test` runs before nbval
+
+``record`` writes ``tests/reference/smoke.json``: for this CPU kind (below), the sha256 of every smoke stage output
+(the manifests' ``outputs``; their ``timings`` hold wall times and are left out) and the text of every
+``# NBVAL_CHECK_OUTPUT`` cell of every executed smoke notebook. Record it only from a run of committed code, and
+commit it with the change that moved the numbers (say why in the commit).
+
+``prepare`` writes ``results/smoke/nbval/NN_*.ipynb``: the notebooks the smoke run just executed (the current code,
+with papermill's smoke parameters), their checked cells' outputs replaced by the recorded ones. nbval re-executes
+them and compares, so a metric that moved fails. ``tests/test_regression.py`` compares the outputs' sha256.
+
+The CPU kind: numpy's and torch's float results differ in the last bit between CPUs (vector units), and a smoke
+training run amplifies that, so a reference holds for the CPU kind it was recorded on (model name, torch's CPU
+capability, numpy's dispatched features). On a kind with no recorded reference ``prepare`` falls back to the
+current run's own outputs (nbval then checks that execution is repeatable) and says so; ``record`` adds one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+from pathlib import Path
+
+import nbformat
+
+ROOT = Path(__file__).resolve().parent.parent
+REFERENCE = ROOT / "tests" / "reference" / "smoke.json"
+CHECK = "# NBVAL_CHECK_OUTPUT"
+
+
+def cpu_kind() -> str:
+    """Model name, torch's CPU capability and numpy's dispatched CPU features of this machine."""
+    import torch
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")), "unknown") if Path("/proc/cpuinfo").exists() else "unknown"
+    features = ",".join(sorted(k for k, v in __cpu_features__.items() if v))
+    return f"{model} | torch {torch.backends.cpu.get_cpu_capability()} | numpy {features}"
+
+
+def _executed(root: Path) -> list[Path]:
+    return sorted((root / "results" / "smoke" / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+
+
+def check_outputs(nb) -> list[str]:
+    """Stream text of each ``# NBVAL_CHECK_OUTPUT`` cell, in order."""
+    return ["".join(o.get("text", "") for o in c.outputs if o.output_type == "stream")
+            for c in nb.cells if c.cell_type == "code" and c.source.startswith(CHECK)]
+
+
+def output_digests(root: Path) -> dict[str, str]:
+    """sha256 of every output listed in the smoke manifests (not their timings), by path."""
+    out = {}
+    for manifest in sorted((root / "results" / "smoke").glob("*/manifest.json")):
+        out.update(json.loads(manifest.read_text())["outputs"])
+    return dict(sorted(out.items()))
+
+
+def load(path: Path = REFERENCE) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def record(root: Path = ROOT, path: Path = REFERENCE) -> dict:
+    notebooks = _executed(root)
+    if len(notebooks) == 0:
+        raise SystemExit("no executed smoke notebooks: run `make figures PRESET=smoke` first")
+    sys.path.insert(0, str(root))
+    from colalib.pipeline.results import git_commit
+
+    entry = {"commit": git_commit(), "outputs": output_digests(root),
+             "check_outputs": {p.stem: check_outputs(nbformat.read(p, as_version=4)) for p in notebooks}}
+    refs = load(path)
+    refs[cpu_kind()] = entry
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(refs, indent=1, sort_keys=True) + "\n")
+    return entry
+
+
+def prepare(root: Path = ROOT, path: Path = REFERENCE, log=print) -> list[Path]:
+    entry = load(path).get(cpu_kind())
+    if entry is None:
+        log(f"[smoke_reference] no reference recorded for this CPU kind ({cpu_kind()[:60]}...): nbval compares "
+            "the run with itself; `python tools/smoke_reference.py record` adds one")
+    out_dir = root / "results" / "smoke" / "nbval"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for executed in _executed(root):
+        nb = nbformat.read(executed, as_version=4)
+        if entry is not None:
+            expected = entry["check_outputs"].get(executed.stem)
+            cells = [c for c in nb.cells if c.cell_type == "code" and c.source.startswith(CHECK)]
+            if expected is None or len(expected) != len(cells):
+                raise SystemExit(f"{executed.name} has {len(cells)} checked cells, the reference "
+                                 f"{'none' if expected is None else len(expected)}: the notebook changed; record a "
+                                 "new reference (`python tools/smoke_reference.py record`) with the change")
+            for cell, text in zip(cells, expected):
+                cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=text)] if text else []
+        target = out_dir / executed.name
+        nbformat.write(copy.deepcopy(nb), target)
+        written.append(target)
+    return written
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("command", choices=("record", "prepare"))
+    args = p.parse_args(argv)
+    if args.command == "record":
+        entry = record()
+        print(f"recorded {len(entry['outputs'])} outputs and {len(entry['check_outputs'])} notebooks "
+              f"for this CPU kind into {REFERENCE.relative_to(ROOT)}")
+    else:
+        print(f"[smoke_reference] {len(prepare())} notebooks for nbval in results/smoke/nbval/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
