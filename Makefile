@@ -92,10 +92,5 @@ clean:
 	rm -rf results/smoke .pytest_cache
 	find . -name __pycache__ -not -path './.venv/*' -prune -exec rm -rf {} +
 
-dist# Record the smoke reference of this CPU kind from a smoke run of committed code (commit it with the change).
-reference: setup
-	$(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS)
-	$(PY) tools/smoke_reference.py record
-
-clean: clean
+distclean: clean
 	rm -rf $(VENV)

@@ -203,6 +203,9 @@ def test_bad_construction(kwargs, match):
 
 # -- track ----------------------------------------------------------------------------------------------
 def test_fast_lane_lookup_equals_highway_env():
+    """LoopNetwork's tabled lookup vs RoadNetwork's full search: both score candidate lanes with the same lane
+    methods (the track's own lanes), so the answer is the same lane index on any CPU; the table only skips lanes
+    that cannot win."""
     track = get_track()
     rng = np.random.default_rng(0)
     lo, hi = track.map_to_world_bounds(10.0)
@@ -275,7 +278,8 @@ def test_traffic_cars_drive_as_highway_env_idm(monkeypatch):
 
 def test_fast_neighbour_search_equals_highway_env():
     """LoopRoad.neighbour_vehicles vs the stock Road method on recorded traffic, for every car and every lane of
-    its segment (10 IDM cars, so cars meet on shared and connected lanes)."""
+    its segment (10 IDM cars, so cars meet on shared and connected lanes). Both project the cars with the same lane
+    methods and compare the same numbers, so the same vehicles come back on any CPU."""
     env = DynamicWeatherDriving(mode="rainy", horizon=300, n_npc=10)
     driver, checked, with_front = LaneFollower(), 0, 0
     for seed in range(2):
