@@ -85,9 +85,8 @@ def _nbval(path):
                            str(path)], cwd=path.parent, capture_output=True, text=True)
 
 
-def test_nbval_passes_on_the_reference_and_fails_when_a_checked_metric_changes(reference_copy):
-    ok = _nbval(reference_copy)
-    assert ok.returncode == 0, ok.stdout[-2000:]
+def test_nbval_fails_when_a_checked_metric_changes(reference_copy):
+    """(That the unchanged reference passes is `make test`'s own nbval step on results/smoke/nbval/.)"""
     nb = nbformat.read(reference_copy, as_version=4)
     cell = next(c for c in nb.cells if c.cell_type == "code" and c.source.startswith("# NBVAL_CHECK_OUTPUT"))
     text = cell.outputs[0]["text"]
@@ -96,7 +95,8 @@ def test_nbval_passes_on_the_reference_and_fails_when_a_checked_metric_changes(r
     cell.outputs[0]["text"] = "".join(lines)
     nbformat.write(nb, reference_copy)
     bad = _nbval(reference_copy)
-    assert bad.returncode != 0 and "mismatch" in bad.stdout.lower(), bad.stdout[-2000:]
+    # exactly the one changed cell fails, on its output, not on an execution error
+    assert bad.returncode != 0 and "mismatch" in bad.stdout.lower() and "1 failed" in bad.stdout, bad.stdout[-2000:]
 
 
 def test_prepare_refuses_a_reference_whose_checked_cells_do_not_match(tmp_path, monkeypatch):

@@ -1,0 +1,301 @@
+"""Synchronous advantage actor-critic: the A2C form of the paper's A3C, and Algorithm 1 on it.
+
+A deviation from the paper (which trains A3C with 12 asynchronous workers), made for two measured reasons: with two
+asynchronous workers every run was a different draw (the claims table changed sign between runs), and a batched
+synchronous update is about twice the env steps per second on 2 cores (``benchmarks/train_throughput.py``). The
+asynchronous trainer stays available (``colalib.learn.a3c``).
+
+One update (CleanRL's ``ppo_atari`` layout without the clipped epochs; SB3's A2C):
+
+1. ``n_step`` steps of ``n_envs`` envs in lockstep (``colalib.learn.vecenv``): one batched actor and critic forward
+   per step, actions a ~ pi(.|s; theta) drawn from one seeded generator;
+2. n-step returns ``R_t = r_t + gamma R_{t+1}`` with ``R_n = V(s_n)``, never bootstrapped past the end of an
+   episode (H is part of the task: there is no truncation), on the training reward ``colalib.learn.objective``;
+3. advantages ``R_t - V(s_t)``, normalised within each mode's samples;
+4. actor loss ``-mean(log pi(a|s) A) - c_H mean(H(pi(.|s))) + beta_k mean(KL(pi_0(.|s) || pi(.|s)))`` (the last
+   term, kickstarting toward the warm start pi_0 with beta annealed linearly to 0, keeps what the warm start drives
+   well while RL improves it), critic loss ``mean((V(s) - R)^2) / 2``; gradient norms clipped; two Adam optimizers
+   (separate actor and critic networks, as the authors' code).
+
+``mode`` is a weather (``cloudy``, ``rainy``, ``dynamic``: one stationary or the dynamic mode in every env) or
+``meta``: Algorithm 1, half the envs in z_c and half in z_r, and the update is the mean over the two modes of each
+mode's loss, so its gradient is the mean of the per-mode policy gradients
+``theta_{k+1} = theta_k + alpha / |Z| sum_z grad J_z``. ``critic_warmup_steps`` first fits the critic alone on the
+warm-start policy's returns, so the first actor update does not follow critic error.
+
+Deterministic: the parent draws every action and episode seed, so the same config gives the same weights to the
+bit on one machine whatever the process timing. A checkpoint holds tensors and plain numbers only (loaded with
+``weights_only=True``); each env's state is rebuilt by replaying its episode's actions from its seed, so a killed run
+resumed from its checkpoint ends identical to an uninterrupted one (both tested).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from colalib.learn.nets import Actor, Critic, preprocess
+from colalib.learn.objective import OBJECTIVES, training_reward
+from colalib.learn.vecenv import EnvSpec, VecEnv
+from colalib.pipeline import results
+from colalib.sim.weather import MODES, WEATHERS
+
+
+@dataclass
+class A2CConfig:
+    """One synchronous actor-critic run (fields documented in the module docstring)."""
+
+    mode: str = "dynamic"
+    """A weather (every env in it) or ``meta`` (Algorithm 1: half the envs in each mode of Z)."""
+    objective: str = "aligned"
+    """The training reward: ``aligned`` (default), ``clip`` or ``sign`` (``colalib.learn.objective``)."""
+    max_steps: int = 200_000
+    """Env steps in all (all envs)."""
+    n_envs: int = 16
+    workers: int = 2
+    """Env worker processes (0: every env in this process)."""
+    n_step: int = 16
+    gamma: float = 0.99
+    lr_actor: float = 2e-4
+    lr_critic: float = 3e-4
+    entropy_coef: float = 0.01
+    max_grad_norm: float = 0.5
+    normalize_advantages: bool = True
+    kl_coef: float = 0.0
+    """Initial weight of KL(pi_0 || pi) toward the initial (warm-start) actor; 0 switches it off."""
+    kl_anneal_steps: int = 0
+    """Env steps over which the KL weight falls linearly to 0 (0: constant)."""
+    critic_warmup_steps: int = 0
+    """Env steps at the start in which only the critic learns."""
+    horizon: int = 1200
+    delta_t: float = 1.0
+    n_npc: int = 6
+    seed: int = 0
+    checkpoint_every: int = 50
+    """Updates between checkpoints."""
+    learn_threads: int = 2
+    """torch threads of the gradient step (the env workers wait meanwhile, so the cores are free); the rollout's
+    forward passes run with one thread while the workers step. Results depend on it (float reduction order)."""
+
+    def __post_init__(self):
+        if self.mode not in (*WEATHERS, "meta"):
+            raise ValueError(f"unknown A2C mode {self.mode!r}; use one of {(*WEATHERS, 'meta')}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"unknown objective {self.objective!r}; use one of {OBJECTIVES}")
+        if self.n_envs < 1 or (self.mode == "meta" and self.n_envs % len(MODES)):
+            raise ValueError(f"n_envs must be >= 1 (a multiple of {len(MODES)} for meta), got {self.n_envs}")
+        if self.n_step < 1:
+            raise ValueError(f"n_step must be >= 1, got {self.n_step}")
+        if self.learn_threads < 1:
+            raise ValueError(f"learn_threads must be >= 1, got {self.learn_threads}")
+
+    def env_modes(self) -> list[str]:
+        if self.mode == "meta":
+            return [MODES[i * len(MODES) // self.n_envs] for i in range(self.n_envs)]
+        return [self.mode] * self.n_envs
+
+
+def episode_seed(root: int, env: int, episode: int) -> int:
+    """Seed of env ``env``'s ``episode``-th episode: a SeedSequence child keyed by (env, episode)."""
+    return int(np.random.SeedSequence(root, spawn_key=(env, episode)).generate_state(1)[0] % 2**31)
+
+
+def nstep_returns(rewards: np.ndarray, dones: np.ndarray, bootstrap: np.ndarray, gamma: float) -> np.ndarray:
+    """R_t = r_t + gamma (1 - done_t) R_{t+1}, R_n = bootstrap. rewards, dones (n, N); bootstrap (N,) -> (n, N)."""
+    out = np.zeros_like(rewards, dtype=np.float64)
+    acc = np.asarray(bootstrap, dtype=np.float64)
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = rewards[t] + gamma * (1.0 - dones[t]) * acc
+        out[t] = acc
+    return out
+
+
+def _kl_weight(cfg: A2CConfig, steps: int) -> float:
+    if cfg.kl_coef == 0 or cfg.kl_anneal_steps <= 0:
+        return float(cfg.kl_coef)
+    return float(cfg.kl_coef) * max(0.0, 1.0 - steps / cfg.kl_anneal_steps)
+
+
+def losses(cfg: A2CConfig, actor: Actor, critic: Critic, teacher: Actor | None, x: torch.Tensor,
+           actions: torch.Tensor, returns: torch.Tensor, groups: list[torch.Tensor], kl_weight: float):
+    """Actor and critic losses of one batch (module docstring, step 4): the mean over ``groups`` (index tensors,
+    one per mode) of each group's loss. x (B, 6, 84, 84) float; actions, returns (B,)."""
+    logits, values = actor(x), critic(x)
+    logp_all = torch.log_softmax(logits, 1)
+    logp = logp_all.gather(1, actions[:, None])[:, 0]
+    entropy = -(logp_all.exp() * logp_all).sum(1)
+    adv = returns - values.detach()
+    actor_loss = critic_loss = 0.0
+    for g in groups:
+        a = adv[g]
+        if cfg.normalize_advantages and len(g) > 1:
+            a = (a - a.mean()) / (a.std() + 1e-8)
+        actor_loss = actor_loss + (-(logp[g] * a).mean() - cfg.entropy_coef * entropy[g].mean()) / len(groups)
+        critic_loss = critic_loss + 0.5 * F.mse_loss(values[g], returns[g]) / len(groups)
+    kl = torch.zeros(())
+    if teacher is not None and kl_weight > 0:
+        with torch.no_grad():
+            logq = torch.log_softmax(teacher(x), 1)
+        kl = (logq.exp() * (logq - logp_all)).sum(1).mean()
+        actor_loss = actor_loss + kl_weight * kl
+    return actor_loss, critic_loss, {"entropy": float(entropy.detach().mean()), "value": float(values.detach().mean()),
+                                     "kl": float(kl.detach())}
+
+
+class _Run:
+    """The whole state of a run: nets, optimizers, sampling generator, counters, per-env episodes, curve."""
+
+    def __init__(self, cfg: A2CConfig, init: tuple[Actor, Critic] | None):
+        torch.manual_seed(cfg.seed)
+        self.cfg = cfg
+        self.actor = copy.deepcopy(init[0]) if init else Actor()
+        self.critic = copy.deepcopy(init[1]) if init else Critic()
+        self.teacher = copy.deepcopy(self.actor).eval() if cfg.kl_coef > 0 else None
+        self.opt_a = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
+        self.opt_c = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+        self.gen = torch.Generator().manual_seed(episode_seed(cfg.seed, 10_000, 0))
+        self.steps = self.updates = 0
+        self.curve: list[dict] = []
+        n = cfg.n_envs
+        self.episode = [0] * n
+        self.actions: list[list[int]] = [[] for _ in range(n)]
+        self.stats = [[0.0, 0.0, 0.0] for _ in range(n)]  # evaluation return, training return, speed sum
+
+    def state_dict(self) -> dict:
+        return {"cfg": asdict(self.cfg), "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "teacher": None if self.teacher is None else self.teacher.state_dict(),
+                "opt_a": self.opt_a.state_dict(), "opt_c": self.opt_c.state_dict(), "gen": self.gen.get_state(),
+                "steps": self.steps, "updates": self.updates, "curve": self.curve, "episode": self.episode,
+                "actions": self.actions, "stats": self.stats}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        if self.teacher is not None:
+            self.teacher.load_state_dict(state["teacher"])
+        self.opt_a.load_state_dict(state["opt_a"])
+        self.opt_c.load_state_dict(state["opt_c"])
+        self.gen.set_state(state["gen"])
+        for k in ("steps", "updates", "curve", "episode", "actions", "stats"):
+            setattr(self, k, state[k])
+
+
+def _checkpoint(run: _Run, path: Path | None) -> None:
+    if path is not None:
+        with results.atomic_path(path) as tmp:
+            torch.save(run.state_dict(), tmp)
+
+
+def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple[Actor, Critic] | None = None,
+          progress: bool = True, stop_after_updates: int | None = None):
+    """Train and return (actor, critic, curve): ``curve`` is one dict per finished episode (its evaluation return,
+    training return, length, mean speed, crash flag, mode and the env steps so far).
+
+    ``init``: start from copies of (actor, critic). ``checkpoint``: resume from / save to this file (a checkpoint of
+    another configuration is not resumed). ``stop_after_updates`` ends this call early (a simulated kill in tests).
+    """
+    from tqdm import tqdm
+
+    run = _Run(cfg, init)
+    state = None
+    if checkpoint is not None and Path(checkpoint).exists():
+        state = torch.load(checkpoint, weights_only=True)
+        if state["cfg"] != asdict(cfg):
+            state = None
+    if state is not None:
+        run.load_state_dict(state)
+    modes = cfg.env_modes()
+    groups = [torch.as_tensor([i for i in range(cfg.n_envs) if modes[i] == m]) for m in dict.fromkeys(modes)]
+    specs = [EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc) for m in modes]
+    bar = tqdm(total=cfg.max_steps, initial=run.steps, desc=f"a2c {cfg.mode}", disable=not progress, leave=False,
+               mininterval=2.0)
+    this_call = 0
+    with VecEnv(specs, cfg.workers) as venv:
+        seeds = {i: episode_seed(cfg.seed, i, run.episode[i]) for i in range(cfg.n_envs)}
+        start = venv.replay({i: (seeds[i], run.actions[i]) for i in range(cfg.n_envs)})
+        obs = np.stack([start[i] for i in range(cfg.n_envs)])
+        while run.steps < cfg.max_steps and (stop_after_updates is None or this_call < stop_after_updates):
+            obs = _update(run, venv, obs, groups, modes)
+            this_call += 1
+            bar.update(cfg.n_step * cfg.n_envs)
+            if run.updates % cfg.checkpoint_every == 0:
+                _checkpoint(run, checkpoint)
+    bar.close()
+    _checkpoint(run, checkpoint)
+    return run.actor.eval(), run.critic.eval(), run.curve
+
+
+def _update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tensor], modes: list[str]) -> np.ndarray:
+    """One rollout of ``n_step`` steps and one gradient step; returns the observations after the rollout."""
+    cfg, n = run.cfg, run.cfg.n_envs
+    buf_obs = np.zeros((cfg.n_step, n, *obs.shape[1:]), np.uint8)
+    buf_act = np.zeros((cfg.n_step, n), np.int64)
+    buf_rew = np.zeros((cfg.n_step, n))
+    buf_done = np.zeros((cfg.n_step, n))
+    for k in range(cfg.n_step):
+        with torch.no_grad():
+            probs = torch.softmax(run.actor(preprocess(obs)), 1)
+        actions = torch.multinomial(probs, 1, generator=run.gen)[:, 0].numpy()
+        nxt, rewards, dones, infos = venv.step(actions)
+        buf_obs[k], buf_act[k], buf_done[k] = obs, actions, dones
+        for i in range(n):
+            r_eval = float(rewards[i])
+            r_train = training_reward(cfg.objective, r_eval, infos[i])
+            buf_rew[k, i] = r_train
+            run.actions[i].append(int(actions[i]))
+            st = run.stats[i]
+            st[0] += r_eval
+            st[1] += r_train
+            st[2] += float(infos[i]["speed"])
+        run.steps += n
+        ended = [i for i in range(n) if dones[i]]
+        for i in ended:
+            st, length = run.stats[i], len(run.actions[i])
+            run.curve.append({"mode": modes[i], "env": i, "reward": float(st[0]), "train_return": float(st[1]),
+                              "length": length, "speed": float(st[2] / length),
+                              "collided": bool(infos[i]["collided"]), "steps": run.steps, "update": run.updates})
+            run.episode[i] += 1
+            run.actions[i], run.stats[i] = [], [0.0, 0.0, 0.0]
+        if ended:
+            fresh = venv.reset({i: episode_seed(cfg.seed, i, run.episode[i]) for i in ended})
+            for i in ended:
+                nxt[i] = fresh[i]
+        obs = nxt
+    with torch.no_grad():
+        bootstrap = run.critic(preprocess(obs)).numpy()
+    returns = nstep_returns(buf_rew, buf_done, bootstrap, cfg.gamma)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.learn_threads)
+    try:
+        _gradient_step(run, buf_obs, buf_act, returns, groups)
+    finally:
+        torch.set_num_threads(threads)
+    run.updates += 1
+    return obs
+
+
+def _gradient_step(run: _Run, buf_obs: np.ndarray, buf_act: np.ndarray, returns: np.ndarray,
+                   groups: list[torch.Tensor]) -> None:
+    cfg, n = run.cfg, run.cfg.n_envs
+    # Flatten step-major; group g's samples are its envs at every step.
+    x = preprocess(buf_obs.reshape(-1, *buf_obs.shape[2:]))
+    flat_groups = [torch.cat([g + k * n for k in range(cfg.n_step)]) for g in groups]
+    actor_loss, critic_loss, _ = losses(cfg, run.actor, run.critic, run.teacher, x,
+                                        torch.as_tensor(buf_act.reshape(-1)),
+                                        torch.as_tensor(returns.reshape(-1), dtype=torch.float32), flat_groups,
+                                        _kl_weight(cfg, run.steps))
+    run.opt_c.zero_grad()
+    critic_loss.backward()
+    nn.utils.clip_grad_norm_(run.critic.parameters(), cfg.max_grad_norm)
+    run.opt_c.step()
+    if run.steps > cfg.critic_warmup_steps:
+        run.opt_a.zero_grad()
+        actor_loss.backward()
+        nn.utils.clip_grad_norm_(run.actor.parameters(), cfg.max_grad_norm)
+        run.opt_a.step()

@@ -1,0 +1,145 @@
+"""The synchronous actor-critic, its vector env and the training objective, against hand-computed references."""
+
+import numpy as np
+import pytest
+import torch
+
+from colalib.learn.a2c import A2CConfig, losses, nstep_returns, train
+from colalib.learn.nets import Actor, Critic
+from colalib.learn.objective import SCALE, training_reward
+from colalib.learn.vecenv import EnvSpec, VecEnv
+from colalib.sim.actions import ACTION_NAMES
+from colalib.sim.env import DynamicWeatherDriving
+
+
+def _flat(net):
+    return torch.cat([p.detach().reshape(-1) for p in net.parameters()])
+
+
+def test_nstep_returns_stop_at_episode_ends():
+    rewards = np.array([[1.0, 0.5], [2.0, 0.5], [3.0, 0.5]])
+    dones = np.array([[0, 0], [1, 0], [0, 0]], float)
+    got = nstep_returns(rewards, dones, bootstrap=np.array([10.0, 4.0]), gamma=0.5)
+    # env 0: R2 = 3 + .5*10 = 8; R1 = 2 (episode ended: nothing after it); R0 = 1 + .5*2 = 2
+    # env 1: R2 = .5 + .5*4 = 2.5; R1 = .5 + .5*2.5 = 1.75; R0 = .5 + .5*1.75 = 1.375
+    np.testing.assert_allclose(got, [[2.0, 1.375], [2.0, 1.75], [8.0, 2.5]])
+
+
+@pytest.mark.parametrize("mode, action, expect_crash", [("rainy", None, False), ("cloudy", "Sharp Right", True)])
+def test_aligned_objective_sums_to_the_evaluation_return_plus_h(mode, action, expect_crash):
+    """sum_t r_t / SCALE == evaluation return + H, for a full episode and for one that ends in a crash."""
+    from colalib.sim.drivers import LaneFollower
+
+    horizon = 200
+    env = DynamicWeatherDriving(mode=mode, horizon=horizon)
+    obs, info = env.reset(seed=4)
+    driver = LaneFollower(12.0)
+    driver.reset(4, env)
+    total = aligned = 0.0
+    clipped, signs = [], []
+    done = False
+    while not done:
+        a = driver.act(obs, info) if action is None else ACTION_NAMES.index(action)
+        obs, r, done, _, info = env.step(a)
+        total += r
+        aligned += training_reward("aligned", r, info)
+        clipped.append(training_reward("clip", r, info))
+        signs.append(training_reward("sign", r, info))
+    assert info["collided"] == expect_crash
+    assert aligned / SCALE == pytest.approx(total + horizon, rel=1e-12, abs=1e-9)
+    assert min(clipped) >= -1 and max(clipped) <= 1 and set(signs) <= {-1.0, 0.0, 1.0}
+    with pytest.raises(ValueError, match="unknown training objective 'raw'"):
+        training_reward("raw", 0.0, info)
+
+
+def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
+    specs = [EnvSpec("dynamic", 30), EnvSpec("rainy", 30), EnvSpec("cloudy", 30)]
+    rng = np.random.default_rng(0)
+    actions = rng.integers(18, size=(12, 3))
+    singles = [DynamicWeatherDriving(mode=s.mode, horizon=30) for s in specs]
+    ref = [env.reset(seed=s)[0] for env, s in zip(singles, (5, 6, 7))]
+    with VecEnv(specs, workers=2) as venv:
+        first = venv.reset({0: 5, 1: 6, 2: 7})
+        for i in range(3):
+            np.testing.assert_array_equal(first[i], ref[i])
+        for a in actions:
+            obs, rew, done, infos = venv.step(a)
+            for i, env in enumerate(singles):
+                o, r, d, _, info = env.step(int(a[i]))
+                np.testing.assert_array_equal(obs[i], o)
+                assert rew[i] == r and done[i] == d and infos[i]["speed"] == info["speed"]
+        rebuilt = venv.replay({1: (6, [int(a) for a in actions[:, 1]])})
+        np.testing.assert_array_equal(rebuilt[1], obs[1])
+    with pytest.raises(ValueError, match="need 3 actions"):
+        VecEnv(specs, workers=0).step([0])
+
+
+def test_meta_loss_gradient_is_the_mean_of_the_per_mode_gradients():
+    """Algorithm 1: the gradient of the grouped loss equals (1/|Z|) sum_z of each mode's gradient alone."""
+    torch.manual_seed(0)
+    actor, critic = Actor(), Critic()
+    cfg = A2CConfig(mode="meta", n_envs=4)
+    x = torch.rand(8, 6, 84, 84) * 2 - 1
+    acts, rets = torch.randint(0, 18, (8,)), torch.randn(8)
+    g_c, g_r = torch.arange(0, 4), torch.arange(4, 8)
+
+    def grad(groups):
+        actor.zero_grad()
+        loss, _, _ = losses(cfg, actor, critic, None, x, acts, rets, groups, 0.0)
+        loss.backward()
+        return _flat_grad(actor)
+
+    both = grad([g_c, g_r])
+    np.testing.assert_allclose(both.numpy(), ((grad([g_c]) + grad([g_r])) / 2).numpy(), rtol=1e-5, atol=1e-7)
+
+
+def _flat_grad(net):
+    return torch.cat([p.grad.reshape(-1) for p in net.parameters()]).clone()
+
+
+def test_kickstarting_term_is_zero_at_the_teacher_and_positive_away_from_it():
+    torch.manual_seed(1)
+    actor, critic = Actor(), Critic()
+    cfg = A2CConfig(mode="dynamic", n_envs=2, kl_coef=1.0)
+    x, acts, rets, groups = torch.rand(4, 6, 84, 84), torch.zeros(4, dtype=torch.long), torch.zeros(4), [
+        torch.arange(4)]
+    _, _, same = losses(cfg, actor, critic, actor, x, acts, rets, groups, 1.0)
+    other = Actor()
+    _, _, away = losses(cfg, actor, critic, other, x, acts, rets, groups, 1.0)
+    assert same["kl"] == pytest.approx(0.0, abs=1e-7) and away["kl"] > 1e-4
+
+
+@pytest.mark.parametrize("mode", ["rainy", "meta"])
+def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(mode, tmp_path):
+    """SB3-style determinism test for every trainer mode: the same config gives identical weights and curves with
+    the envs in this process or in two workers, and a run killed after 2 updates and resumed from its checkpoint
+    ends identical to the uninterrupted one."""
+    cfg = A2CConfig(mode=mode, n_envs=4, workers=0, n_step=5, max_steps=4 * 5 * 5, horizon=12, kl_coef=0.1,
+                    kl_anneal_steps=60, critic_warmup_steps=20, checkpoint_every=1, seed=3)
+    a0, c0, curve0 = train(cfg, progress=False)
+    a1, c1, curve1 = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
+    assert torch.equal(_flat(a0), _flat(a1)) and torch.equal(_flat(c0), _flat(c1)) and curve0 == curve1
+    assert curve0 and {ep["mode"] for ep in curve0} == ({"cloudy", "rainy"} if mode == "meta" else {"rainy"})
+    ckpt = tmp_path / "a2c.pt"
+    train(cfg, checkpoint=ckpt, progress=False, stop_after_updates=2)
+    state = torch.load(ckpt, weights_only=True)  # tensors and plain numbers only
+    assert state["updates"] == 2
+    a2, c2, curve2 = train(cfg, checkpoint=ckpt, progress=False)
+    assert torch.equal(_flat(a0), _flat(a2)) and torch.equal(_flat(c0), _flat(c2)) and curve0 == curve2
+    assert not torch.equal(_flat(a0), _flat(Actor()))
+
+
+def test_critic_warmup_leaves_the_actor_unchanged():
+    init = (Actor(), Critic())
+    cfg = A2CConfig(mode="cloudy", n_envs=2, workers=0, n_step=4, max_steps=16, horizon=10, critic_warmup_steps=16)
+    actor, critic, _ = train(cfg, init=init, progress=False)
+    assert torch.equal(_flat(actor), _flat(init[0])) and not torch.equal(_flat(critic), _flat(init[1]))
+
+
+@pytest.mark.parametrize("kwargs, match", [({"mode": "meta", "n_envs": 3}, "multiple of 2"),
+                                           ({"mode": "foggy"}, "unknown A2C mode 'foggy'"),
+                                           ({"objective": "raw"}, "unknown objective 'raw'"),
+                                           ({"n_step": 0}, "n_step must be >= 1")])
+def test_bad_config_names_the_fix(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        A2CConfig(**kwargs)
