@@ -1,0 +1,224 @@
+"""A warm start that drives: the privileged scripted teacher distilled into the camera-only actor by DAgger.
+
+The field's standard for a camera policy with a privileged teacher ("Learning by Cheating", Chen et al., CoRL 2019;
+DAgger, Ross et al. 2011): behaviour cloning on the teacher's own episodes, then rounds in which the *student*
+drives and the teacher labels every state the student visits, so the data covers the states the student's own
+mistakes lead to (closing fast on a car, drifting out of the lane), which the teacher's episodes never contain.
+
+Design choices, each from what a throw-away prototype measured (see the policy issue):
+
+- **One teacher in every weather** (``TEACHER_MPS``, the lane follower at one target speed): the labels are then a
+  function of what the camera shows. A target speed drawn per episode is invisible in the image, and its brake
+  labels ("faster than this episode's hidden target") taught the student to brake at random. The teacher is
+  mode-agnostic, so whatever separates theta_c from theta_r comes from RL.
+- **Class-balanced cross-entropy** (weights ``(count / mean count) ^ -BALANCE`` over the 18 actions in the
+  aggregate data): rare braking and steering labels count without oversampling.
+- **Each fit converges**: Adam on the aggregate data until the held-out cross-entropy (a split by episode) has not
+  improved for ``patience`` epochs, keeping the best epoch's weights; each round starts from the previous round's.
+- **Rounds mix** ``beta_r = beta0^r``: in round r the teacher's action is executed with probability beta_r, else
+  the student's sampled one (round 0: the teacher drives, with ``epsilon`` random actions for recovery states).
+
+``gate`` measures the student against the teacher on the same seeds per weather, seed by seed: crash rate within
+``crash_margin`` and mean return >= ``return_ratio`` x the teacher's, with sampled actions (greedy reported too).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from colalib.learn.nets import Actor, preprocess
+from colalib.sim.actions import N_ACTIONS
+
+TEACHER_MPS = 10.0
+"""The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14)."""
+BALANCE = 0.5
+"""Exponent of the class weights (0: plain cross-entropy, 1: fully inverse-frequency)."""
+
+
+@dataclass
+class DaggerConfig:
+    episodes_per_mode: int = 8
+    """Episodes per round in each of cloudy, rainy and dynamic weather."""
+    steps: int = 400
+    """Steps per recorded episode (an episode also ends at a crash)."""
+    rounds: int = 3
+    """DAgger rounds after the behaviour-cloning round 0."""
+    beta0: float = 0.5
+    """Round r executes the teacher's action with probability beta0 ** r (round 0: always)."""
+    epsilon: float = 0.2
+    """Round 0's probability of a random executed action (the label stays the teacher's)."""
+    val_fraction: float = 0.15
+    """Share of each round's episodes held out for the stopping rule."""
+    max_epochs: int = 30
+    patience: int = 3
+    batch_size: int = 128
+    lr: float = 3e-4
+    teacher_mps: float = TEACHER_MPS
+    seed: int = 0
+
+
+def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, beta: float, epsilon: float,
+             teacher_mps: float) -> dict:
+    """One episode: the executed action is the teacher's with probability ``beta`` (else the student's sampled
+    one, or a random one with probability ``epsilon`` when there is no student); every state gets the teacher's
+    label. Returns obs (T, 6, 84, 84) uint8, label (T,), and the episode's return, length and crash flag."""
+    from colalib.sim.drivers import LaneFollower
+    from colalib.sim.env import make_env
+
+    torch.set_num_threads(1)
+    env = make_env(preset, mode, horizon=steps)
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(int(seed))
+    teacher = LaneFollower(target_speed=teacher_mps)
+    obs, _ = env.reset(seed=seed)
+    xs, labels, total, done, info = [], [], 0.0, False, {}
+    while not done:
+        label = teacher.action(env)
+        if rng.random() < beta:
+            action = int(rng.integers(N_ACTIONS)) if student is None and rng.random() < epsilon else label
+        else:
+            with torch.no_grad():
+                probs = torch.softmax(student(preprocess(obs))[0], 0)
+            action = int(torch.multinomial(probs, 1, generator=gen))
+        xs.append(obs)
+        labels.append(label)
+        obs, r, done, _, info = env.step(action)
+        total += r
+    return {"obs": np.stack(xs), "label": np.array(labels), "return": total, "length": len(labels),
+            "collided": bool(info["collided"])}
+
+
+def record_round(preset, cfg: DaggerConfig, round_index: int, student: Actor | None, n_jobs: int = 2) -> dict:
+    """One round's data from ``episodes_per_mode`` episodes in each weather (joblib processes)."""
+    from joblib import Parallel, delayed
+
+    from colalib.pipeline.seeding import spawn_seeds
+    from colalib.sim.weather import WEATHERS
+
+    beta = 1.0 if student is None else cfg.beta0 ** round_index
+    jobs = [(mode, seed) for m, mode in enumerate(WEATHERS)
+            for seed in spawn_seeds(cfg.seed, cfg.episodes_per_mode, 11, round_index, m)]
+    eps = Parallel(n_jobs=n_jobs)(delayed(_episode)(preset, mode, seed, cfg.steps, student, beta, cfg.epsilon,
+                                                    cfg.teacher_mps) for mode, seed in jobs)
+    n_val = max(1, int(round(cfg.val_fraction * len(eps)))) if len(eps) > 1 else 0
+    val = set(np.random.default_rng([cfg.seed, round_index]).permutation(len(eps))[:n_val].tolist())
+    return {"obs": np.concatenate([e["obs"] for e in eps]), "label": np.concatenate([e["label"] for e in eps]),
+            "val": np.concatenate([np.full(e["length"], i in val) for i, e in enumerate(eps)]),
+            "episodes": [{"mode": mode, "seed": seed, "return": e["return"], "length": e["length"],
+                          "collided": e["collided"], "round": round_index} for (mode, seed), e in zip(jobs, eps)]}
+
+
+def class_weights(labels: np.ndarray, balance: float = BALANCE) -> torch.Tensor:
+    """(count_a / mean count) ** -balance for every action seen, 0 for an action never seen."""
+    counts = np.bincount(labels, minlength=N_ACTIONS).astype(np.float64)
+    seen = counts > 0
+    w = np.zeros(N_ACTIONS)
+    w[seen] = (counts[seen] / counts[seen].mean()) ** -balance
+    return torch.as_tensor(w, dtype=torch.float32)
+
+
+def fit(actor: Actor, data: dict, cfg: DaggerConfig, seed: int, progress: bool = True) -> tuple[Actor, list[dict]]:
+    """Fit ``actor`` (a copy) by class-balanced cross-entropy until the held-out loss stops improving; returns the
+    best epoch's weights and the per-epoch curve (train and held-out loss and accuracy)."""
+    from tqdm import tqdm
+
+    actor = copy.deepcopy(actor).train()
+    opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
+    tr, va = np.flatnonzero(~data["val"]), np.flatnonzero(data["val"])
+    weights = class_weights(data["label"][tr])
+    best, best_state, since, curve = np.inf, copy.deepcopy(actor.state_dict()), 0, []
+    for epoch in range(cfg.max_epochs):
+        order = tr[np.random.default_rng([seed, epoch]).permutation(len(tr))]
+        losses = []
+        for b in tqdm(range(0, len(order), cfg.batch_size), desc=f"dagger epoch {epoch + 1}", leave=False,
+                      disable=not progress):
+            idx = np.sort(order[b:b + cfg.batch_size])
+            loss = F.cross_entropy(actor(torch.from_numpy(data["obs"][idx])), torch.from_numpy(data["label"][idx]),
+                                   weight=weights)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+        val = evaluate_fit(actor, data, va, weights)
+        curve.append({"epoch": epoch + 1, "train_loss": float(np.mean(losses)), **val})
+        if val["val_loss"] < best - 1e-4:
+            best, best_state, since = val["val_loss"], copy.deepcopy(actor.state_dict()), 0
+        else:
+            since += 1
+            if since >= cfg.patience:
+                break
+    actor.load_state_dict(best_state)
+    return actor.eval(), curve
+
+
+@torch.no_grad()
+def evaluate_fit(actor: Actor, data: dict, idx: np.ndarray, weights: torch.Tensor, batch: int = 256) -> dict:
+    """Class-balanced cross-entropy (the training loss: the weighted mean) and plain accuracy on the samples
+    ``idx``."""
+    if len(idx) == 0:
+        return {"val_loss": float("nan"), "val_accuracy": float("nan")}
+    weighted, total_w, hits = 0.0, 0.0, 0
+    for b in range(0, len(idx), batch):
+        j = idx[b:b + batch]
+        logits = actor(torch.from_numpy(data["obs"][j]))
+        labels = torch.from_numpy(data["label"][j])
+        weighted += float(F.cross_entropy(logits, labels, weight=weights, reduction="sum"))
+        total_w += float(weights[labels].sum())
+        hits += int((logits.argmax(1) == labels).sum())
+    return {"val_loss": weighted / max(total_w, 1e-12), "val_accuracy": hits / len(idx)}
+
+
+def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True) -> tuple[Actor, dict]:
+    """Round 0 (behaviour cloning of the teacher's episodes) and ``cfg.rounds`` DAgger rounds on the aggregate data.
+    Returns the student and a record: every round's episodes (the executing policy's returns) and fit curve."""
+    torch.manual_seed(cfg.seed)
+    student, data, record = Actor(), None, {"rounds": []}
+    for r in range(cfg.rounds + 1):
+        new = record_round(preset, cfg, r, None if r == 0 else student, n_jobs)
+        data = new if data is None else {k: np.concatenate([data[k], new[k]]) for k in ("obs", "label", "val")}
+        student, curve = fit(student, data, cfg, seed=cfg.seed * 1000 + r, progress=progress)
+        record["rounds"].append({"round": r, "samples": int(len(data["label"])), "episodes": new["episodes"],
+                                 "curve": curve})
+    return student, record
+
+
+def gate(preset, student: Actor, seeds: list[int], cfg: DaggerConfig, crash_margin: float = 0.05,
+         return_ratio: float = 0.9, n_jobs: int = 2):
+    """The warm-start gate: the student (sampled actions, and greedy for the record) and the teacher on the same
+    ``seeds`` in cloudy and in rainy weather (horizon H). Returns (episodes DataFrame, one row per weather with the
+    crash rates, mean returns, the paired return difference student - teacher with its 95 % CI, and ``passed``:
+    crash rate within ``crash_margin`` of the teacher's and mean return >= ``return_ratio`` x the teacher's)."""
+    import pandas as pd
+
+    from colalib.learn.agents import GreedyAgent, PolicyAgent
+    from colalib.report import stats
+    from colalib.sim.drivers import LaneFollower
+    from colalib.sim.rollout import evaluate
+    from colalib.sim.weather import MODES
+
+    agents = {"teacher": LaneFollower(cfg.teacher_mps), "student": PolicyAgent(student),
+              "student (greedy)": GreedyAgent(student)}
+    eps = pd.concat([evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, desc=f"gate {name} {mode}")[0]
+                     .assign(agent=name, mode=mode) for mode in MODES for name, agent in agents.items()],
+                    ignore_index=True)
+    rows = []
+    for mode in MODES:
+        by = {a: g.set_index("seed").loc[seeds] for a, g in eps[eps["mode"] == mode].groupby("agent")}
+        t, s = by["teacher"], by["student"]
+        diff = stats.paired_difference(s["reward"].to_numpy(), t["reward"].to_numpy())
+        crash_t, crash_s = float(t["collided"].mean()), float(s["collided"].mean())
+        ret_t, ret_s = float(t["reward"].mean()), float(s["reward"].mean())
+        ok_return = ret_s >= return_ratio * ret_t if ret_t > 0 else ret_s >= ret_t
+        rows.append({"mode": mode, "episodes": len(seeds), "teacher_return": ret_t, "student_return": ret_s,
+                     "greedy_return": float(by["student (greedy)"]["reward"].mean()),
+                     "teacher_crash_rate": crash_t, "student_crash_rate": crash_s,
+                     "greedy_crash_rate": float(by["student (greedy)"]["collided"].mean()),
+                     "return_ratio": ret_s / ret_t if ret_t else np.nan, "difference": diff["mean"],
+                     "difference_ci_lo": diff["ci_lo"], "difference_ci_hi": diff["ci_hi"],
+                     "passed": bool(crash_s <= crash_t + crash_margin and ok_return)})
+    return eps, pd.DataFrame(rows)
