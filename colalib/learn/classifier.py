@@ -225,7 +225,7 @@ def train(data: dict, cfg: TrainConfig, checkpoint: Path | None = None, progress
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.max_lr, total_steps=cfg.epochs * steps_per_epoch)
     start, curve = 0, []
     key = run_key(data, cfg) if checkpoint is not None else None
-    state = torch.load(checkpoint, weights_only=False) if key and Path(checkpoint).exists() else None
+    state = torch.load(checkpoint, weights_only=True) if key and Path(checkpoint).exists() else None
     if state is not None and state.get("key") == key:  # a stale checkpoint (other code or data) is ignored
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["opt"])

@@ -46,8 +46,11 @@ def model_dir(preset) -> Path:
 
 
 def save(path: Path, key: str, info: dict, **nets) -> Path:
+    """Weights and a plain-data record (numbers, strings, lists, dicts: ``info`` goes through JSON), so that ``load``
+    reads the file with ``weights_only=True``, never unpickling code."""
+    plain = json.loads(json.dumps(info, default=results._jsonable))
     with results.atomic_path(path) as tmp:
-        torch.save({"key": key, "info": info, **{k: v.state_dict() for k, v in nets.items()}}, tmp)
+        torch.save({"key": key, "info": plain, **{k: v.state_dict() for k, v in nets.items()}}, tmp)
     return path
 
 
@@ -56,7 +59,7 @@ def load(path: Path, key: str | None = None) -> dict | None:
     path = Path(path)
     if not path.exists():
         return None
-    state = torch.load(path, weights_only=False)
+    state = torch.load(path, weights_only=True)
     if key is not None and state.get("key") != key:
         return None
     return state
