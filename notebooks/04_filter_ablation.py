@@ -11,7 +11,6 @@ PRESET = "default"  # smoke | default | paper: the sizes are in colalib.config
 RECOMPUTE = None  # None: load this stage's results when they are valid, else compute; True: compute
 
 # %%
-import json
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -45,11 +44,7 @@ beliefs = {"vanilla classifier": belief.VanillaBelief(),
            "switching filter": belief.SwitchingBayesFilter(rate=0.01, floor=0.01)}
 # Stage 03's COLA run is this experiment's Bayesian-filter run (same seeds, K, delta, filter floor, D_z
 # precompute): it is read, not run again.
-up_manifest = json.loads(results.require(PRESET, "03_cola_vs_baselines").read_text())
-up_cfg = up_manifest["params"]["cola"]
-if up_manifest["seeds"] != seeds or up_cfg["K"] != preset.cola_K or up_cfg["max_kl"] != preset.cola_max_kl:
-    raise ValueError("notebook 03's results are from other seeds or another COLA configuration; "
-                     f"rerun `make figures PRESET={PRESET}` so that stage 03 is brought up to date first")
+stage.reuse_upstream("03_cola_vs_baselines", seeds, K=preset.cola_K, max_kl=preset.cola_max_kl)
 up_ep = pd.read_csv(results.require(PRESET, "03_cola_vs_baselines", "episodes.csv"))
 up_st = pd.read_parquet(results.require(PRESET, "03_cola_vs_baselines", "steps.parquet"))
 episodes = [up_ep[up_ep["method"] == "COLA"].drop(columns="method").assign(filter="Bayesian filter")]

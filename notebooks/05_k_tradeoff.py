@@ -17,7 +17,6 @@ RECOMPUTE = None  # None: load this stage's results when they are valid, else co
 # %%
 import copy
 import dataclasses
-import json
 import time
 
 import numpy as np
@@ -52,11 +51,7 @@ mdir = models.model_dir(preset)
 meta, _, _ = models.load_actor_critic(preset, "theta_meta")
 classifier = load_model(mdir / "classifier.pt")
 store = DzStore(mdir / "D_z", cache_episodes=1024)  # the all-parameter path reads raw frames: keep them all
-up_manifest = json.loads(results.require(PRESET, "03_cola_vs_baselines").read_text())
-up_cfg = up_manifest["params"]["cola"]
-if up_manifest["seeds"] != seeds or up_cfg["K"] != preset.cola_K or up_cfg["max_kl"] != preset.cola_max_kl:
-    raise ValueError("notebook 03's results are from other seeds or another COLA configuration; "
-                     f"rerun `make figures PRESET={PRESET}` so that stage 03 is brought up to date first")
+stage.reuse_upstream("03_cola_vs_baselines", seeds, K=preset.cola_K, max_kl=preset.cola_max_kl)
 up = pd.read_csv(results.require(PRESET, "03_cola_vs_baselines", "episodes.csv"))
 reused = up[up["method"] == "COLA"].drop(columns="method").assign(K=preset.cola_K, mode="dynamic", source="03")
 print(f"reused {len(reused)} K={preset.cola_K} dynamic episodes from stage 03")

@@ -232,3 +232,19 @@ def test_read_only_mode_writes_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
     results.write_json(tmp_path / "m.json", {"a": 1})
     assert (tmp_path / "m.json").exists()
+
+
+def test_reuse_upstream_checks_seeds_and_cola_settings(tmp_path, monkeypatch):
+    from colalib.pipeline.config import get_preset
+    from colalib.pipeline.notebook import StageRun
+
+    monkeypatch.setattr(results, "ROOT", tmp_path)
+    up = tmp_path / "results" / "smoke" / "03_cola_vs_baselines"
+    up.mkdir(parents=True)
+    (up / "manifest.json").write_text(json.dumps({"seeds": [1, 2], "params": {"cola": {"K": 10, "max_kl": 0.05}},
+                                                   "outputs": {}}))
+    run = StageRun("04_filter_ablation", get_preset("smoke"), tmp_path, reuse=False)
+    assert run.reuse_upstream("03_cola_vs_baselines", [1, 2], K=10, max_kl=0.05)["seeds"] == [1, 2]
+    for seeds, cola in (([1, 3], {"K": 10}), ([1, 2], {"K": 5}), ([1, 2], {"max_kl": 0.2})):
+        with pytest.raises(ValueError, match="rerun `make figures PRESET=smoke`"):
+            run.reuse_upstream("03_cola_vs_baselines", seeds, **cola)
