@@ -76,9 +76,10 @@ def test_train_is_deterministic_and_aggregates_rounds():
 
 
 def test_gate_applies_its_rule_on_paired_seeds():
-    cfg = dagger.DaggerConfig()
+    from colalib.report.competence import warm_start_gate
+
     torch.manual_seed(2)
-    eps, rows = dagger.gate(SMOKE, Actor(), [1, 2], cfg, n_jobs=2)
+    eps, rows = warm_start_gate(SMOKE, Actor(), [1, 2], n_jobs=2)
     assert set(eps["agent"]) == {"teacher", "student", "student (greedy)"} and len(rows) == 2
     for r in rows.itertuples():
         ok_return = r.student_return >= 0.9 * r.teacher_return if r.teacher_return > 0 else \
