@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from colalib.learn.a2c import A2CConfig, losses, nstep_returns, train
+from colalib.learn.a2c import A2CConfig, losses, train
+from colalib.learn.actor_critic import n_step_returns
 from colalib.learn.nets import Actor, Critic
 from colalib.learn.objective import SCALE, training_reward
 from colalib.learn.vecenv import EnvSpec, VecEnv
@@ -19,7 +20,7 @@ def _flat(net):
 def test_nstep_returns_stop_at_episode_ends():
     rewards = np.array([[1.0, 0.5], [2.0, 0.5], [3.0, 0.5]])
     dones = np.array([[0, 0], [1, 0], [0, 0]], float)
-    got = nstep_returns(rewards, dones, bootstrap=np.array([10.0, 4.0]), gamma=0.5)
+    got = n_step_returns(rewards, np.array([10.0, 4.0]), 0.5, dones=dones)
     # env 0: R2 = 3 + .5*10 = 8; R1 = 2 (episode ended: nothing after it); R0 = 1 + .5*2 = 2
     # env 1: R2 = .5 + .5*4 = 2.5; R1 = .5 + .5*2.5 = 1.75; R0 = .5 + .5*1.75 = 1.375
     np.testing.assert_allclose(got, [[2.0, 1.375], [2.0, 1.75], [8.0, 2.5]])

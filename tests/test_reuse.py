@@ -8,6 +8,7 @@ checks against ``make status``) is left out until the next full default run.
 """
 
 import hashlib
+import importlib.util
 import json
 import os
 import subprocess
@@ -33,8 +34,11 @@ def _tree_digest(paths) -> dict:
 
 
 def _check_output(nb) -> list[str]:
-    return ["".join(o.get("text", "") for o in c.outputs if o.output_type == "stream") for c in nb.cells
-            if c.cell_type == "code" and c.source.startswith("# NBVAL_CHECK_OUTPUT")]
+    """The stream text of every ``# NBVAL_CHECK_OUTPUT`` cell (the smoke reference tool's reading of them)."""
+    spec = importlib.util.spec_from_file_location("smoke_reference", ROOT / "tools" / "smoke_reference.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool.check_outputs(nb)
 
 
 def _stderr_and_text(nb) -> str:

@@ -21,7 +21,6 @@ current run's own outputs (nbval then checks that execution is repeatable) and s
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 from pathlib import Path
@@ -102,7 +101,7 @@ def prepare(root: Path = ROOT, path: Path = REFERENCE, log=print) -> list[Path]:
             for cell, text in zip(cells, expected):
                 cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=text)] if text else []
         target = out_dir / executed.name
-        nbformat.write(copy.deepcopy(nb), target)
+        nbformat.write(nb, target)
         written.append(target)
     return written
 

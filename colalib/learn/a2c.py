@@ -40,10 +40,12 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from colalib.learn.nets import Actor, Critic, preprocess
+from colalib.learn.actor_critic import n_step_returns
+from colalib.learn.nets import Actor, Critic, preprocess, sample_actions
 from colalib.learn.objective import OBJECTIVES, training_reward
 from colalib.learn.vecenv import EnvSpec, VecEnv
 from colalib.pipeline import results
+from colalib.pipeline.seeding import keyed_seed
 from colalib.sim.weather import MODES, WEATHERS
 
 
@@ -101,21 +103,6 @@ class A2CConfig:
         return [self.mode] * self.n_envs
 
 
-def episode_seed(root: int, env: int, episode: int) -> int:
-    """Seed of env ``env``'s ``episode``-th episode: a SeedSequence child keyed by (env, episode)."""
-    return int(np.random.SeedSequence(root, spawn_key=(env, episode)).generate_state(1)[0] % 2**31)
-
-
-def nstep_returns(rewards: np.ndarray, dones: np.ndarray, bootstrap: np.ndarray, gamma: float) -> np.ndarray:
-    """R_t = r_t + gamma (1 - done_t) R_{t+1}, R_n = bootstrap. rewards, dones (n, N); bootstrap (N,) -> (n, N)."""
-    out = np.zeros_like(rewards, dtype=np.float64)
-    acc = np.asarray(bootstrap, dtype=np.float64)
-    for t in range(len(rewards) - 1, -1, -1):
-        acc = rewards[t] + gamma * (1.0 - dones[t]) * acc
-        out[t] = acc
-    return out
-
-
 def _kl_weight(cfg: A2CConfig, steps: int) -> float:
     if cfg.kl_coef == 0 or cfg.kl_anneal_steps <= 0:
         return float(cfg.kl_coef)
@@ -159,7 +146,7 @@ class _Run:
         self.teacher = copy.deepcopy(self.actor).eval() if cfg.kl_coef > 0 else None
         self.opt_a = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
         self.opt_c = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
-        self.gen = torch.Generator().manual_seed(episode_seed(cfg.seed, 10_000, 0))
+        self.gen = torch.Generator().manual_seed(keyed_seed(cfg.seed, 10_000, 0))
         self.steps = self.updates = 0
         self.curve: list[dict] = []
         n = cfg.n_envs
@@ -217,7 +204,8 @@ def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple[Actor, Cri
                mininterval=2.0)
     this_call = 0
     with VecEnv(specs, cfg.workers) as venv:
-        seeds = {i: episode_seed(cfg.seed, i, run.episode[i]) for i in range(cfg.n_envs)}
+        # env i's e-th episode has the seed keyed by (i, e)
+        seeds = {i: keyed_seed(cfg.seed, i, run.episode[i]) for i in range(cfg.n_envs)}
         start = venv.replay({i: (seeds[i], run.actions[i]) for i in range(cfg.n_envs)})
         obs = np.stack([start[i] for i in range(cfg.n_envs)])
         while run.steps < cfg.max_steps and (stop_after_updates is None or this_call < stop_after_updates):
@@ -239,9 +227,7 @@ def _update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tensor]
     buf_rew = np.zeros((cfg.n_step, n))
     buf_done = np.zeros((cfg.n_step, n))
     for k in range(cfg.n_step):
-        with torch.no_grad():
-            probs = torch.softmax(run.actor(preprocess(obs)), 1)
-        actions = torch.multinomial(probs, 1, generator=run.gen)[:, 0].numpy()
+        actions = sample_actions(run.actor, obs, run.gen)
         nxt, rewards, dones, infos = venv.step(actions)
         buf_obs[k], buf_act[k], buf_done[k] = obs, actions, dones
         for i in range(n):
@@ -263,13 +249,13 @@ def _update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tensor]
             run.episode[i] += 1
             run.actions[i], run.stats[i] = [], [0.0, 0.0, 0.0]
         if ended:
-            fresh = venv.reset({i: episode_seed(cfg.seed, i, run.episode[i]) for i in ended})
+            fresh = venv.reset({i: keyed_seed(cfg.seed, i, run.episode[i]) for i in ended})
             for i in ended:
                 nxt[i] = fresh[i]
         obs = nxt
     with torch.no_grad():
         bootstrap = run.critic(preprocess(obs)).numpy()
-    returns = nstep_returns(buf_rew, buf_done, bootstrap, cfg.gamma)
+    returns = n_step_returns(buf_rew, bootstrap, cfg.gamma, dones=buf_done)
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.learn_threads)
     try:

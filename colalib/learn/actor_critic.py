@@ -29,6 +29,7 @@ from torch.nn import functional as F
 
 from colalib.learn import maml, meta
 from colalib.learn.nets import Actor, Critic, preprocess
+from colalib.pipeline.seeding import keyed_seed
 
 
 @dataclass
@@ -67,12 +68,15 @@ class A3CConfig:
 # ----------------------------------------------------------------------------------------------------------
 
 
-def n_step_returns(rewards, bootstrap: float, gamma: float) -> np.ndarray:
-    """R_t = r_t + gamma R_{t+1}, R_n = bootstrap (0 when the episode ended). rewards (n,) -> (n,)."""
-    out = np.zeros(len(rewards))
-    acc = float(bootstrap)
+def n_step_returns(rewards, bootstrap, gamma: float, dones=None) -> np.ndarray:
+    """R_t = r_t + gamma (1 - done_t) R_{t+1}, R_n = bootstrap, for one segment (rewards (n,), bootstrap a number:
+    0 when the episode ended, A3C) or for N envs side by side (rewards and dones (n, N), bootstrap (N,), A2C).
+    ``dones=None``: no episode ends inside the segment."""
+    rewards = np.asarray(rewards, dtype=np.float64)
+    out = np.zeros_like(rewards)
+    acc = np.asarray(bootstrap, dtype=np.float64)
     for t in range(len(rewards) - 1, -1, -1):
-        acc = float(rewards[t]) + gamma * acc
+        acc = rewards[t] + gamma * (acc if dones is None else (1.0 - dones[t]) * acc)
         out[t] = acc
     return out
 
@@ -144,11 +148,6 @@ class SharedAdam(torch.optim.Adam):
 # ----------------------------------------------------------------------------------------------------------
 
 
-def episode_seed(root: int, worker: int, mode_index: int, episode: int) -> int:
-    """Seed of one episode: a SeedSequence child keyed by (worker, mode, episode)."""
-    return int(np.random.SeedSequence(root, spawn_key=(worker, mode_index, episode)).generate_state(1)[0] % 2**31)
-
-
 @dataclass
 class Stream:
     """One env the worker drives, with its running episode."""
@@ -180,11 +179,12 @@ class Worker:
         self.actor, self.critic = copy.deepcopy(actor), copy.deepcopy(critic)
         modes = meta.modes_of(cfg.mode)
         self.streams = [Stream(m, i, env_factory(m)) for i, m in enumerate(modes)]
-        self.gen = torch.Generator().manual_seed(episode_seed(cfg.seed, worker_id, 99, 0))
+        self.gen = torch.Generator().manual_seed(keyed_seed(cfg.seed, worker_id, 99, 0))
         self.steps = 0
 
     def _reset(self, s: Stream) -> None:
-        s.obs, _ = s.env.reset(seed=episode_seed(self.cfg.seed, self.id, s.mode_index, s.episode))
+        # an episode's seed: keyed by (worker, mode, episode)
+        s.obs, _ = s.env.reset(seed=keyed_seed(self.cfg.seed, self.id, s.mode_index, s.episode))
         s.ep_reward, s.ep_len, s.ep_speed, s.ep_start = 0.0, 0, 0.0, time.perf_counter()
 
     def segment_gradients(self, s: Stream, finished: list) -> tuple[list, list]:

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from colalib.learn.nets import Actor, preprocess
+from colalib.learn.nets import Actor, sample_action
 from colalib.sim.actions import N_ACTIONS
 
 TEACHER_MPS = 10.0
@@ -82,9 +82,7 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
         if rng.random() < beta:
             action = int(rng.integers(N_ACTIONS)) if student is None and rng.random() < epsilon else label
         else:
-            with torch.no_grad():
-                probs = torch.softmax(student(preprocess(obs))[0], 0)
-            action = int(torch.multinomial(probs, 1, generator=gen))
+            action = sample_action(student, obs, gen)
         xs.append(obs)
         labels.append(label)
         obs, r, done, _, info = env.step(action)

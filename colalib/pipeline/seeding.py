@@ -39,6 +39,12 @@ def spawn_seeds(seed: int, n: int, *path: int) -> list[int]:
     return [int(child.generate_state(1)[0] % 2**31) for child in ss.spawn(int(n))]
 
 
+def keyed_seed(seed: int, *key: int) -> int:
+    """One 31-bit seed derived from ``seed`` for the spawn-key ``key`` (e.g. (env, episode)): the SeedSequence child
+    that ``spawn_seeds`` would reach by that path, for streams indexed on the fly rather than spawned up front."""
+    return int(np.random.SeedSequence(int(seed), spawn_key=tuple(int(k) for k in key)).generate_state(1)[0] % 2**31)
+
+
 COLA_SEED_STREAM = 8
 """Spawn-key of the dynamic-weather evaluation seeds shared by stages 03 to 06 (paired across stages)."""
 
