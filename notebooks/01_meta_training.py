@@ -1,11 +1,14 @@
 # %% [markdown]
-# # 01 — Policies: warm start, A3C, meta training (Algorithm 1), MAML, D_z, Q functions
+# # 01 — Policies: DAgger warm start, actor-critic, meta training (Algorithm 1), MAML, D_z, Q functions
 #
-# Every trained model of the paper (see `colalib.models` for the order and the warm starts): theta_c and theta_r
+# Every trained model of the paper (see `colalib.learn.models` for the order and the warm starts): theta_c and theta_r
 # (specialists of Fig. poor), theta_base (dynamic weather), theta (Algorithm 1 over {z_c, z_r}), theta_MAML, the
 # meta-training data D_z that COLA adapts from, and Q_c, Q_r for the Q-mix baseline. All RL runs start from one
-# mode-agnostic behaviour-cloning warm start (`colalib.imitation`), because A3C from scratch did not learn lane keeping
-# from pixels within our CPU budget; the RL stage then trains each model as the paper does.
+# mode-agnostic warm start, the privileged scripted teacher distilled into the camera actor by DAgger
+# (`colalib.learn.dagger`), gated against the teacher on validation seeds; the RL stage then trains each model with the
+# synchronous actor-critic (`colalib.learn.a2c`) on the aligned training objective (`colalib.learn.objective`), and
+# each model is the snapshot with the best validation return. The competence table compares every policy with the
+# privileged scripted drivers of stage 00 on the paired evaluation seeds.
 
 # %% tags=["parameters"]
 PRESET = "default"  # smoke | default | paper: the sizes are in colalib.config
@@ -23,66 +26,89 @@ from colalib.learn import models
 from colalib.learn.agents import PolicyAgent
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import spawn_seeds
-from colalib.report import plots, stats
+from colalib.report import competence, plots, stats
 from colalib.sim import ACTION_NAMES, N_ACTIONS, ConstantAgent, RandomAgent
+from colalib.sim.drivers import FAST_MPS, SLOW_MPS, LaneFollower
 from colalib.sim.rollout import evaluate
 from colalib.sim.weather import MODES
 
 stage = notebook.open_stage(PRESET, "01_meta_training", RECOMPUTE)
 preset, out, REUSE = stage.preset, stage.out, stage.reuse
 seeds = spawn_seeds(preset.seed, preset.eval_episodes, 7)
+gate_seeds = models.validation_seeds(preset, preset.gate_episodes)
 
 # %% [markdown]
-# ## Warm start: behaviour cloning of the mode-agnostic scripted teacher
+# ## Warm start: DAgger from the mode-agnostic privileged teacher, and its gate
+#
+# Round 0 clones the teacher's own episodes; in each later round the student drives and the teacher labels every state
+# it visits. The gate compares student and teacher on the same validation seeds in each weather: the student's crash
+# rate within 5 points of the teacher's and its mean return at least 0.9x the teacher's, with sampled actions.
 
 # %%
 # %%compute
+t0 = time.perf_counter()
 warm = models.train_warmstart(preset)
-print(f"{warm[2]['samples']} teacher samples, {warm[2]['seconds']:.0f} s")
-pd.DataFrame(warm[2]["curve"]).round(3)
+rounds = pd.DataFrame([{"round": r["round"], "samples": r["samples"], "epochs": len(r["curve"]),
+                        **min(r["curve"], key=lambda c: c["val_loss"]),
+                        "driving_crash_rate": np.mean([e["collided"] for e in r["episodes"]]),
+                        "driving_return": np.mean([e["return"] for e in r["episodes"]])}
+                       for r in warm[2]["rounds"]]).drop(columns=["epoch"])
+results.write_csv(out / "warm_start_rounds.csv", rounds)
+gate_episodes, gate = competence.warm_start_gate(preset, warm[0], gate_seeds, models.dagger_config(preset))
+t_gate = time.perf_counter() - t0
+results.write_csv(out / "warm_start_gate.csv", gate)
+results.write_csv(out / "warm_start_gate_episodes.csv", gate_episodes)
+print(f"{warm[2]['samples']} labelled states, {warm[2]['seconds']:.0f} s")
+
+# %%
+display(pd.read_csv(out / "warm_start_rounds.csv").round(3))
+pd.read_csv(out / "warm_start_gate.csv").round(3)
 
 # %% [markdown]
 # ## RL: Algorithm 1 (theta), the specialists, the base policy and MAML
 
 # %%
 # %%compute
-trained = {}
-for name in models.RL_MODELS:
-    # Each run starts from its own fresh copy of the warm start, read from its file.
-    trained[name] = models.train_rl(preset, name, models.train_warmstart(preset))
-    info = trained[name][2]
+# Independent runs from the warm start's file: one after the other here, Ray tasks when RAY_ADDRESS is set.
+trained = models.train_models(preset, [(name, "aligned") for name in models.RL_MODELS], models.train_warmstart(preset))
+for name, (_, _, info) in trained.items():
     steps = info["curve"][-1]["steps"] if info["curve"] else 0
-    print(f"{name:11s} {len(info['curve']):4d} episodes, {steps:7d} steps, "
-          f"{info['seconds']:6.0f} s")
-# The episodes' wall times stay in the model files: a result file holds only what a rerun reproduces.
+    print(f"{name:11s} {len(info['curve']):4d} episodes, {steps:7d} steps, snapshot at {info.get('snapshot_steps')}"
+          f" steps, {info['seconds']:6.0f} s")
 curves = pd.DataFrame([{"model": n, **c} for n, (_, _, i) in trained.items() for c in i["curve"]])
-results.write_csv(out / "learning_curves.csv", curves.drop(columns=["seconds", "wall_s"]))
+results.write_csv(out / "learning_curves.csv", curves.drop(columns=["seconds", "wall_s"], errors="ignore"))
+results.write_csv(out / "snapshot_validation.csv",
+                  pd.DataFrame([r for _, _, i in trained.values() for r in i.get("validation", [])]))
 
 # %%
 curves = pd.read_csv(out / "learning_curves.csv")
 fig = plots.fig_learning_curves(curves)
 stage.save_png(fig, out / "learning_curves.png")
+pd.read_csv(out / "snapshot_validation.csv").round(3)
 
 # %% [markdown]
-# ## Evaluation on paired seeds: Fig. poor and evidence that the policies learned
+# ## Evaluation on paired seeds: Fig. poor and the competence table
 #
-# Each specialist in each stationary mode, and two reference policies (uniformly random, constant "Forward"), on the
-# same episode seeds (horizon H). The specialists' own-mode rollouts are kept: they are the data of Q_c and Q_r.
+# Each policy in the weathers it is judged in, the privileged scripted drivers of stage 00 (14 and 8 m/s) and two
+# reference policies (uniformly random, constant "Forward"), on the same episode seeds (horizon H). The specialists'
+# own-mode rollouts are kept: they are the data of Q_c and Q_r.
 
 # %%
 # %%compute
-agents = {"theta_c": PolicyAgent(trained["theta_c"][0]), "theta_r": PolicyAgent(trained["theta_r"][0]),
-          "theta_meta": PolicyAgent(trained["theta_meta"][0]), "random": RandomAgent(N_ACTIONS),
-          "forward": ConstantAgent(ACTION_NAMES.index("Forward"))}
+agents = {name: PolicyAgent(trained[name][0]) for name in models.RL_MODELS}
+agents.update({"driver_14": LaneFollower(FAST_MPS), "driver_8": LaneFollower(SLOW_MPS),
+               "random": RandomAgent(N_ACTIONS), "forward": ConstantAgent(ACTION_NAMES.index("Forward"))})
+cells = [(p, m) for p in ("theta_c", "theta_r", "theta_meta", "driver_14", "driver_8", "random", "forward")
+         for m in MODES]
+cells += [(p, "dynamic") for p in ("theta_base", "theta_maml", "random", "forward")]
 rows, rollouts = [], {}
 t0 = time.perf_counter()
-for name, agent in agents.items():
-    for mode in MODES:
-        keep = (name, mode) in (("theta_c", "cloudy"), ("theta_r", "rainy"))
-        df, trajs = evaluate(preset, mode, agent, seeds, keep_trajectories=keep, desc=f"{name} {mode}")
-        rows.append(df.assign(policy=name, mode=mode))
-        if keep:
-            rollouts[name] = trajs
+for name, mode in cells:
+    keep = (name, mode) in (("theta_c", "cloudy"), ("theta_r", "rainy"))
+    df, trajs = evaluate(preset, mode, agents[name], seeds, keep_trajectories=keep, desc=f"{name} {mode}")
+    rows.append(df.assign(policy=name, mode=mode))
+    if keep:
+        rollouts[name] = trajs
 t_eval = time.perf_counter() - t0
 results.write_csv(out / "evaluation_episodes.csv", pd.concat(rows, ignore_index=True))
 
@@ -92,19 +118,17 @@ summary = pd.DataFrame([{"policy": p, "mode": m, **stats.summarize(g["reward"]),
                          "crash_rate": g["collided"].mean()}
                         for (p, m), g in episodes.groupby(["policy", "mode"], sort=False)])
 results.write_csv(out / "evaluation_summary.csv", summary)
-summary.round(2)
+table = competence.competence_table(episodes, seeds)
+results.write_csv(out / "competence.csv", table)
+display(summary.round(2))
+table.round(3)
 
 # %%
 fig = plots.fig_poor(summary[summary["policy"].isin(["theta_c", "theta_r"])])
 fig_paths = stage.save_figure(fig, "fig_poor")
-s = summary.set_index(["policy", "mode"])
-def beats(p, mode, ref):
-    return s.loc[(p, mode), "ci_lo"] > s.loc[(ref, mode), "ci_hi"]
-learned = {f"{p} in {m}": all(beats(p, m, ref) for ref in ("random", "forward"))
-           for p, m in (("theta_c", "cloudy"), ("theta_r", "rainy"))}
 def paired(col, a, b):
     """Paired difference a - b of an episode column over the shared seeds: (policy, mode) tuples."""
-    x = episodes.set_index(["policy", "mode", "seed"])[col]
+    x = episodes.set_index(["policy", "mode", "seed"]).sort_index()[col]
     return stats.paired_difference(x.loc[a].loc[seeds].to_numpy(), x.loc[b].loc[seeds].to_numpy())
 
 diffs = {
@@ -113,12 +137,51 @@ diffs = {
     "theta_r is slower than theta_c in rain": paired("mean_speed", ("theta_r", "rainy"), ("theta_c", "rainy")),
 }
 transfer = {k: bool(d["ci_hi"] < 0) for k, d in diffs.items()}  # the whole paired CI below zero
-lines = [f"- {k} learned (own-mode reward CI above random's and Forward's): {'yes' if v else '**no**'}"
-         for k, v in learned.items()]
+lines = [f"- {r.policy} in {r.mode}: crash rate {r.crash_rate:.2f} (bar <= {r.crash_limit:.2f}), mean reward "
+         f"{r.mean_reward:.1f} vs {r.reference} {r.reference_reward:.1f}: {'passes' if r.passed else '**below bar**'}"
+         for r in table.itertuples()]
 lines += [f"- {k}: {'yes' if transfer[k] else '**no** (the paper effect does not appear at this preset)'}; paired "
           f"difference {d['mean']:.3g} [95 % CI {d['ci_lo']:.3g}, {d['ci_hi']:.3g}]" for k, d in diffs.items()]
-title = "Did the specialists learn, and do they transfer? (95 % bootstrap CIs, paired seeds)"
+title = "Are the policies competent, and do the specialists transfer? (95 % bootstrap CIs, paired seeds)"
 display(Markdown("\n".join([title, *lines])))
+
+# %% [markdown]
+# ## Objective ablation: why this artifact trains on the aligned return
+#
+# theta_c in cloudy and theta_r in rain trained again with the [-1, 1] clip of the env reward (what this artifact
+# trained with before) and with sign() (the paper's wording), from the same warm start with the same seeds, budget and
+# snapshot rule, evaluated on the same paired seeds as the aligned models above.
+
+# %%
+# %%compute
+t0 = time.perf_counter()
+ablation, ablation_info = [episodes[episodes["policy"].isin(["theta_c", "theta_r"])
+                                    & (episodes["mode"] == episodes["policy"].map({"theta_c": "cloudy",
+                                                                                  "theta_r": "rainy"}))]
+                           .assign(objective="aligned")], {}
+runs = [(name, objective) for objective in ("clip", "sign") for name in ("theta_c", "theta_r")]
+ablated = models.train_models(preset, runs, models.train_warmstart(preset))
+for (name, objective), (actor, _, info) in zip(runs, ablated.values()):
+    mode = models.RL_MODELS[name]
+    ablation_info[models.model_file(name, objective)] = {"key": info["key"], "seconds": info["seconds"],
+                                                         "snapshot_steps": info.get("snapshot_steps")}
+    df, _ = evaluate(preset, mode, PolicyAgent(actor), seeds, desc=f"{name} ({objective}) {mode}")
+    ablation.append(df.assign(policy=name, mode=mode, objective=objective))
+t_ablation = time.perf_counter() - t0
+results.write_csv(out / "objective_ablation_episodes.csv", pd.concat(ablation, ignore_index=True))
+
+# %%
+abl = pd.read_csv(out / "objective_ablation_episodes.csv")
+ref = abl[abl["objective"] == "aligned"].set_index(["policy", "seed"])["reward"]
+ablation_table = pd.DataFrame([
+    {"policy": p, "mode": m, "objective": o, **stats.summarize(g["reward"]), "crash_rate": g["collided"].mean(),
+     "mean_speed": g["mean_speed"].mean(),
+     **{f"minus_aligned_{k}": v for k, v in stats.paired_difference(
+         g.set_index("seed").loc[seeds, "reward"].to_numpy(), ref.loc[p].loc[seeds].to_numpy()).items()
+        if k in ("mean", "ci_lo", "ci_hi")}}
+    for (p, m, o), g in abl.groupby(["policy", "mode", "objective"], sort=False)])
+results.write_csv(out / "objective_ablation.csv", ablation_table)
+ablation_table.round(3)
 
 # %% [markdown]
 # ## D_z: trajectories of the meta policy theta under z_c and z_r
@@ -151,14 +214,22 @@ t_q = time.perf_counter() - t0
 # %%
 # %%compute
 outputs = [*fig_paths, out / "learning_curves.csv", out / "learning_curves.png", out / "evaluation_episodes.csv",
-           out / "evaluation_summary.csv"]
+           out / "evaluation_summary.csv", out / "competence.csv", out / "warm_start_rounds.csv",
+           out / "warm_start_gate.csv", out / "warm_start_gate_episodes.csv", out / "snapshot_validation.csv",
+           out / "objective_ablation_episodes.csv", out / "objective_ablation.csv"]
 stage.finish({
-    "models": {n: {"key": i["key"], "episodes": len(i["curve"]), "seconds": i["seconds"], "config": i["config"]}
+    "models": {n: {"key": i["key"], "trainer": i["trainer"], "episodes": len(i["curve"]), "seconds": i["seconds"],
+                   "config": i["config"], "snapshot": i.get("snapshot"), "snapshot_steps": i.get("snapshot_steps")}
                for n, (_, _, i) in trained.items()},
-    "warmstart": {"key": warm[2]["key"], "seconds": warm[2]["seconds"], "samples": warm[2]["samples"]},
+    "warmstart": {"key": warm[2]["key"], "seconds": warm[2]["seconds"], "samples": warm[2]["samples"],
+                  "config": warm[2]["config"], "gate_passed": {r.mode: bool(r.passed) for r in gate.itertuples()}},
+    "validation_seeds": {"warm_start_gate": gate_seeds, "snapshot_choice": models.validation_seeds(preset)},
+    "competence": {f"{r.policy}@{r.mode}": bool(r.passed) for r in table.itertuples()},
+    "objective_ablation": ablation_info,
     "dz": {"episodes": dz_info, "megabytes": size_mb},
     "q": {n: {"seconds": i["seconds"], "samples": i["samples"]} for n, (_, i) in q_models.items()},
-    "seconds": {"evaluation": t_eval, "dz": t_dz, "q": t_q}, "learned": learned, "transfer": transfer,
+    "seconds": {"warm_start_and_gate": t_gate, "evaluation": t_eval, "objective_ablation": t_ablation, "dz": t_dz,
+                "q": t_q}, "transfer": transfer,
     "transfer_differences": diffs},
     seeds, outputs)
 
@@ -171,6 +242,11 @@ print("D_z episodes", {m: len(v) for m, v in manifest["params"]["dz"]["episodes"
 
 # %%
 # NBVAL_CHECK_OUTPUT
-print("learned", learned)
+print("objective ablation", {f"{r.policy} {r.objective}": (round(r.mean, 1), round(r.crash_rate, 2))
+                             for r in ablation_table.itertuples()})
+print("competence", {f"{r.policy}@{r.mode}": (round(r.crash_rate, 2), round(r.mean_reward, 1), r.passed)
+                     for r in table.itertuples()})
+print("gate", {r.mode: (round(r.student_return, 1), round(r.teacher_return, 1), r.passed)
+               for r in pd.read_csv(out / "warm_start_gate.csv").itertuples()})
 for k, d in diffs.items():
     print("transfer", k, round(d["mean"], 1), [round(d["ci_lo"], 1), round(d["ci_hi"], 1)])

@@ -1,5 +1,7 @@
 """The synchronous actor-critic, its vector env and the training objective, against hand-computed references."""
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -54,7 +56,11 @@ def test_aligned_objective_sums_to_the_evaluation_return_plus_h(mode, action, ex
 
 
 def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
-    specs = [EnvSpec("dynamic", 30), EnvSpec("rainy", 30), EnvSpec("cloudy", 30)]
+    from colalib.sim.drivers import LaneFollower
+
+    specs = [EnvSpec("dynamic", 30, teacher_mps=10.0), EnvSpec("rainy", 30, teacher_mps=10.0),
+             EnvSpec("cloudy", 30, teacher_mps=10.0)]
+    teacher = LaneFollower(10.0, cruise_gain=0.0)
     rng = np.random.default_rng(0)
     actions = rng.integers(18, size=(12, 3))
     singles = [DynamicWeatherDriving(mode=s.mode, horizon=30) for s in specs]
@@ -64,6 +70,9 @@ def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
         for i in range(3):
             np.testing.assert_array_equal(first[i], ref[i])
         for a in actions:
+            labels, following = venv.labels()  # the privileged teacher's label of each current state
+            assert labels.tolist() == [teacher.action(env) for env in singles]
+            assert following.tolist() == [teacher.following(env) for env in singles]
             obs, rew, done, infos = venv.step(a)
             for i, env in enumerate(singles):
                 o, r, d, _, info = env.step(int(a[i]))
@@ -73,6 +82,22 @@ def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
         np.testing.assert_array_equal(rebuilt[1], obs[1])
     with pytest.raises(ValueError, match="need 3 actions"):
         VecEnv(specs, workers=0).step([0])
+    with pytest.raises(ValueError, match="teacher_mps > 0"):
+        VecEnv([EnvSpec("rainy", 30)], workers=0).labels()
+
+
+def test_teacher_term_is_the_cross_entropy_on_the_selected_states_by_hand():
+    from colalib.learn.a2c import teacher_term
+
+    logp = torch.log_softmax(torch.tensor([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]]), 1)
+    labels, following = torch.tensor([0, 0, 2]), torch.tensor([True, False, True])
+    lp = logp.numpy()
+    cfg = A2CConfig(teacher_coef=1.0)
+    assert float(teacher_term(cfg, logp, labels, following)) == pytest.approx(-(lp[0, 0] + lp[2, 2]) / 2)
+    cfg_all = A2CConfig(teacher_coef=1.0, teacher_states="all")
+    assert float(teacher_term(cfg_all, logp, labels, following)) == pytest.approx(-(lp[0, 0] + lp[1, 0] + lp[2, 2]) / 3)
+    assert float(teacher_term(cfg, logp, labels, torch.zeros(3, dtype=torch.bool))) == 0.0
+    assert float(teacher_term(A2CConfig(), logp, labels, following)) == 0.0
 
 
 def test_meta_loss_gradient_is_the_mean_of_the_per_mode_gradients():
@@ -110,37 +135,79 @@ def test_kickstarting_term_is_zero_at_the_teacher_and_positive_away_from_it():
     assert same["kl"] == pytest.approx(0.0, abs=1e-7) and away["kl"] > 1e-4
 
 
-@pytest.mark.parametrize("mode", ["rainy", "meta"])
-def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(mode, tmp_path):
+@pytest.mark.parametrize("mode, teacher", [("rainy", 0.0), ("meta", 0.0), ("maml", 0.5), ("cloudy", 0.5)])
+def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(mode, teacher, tmp_path):
     """SB3-style determinism test for every trainer mode: the same config gives identical weights and curves with
     the envs in this process or in two workers, and a run killed after 2 updates and resumed from its checkpoint
     ends identical to the uninterrupted one."""
     cfg = A2CConfig(mode=mode, n_envs=4, workers=0, n_step=5, max_steps=4 * 5 * 5, horizon=12, kl_coef=0.1,
-                    kl_anneal_steps=60, critic_warmup_steps=20, checkpoint_every=1, seed=3)
-    a0, c0, curve0 = train(cfg, progress=False)
-    a1, c1, curve1 = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
+                    kl_anneal_steps=60, critic_warmup_steps=20, checkpoint_every=1, seed=3, snapshots=2,
+                    teacher_coef=teacher, teacher_states="all")  # a weather's code path is the same for all three
+    a0, c0, curve0, snaps0 = train(cfg, progress=False)
+    a1, c1, curve1, _ = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
     assert torch.equal(_flat(a0), _flat(a1)) and torch.equal(_flat(c0), _flat(c1)) and curve0 == curve1
-    assert curve0 and {ep["mode"] for ep in curve0} == ({"cloudy", "rainy"} if mode == "meta" else {"rainy"})
+    assert curve0 and {ep["mode"] for ep in curve0} == ({"cloudy", "rainy"} if mode in ("meta", "maml") else {mode})
     ckpt = tmp_path / "a2c.pt"
     train(cfg, checkpoint=ckpt, progress=False, stop_after_updates=2)
     state = torch.load(ckpt, weights_only=True)  # tensors and plain numbers only
     assert state["updates"] == 2
-    a2, c2, curve2 = train(cfg, checkpoint=ckpt, progress=False)
+    a2, c2, curve2, snaps2 = train(cfg, checkpoint=ckpt, progress=False)
     assert torch.equal(_flat(a0), _flat(a2)) and torch.equal(_flat(c0), _flat(c2)) and curve0 == curve2
+    # snapshots at half the steps (kept across the resume) and at the end (= the final weights)
+    assert [s["steps"] for s in snaps0] == [s["steps"] for s in snaps2] == [60, 100]
+    assert all(torch.equal(a0.state_dict()[k], v) for k, v in snaps0[-1]["actor"].items())
+    assert all(torch.equal(snaps0[0]["actor"][k], v) for k, v in snaps2[0]["actor"].items())
     assert not torch.equal(_flat(a0), _flat(Actor()))
 
 
 def test_critic_warmup_leaves_the_actor_unchanged():
     init = (Actor(), Critic())
     cfg = A2CConfig(mode="cloudy", n_envs=2, workers=0, n_step=4, max_steps=16, horizon=10, critic_warmup_steps=16)
-    actor, critic, _ = train(cfg, init=init, progress=False)
+    actor, critic, *_ = train(cfg, init=init, progress=False)
     assert torch.equal(_flat(actor), _flat(init[0])) and not torch.equal(_flat(critic), _flat(init[1]))
 
 
 @pytest.mark.parametrize("kwargs, match", [({"mode": "meta", "n_envs": 3}, "multiple of 2"),
                                            ({"mode": "foggy"}, "unknown A2C mode 'foggy'"),
                                            ({"objective": "raw"}, "unknown objective 'raw'"),
-                                           ({"n_step": 0}, "n_step must be >= 1")])
+                                           ({"n_step": 0}, "n_step must be >= 1"),
+                                           ({"mode": "maml", "n_step": 1}, "n_step must be >= 1 .>= 2 for maml")])
 def test_bad_config_names_the_fix(kwargs, match):
     with pytest.raises(ValueError, match=match):
         A2CConfig(**kwargs)
+
+
+def test_maml_inner_loss_by_hand_and_adapt_is_one_sgd_step_on_it():
+    """inner_loss against numpy on fixed logits; adapt's displacement along a random direction d equals -alpha x
+    the loss's directional derivative by central finite differences (an independent path to the gradient)."""
+    from colalib.learn import maml
+
+    torch.manual_seed(0)
+    actor = Actor().double()
+    x = torch.rand(5, 6, 84, 84, dtype=torch.float64) * 2 - 1
+    acts, adv = torch.tensor([0, 3, 3, 17, 9]), torch.tensor([1.0, -0.5, 2.0, 0.0, 0.3], dtype=torch.float64)
+    with torch.no_grad():
+        logits = actor(x).numpy()
+    logp = logits - np.log(np.exp(logits - logits.max(1, keepdims=True)).sum(1, keepdims=True)) - logits.max(1,
+                                                                                                              keepdims=True)
+    a = (adv.numpy() - adv.numpy().mean()) / (adv.numpy().std(ddof=1) + 1e-8)
+    ent = -(np.exp(logp) * logp).sum(1)
+    ref = -(logp[np.arange(5), acts.numpy()] * a).mean() - 0.01 * ent.mean()
+    assert maml.inner_loss(actor, x, acts, adv, 0.01).item() == pytest.approx(ref, rel=1e-9)
+
+    adapted = maml.adapt(actor, x, acts, adv, alpha=0.1, entropy_coef=0.01)
+    theta = torch.nn.utils.parameters_to_vector(actor.parameters()).detach()
+    step = torch.nn.utils.parameters_to_vector(adapted.parameters()).detach() - theta
+    d = torch.randn_like(theta, dtype=torch.float64)
+    d /= d.norm()
+    probe = copy.deepcopy(actor)
+
+    def loss_at(v):
+        torch.nn.utils.vector_to_parameters(v, probe.parameters())
+        with torch.no_grad():
+            return float(maml.inner_loss(probe, x, acts, adv, 0.01))
+
+    eps = 1e-5
+    directional = (loss_at(theta + eps * d) - loss_at(theta - eps * d)) / (2 * eps)
+    assert float(step @ d) == pytest.approx(-0.1 * directional, rel=1e-4, abs=1e-10)
+    assert torch.equal(torch.nn.utils.parameters_to_vector(actor.parameters()).detach(), theta)  # unchanged

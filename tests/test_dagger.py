@@ -1,4 +1,4 @@
-"""The DAgger warm start: teacher labels, class weights, the stopping rule, determinism and the gate's rule."""
+"""The DAgger warm start: teacher labels, loss weights, the stopping rule, determinism and the gate's rule."""
 
 import numpy as np
 import pytest
@@ -24,20 +24,59 @@ def test_class_weights_by_hand():
     np.testing.assert_array_equal(dagger.class_weights(labels, balance=0.0).numpy()[:2], [1.0, 1.0])
 
 
+def test_weighted_loss_by_hand():
+    logits = torch.tensor([[2.0, 0.0, -1.0], [0.5, 0.5, 0.0]])
+    labels = torch.tensor([0, 2])
+    sw, cw = torch.tensor([4.0, 1.0]), torch.tensor([1.0, 1.0, 3.0])
+    ce = [-np.log(np.exp(2) / (np.exp(2) + 1 + np.exp(-1))), -np.log(1 / (2 * np.exp(0.5) + 1))]
+    w = [4.0 * 1.0, 1.0 * 3.0]
+    total = w[0] * ce[0] + w[1] * ce[1]
+    assert float(dagger.weighted_loss(logits, labels, sw, cw, "sum")) == pytest.approx(total, rel=1e-6)
+    assert float(dagger.weighted_loss(logits, labels, sw, cw)) == pytest.approx(total / sum(w), rel=1e-6)
+
+
+def test_state_weights_keep_the_teachers_action_mix_and_class_weights_do_not():
+    """The reason for weighting states, not labels: fit one state's action distribution (free logits) to labels
+    drawn from p. With state weights the minimiser is the labels' frequencies; with class weights w it is
+    w_a p_a renormalised, which is what made a class-balanced student brake at random."""
+    labels = torch.as_tensor(np.random.default_rng(0).choice(3, 3000, p=[0.7, 0.25, 0.05]))
+    freq = np.bincount(labels.numpy(), minlength=3) / len(labels)
+
+    def minimiser(sample_w, class_w):
+        logits = torch.zeros(3, requires_grad=True)
+        opt = torch.optim.LBFGS([logits], max_iter=200, tolerance_grad=1e-10, tolerance_change=1e-12)
+
+        def closure():
+            opt.zero_grad()
+            loss = dagger.weighted_loss(logits.expand(len(labels), 3), labels, sample_w, class_w)
+            loss.backward()
+            return loss
+
+        opt.step(closure)
+        return torch.softmax(logits.detach(), 0).numpy()
+
+    state_w = torch.full((len(labels),), 4.0)  # one state: its weight is the same for every label
+    np.testing.assert_allclose(minimiser(state_w, torch.ones(3)), freq, atol=1e-4)
+    cw = dagger.class_weights(labels.numpy(), balance=0.5)[:3]
+    biased = cw.numpy() * freq
+    np.testing.assert_allclose(minimiser(torch.ones(len(labels)), cw), biased / biased.sum(), atol=1e-4)
+
+
 def test_teacher_round_labels_every_state_with_the_teachers_action():
     """With beta = 1 and no noise the episode is the teacher's own drive; with a student driving (beta = 0) the
     executed actions are the student's but every label is still the teacher's choice in the visited state."""
-    from colalib.sim.drivers import LaneFollower, run_episode
+    from colalib.sim.drivers import run_episode
     from colalib.sim.env import make_env
 
     ep = dagger._episode(SMOKE, "rainy", 5, 40, None, 1.0, 0.0, 10.0)
-    ref = run_episode(make_env(SMOKE, "rainy", horizon=40), LaneFollower(10.0), 5)
+    ref = run_episode(make_env(SMOKE, "rainy", horizon=40), dagger.teacher(dagger.DaggerConfig()), 5)
     assert ep["return"] == ref["reward"] and ep["length"] == ref["steps"]
+    assert ep["following"].shape == ep["label"].shape and ep["following"].dtype == bool
     torch.manual_seed(0)
     student = Actor()
     ep = dagger._episode(SMOKE, "cloudy", 6, 25, student, 0.0, 0.0, 10.0)
     env = make_env(SMOKE, "cloudy", horizon=25)
-    teacher = LaneFollower(10.0)
+    teacher = dagger.teacher(dagger.DaggerConfig())
     obs, _ = env.reset(seed=6)
     gen = torch.Generator().manual_seed(6)
     for t in range(ep["length"]):
@@ -53,6 +92,7 @@ def test_fit_stops_on_the_held_out_loss_and_keeps_the_best_epoch():
     rng = np.random.default_rng(0)
     n = 64
     data = {"obs": rng.integers(0, 255, (n, 6, 84, 84), dtype=np.uint8), "label": rng.integers(0, 3, n),
+            "following": np.arange(n) % 3 == 0,
             "val": np.arange(n) % 4 == 0}  # random labels: the held-out loss soon stops improving
     cfg = dagger.DaggerConfig(max_epochs=8, patience=2, batch_size=32, lr=1e-3)
     actor, curve = dagger.fit(Actor(), data, cfg, seed=0, progress=False)
@@ -60,8 +100,8 @@ def test_fit_stops_on_the_held_out_loss_and_keeps_the_best_epoch():
     assert len(curve) < cfg.max_epochs  # stopped early
     best = int(np.argmin(losses))
     assert len(curve) - 1 - best >= cfg.patience - 1
-    again = dagger.evaluate_fit(actor, data, np.flatnonzero(data["val"]), dagger.class_weights(data["label"][
-        ~data["val"]]))
+    again = dagger.evaluate_fit(actor, data, np.flatnonzero(data["val"]),
+                                dagger.class_weights(data["label"][~data["val"]], cfg.balance), cfg)
     assert again["val_loss"] == pytest.approx(min(losses), rel=1e-5)
 
 
@@ -86,3 +126,39 @@ def test_gate_applies_its_rule_on_paired_seeds():
             r.student_return >= r.teacher_return
         assert r.passed == (r.student_crash_rate <= r.teacher_crash_rate + 0.05 and ok_return)
         assert r.difference == pytest.approx(r.student_return - r.teacher_return)
+
+
+def test_competence_table_applies_each_bar_by_hand():
+    """Synthetic paired episodes: theta_c passes (no crash, 0.95x the better driver), theta_r fails on crashes
+    (2 of 4 > 10 %), theta_meta passes in cloudy (above random and Forward on every seed) and fails in rain (its
+    paired difference to random straddles 0); a bar with a policy not evaluated is left out."""
+    import pandas as pd
+
+    from colalib.report.competence import competence_table
+
+    seeds = [1, 2, 3, 4]
+    rows = []
+
+    def add(policy, mode, rewards, crashes=(0, 0, 0, 0)):
+        rows.extend({"policy": policy, "mode": mode, "seed": s, "reward": float(r), "collided": bool(c),
+                     "mean_speed": 0.5} for s, r, c in zip(seeds, rewards, crashes))
+
+    for mode in ("cloudy", "rainy"):
+        add("driver_14", mode, [100, 100, 100, 100] if mode == "cloudy" else [10, 10, 10, 10])
+        add("driver_8", mode, [80, 80, 80, 80])
+        add("random", mode, [-50, -40, -30, -20])
+        add("forward", mode, [-200, -200, -200, -200])
+    add("theta_c", "cloudy", [95, 95, 95, 95])
+    add("theta_r", "rainy", [90, 90, 90, 90], crashes=(1, 1, 0, 0))
+    add("theta_meta", "cloudy", [0, 0, 0, 0])
+    add("theta_meta", "rainy", [-60, -30, -40, 0])
+    table = competence_table(pd.DataFrame(rows), seeds).set_index(["policy", "mode"])
+    assert sorted(table.index) == [("theta_c", "cloudy"), ("theta_meta", "cloudy"), ("theta_meta", "rainy"),
+                                   ("theta_r", "rainy")]
+    c = table.loc[("theta_c", "cloudy")]
+    assert c["passed"] and c["reference"] == "driver_14" and c["ratio"] == pytest.approx(0.95)
+    r = table.loc[("theta_r", "rainy")]
+    assert not r["passed"] and r["crash_rate"] == 0.5 and r["reference"] == "driver_8"
+    assert table.loc[("theta_meta", "cloudy"), "passed"]
+    m = table.loc[("theta_meta", "rainy")]
+    assert not m["passed"] and m["reference"] == "random" and m["difference_ci_lo"] <= 0 < m["difference_ci_hi"]

@@ -276,6 +276,43 @@ def test_traffic_cars_drive_as_highway_env_idm(monkeypatch):
     assert len(ours) > 400 and ours == stock
 
 
+def test_following_is_when_the_car_ahead_lowers_the_speed_command():
+    """``LaneFollower.following`` (the DAgger loss weight's flag) is True exactly when the throttle command is below
+    the free-road command for the driver's target speed; never on an empty road."""
+    from colalib.sim.vehicles import A_MAX, DRAG
+
+    driver = LaneFollower(10.0)
+    for n_npc, expect_some in ((0, False), (10, True)):
+        env = DynamicWeatherDriving(mode="cloudy", horizon=300, n_npc=n_npc)
+        env.reset(seed=3)
+        flags, done = [], False
+        while not done:
+            throttle, _ = driver.command(env)
+            free = float(np.clip(DRAG * 10.0 / A_MAX + 0.5 * (10.0 - env.ego.speed), -1, 1))
+            flags.append(driver.following(env))
+            if flags[-1]:
+                assert throttle < free
+            else:
+                assert throttle == free
+            _, _, done, _, _ = env.step(driver.action(env))
+        assert any(flags) == expect_some
+
+
+def test_feed_forward_cruise_settles_at_the_target_speed_in_every_weather():
+    """cruise_gain = 0 (the DAgger teacher): on a free road the throttle is DRAG * v / A_MAX, the same in every
+    state, and the car's dynamics bring it to the target speed, in rain as in cloud."""
+    from colalib.sim.vehicles import A_MAX, DRAG
+
+    driver = LaneFollower(10.0, cruise_gain=0.0)
+    for mode in ("cloudy", "rainy"):
+        env = DynamicWeatherDriving(mode=mode, horizon=500, n_npc=0)
+        env.reset(seed=1)
+        for _ in range(500):
+            assert driver.command(env)[0] == DRAG * 10.0 / A_MAX
+            env.step(driver.action(env))
+        assert abs(env.ego.speed - 10.0) < 0.2, (mode, env.ego.speed)
+
+
 def test_fast_neighbour_search_equals_highway_env():
     """LoopRoad.neighbour_vehicles vs the stock Road method on recorded traffic, for every car and every lane of
     its segment (10 IDM cars, so cars meet on shared and connected lanes). Both project the cars with the same lane

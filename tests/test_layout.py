@@ -132,7 +132,7 @@ def test_model_keys_follow_the_trainers_imports(tmp_path, monkeypatch):
     editing a report module does not."""
     copy = tmp_path / "colalib"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    before = {m: fingerprint.code_hash(m, package=copy) for m in ("colalib.learn.a3c", "colalib.learn.imitation")}
+    before = {m: fingerprint.code_hash(m, package=copy) for m in ("colalib.learn.a2c", "colalib.learn.dagger")}
     (copy / "report" / "plots.py").write_text((copy / "report" / "plots.py").read_text() + "\n# edited\n")
     assert {m: fingerprint.code_hash(m, package=copy) for m in before} == before
     (copy / "sim" / "env.py").write_text((copy / "sim" / "env.py").read_text() + "\n# edited\n")

@@ -8,7 +8,7 @@ from colalib.learn import a3c, models
 from colalib.pipeline import results
 from colalib.pipeline.config import get_preset
 
-TINY = dataclasses.replace(get_preset("smoke"), name="unit-tiny", imit_episodes=1, imit_steps=20, imit_epochs=1)
+TINY = dataclasses.replace(get_preset("smoke"), name="unit-tiny", dagger_episodes=1, dagger_steps=12, dagger_rounds=0)
 
 
 @pytest.fixture
@@ -23,7 +23,7 @@ def test_model_cache_reuses_and_invalidates(tmp_results):
     mtime = path.stat().st_mtime_ns
     _, _, info2 = models.train_warmstart(TINY, progress=False)
     assert info2["key"] == info1["key"] and path.stat().st_mtime_ns == mtime  # loaded, not retrained
-    _, _, info3 = models.train_warmstart(dataclasses.replace(TINY, imit_steps=25), progress=False)
+    _, _, info3 = models.train_warmstart(dataclasses.replace(TINY, dagger_steps=14), progress=False)
     assert info3["key"] != info1["key"] and path.stat().st_mtime_ns != mtime
 
 
@@ -79,3 +79,86 @@ def test_q_fits_in_two_processes_equal_one_after_the_other(tmp_results):
     assert path.stat().st_mtime_ns == mtime
     with pytest.raises(ValueError, match="n_jobs must be >= 1"):
         models.fit_q_models(TINY, jobs, n_jobs=0)
+
+
+def test_model_files_hold_float16_and_load_the_rounded_weights(tmp_results):
+    import torch
+
+    from colalib.learn.nets import Actor, Critic
+
+    torch.manual_seed(0)
+    actor, critic = Actor(), Critic()
+    path = models.save(models.model_dir(TINY) / "theta_c.pt", "k", {"config": {"a": 1}}, actor=actor, critic=critic)
+    raw = torch.load(path, weights_only=True)
+    assert all(v.dtype == torch.float16 for v in raw["actor"].values())
+    a, c, info = models.load_actor_critic(TINY, "theta_c")
+    for net, ref in ((a, actor), (c, critic)):
+        for k, v in net.state_dict().items():
+            want = models.rounded(ref.state_dict())[k]
+            assert v.dtype == torch.float32 and torch.equal(v, want), k
+            assert (v - ref.state_dict()[k]).abs().max() <= 1e-3 * ref.state_dict()[k].abs().max() + 1e-7
+    assert info == {"config": {"a": 1}}
+    assert path.stat().st_size < 0.55 * (sum(p.numel() for p in actor.parameters()) +
+                                          sum(p.numel() for p in critic.parameters())) * 4
+
+
+def test_snapshot_choice_takes_the_best_mean_validation_return_over_the_models_modes(monkeypatch):
+    """choose_snapshot on three snapshots whose (fake) validation return is written in the actor's head bias:
+    theta_meta is scored by its mean over cloudy and rainy, a tie goes to the later snapshot, and the rows say
+    what each snapshot scored on which seeds."""
+    import pandas as pd
+    import torch
+
+    from colalib.learn.nets import Actor
+    from colalib.sim import rollout
+
+    calls = []
+
+    def fake_evaluate(preset, mode, agent, seeds, n_jobs=2, desc=None, **kw):
+        calls.append((mode, list(seeds)))
+        score = float(agent.actor.head.bias[0]) + (10.0 if mode == "rainy" else 0.0)
+        return pd.DataFrame({"seed": seeds, "reward": [score] * len(seeds), "collided": [False] * len(seeds),
+                             "mean_speed": [0.5] * len(seeds)}), None
+
+    monkeypatch.setattr(rollout, "evaluate", fake_evaluate)
+    snaps = []
+    for steps, score in ((100, 1.0), (200, 3.0), (300, 3.0)):
+        actor = Actor()
+        with torch.no_grad():
+            actor.head.bias[0] = score
+        snaps.append({"steps": steps, "actor": actor.state_dict()})
+    best, rows = models.choose_snapshot(TINY, "theta_meta", snaps)
+    assert best == 2  # 3.0 ties at 200 and 300 steps: the later one
+    assert [(r["snapshot"], r["mode"]) for r in rows] == [(i, m) for i in range(3) for m in ("cloudy", "rainy")]
+    assert rows[1]["mean_reward"] == 11.0 and rows[2]["steps"] == 200
+    assert {tuple(s) for _, s in calls} == {tuple(models.validation_seeds(TINY))}
+    best, _ = models.choose_snapshot(TINY, "theta_c", snaps[:2])
+    assert best == 1 and calls[-1][0] == "cloudy"
+
+
+def test_training_runs_as_ray_tasks_give_the_weights_of_running_them_here(tmp_results):
+    """Two smoke trainings (theta_c and theta_r from one warm start) as tasks on a local Ray instance and one after
+    the other in this process: the same model files' weights, bit for bit."""
+    ray = pytest.importorskip("ray")
+    import torch
+
+    from colalib.learn.nets import Actor, Critic
+
+    tiny = dataclasses.replace(TINY, rl_steps=64, a2c_envs=2, critic_warmup_steps=16, snapshots=1, val_episodes=1,
+                               horizon=40)
+    torch.manual_seed(0)
+    init = (Actor(), Critic(), {"key": "warm"})
+    runs = [("theta_c", "aligned"), ("theta_r", "aligned")]
+    here = models.train_models(tiny, runs, init, progress=False, backend="joblib")
+    for stem in here:
+        (models.model_dir(tiny) / f"{stem}.pt").unlink()
+    try:
+        remote = models.train_models(tiny, runs, init, progress=False, backend="ray")
+    finally:
+        ray.shutdown()
+    assert list(here) == list(remote) == ["theta_c", "theta_r"]
+    for stem in here:
+        for a, b in ((here[stem][0], remote[stem][0]), (here[stem][1], remote[stem][1])):
+            for (k, v), w in zip(a.state_dict().items(), b.state_dict().values()):
+                assert torch.equal(v, w), (stem, k)
+        assert here[stem][2]["curve"] == remote[stem][2]["curve"]

@@ -97,7 +97,9 @@ def test_one_worker_training_is_deterministic():
 def test_resume_after_kill_gives_the_same_weights(tmp_path):
     full, _, curve_full = a3c.train(TINY, progress=False)
     ckpt = tmp_path / "a3c.ckpt"
-    a3c.train(TINY, checkpoint=ckpt, progress=False, stop_after_updates=3)  # killed after 3 updates
+    a3c.train(TINY, checkpoint=ckpt, progress=False, stop_after_updates=2)  # killed after 2 updates
+    state = torch.load(ckpt, weights_only=True)  # tensors and plain data: no pickled env
+    assert any(s["started"] and s["actions"] for s in state["worker"]["streams"])  # mid-episode: replayed
     resumed, _, curve = a3c.train(TINY, checkpoint=ckpt, progress=False)
     for k, v in full.state_dict().items():
         torch.testing.assert_close(v, resumed.state_dict()[k], rtol=0, atol=0)

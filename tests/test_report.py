@@ -123,3 +123,17 @@ def test_readme_blocks_are_up_to_date_with_the_result_files():
         found = re.search(rf"<!-- BEGIN {name} -->\n(.*?)\n?<!-- END {name} -->", text, re.S)
         assert found is not None, f"README has no block {name!r}"
         assert found.group(1).rstrip("\n") == body, f"README block {name!r} is stale: run tools/update_readme.py"
+
+
+def test_claims_on_policies_below_their_bars_are_untested():
+    import pandas as pd
+
+    rows = pd.DataFrame([{"claim": "t", "key": "transfer", "verdict": "reproduced"},
+                         {"claim": "c", "key": "cola_oracle", "verdict": "not reproduced"},
+                         {"claim": "k", "key": "classifier", "verdict": "inconclusive"}])
+    competence = pd.DataFrame({"policy": ["theta_c", "theta_r", "theta_meta"], "passed": [False, True, True]})
+    judged = claims.judge(rows, claims.below_bar(competence))
+    assert judged["verdict"].tolist() == ["untested (policies below bar: theta_c)", "not reproduced", "inconclusive"]
+    assert "key" not in judged
+    assert claims.judge(rows, claims.below_bar(None))["verdict"].tolist() == rows["verdict"].tolist()
+    assert set(claims.RESTS_ON) == set(claims.PAPER)

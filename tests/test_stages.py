@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,6 +14,8 @@ import pytest
 
 from colalib.pipeline import notebook, results, runner
 from colalib.pipeline.stages import STAGES, Pipeline, Stage, modules_used
+
+ROOT = results.ROOT
 
 FAKE_CODE = '''import hashlib, json, os, pathlib, time
 out = pathlib.Path("results") / PRESET / NAME
@@ -248,3 +251,24 @@ def test_reuse_upstream_checks_seeds_and_cola_settings(tmp_path, monkeypatch):
     for seeds, cola in (([1, 3], {"K": 10}), ([1, 2], {"K": 5}), ([1, 2], {"max_kl": 0.2})):
         with pytest.raises(ValueError, match="rerun `make figures PRESET=smoke`"):
             run.reuse_upstream("03_cola_vs_baselines", seeds, **cola)
+
+
+def test_editing_a_downstream_notebook_reruns_it_and_its_dependants_never_stage_01(tmp_path):
+    """On the smoke results of this run (``make test`` makes them first), with the models present as a clone gets
+    them shipped: editing notebook 05's code plans 05 and the report that reads it, and nothing upstream (no
+    retraining)."""
+    pipe = Pipeline("smoke")
+    if pipe.plan():
+        pytest.skip("the smoke results are not all valid (run `make test`, which makes them first)")
+    root = tmp_path / "clone"
+    (root / "results").mkdir(parents=True)
+    shutil.copytree(ROOT / "notebooks", root / "notebooks")
+    (root / "colalib").symlink_to(ROOT / "colalib")
+    shutil.copy(ROOT / "environment.lock", root / "environment.lock")
+    shutil.copytree(ROOT / "results" / "smoke", root / "results" / "smoke", copy_function=os.link)
+    assert Pipeline("smoke", root=root).plan() == []
+    nb_path = root / "notebooks" / "05_k_tradeoff.ipynb"
+    nb = nbformat.read(nb_path, as_version=4)
+    nb.cells.append(nbformat.v4.new_code_cell('print("a reader edits the notebook")'))
+    nbformat.write(nb, nb_path)
+    assert Pipeline("smoke", root=root).plan() == ["05_k_tradeoff", "07_report"]

@@ -162,27 +162,51 @@ def block_classifier() -> str | None:
 
 def block_policies() -> str | None:
     m = _load("results/default/01_meta_training/manifest.json")
-    path = ROOT / "results/default/01_meta_training/evaluation_summary.csv"
-    if m is None or not path.exists():
+    base = ROOT / "results/default/01_meta_training"
+    if m is None or not (base / "competence.csv").exists():
         return None
     import pandas as pd
 
-    s = pd.read_csv(path)
-    lines = ["| policy | weather | episodes | mean reward [95 % CI] | mean speed V | crash rate |",
-             "|---|---|---|---|---|---|"]
-    for r in s.itertuples():
-        lines.append(f"| {r.policy} | {r.mode} | {r.n} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
-                     f"{r.mean_speed:.2f} | {r.crash_rate:.2f} |")
+    gate = pd.read_csv(base / "warm_start_gate.csv")
+    lines = ["Warm start (DAgger student vs its teacher, validation seeds, sampled actions; "
+             "`warm_start_gate.csv`):", "",
+             "| weather | episodes | teacher reward | student reward (greedy) | ratio | teacher crash rate | "
+             "student crash rate (greedy) | gate |", "|---|---|---|---|---|---|---|---|"]
+    for r in gate.itertuples():
+        lines.append(f"| {r.mode} | {r.episodes} | {r.teacher_return:.1f} | {r.student_return:.1f} "
+                     f"({r.greedy_return:.1f}) | {r.return_ratio:.2f} | {r.teacher_crash_rate:.2f} | "
+                     f"{r.student_crash_rate:.2f} ({r.greedy_crash_rate:.2f}) | "
+                     f"{'pass' if r.passed else 'below bar'} |")
+    comp = pd.read_csv(base / "competence.csv")
+    lines += ["", "Competence (paired evaluation seeds; `competence.csv`):", "",
+              "| policy | weather | crash rate (bar) | mean reward | compared with | reference reward | bar |",
+              "|---|---|---|---|---|---|---|"]
+    for r in comp.itertuples():
+        rule = f"{r.ratio:.2f}x (>= 0.9x)" if r.rule == "driver" else \
+            f"difference {r.difference:.1f} [{r.difference_ci_lo:.1f}, {r.difference_ci_hi:.1f}] > 0"
+        lines.append(f"| {r.policy} | {r.mode} | {r.crash_rate:.2f} (<= {r.crash_limit:.2f}) | {r.mean_reward:.1f} | "
+                     f"{r.reference}: {rule} | {r.reference_reward:.1f} | {'pass' if r.passed else 'below bar'} |")
+    abl = pd.read_csv(base / "objective_ablation.csv")
+    lines += ["", "Objective ablation (same warm start, seeds, budget and snapshot rule; paired evaluation seeds; "
+              "`objective_ablation.csv`):", "",
+              "| policy | weather | training objective | mean reward [95 % CI] | minus aligned [95 % CI] | "
+              "crash rate | mean speed V |", "|---|---|---|---|---|---|---|"]
+    for r in abl.itertuples():
+        vs = "" if r.objective == "aligned" else \
+            f"{r.minus_aligned_mean:.1f} [{r.minus_aligned_ci_lo:.1f}, {r.minus_aligned_ci_hi:.1f}]"
+        lines.append(f"| {r.policy} | {r.mode} | {r.objective} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
+                     f"{vs} | {r.crash_rate:.2f} | {r.mean_speed:.2f} |")
     p = m["params"]
-    lines += ["", "| model | episodes | wall time |", "|---|---|---|",
-              f"| warmstart (behaviour cloning, {p['warmstart']['samples']} samples) | | "
+    lines += ["", "| model | trainer | episodes | snapshot (env steps) | wall time |", "|---|---|---|---|---|",
+              f"| warmstart (DAgger, {p['warmstart']['samples']} labelled states) | | | | "
               f"{p['warmstart']['seconds']:.0f} s |"]
     for name, info in p["models"].items():
-        lines.append(f"| {name} | {info['episodes']} | {info['seconds']:.0f} s |")
+        lines.append(f"| {name} | {info['trainer']} | {info['episodes']} | {info.get('snapshot_steps')} | "
+                     f"{info['seconds']:.0f} s |")
     for name, info in p["q"].items():
-        lines.append(f"| {name} ({info['samples']} samples) | | {info['seconds']:.0f} s |")
-    lines += ["", "Checks (95 % bootstrap CIs, paired seeds): " + "; ".join(
-        f"{k}: {'yes' if v else 'no'}" for k, v in {**p["learned"], **p["transfer"]}.items()) + "."]
+        lines.append(f"| {name} ({info['samples']} samples) | | | | {info['seconds']:.0f} s |")
+    lines += ["", "Transfer checks (95 % bootstrap CIs, paired seeds): " + "; ".join(
+        f"{k}: {'yes' if v else 'no'}" for k, v in p["transfer"].items()) + "."]
     return "\n".join(lines)
 
 
@@ -319,7 +343,7 @@ def block_paper_cost() -> str | None:
         lines.append(f"| stage 03 evaluation, {method} | {sec:.0f} s x {workers} processes, "
                      f"{d.cola_episodes} episodes | x {f:.0f} | {sec * workers * f / 3600:.1f} |")
     models = m1["params"]["models"]
-    per_step = sum(v["seconds"] for v in models.values()) * d.a3c_workers / (
+    per_step = sum(v["seconds"] for v in models.values()) * 2 / (  # the 2 cores of the default run
         sum(v["config"]["max_steps"] for v in models.values()))
     total_steps = 3 * p.rl_steps + 2 * p.meta_steps
     lines.append(f"| stage 01 RL (5 runs) | {per_step * 1000:.1f} CPU-ms per env step | {total_steps:,} steps | "

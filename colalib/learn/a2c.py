@@ -15,13 +15,18 @@ One update (CleanRL's ``ppo_atari`` layout without the clipped epochs; SB3's A2C
 4. actor loss ``-mean(log pi(a|s) A) - c_H mean(H(pi(.|s))) + beta_k mean(KL(pi_0(.|s) || pi(.|s)))`` (the last
    term, kickstarting toward the warm start pi_0 with beta annealed linearly to 0, keeps what the warm start drives
    well while RL improves it), critic loss ``mean((V(s) - R)^2) / 2``; gradient norms clipped; two Adam optimizers
-   (separate actor and critic networks, as the authors' code).
+   (separate actor and critic networks, as the authors' code). Optionally (``teacher_coef > 0``, kickstarting from
+   the privileged teacher, Schmitt et al. 2018) ``+ c_T mean CE(pi(.|s), a_teacher(s))`` over the visited states in
+   which the car ahead limits the scripted teacher's speed (``teacher_states``), the teacher labelling each state in
+   the env's worker (``VecEnv.labels``): car following stays supervised while RL is free on the open road.
 
 ``mode`` is a weather (``cloudy``, ``rainy``, ``dynamic``: one stationary or the dynamic mode in every env) or
 ``meta``: Algorithm 1, half the envs in z_c and half in z_r, and the update is the mean over the two modes of each
 mode's loss, so its gradient is the mean of the per-mode policy gradients
-``theta_{k+1} = theta_k + alpha / |Z| sum_z grad J_z``. ``critic_warmup_steps`` first fits the critic alone on the
-warm-start policy's returns, so the first actor update does not follow critic error.
+``theta_{k+1} = theta_k + alpha / |Z| sum_z grad J_z``; or ``maml``: first-order MAML on the same envs, whose inner
+step (``colalib.learn.maml.adapt``) is taken on the first half of each rollout and evaluated on the second.
+``critic_warmup_steps`` first fits the critic alone on the warm-start policy's returns, so the first actor update
+does not follow critic error.
 
 Deterministic: the parent draws every action and episode seed, so the same config gives the same weights to the
 bit on one machine whatever the process timing. A checkpoint holds tensors and plain numbers only (loaded with
@@ -34,6 +39,7 @@ from __future__ import annotations
 import copy
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -48,13 +54,18 @@ from colalib.pipeline import results
 from colalib.pipeline.seeding import keyed_seed
 from colalib.sim.weather import MODES, WEATHERS
 
+BATCHED = ("meta", "maml")
+"""Modes whose envs are split evenly over the modes of Z."""
+A2C_MODES = (*WEATHERS, *BATCHED)
+
 
 @dataclass
 class A2CConfig:
     """One synchronous actor-critic run (fields documented in the module docstring)."""
 
     mode: str = "dynamic"
-    """A weather (every env in it) or ``meta`` (Algorithm 1: half the envs in each mode of Z)."""
+    """A weather (every env in it), ``meta`` (Algorithm 1: half the envs in each mode of Z) or ``maml`` (first-order
+    MAML over the modes of Z, half the envs in each)."""
     objective: str = "aligned"
     """The training reward: ``aligned`` (default), ``clip`` or ``sign`` (``colalib.learn.objective``)."""
     max_steps: int = 200_000
@@ -75,30 +86,42 @@ class A2CConfig:
     """Env steps over which the KL weight falls linearly to 0 (0: constant)."""
     critic_warmup_steps: int = 0
     """Env steps at the start in which only the critic learns."""
+    maml_alpha: float = 0.01
+    """MAML's inner SGD step size (``colalib.learn.maml.adapt``), mode ``maml`` only."""
+    teacher_coef: float = 0.0
+    """Weight of the privileged teacher's cross-entropy on the visited states (module docstring); 0: off."""
+    teacher_states: str = "following"
+    """Where the teacher term applies: ``following`` (states in which the car ahead limits the teacher's speed) or
+    ``all``."""
     horizon: int = 1200
     delta_t: float = 1.0
     n_npc: int = 6
     seed: int = 0
     checkpoint_every: int = 50
     """Updates between checkpoints."""
+    snapshots: int = 0
+    """Keep this many snapshots of (actor, critic), after the update that crosses each ``k / snapshots`` of
+    ``max_steps`` (the last one is the final weights); the caller picks one on validation seeds."""
     learn_threads: int = 2
     """torch threads of the gradient step (the env workers wait meanwhile, so the cores are free); the rollout's
     forward passes run with one thread while the workers step. Results depend on it (float reduction order)."""
 
     def __post_init__(self):
-        if self.mode not in (*WEATHERS, "meta"):
-            raise ValueError(f"unknown A2C mode {self.mode!r}; use one of {(*WEATHERS, 'meta')}")
+        if self.mode not in A2C_MODES:
+            raise ValueError(f"unknown A2C mode {self.mode!r}; use one of {A2C_MODES}")
         if self.objective not in OBJECTIVES:
             raise ValueError(f"unknown objective {self.objective!r}; use one of {OBJECTIVES}")
-        if self.n_envs < 1 or (self.mode == "meta" and self.n_envs % len(MODES)):
+        if self.n_envs < 1 or (self.mode in BATCHED and self.n_envs % len(MODES)):
             raise ValueError(f"n_envs must be >= 1 (a multiple of {len(MODES)} for meta), got {self.n_envs}")
-        if self.n_step < 1:
-            raise ValueError(f"n_step must be >= 1, got {self.n_step}")
+        if self.n_step < (2 if self.mode == "maml" else 1):
+            raise ValueError(f"n_step must be >= 1 (>= 2 for maml: its halves), got {self.n_step}")
         if self.learn_threads < 1:
             raise ValueError(f"learn_threads must be >= 1, got {self.learn_threads}")
+        if self.teacher_states not in ("following", "all"):
+            raise ValueError(f"teacher_states must be 'following' or 'all', got {self.teacher_states!r}")
 
     def env_modes(self) -> list[str]:
-        if self.mode == "meta":
+        if self.mode in BATCHED:
             return [MODES[i * len(MODES) // self.n_envs] for i in range(self.n_envs)]
         return [self.mode] * self.n_envs
 
@@ -109,10 +132,24 @@ def _kl_weight(cfg: A2CConfig, steps: int) -> float:
     return float(cfg.kl_coef) * max(0.0, 1.0 - steps / cfg.kl_anneal_steps)
 
 
+def teacher_term(cfg: A2CConfig, logp_all: torch.Tensor, labels: torch.Tensor | None,
+                 following: torch.Tensor | None) -> torch.Tensor:
+    """Mean cross-entropy of the policy's log-probabilities to the privileged teacher's labels over the states
+    ``cfg.teacher_states`` selects (0 when there are none, or the term is off)."""
+    if cfg.teacher_coef == 0 or labels is None:
+        return torch.zeros(())
+    mask = following if cfg.teacher_states == "following" else torch.ones_like(following)
+    if not bool(mask.any()):
+        return torch.zeros(())
+    return -logp_all[mask].gather(1, labels[mask][:, None]).mean()
+
+
 def losses(cfg: A2CConfig, actor: Actor, critic: Critic, teacher: Actor | None, x: torch.Tensor,
-           actions: torch.Tensor, returns: torch.Tensor, groups: list[torch.Tensor], kl_weight: float):
+           actions: torch.Tensor, returns: torch.Tensor, groups: list[torch.Tensor], kl_weight: float,
+           labels: torch.Tensor | None = None, following: torch.Tensor | None = None):
     """Actor and critic losses of one batch (module docstring, step 4): the mean over ``groups`` (index tensors,
-    one per mode) of each group's loss. x (B, 6, 84, 84) float; actions, returns (B,)."""
+    one per mode) of each group's loss. x (B, 6, 84, 84) float; actions, returns (B,); labels and following (B,):
+    the privileged teacher's label of each state (``teacher_coef > 0`` only)."""
     logits, values = actor(x), critic(x)
     logp_all = torch.log_softmax(logits, 1)
     logp = logp_all.gather(1, actions[:, None])[:, 0]
@@ -129,10 +166,12 @@ def losses(cfg: A2CConfig, actor: Actor, critic: Critic, teacher: Actor | None, 
     if teacher is not None and kl_weight > 0:
         with torch.no_grad():
             logq = torch.log_softmax(teacher(x), 1)
-        kl = (logq.exp() * (logq - logp_all)).sum(1).mean()
+        kl = (logq.exp() * (logq - logp_all)).sum(1).mean()  # _kl's formula on the logits already computed
         actor_loss = actor_loss + kl_weight * kl
+    imitation = teacher_term(cfg, logp_all, labels, following)
+    actor_loss = actor_loss + cfg.teacher_coef * imitation
     return actor_loss, critic_loss, {"entropy": float(entropy.detach().mean()), "value": float(values.detach().mean()),
-                                     "kl": float(kl.detach())}
+                                     "kl": float(kl.detach()), "teacher_ce": float(imitation.detach())}
 
 
 class _Run:
@@ -149,6 +188,7 @@ class _Run:
         self.gen = torch.Generator().manual_seed(keyed_seed(cfg.seed, 10_000, 0))
         self.steps = self.updates = 0
         self.curve: list[dict] = []
+        self.snapshots: list[dict] = []
         n = cfg.n_envs
         self.episode = [0] * n
         self.actions: list[list[int]] = [[] for _ in range(n)]
@@ -159,7 +199,7 @@ class _Run:
                 "teacher": None if self.teacher is None else self.teacher.state_dict(),
                 "opt_a": self.opt_a.state_dict(), "opt_c": self.opt_c.state_dict(), "gen": self.gen.get_state(),
                 "steps": self.steps, "updates": self.updates, "curve": self.curve, "episode": self.episode,
-                "actions": self.actions, "stats": self.stats}
+                "actions": self.actions, "stats": self.stats, "snapshots": self.snapshots}
 
     def load_state_dict(self, state: dict) -> None:
         self.actor.load_state_dict(state["actor"])
@@ -169,7 +209,7 @@ class _Run:
         self.opt_a.load_state_dict(state["opt_a"])
         self.opt_c.load_state_dict(state["opt_c"])
         self.gen.set_state(state["gen"])
-        for k in ("steps", "updates", "curve", "episode", "actions", "stats"):
+        for k in ("steps", "updates", "curve", "episode", "actions", "stats", "snapshots"):
             setattr(self, k, state[k])
 
 
@@ -179,10 +219,25 @@ def _checkpoint(run: _Run, path: Path | None) -> None:
             torch.save(run.state_dict(), tmp)
 
 
+class TrainResult(NamedTuple):
+    actor: Actor
+    critic: Critic
+    curve: list[dict]
+    """One dict per finished episode: evaluation return, training return, length, mean speed, crash flag, mode and
+    the env steps so far."""
+    snapshots: list[dict]
+    """``cfg.snapshots`` dicts: steps, updates, actor and critic state dicts."""
+
+
+def _snapshot_due(run: _Run) -> bool:
+    cfg = run.cfg
+    k = len(run.snapshots) + 1
+    return k <= cfg.snapshots and run.steps * cfg.snapshots >= k * cfg.max_steps
+
+
 def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple[Actor, Critic] | None = None,
-          progress: bool = True, stop_after_updates: int | None = None):
-    """Train and return (actor, critic, curve): ``curve`` is one dict per finished episode (its evaluation return,
-    training return, length, mean speed, crash flag, mode and the env steps so far).
+          progress: bool = True, stop_after_updates: int | None = None) -> TrainResult:
+    """Train and return the final (actor, critic), the learning curve and the snapshots (``TrainResult``).
 
     ``init``: start from copies of (actor, critic). ``checkpoint``: resume from / save to this file (a checkpoint of
     another configuration is not resumed). ``stop_after_updates`` ends this call early (a simulated kill in tests).
@@ -199,7 +254,10 @@ def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple[Actor, Cri
         run.load_state_dict(state)
     modes = cfg.env_modes()
     groups = [torch.as_tensor([i for i in range(cfg.n_envs) if modes[i] == m]) for m in dict.fromkeys(modes)]
-    specs = [EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc) for m in modes]
+    from colalib.learn.dagger import TEACHER_CRUISE_GAIN, TEACHER_MPS
+
+    teach = TEACHER_MPS if cfg.teacher_coef > 0 else 0.0
+    specs = [EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc, teach, TEACHER_CRUISE_GAIN) for m in modes]
     bar = tqdm(total=cfg.max_steps, initial=run.steps, desc=f"a2c {cfg.mode}", disable=not progress, leave=False,
                mininterval=2.0)
     this_call = 0
@@ -211,29 +269,72 @@ def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple[Actor, Cri
         while run.steps < cfg.max_steps and (stop_after_updates is None or this_call < stop_after_updates):
             obs = _update(run, venv, obs, groups, modes)
             this_call += 1
+            if _snapshot_due(run):
+                run.snapshots.append({"steps": run.steps, "updates": run.updates,
+                                      "actor": copy.deepcopy(run.actor.state_dict()),
+                                      "critic": copy.deepcopy(run.critic.state_dict())})
             bar.update(cfg.n_step * cfg.n_envs)
             if run.updates % cfg.checkpoint_every == 0:
                 _checkpoint(run, checkpoint)
     bar.close()
     _checkpoint(run, checkpoint)
-    return run.actor.eval(), run.critic.eval(), run.curve
+    return TrainResult(run.actor.eval(), run.critic.eval(), run.curve, run.snapshots)
 
 
 def _update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tensor], modes: list[str]) -> np.ndarray:
     """One rollout of ``n_step`` steps and one gradient step; returns the observations after the rollout."""
+    cfg = run.cfg
+    if cfg.mode == "maml":
+        from colalib.learn.a2c_maml import maml_update  # it builds on this module's rollout
+
+        return maml_update(run, venv, obs, groups, modes)
+    buf, obs = _rollout(run, venv, obs, cfg.n_step, modes, lambda o: sample_actions(run.actor, o, run.gen))
+    returns = _returns(run, buf, obs)
+    with _learn_threads(cfg):
+        _gradient_step(run, buf, returns, groups)
+    run.updates += 1
+    return obs
+
+
+class _learn_threads:
+    """``cfg.learn_threads`` torch threads inside the block (the env workers wait meanwhile)."""
+
+    def __init__(self, cfg: A2CConfig):
+        self.n = cfg.learn_threads
+
+    def __enter__(self):
+        self.before = torch.get_num_threads()
+        torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        torch.set_num_threads(self.before)
+
+
+def _returns(run: _Run, buf: dict, obs: np.ndarray) -> np.ndarray:
+    """n-step returns of a rollout, bootstrapped from the critic at ``obs`` (the states after it)."""
+    with torch.no_grad():
+        bootstrap = run.critic(preprocess(obs)).numpy()
+    return n_step_returns(buf["rew"], bootstrap, run.cfg.gamma, dones=buf["done"])
+
+
+def _rollout(run: _Run, venv: VecEnv, obs: np.ndarray, steps: int, modes: list[str], act) -> tuple[dict, np.ndarray]:
+    """``steps`` lockstep steps with actions ``act(obs)``; records the curve's finished episodes and resets them.
+    Returns the buffers (obs, act, rew = training reward, done; each (steps, n, ...)) and the last observations."""
     cfg, n = run.cfg, run.cfg.n_envs
-    buf_obs = np.zeros((cfg.n_step, n, *obs.shape[1:]), np.uint8)
-    buf_act = np.zeros((cfg.n_step, n), np.int64)
-    buf_rew = np.zeros((cfg.n_step, n))
-    buf_done = np.zeros((cfg.n_step, n))
-    for k in range(cfg.n_step):
-        actions = sample_actions(run.actor, obs, run.gen)
+    buf = {"obs": np.zeros((steps, n, *obs.shape[1:]), np.uint8), "act": np.zeros((steps, n), np.int64),
+           "rew": np.zeros((steps, n)), "done": np.zeros((steps, n))}
+    if cfg.teacher_coef > 0:
+        buf["label"], buf["following"] = np.zeros((steps, n), np.int64), np.zeros((steps, n), bool)
+    for k in range(steps):
+        if cfg.teacher_coef > 0:
+            buf["label"][k], buf["following"][k] = venv.labels()
+        actions = act(obs)
         nxt, rewards, dones, infos = venv.step(actions)
-        buf_obs[k], buf_act[k], buf_done[k] = obs, actions, dones
+        buf["obs"][k], buf["act"][k], buf["done"][k] = obs, actions, dones
         for i in range(n):
             r_eval = float(rewards[i])
             r_train = training_reward(cfg.objective, r_eval, infos[i])
-            buf_rew[k, i] = r_train
+            buf["rew"][k, i] = r_train
             run.actions[i].append(int(actions[i]))
             st = run.stats[i]
             st[0] += r_eval
@@ -253,35 +354,34 @@ def _update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tensor]
             for i in ended:
                 nxt[i] = fresh[i]
         obs = nxt
-    with torch.no_grad():
-        bootstrap = run.critic(preprocess(obs)).numpy()
-    returns = n_step_returns(buf_rew, bootstrap, cfg.gamma, dones=buf_done)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(cfg.learn_threads)
-    try:
-        _gradient_step(run, buf_obs, buf_act, returns, groups)
-    finally:
-        torch.set_num_threads(threads)
-    run.updates += 1
-    return obs
+    return buf, obs
 
 
-def _gradient_step(run: _Run, buf_obs: np.ndarray, buf_act: np.ndarray, returns: np.ndarray,
-                   groups: list[torch.Tensor]) -> None:
+def _flat(buf_x: np.ndarray, g: torch.Tensor) -> np.ndarray:
+    """Group ``g``'s envs of a (steps, n, ...) buffer, flattened step-major."""
+    return buf_x[:, g.numpy()].reshape(-1, *buf_x.shape[2:])
+
+
+def _gradient_step(run: _Run, buf: dict, returns: np.ndarray, groups: list[torch.Tensor]) -> None:
     cfg, n = run.cfg, run.cfg.n_envs
     # Flatten step-major; group g's samples are its envs at every step.
-    x = preprocess(buf_obs.reshape(-1, *buf_obs.shape[2:]))
+    x = preprocess(buf["obs"].reshape(-1, *buf["obs"].shape[2:]))
     flat_groups = [torch.cat([g + k * n for k in range(cfg.n_step)]) for g in groups]
+    labels = {k: torch.as_tensor(buf[k].reshape(-1)) for k in ("label", "following") if k in buf}
     actor_loss, critic_loss, _ = losses(cfg, run.actor, run.critic, run.teacher, x,
-                                        torch.as_tensor(buf_act.reshape(-1)),
+                                        torch.as_tensor(buf["act"].reshape(-1)),
                                         torch.as_tensor(returns.reshape(-1), dtype=torch.float32), flat_groups,
-                                        _kl_weight(cfg, run.steps))
-    run.opt_c.zero_grad()
-    critic_loss.backward()
-    nn.utils.clip_grad_norm_(run.critic.parameters(), cfg.max_grad_norm)
-    run.opt_c.step()
+                                        _kl_weight(cfg, run.steps), labels.get("label"), labels.get("following"))
+    descend(run.opt_c, run.critic, critic_loss, cfg.max_grad_norm)
     if run.steps > cfg.critic_warmup_steps:
-        run.opt_a.zero_grad()
-        actor_loss.backward()
-        nn.utils.clip_grad_norm_(run.actor.parameters(), cfg.max_grad_norm)
-        run.opt_a.step()
+        descend(run.opt_a, run.actor, actor_loss, cfg.max_grad_norm)
+
+
+def descend(opt: torch.optim.Optimizer, net: nn.Module, loss: torch.Tensor | None, max_grad_norm: float) -> None:
+    """One optimizer step of ``net`` on ``loss`` (None: on the gradients already in ``.grad``), its gradient norm
+    clipped to ``max_grad_norm``."""
+    if loss is not None:
+        opt.zero_grad()
+        loss.backward()
+    nn.utils.clip_grad_norm_(net.parameters(), max_grad_norm)
+    opt.step()

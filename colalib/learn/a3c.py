@@ -6,16 +6,16 @@ the global weights through a shared Adam. ``A3CConfig.mode`` picks the algorithm
 (Algorithm 1, ``colalib.learn.meta``) or ``maml`` (``colalib.learn.maml``).
 
 Determinism and resume: with one worker, training runs in the calling process and is deterministic (same
-seed, identical weights). Checkpoints hold the weights, the optimizer, counters, the learning curve, the
-RNG state and the pickled envs, so a killed run started again resumes exactly where the checkpoint was
+seed, identical weights). Checkpoints hold tensors and plain numbers only (loaded with ``weights_only=True``):
+the weights, the optimizers, counters, the learning curve, the sampling generator and each env's running episode
+as its seed and actions, replayed on resume, so a killed one-worker run resumes exactly where the checkpoint was
 taken. With several workers the interleaving of updates is up to the OS (as in any A3C); a resumed run
-continues but is not bit-identical.
+continues with fresh episodes but is not bit-identical.
 """
 
 from __future__ import annotations
 
 import copy
-import pickle
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -43,8 +43,15 @@ def _new_state(cfg: A3CConfig, actor: Actor | None = None, critic: Critic | None
 
 def _save(path: Path, payload: dict) -> None:
     with results.atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            pickle.dump(payload, f, protocol=pickle.HIGHEST_PROTOCOL)
+        torch.save(payload, tmp)
+
+
+def _load(path: Path | None, cfg: A3CConfig) -> dict | None:
+    """A checkpoint of this configuration (tensors and plain data only), or None."""
+    if not path or not Path(path).exists():
+        return None
+    state = torch.load(path, weights_only=True)
+    return state if state.get("cfg") == asdict(cfg) else None  # another configuration's is not resumed
 
 
 def _done(cfg: A3CConfig, steps: int, episodes: int) -> bool:
@@ -73,25 +80,25 @@ def train(cfg: A3CConfig, checkpoint: Path | None = None, init: tuple[Actor, Cri
 def _train_inline(cfg, checkpoint, init, progress, stop_after_updates, env_factory):
     from tqdm import tqdm
 
-    state = pickle.loads(Path(checkpoint).read_bytes()) if checkpoint and Path(checkpoint).exists() else None
-    if state is not None and state["cfg"] != asdict(cfg):
-        state = None  # a checkpoint of another configuration is not resumed
-    if state is None:
-        init = (copy.deepcopy(init[0]), copy.deepcopy(init[1])) if init else (None, None)
-        actor, critic, opt_a, opt_c = _new_state(cfg, *init)
-        worker = Worker(cfg, 0, actor, critic, opt_a, opt_c, env_factory)
-        curve, plateau, elapsed = [], LrPlateau(cfg.lr_schedule, cfg.plateau_window, cfg.plateau_patience), 0.0
-    else:
-        worker, curve, elapsed = state["worker"], state["curve"], state["elapsed"]
-        plateau = LrPlateau(cfg.lr_schedule, cfg.plateau_window, cfg.plateau_patience)
+    state = _load(checkpoint, cfg)
+    init = (copy.deepcopy(init[0]), copy.deepcopy(init[1])) if init and state is None else (None, None)
+    actor, critic, opt_a, opt_c = _new_state(cfg, *init)
+    worker = Worker(cfg, 0, actor, critic, opt_a, opt_c, env_factory)
+    curve, plateau, elapsed = [], LrPlateau(cfg.lr_schedule, cfg.plateau_window, cfg.plateau_patience), 0.0
+    if state is not None:
+        for net, key in ((actor, "actor"), (critic, "critic"), (opt_a, "opt_actor"), (opt_c, "opt_critic")):
+            net.load_state_dict(state[key])
+        worker.load_state_dict(state["worker"])
         plateau.load_state_dict(state["plateau"])
-        actor, critic = worker.g_actor, worker.g_critic
+        curve, elapsed = state["curve"], state["elapsed"]
     t0, last_ckpt, updates = time.perf_counter(), time.perf_counter(), 0
     bar = tqdm(total=cfg.max_steps, initial=worker.steps, desc=f"a3c {cfg.mode}", disable=not progress,
                leave=False, mininterval=2.0)
 
     def snapshot():
-        _save(checkpoint, {"cfg": asdict(cfg), "worker": worker, "curve": curve, "plateau": plateau.state_dict(),
+        _save(checkpoint, {"cfg": asdict(cfg), "actor": actor.state_dict(), "critic": critic.state_dict(),
+                           "opt_actor": opt_a.state_dict(), "opt_critic": opt_c.state_dict(),
+                           "worker": worker.state_dict(), "curve": curve, "plateau": plateau.state_dict(),
                            "elapsed": elapsed + time.perf_counter() - t0})
 
     while not _done(cfg, worker.steps, len(curve)):
@@ -133,9 +140,7 @@ def _train_processes(cfg, checkpoint, init, progress):
     import torch.multiprocessing as mp
     from tqdm import tqdm
 
-    state = torch.load(checkpoint, weights_only=False) if checkpoint and Path(checkpoint).exists() else None
-    if state is not None and state["cfg"] != asdict(cfg):
-        state = None
+    state = _load(checkpoint, cfg)
     # Copies: the global nets are trained in place, and the caller's warm start must stay what it was.
     init = (copy.deepcopy(init[0]), copy.deepcopy(init[1])) if init and state is None else (None, None)
     actor, critic, opt_a, opt_c = _new_state(cfg, *init)

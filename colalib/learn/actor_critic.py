@@ -161,6 +161,8 @@ class Stream:
     ep_len: int = 0
     ep_speed: float = 0.0
     ep_start: float = field(default_factory=time.perf_counter)
+    actions: list = field(default_factory=list)
+    """The running episode's actions (a checkpoint rebuilds the env by replaying them from the episode's seed)."""
 
 
 class Worker:
@@ -186,6 +188,27 @@ class Worker:
         # an episode's seed: keyed by (worker, mode, episode)
         s.obs, _ = s.env.reset(seed=keyed_seed(self.cfg.seed, self.id, s.mode_index, s.episode))
         s.ep_reward, s.ep_len, s.ep_speed, s.ep_start = 0.0, 0, 0.0, time.perf_counter()
+        s.actions = []
+
+    def state_dict(self) -> dict:
+        """Plain data (no env, no pickle): the sampling generator, the step count and each stream's running
+        episode; ``load_state_dict`` rebuilds each env by replaying the episode's actions from its seed."""
+        return {"gen": self.gen.get_state(), "steps": self.steps,
+                "streams": [{"episode": s.episode, "started": s.obs is not None, "actions": list(s.actions),
+                             "ep_reward": s.ep_reward, "ep_len": s.ep_len, "ep_speed": s.ep_speed}
+                            for s in self.streams]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.gen.set_state(state["gen"])
+        self.steps = state["steps"]
+        for s, st in zip(self.streams, state["streams"]):
+            s.episode, s.obs = st["episode"], None
+            if st["started"]:
+                self._reset(s)
+                for a in st["actions"]:
+                    s.obs, *_ = s.env.step(a)
+                s.actions = list(st["actions"])
+            s.ep_reward, s.ep_len, s.ep_speed = st["ep_reward"], st["ep_len"], st["ep_speed"]
 
     def segment_gradients(self, s: Stream, finished: list) -> tuple[list, list]:
         """Roll up to n steps in stream s; returns the actor and critic gradients of its loss."""
@@ -199,6 +222,7 @@ class Worker:
                 probs = torch.softmax(self.actor(x), dim=1)[0]
             a = int(torch.multinomial(probs, 1, generator=self.gen))
             s.obs, r, done, _, info = s.env.step(a)
+            s.actions.append(a)
             obs.append(x[0])
             actions.append(a)
             rewards.append(float(np.clip(r, -1.0, 1.0)))

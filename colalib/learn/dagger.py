@@ -7,12 +7,24 @@ mistakes lead to (closing fast on a car, drifting out of the lane), which the te
 
 Design choices, each from what a throw-away prototype measured (see the policy issue):
 
-- **One teacher in every weather** (``TEACHER_MPS``, the lane follower at one target speed): the labels are then a
-  function of what the camera shows. A target speed drawn per episode is invisible in the image, and its brake
-  labels ("faster than this episode's hidden target") taught the student to brake at random. The teacher is
-  mode-agnostic, so whatever separates theta_c from theta_r comes from RL.
-- **Class-balanced cross-entropy** (weights ``(count / mean count) ^ -BALANCE`` over the 18 actions in the
-  aggregate data): rare braking and steering labels count without oversampling.
+- **One teacher in every weather** (``TEACHER_MPS``, the lane follower at one target speed) **that cruises on its
+  feed-forward throttle** (``TEACHER_CRUISE_GAIN = 0``): the labels are then a function of what the camera shows.
+  With stage 00's speed feedback (0.5 per m/s of speed error) most free-road throttle labels said "a little faster
+  or slower than 10 m/s", which two 84 x 84 frames show poorly (in fog hardly at all): a student trained on them
+  (30 validation seeds) drove at 0.79 / 0.20 of full speed vs the teacher's 0.85 in cloudy / rainy weather, its
+  expected throttle 0.09 where the teacher's labels averaged 0.61. The feed-forward throttle alone settles at the
+  target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
+  and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. The
+  teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL.
+- **Car-following states weighted, labels not**: each state's cross-entropy counts ``follow_weight`` times when
+  the car ahead limits the teacher's speed (``LaneFollower.following``, privileged, known at labelling time; ~9 %
+  of the teacher's states), else once. A weight that depends on the state only leaves the minimiser of the loss,
+  the teacher's action distribution in each state, unchanged, so the student's *sampled* actions (what evaluation
+  executes) keep the teacher's mix. Class weights over the actions (``balance`` > 0, kept as an option) do not:
+  the weighted loss is minimised by ``w_a p(a|s)`` renormalised, and a prototype trained with ``balance = 0.5``
+  drove at 0.69x / 0.62x of the teacher's speed (return 0.48x / 0.64x in cloudy / rainy, 30 seeds each) because it
+  braked at random; folding ``-log w_a`` back into its logits made it crash in 50-62 % of episodes instead: the
+  up-weighted brakes had hidden that it did not brake where it must.
 - **Each fit converges**: Adam on the aggregate data until the held-out cross-entropy (a split by episode) has not
   improved for ``patience`` epochs, keeping the best epoch's weights; each round starts from the previous round's.
 - **Rounds mix** ``beta_r = beta0^r``: in round r the teacher's action is executed with probability beta_r, else
@@ -36,8 +48,10 @@ from colalib.sim.actions import N_ACTIONS
 
 TEACHER_MPS = 10.0
 """The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14)."""
-BALANCE = 0.5
-"""Exponent of the class weights (0: plain cross-entropy, 1: fully inverse-frequency)."""
+TEACHER_CRUISE_GAIN = 0.0
+"""The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
+FOLLOW_WEIGHT = 4.0
+"""Weight of a car-following state's cross-entropy (other states: 1)."""
 
 
 @dataclass
@@ -59,14 +73,31 @@ class DaggerConfig:
     batch_size: int = 128
     lr: float = 3e-4
     teacher_mps: float = TEACHER_MPS
+    teacher_cruise_gain: float = TEACHER_CRUISE_GAIN
+    follow_weight: float = FOLLOW_WEIGHT
+    """Weight of the states in which the car ahead limits the teacher's speed (module docstring)."""
+    balance: float = 0.0
+    """Exponent of optional class weights ``(count / mean count) ^ -balance`` (0: none; biases sampled actions)."""
     seed: int = 0
 
 
+DATA_KEYS = ("obs", "label", "following", "val")
+"""The arrays of a round's (and the aggregate) data, one entry per state."""
+
+
+def teacher(cfg: DaggerConfig):
+    """The privileged scripted teacher of ``cfg`` (a lane follower)."""
+    from colalib.sim.drivers import LaneFollower
+
+    return LaneFollower(target_speed=cfg.teacher_mps, cruise_gain=cfg.teacher_cruise_gain)
+
+
 def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, beta: float, epsilon: float,
-             teacher_mps: float) -> dict:
+             teacher_mps: float, cruise_gain: float = TEACHER_CRUISE_GAIN) -> dict:
     """One episode: the executed action is the teacher's with probability ``beta`` (else the student's sampled
     one, or a random one with probability ``epsilon`` when there is no student); every state gets the teacher's
-    label. Returns obs (T, 6, 84, 84) uint8, label (T,), and the episode's return, length and crash flag."""
+    label. Returns obs (T, 6, 84, 84) uint8, label (T,), following (T,) bool (the car ahead limits the teacher's
+    speed), and the episode's return, length and crash flag."""
     from colalib.sim.drivers import LaneFollower
     from colalib.sim.env import make_env
 
@@ -74,11 +105,12 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
     env = make_env(preset, mode, horizon=steps)
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(int(seed))
-    teacher = LaneFollower(target_speed=teacher_mps)
+    teacher = LaneFollower(target_speed=teacher_mps, cruise_gain=cruise_gain)
     obs, _ = env.reset(seed=seed)
-    xs, labels, total, done, info = [], [], 0.0, False, {}
+    xs, labels, follow, total, done, info = [], [], [], 0.0, False, {}
     while not done:
         label = teacher.action(env)
+        follow.append(teacher.following(env))
         if rng.random() < beta:
             action = int(rng.integers(N_ACTIONS)) if student is None and rng.random() < epsilon else label
         else:
@@ -87,7 +119,8 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
         labels.append(label)
         obs, r, done, _, info = env.step(action)
         total += r
-    return {"obs": np.stack(xs), "label": np.array(labels), "return": total, "length": len(labels),
+    return {"obs": np.stack(xs), "label": np.array(labels), "following": np.array(follow, bool),
+            "return": total, "length": len(labels),
             "collided": bool(info["collided"])}
 
 
@@ -102,16 +135,16 @@ def record_round(preset, cfg: DaggerConfig, round_index: int, student: Actor | N
     jobs = [(mode, seed) for m, mode in enumerate(WEATHERS)
             for seed in spawn_seeds(cfg.seed, cfg.episodes_per_mode, 11, round_index, m)]
     eps = Parallel(n_jobs=n_jobs)(delayed(_episode)(preset, mode, seed, cfg.steps, student, beta, cfg.epsilon,
-                                                    cfg.teacher_mps) for mode, seed in jobs)
+                                                    cfg.teacher_mps, cfg.teacher_cruise_gain) for mode, seed in jobs)
     n_val = max(1, int(round(cfg.val_fraction * len(eps)))) if len(eps) > 1 else 0
     val = set(np.random.default_rng([cfg.seed, round_index]).permutation(len(eps))[:n_val].tolist())
-    return {"obs": np.concatenate([e["obs"] for e in eps]), "label": np.concatenate([e["label"] for e in eps]),
+    return {**{k: np.concatenate([e[k] for e in eps]) for k in DATA_KEYS[:-1]},
             "val": np.concatenate([np.full(e["length"], i in val) for i, e in enumerate(eps)]),
             "episodes": [{"mode": mode, "seed": seed, "return": e["return"], "length": e["length"],
                           "collided": e["collided"], "round": round_index} for (mode, seed), e in zip(jobs, eps)]}
 
 
-def class_weights(labels: np.ndarray, balance: float = BALANCE) -> torch.Tensor:
+def class_weights(labels: np.ndarray, balance: float) -> torch.Tensor:
     """(count_a / mean count) ** -balance for every action seen, 0 for an action never seen."""
     counts = np.bincount(labels, minlength=N_ACTIONS).astype(np.float64)
     seen = counts > 0
@@ -120,15 +153,29 @@ def class_weights(labels: np.ndarray, balance: float = BALANCE) -> torch.Tensor:
     return torch.as_tensor(w, dtype=torch.float32)
 
 
+def sample_weights(data: dict, cfg: DaggerConfig, idx: np.ndarray) -> torch.Tensor:
+    """Each sample's loss weight: ``follow_weight`` for a car-following state, else 1."""
+    return torch.as_tensor(np.where(data["following"][idx], cfg.follow_weight, 1.0), dtype=torch.float32)
+
+
+def weighted_loss(logits: torch.Tensor, labels: torch.Tensor, sample_w: torch.Tensor, class_w: torch.Tensor,
+                  reduction: str = "mean") -> torch.Tensor:
+    """Cross-entropy of each sample x its sample weight x its label's class weight; ``mean``: the weighted mean
+    (sum of weighted losses / sum of weights), ``sum``: the weighted sum."""
+    w = sample_w * class_w[labels]
+    total = (F.cross_entropy(logits, labels, reduction="none") * w).sum()
+    return total if reduction == "sum" else total / w.sum().clamp_min(1e-12)
+
+
 def fit(actor: Actor, data: dict, cfg: DaggerConfig, seed: int, progress: bool = True) -> tuple[Actor, list[dict]]:
-    """Fit ``actor`` (a copy) by class-balanced cross-entropy until the held-out loss stops improving; returns the
-    best epoch's weights and the per-epoch curve (train and held-out loss and accuracy)."""
+    """Fit ``actor`` (a copy) by weighted cross-entropy (``weighted_loss``) until the held-out loss stops improving;
+    returns the best epoch's weights and the per-epoch curve (train and held-out loss and accuracy)."""
     from tqdm import tqdm
 
     actor = copy.deepcopy(actor).train()
     opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
     tr, va = np.flatnonzero(~data["val"]), np.flatnonzero(data["val"])
-    weights = class_weights(data["label"][tr])
+    weights = class_weights(data["label"][tr], cfg.balance)
     best, best_state, since, curve = np.inf, copy.deepcopy(actor.state_dict()), 0, []
     for epoch in range(cfg.max_epochs):
         order = tr[np.random.default_rng([seed, epoch]).permutation(len(tr))]
@@ -136,13 +183,13 @@ def fit(actor: Actor, data: dict, cfg: DaggerConfig, seed: int, progress: bool =
         for b in tqdm(range(0, len(order), cfg.batch_size), desc=f"dagger epoch {epoch + 1}", leave=False,
                       disable=not progress):
             idx = np.sort(order[b:b + cfg.batch_size])
-            loss = F.cross_entropy(actor(torch.from_numpy(data["obs"][idx])), torch.from_numpy(data["label"][idx]),
-                                   weight=weights)
+            loss = weighted_loss(actor(torch.from_numpy(data["obs"][idx])), torch.from_numpy(data["label"][idx]),
+                                 sample_weights(data, cfg, idx), weights)
             opt.zero_grad()
             loss.backward()
             opt.step()
             losses.append(loss.item())
-        val = evaluate_fit(actor, data, va, weights)
+        val = evaluate_fit(actor, data, va, weights, cfg)
         curve.append({"epoch": epoch + 1, "train_loss": float(np.mean(losses)), **val})
         if val["val_loss"] < best - 1e-4:
             best, best_state, since = val["val_loss"], copy.deepcopy(actor.state_dict()), 0
@@ -155,20 +202,26 @@ def fit(actor: Actor, data: dict, cfg: DaggerConfig, seed: int, progress: bool =
 
 
 @torch.no_grad()
-def evaluate_fit(actor: Actor, data: dict, idx: np.ndarray, weights: torch.Tensor, batch: int = 256) -> dict:
-    """Class-balanced cross-entropy (the training loss: the weighted mean) and plain accuracy on the samples
-    ``idx``."""
+def evaluate_fit(actor: Actor, data: dict, idx: np.ndarray, weights: torch.Tensor, cfg: DaggerConfig,
+                 batch: int = 256) -> dict:
+    """The training loss (``weighted_loss``'s weighted mean) and plain accuracy on the samples ``idx``, and the
+    accuracy on its car-following states."""
     if len(idx) == 0:
-        return {"val_loss": float("nan"), "val_accuracy": float("nan")}
-    weighted, total_w, hits = 0.0, 0.0, 0
+        return {"val_loss": float("nan"), "val_accuracy": float("nan"), "val_following_accuracy": float("nan")}
+    weighted, total_w, hits, follow_hits = 0.0, 0.0, 0, 0
     for b in range(0, len(idx), batch):
         j = idx[b:b + batch]
         logits = actor(torch.from_numpy(data["obs"][j]))
         labels = torch.from_numpy(data["label"][j])
-        weighted += float(F.cross_entropy(logits, labels, weight=weights, reduction="sum"))
-        total_w += float(weights[labels].sum())
-        hits += int((logits.argmax(1) == labels).sum())
-    return {"val_loss": weighted / max(total_w, 1e-12), "val_accuracy": hits / len(idx)}
+        sw = sample_weights(data, cfg, j)
+        weighted += float(weighted_loss(logits, labels, sw, weights, reduction="sum"))
+        total_w += float((sw * weights[labels]).sum())
+        hit = (logits.argmax(1) == labels).numpy()
+        hits += int(hit.sum())
+        follow_hits += int(hit[data["following"][j]].sum())
+    n_follow = int(data["following"][idx].sum())
+    return {"val_loss": weighted / max(total_w, 1e-12), "val_accuracy": hits / len(idx),
+            "val_following_accuracy": follow_hits / n_follow if n_follow else float("nan")}
 
 
 def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True) -> tuple[Actor, dict]:
@@ -178,7 +231,7 @@ def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True) -> 
     student, data, record = Actor(), None, {"rounds": []}
     for r in range(cfg.rounds + 1):
         new = record_round(preset, cfg, r, None if r == 0 else student, n_jobs)
-        data = new if data is None else {k: np.concatenate([data[k], new[k]]) for k in ("obs", "label", "val")}
+        data = new if data is None else {k: np.concatenate([data[k], new[k]]) for k in DATA_KEYS}
         student, curve = fit(student, data, cfg, seed=cfg.seed * 1000 + r, progress=progress)
         record["rounds"].append({"round": r, "samples": int(len(data["label"])), "episodes": new["episodes"],
                                  "curve": curve})

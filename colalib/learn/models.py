@@ -2,19 +2,27 @@
 
 Order and warm starts (each documented in the module that trains it):
 
-1. ``warmstart``   behaviour cloning of the mode-agnostic scripted teacher (``colalib.learn.imitation``);
-2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a3c``, mode ``meta``), from the warm start;
-3. ``theta_c``, ``theta_r``  A3C in the stationary cloudy / rainy mode (the specialists of Fig. poor);
-4. ``theta_base``  A3C under dynamic weather (the paper's base policy);
-5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a3c``, mode ``maml``);
+1. ``warmstart``   the privileged scripted teacher distilled into the camera actor by DAgger
+   (``colalib.learn.dagger``); stage 01's notebook gates it against the teacher on validation seeds;
+2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a2c`` mode ``meta``), from the warm start;
+3. ``theta_c``, ``theta_r``  actor-critic in the stationary cloudy / rainy mode (the specialists of Fig. poor);
+4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy);
+5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a2c`` mode ``maml``);
 6. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.learn.trajectories``);
-7. ``Q_c``, ``Q_r``  n-step TD evaluation of theta_c / theta_r on their own rollouts (``colalib.learn.qlearning``).
+7. ``Q_c``, ``Q_r``  Q functions of theta_c / theta_r on their own rollouts (``colalib.learn.qlearning``).
 
-RL runs 2 to 5 all start from the warm start and use the paper's learning-rate schedule from its second
-stage (1e-5, then 1e-6): the warm start stands in for the 1e-4 stage, and at 1e-4 Adam erased the warm
-start within a few updates (measured; see the issue note). A model file is reused only when its key (code
-of the modules it depends on, its configuration and its parents' keys) matches, so editing the code or the
-preset retrains exactly what changed.
+RL runs 2 to 5 use the synchronous trainer (``colalib.learn.a2c``, ``preset.trainer = "a2c"``) on the aligned
+training objective (``colalib.learn.objective``), each from a copy of the warm start: first the critic alone learns
+the warm start's returns (``critic_warmup_steps``), then actor and critic learn with a KL term toward the warm start
+that anneals to 0 (kickstarting). Each run keeps ``preset.snapshots`` snapshots; the one with the best mean return
+on validation seeds (``validation_seeds``, disjoint from every evaluation stream) in the model's own mode(s) is the
+model (``choose_snapshot``), and the choice is recorded in the model's info. ``preset.trainer = "a3c"`` trains with
+the paper's asynchronous A3C (``colalib.learn.a3c``) from the same warm start instead (no snapshots).
+
+A model file is reused only when its key (code of the modules it depends on, its configuration and its parents'
+keys) matches, so editing the code or the preset retrains exactly what changed. Model files store the weights in
+float16 (half the bytes, so a preset's models fit in git) and every use of a model reads its file, so every number
+comes from the rounded weights; snapshots are rounded the same way before they are validated.
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from pathlib import Path
 
 import torch
 
-from colalib.learn import a3c, imitation
+from colalib.learn import a2c, a3c, dagger
 from colalib.learn.nets import Actor, Critic, QNetwork
 from colalib.pipeline import results
 from colalib.pipeline.fingerprint import code_hash
@@ -35,6 +43,19 @@ from colalib.pipeline.fingerprint import code_hash
 RL_MODELS = {"theta_meta": "meta", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "dynamic",
              "theta_maml": "maml"}
 FINE_TUNE_LR = (1e-5, 1e-6)
+"""The legacy A3C option's learning rates (the paper's schedule from its second stage)."""
+
+# The synchronous trainer's settings for every RL model (sizes come from the preset).
+LR_ACTOR = 1e-4
+"""Actor learning rate (half the trainer's default: the warm start is worth keeping)."""
+LR_CRITIC = 3e-4
+KL_COEF = 0.5
+"""Initial kickstarting weight toward the warm start; it anneals linearly to 0 over ``KL_ANNEAL`` of the run."""
+KL_ANNEAL = 0.75
+GAMMA = 0.99
+"""Discount of the RL runs (the paper's A3C value)."""
+TEACHER_COEF = 0.0
+"""Weight of the privileged teacher's cross-entropy on car-following states during RL (``A2CConfig.teacher_coef``)."""
 
 
 def make_key(*parts) -> str:
@@ -45,12 +66,23 @@ def model_dir(preset) -> Path:
     return results.results_dir(preset.name, "models")
 
 
+def half(state: dict) -> dict:
+    """A state dict with its floating tensors in float16 (what a model file stores)."""
+    return {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+
+
+def rounded(state: dict) -> dict:
+    """A state dict rounded to float16 and back: the weights a model file gives back."""
+    return {k: v.half().float() if v.is_floating_point() else v for k, v in state.items()}
+
+
 def save(path: Path, key: str, info: dict, **nets) -> Path:
-    """Weights and a plain-data record (numbers, strings, lists, dicts: ``info`` goes through JSON), so that ``load``
-    reads the file with ``weights_only=True``, never unpickling code."""
+    """Weights (float16) and a plain-data record (numbers, strings, lists, dicts: ``info`` goes through JSON), so
+    that ``load`` reads the file with ``weights_only=True``, never unpickling code."""
     plain = json.loads(json.dumps(info, default=results._jsonable))
     with results.atomic_path(path) as tmp:
-        torch.save({"key": key, "info": plain, **{k: v.state_dict() for k, v in nets.items()}}, tmp)
+        torch.save({"key": key, "info": plain, **{k: half(v if isinstance(v, dict) else v.state_dict())
+                                                  for k, v in nets.items()}}, tmp)
     return path
 
 
@@ -77,53 +109,169 @@ def load_actor_critic(preset, name: str) -> tuple[Actor, Critic, dict]:
     return actor.eval(), critic.eval(), state["info"]
 
 
-def imitation_config(preset) -> imitation.ImitationConfig:
-    return imitation.ImitationConfig(episodes_per_mode=preset.imit_episodes, steps=preset.imit_steps,
-                                     epochs=preset.imit_epochs, seed=preset.seed)
+def dagger_config(preset) -> dagger.DaggerConfig:
+    return dagger.DaggerConfig(episodes_per_mode=preset.dagger_episodes, steps=preset.dagger_steps,
+                               rounds=preset.dagger_rounds, max_epochs=preset.dagger_max_epochs, seed=preset.seed)
+
+
+def validation_seeds(preset, n: int | None = None) -> list[int]:
+    """Seeds for every choice made on data (warm-start gate, snapshot choice): spawn key 12, disjoint from the
+    evaluation streams (``colalib.pipeline.seeding``)."""
+    from colalib.pipeline.seeding import spawn_seeds
+
+    return spawn_seeds(preset.seed, preset.val_episodes if n is None else n, 12)
+
+
+def _rl_seed(preset, name: str) -> int:
+    from colalib.pipeline.seeding import spawn_seeds
+
+    return spawn_seeds(preset.seed, len(RL_MODELS), 5)[list(RL_MODELS).index(name)]
+
+
+def a2c_config(preset, name: str) -> a2c.A2CConfig:
+    steps = preset.meta_steps if RL_MODELS[name] in a2c.BATCHED else preset.rl_steps
+    return a2c.A2CConfig(mode=RL_MODELS[name], max_steps=steps, n_envs=preset.a2c_envs, workers=preset.a2c_workers,
+                         gamma=GAMMA, lr_actor=LR_ACTOR, lr_critic=LR_CRITIC, kl_coef=KL_COEF,
+                         teacher_coef=TEACHER_COEF,
+                         kl_anneal_steps=int(KL_ANNEAL * steps), critic_warmup_steps=preset.critic_warmup_steps,
+                         horizon=preset.horizon, delta_t=preset.delta_t, n_npc=preset.n_npc,
+                         seed=_rl_seed(preset, name), snapshots=preset.snapshots)
 
 
 def a3c_config(preset, name: str) -> a3c.A3CConfig:
-    steps = preset.meta_steps if name in ("theta_meta", "theta_maml") else preset.rl_steps
-    from colalib.pipeline.seeding import spawn_seeds
-
-    seed = spawn_seeds(preset.seed, len(RL_MODELS), 5)[list(RL_MODELS).index(name)]
+    steps = preset.meta_steps if RL_MODELS[name] in a2c.BATCHED else preset.rl_steps
     return a3c.A3CConfig(mode=RL_MODELS[name], max_steps=steps, max_episodes=preset.rl_max_episodes,
                          workers=preset.a3c_workers, horizon=preset.horizon, delta_t=preset.delta_t,
-                         n_npc=preset.n_npc, seed=seed, lr_schedule=FINE_TUNE_LR)
+                         n_npc=preset.n_npc, seed=_rl_seed(preset, name), lr_schedule=FINE_TUNE_LR)
 
 
 def train_warmstart(preset, progress: bool = True) -> tuple[Actor, Critic, dict]:
-    cfg = imitation_config(preset)
-    key = make_key("warmstart", code_hash(imitation.__name__), dataclasses.asdict(cfg), preset.horizon, preset.n_npc)
+    """The DAgger student (trained or loaded). The critic in the file is an untrained one of the run's seed: each RL
+    run fits its own critic first."""
+    cfg = dagger_config(preset)
+    key = make_key("warmstart", code_hash(dagger.__name__), dataclasses.asdict(cfg), preset.horizon, preset.n_npc)
     path = model_dir(preset) / "warmstart.pt"
-    state = load(path, key)
-    if state is None:
-        t0 = time.perf_counter()
-        data = imitation.record_teacher(preset, cfg)
-        t_data = time.perf_counter() - t0
-        actor, critic, curve = imitation.fit(data, cfg, progress)
-        info = {"key": key, "curve": curve, "samples": int(len(data["label"])), "seconds_data": t_data,
-                "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
-        save(path, key, info, actor=actor, critic=critic)
-    actor, critic, info = load_actor_critic(preset, "warmstart")
-    return actor, critic, info
-
-
-def train_rl(preset, name: str, init: tuple[Actor, Critic, dict], progress: bool = True):
-    """Train (or load) one RL model from ``init``. Returns (actor, critic, info with the learning curve)."""
-    if name not in RL_MODELS:
-        raise ValueError(f"unknown RL model {name!r}; one of {sorted(RL_MODELS)}")
-    cfg = a3c_config(preset, name)
-    key = make_key(name, code_hash(a3c.__name__), dataclasses.asdict(cfg), init[2]["key"])
-    path = model_dir(preset) / f"{name}.pt"
     if load(path, key) is None:
         t0 = time.perf_counter()
-        ckpt = model_dir(preset) / f"{name}.ckpt"
-        actor, critic, curve = a3c.train(cfg, checkpoint=ckpt, init=(init[0], init[1]), progress=progress)
-        info = {"key": key, "curve": curve, "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
-        save(path, key, info, actor=actor, critic=critic)
-        ckpt.unlink(missing_ok=True)
-    return load_actor_critic(preset, name)
+        actor, record = dagger.train(preset, cfg, progress=progress)
+        torch.manual_seed(cfg.seed)
+        info = {"key": key, "rounds": record["rounds"], "samples": record["rounds"][-1]["samples"],
+                "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
+        save(path, key, info, actor=actor, critic=Critic())
+    return load_actor_critic(preset, "warmstart")
+
+
+def model_modes(name: str) -> tuple[str, ...]:
+    """The weathers a model is chosen (and gated) in: its own mode; both of Z for theta_meta; dynamic for the
+    base policy and for unadapted theta_MAML."""
+    from colalib.sim.weather import MODES
+
+    return {"meta": MODES, "maml": ("dynamic",)}.get(RL_MODELS[name], (RL_MODELS[name],))
+
+
+def choose_snapshot(preset, name: str, snapshots: list[dict], n_jobs: int = 2,
+                    progress: bool = True) -> tuple[int, list[dict]]:
+    """The snapshot with the best mean return over ``model_modes(name)`` on the validation seeds (sampled actions,
+    as evaluation acts). Returns (its index, one row per snapshot and mode: steps, mean return, crash rate)."""
+    from colalib.learn.agents import PolicyAgent
+    from colalib.sim.rollout import evaluate
+
+    seeds, rows, score = validation_seeds(preset), [], []
+    for i, snap in enumerate(snapshots):
+        actor = Actor()
+        actor.load_state_dict(snap["actor"])
+        per_mode = []
+        for mode in model_modes(name):
+            df, _ = evaluate(preset, mode, PolicyAgent(actor.eval()), seeds, n_jobs=n_jobs, progress=progress,
+                             desc=f"validate {name} {i + 1}/{len(snapshots)} {mode}")
+            per_mode.append(float(df["reward"].mean()))
+            rows.append({"model": name, "snapshot": i, "steps": snap["steps"], "mode": mode,
+                         "episodes": len(seeds), "mean_reward": per_mode[-1],
+                         "crash_rate": float(df["collided"].mean()), "mean_speed": float(df["mean_speed"].mean())})
+        score.append(sum(per_mode) / len(per_mode))
+    best = max(range(len(snapshots)), key=lambda i: (score[i], i))  # ties: the later snapshot
+    return best, rows
+
+
+def model_file(name: str, objective: str = "aligned") -> str:
+    """A model's file stem: its name, with the training objective appended when it is not the default one."""
+    return name if objective == "aligned" else f"{name}_{objective}"
+
+
+def _rl_plan(preset, name: str, objective: str, init_key: str):
+    """(config, cache key, file stem) of one RL model."""
+    if name not in RL_MODELS:
+        raise ValueError(f"unknown RL model {name!r}; one of {sorted(RL_MODELS)}")
+    if objective != "aligned" and preset.trainer != "a2c":
+        raise ValueError(f"the objective ablation ({objective!r}) needs trainer 'a2c', the preset has "
+                         f"{preset.trainer!r}")
+    module = a2c if preset.trainer == "a2c" else a3c
+    cfg = (a2c_config if preset.trainer == "a2c" else a3c_config)(preset, name)
+    if objective != "aligned":
+        cfg = dataclasses.replace(cfg, objective=objective)
+    key = make_key(name, code_hash(module.__name__, __name__), dataclasses.asdict(cfg), init_key,
+                   validation_seeds(preset))
+    return cfg, key, model_file(name, objective)
+
+
+def rl_job(preset, name: str, objective: str, init_actor: dict, init_critic: dict, init_key: str,
+           progress: bool = False) -> tuple[dict, dict, dict]:
+    """Train one RL model from the warm-start state dicts and choose its snapshot: (actor state, critic state,
+    info). A pure function of its arguments (one torch thread for the rollout, as everywhere), so it runs the same
+    in this process or as a Ray task (``train_models``)."""
+    torch.set_num_threads(1)
+    cfg, key, stem = _rl_plan(preset, name, objective, init_key)
+    actor, critic = Actor(), Critic()
+    actor.load_state_dict(init_actor)
+    critic.load_state_dict(init_critic)
+    t0 = time.perf_counter()
+    ckpt = model_dir(preset) / f"{stem}.{key}.ckpt"  # never resumes another configuration's or parent's run
+    info = {"key": key, "trainer": preset.trainer, "config": dataclasses.asdict(cfg)}
+    if preset.trainer == "a2c":
+        run = a2c.train(cfg, checkpoint=ckpt, init=(actor, critic), progress=progress)
+        t_train = time.perf_counter() - t0
+        snaps = [{**snap, "actor": rounded(snap["actor"]), "critic": rounded(snap["critic"])} for snap in run.snapshots]
+        best, rows = choose_snapshot(preset, name, snaps, progress=progress)
+        info.update(curve=run.curve, snapshot=best, snapshot_steps=snaps[best]["steps"],
+                    validation=[{**r, "model": stem} for r in rows], validation_seeds=validation_seeds(preset),
+                    seconds_train=t_train)
+        actor_state, critic_state = snaps[best]["actor"], snaps[best]["critic"]
+    else:
+        actor, critic, curve = a3c.train(cfg, checkpoint=ckpt, init=(actor, critic), progress=progress)
+        info.update(curve=curve)
+        actor_state, critic_state = actor.state_dict(), critic.state_dict()
+    info["seconds"] = time.perf_counter() - t0
+    ckpt.unlink(missing_ok=True)
+    return half(actor_state), half(critic_state), info
+
+
+def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic, dict], progress: bool = True,
+                 backend: str | None = None) -> dict:
+    """Train (or load) RL models, each ``(name, objective)`` from the same warm start ``init``; returns file stem ->
+    (actor, critic, info). The runs that are not cached are independent jobs (``pipeline.parallel.run_jobs``): one
+    after the other here, or Ray tasks when ``RAY_ADDRESS`` is set (``backend``), with the same weights."""
+    from colalib.pipeline.parallel import default_backend, run_jobs
+
+    backend = backend or default_backend()
+    plans = {_rl_plan(preset, name, obj, init[2]["key"])[2]: (name, obj) for name, obj in runs}
+    todo = [(stem, name, obj) for stem, (name, obj) in plans.items()
+            if load(model_dir(preset) / f"{stem}.pt", _rl_plan(preset, name, obj, init[2]["key"])[1]) is None]
+    states = (init[0].state_dict(), init[1].state_dict())
+    outs = run_jobs(rl_job, [(preset, name, obj, *states, init[2]["key"], progress and backend == "joblib")
+                             for _, name, obj in todo], backend, cpus_per_job=2)
+    for (stem, _, _), (actor_state, critic_state, info) in zip(todo, outs):
+        save(model_dir(preset) / f"{stem}.pt", info["key"], info, actor=actor_state, critic=critic_state)
+    return {stem: load_actor_critic(preset, stem) for stem in plans}
+
+
+def train_rl(preset, name: str, init: tuple[Actor, Critic, dict], progress: bool = True, objective: str = "aligned"):
+    """Train (or load) one RL model from ``init``. Returns (actor, critic, info with the learning curve).
+
+    ``objective``: the training reward (``colalib.learn.objective``); another than ``aligned`` is the objective
+    ablation's run of the same model, seeds and budget, saved as ``<name>_<objective>.pt`` (synchronous trainer
+    only)."""
+    return train_models(preset, [(name, objective)], init, progress)[_rl_plan(preset, name, objective,
+                                                                               init[2]["key"])[2]]
 
 
 def _q_config(preset):

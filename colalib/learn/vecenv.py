@@ -24,6 +24,10 @@ class EnvSpec:
     horizon: int
     delta_t: float = 1.0
     n_npc: int = 6
+    teacher_mps: float = 0.0
+    """> 0: the env's worker also holds the privileged scripted teacher (``LaneFollower`` at this target speed), whose
+    label of the current state ``VecEnv.labels`` returns."""
+    teacher_cruise_gain: float = 0.0
 
 
 def _make(spec: EnvSpec):
@@ -42,7 +46,17 @@ class _Block:
     """The envs of one worker, and the three operations on them."""
 
     def __init__(self, specs: list[EnvSpec]):
+        from colalib.sim.drivers import LaneFollower
+
         self.envs = [_make(s) for s in specs]
+        self.teachers = [LaneFollower(s.teacher_mps, cruise_gain=s.teacher_cruise_gain) if s.teacher_mps > 0
+                         else None for s in specs]
+
+    def labels(self, _=None) -> list[tuple[int, bool]]:
+        """The teacher's action in each env's current state and whether the car ahead limits its speed."""
+        if any(t is None for t in self.teachers):
+            raise ValueError("VecEnv.labels needs every EnvSpec to have teacher_mps > 0")
+        return [(t.action(env), t.following(env)) for t, env in zip(self.teachers, self.envs)]
 
     def reset(self, items: list[tuple[int, int]]) -> list[np.ndarray]:
         return [self.envs[i].reset(seed=int(seed))[0] for i, seed in items]
@@ -152,6 +166,15 @@ class VecEnv:
             for (j, _), obs in zip(p, r):
                 out[self.local[b][j]] = obs
         return out
+
+    def labels(self) -> tuple[np.ndarray, np.ndarray]:
+        """The privileged teacher's label of every env's current state: actions (N,) int and following (N,) bool."""
+        replies = self._call("labels", [None] * len(self.local))
+        flat = [None] * self.n
+        for idx, rep in zip(self.local, replies):
+            for i, r in zip(idx, rep):
+                flat[i] = r
+        return np.array([f[0] for f in flat], np.int64), np.array([f[1] for f in flat], bool)
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
         """Step every env with its action. Returns obs (N, 6, 84, 84) uint8, rewards (N,), dones (N,), infos."""

@@ -46,20 +46,34 @@ class Preset:
     belief_episodes: int
     """Dynamic-weather episodes (horizon H) on which the beliefs' transient accuracy is measured."""
     # -- stage 01: policies (colalib.learn.models) --
-    imit_episodes: int
-    """Teacher episodes per weather (cloudy, rainy, dynamic) for the behaviour-cloning warm start."""
-    imit_steps: int
-    """Steps per teacher episode."""
-    imit_epochs: int
-    """Behaviour-cloning epochs."""
+    dagger_episodes: int
+    """DAgger warm start: episodes per round in each of cloudy, rainy and dynamic weather."""
+    dagger_steps: int
+    """Steps per DAgger episode (an episode also ends at a crash)."""
+    dagger_rounds: int
+    """DAgger rounds after the behaviour-cloning round 0."""
+    dagger_max_epochs: int
+    """Most epochs of each round's fit (it stops earlier when the held-out loss stops improving)."""
+    gate_episodes: int
+    """Validation episodes per weather on which the warm start is gated against its teacher."""
     a3c_workers: int
-    """A3C worker processes (paper: 12). 1 makes training deterministic."""
+    """Worker processes of the legacy A3C trainer (paper: 12), used when ``trainer = "a3c"``."""
     meta_steps: int
     """Env steps of Algorithm 1 (theta_meta) and of MAML (theta_maml)."""
     rl_steps: int
-    """Env steps of each single-mode A3C run (theta_c, theta_r, theta_base)."""
+    """Env steps of each single-mode RL run (theta_c, theta_r, theta_base)."""
     rl_max_episodes: int | None
-    """Also stop each RL run after this many episodes (paper: 500); None: steps only."""
+    """Also stop each A3C run after this many episodes (paper: 500); None: steps only (A3C only)."""
+    a2c_envs: int
+    """Envs stepped in lockstep by the synchronous trainer (half in each mode of Z for meta and MAML)."""
+    a2c_workers: int
+    """Env worker processes of the synchronous trainer (0: in the training process; same numbers)."""
+    critic_warmup_steps: int
+    """Env steps at the start of each RL run in which only the critic learns (the warm start's returns)."""
+    snapshots: int
+    """Snapshots kept per RL run; the model is the one with the best validation return."""
+    val_episodes: int
+    """Validation episodes per weather for each snapshot choice (seeds disjoint from every evaluation stream)."""
     eval_episodes: int
     """Evaluation episodes per (policy, weather) cell, on paired seeds."""
     dz_episodes: int
@@ -87,8 +101,15 @@ class Preset:
     """Other trust-region sizes delta tried for COLA beside ``cola_max_kl`` (stage 05; delta was not tuned)."""
     sens_maml_alpha: tuple[float, ...] = (0.0, 0.001)
     """Other online step sizes alpha tried for the MAML baseline beside its training value (stage 05)."""
+    trainer: str = "a2c"
+    """RL trainer of stage 01: ``a2c`` (synchronous, deterministic; this artifact's choice) or ``a3c`` (the paper's
+    asynchronous trainer)."""
     seed: int = 0
     """Root seed; every other seed derives from it through ``colalib.pipeline.seeding``."""
+
+    def __post_init__(self):
+        if self.trainer not in ("a2c", "a3c"):
+            raise ValueError(f"preset {self.name!r}: unknown trainer {self.trainer!r}; use 'a2c' or 'a3c'")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -100,8 +121,9 @@ PRESETS: dict[str, Preset] = {
         fig_frames=6, video_steps=40, check_episodes=4, check_horizon=600,
         cls_episodes_stationary=3, cls_episodes_dynamic=6, cls_steps=120, cls_frame_every=3, cls_epochs=1,
         belief_episodes=3,
-        imit_episodes=2, imit_steps=100, imit_epochs=1, a3c_workers=1, meta_steps=120, rl_steps=80,
-        rl_max_episodes=None, eval_episodes=3, dz_episodes=2, q_epochs=1,
+        dagger_episodes=1, dagger_steps=40, dagger_rounds=1, dagger_max_epochs=1, gate_episodes=2,
+        a3c_workers=1, meta_steps=416, rl_steps=416, rl_max_episodes=None, a2c_envs=2, a2c_workers=0,
+        critic_warmup_steps=32, snapshots=2, val_episodes=1, eval_episodes=3, dz_episodes=2, q_epochs=1,
         cola_episodes=2, oracle_rollouts=2, oracle_replan=10, all_params_episodes=1, all_params_horizon=6,
     ),
     "default": Preset(
@@ -109,8 +131,9 @@ PRESETS: dict[str, Preset] = {
         fig_frames=8, video_steps=400, check_episodes=20, check_horizon=1200,
         cls_episodes_stationary=16, cls_episodes_dynamic=48, cls_steps=600, cls_frame_every=2, cls_epochs=6,
         belief_episodes=40,
-        imit_episodes=8, imit_steps=400, imit_epochs=3, a3c_workers=2, meta_steps=40_000, rl_steps=30_000,
-        rl_max_episodes=None, eval_episodes=20, dz_episodes=8, q_epochs=2,
+        dagger_episodes=8, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
+        a3c_workers=2, meta_steps=200_000, rl_steps=150_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
+        critic_warmup_steps=20_000, snapshots=4, val_episodes=10, eval_episodes=20, dz_episodes=8, q_epochs=2,
         cola_episodes=20, oracle_rollouts=4, oracle_replan=5, all_params_episodes=2, all_params_horizon=30,
     ),
     "paper": Preset(
@@ -118,8 +141,9 @@ PRESETS: dict[str, Preset] = {
         fig_frames=8, video_steps=1200, check_episodes=100, check_horizon=1200,
         cls_episodes_stationary=100, cls_episodes_dynamic=300, cls_steps=1200, cls_frame_every=2, cls_epochs=20,
         belief_episodes=500,
-        imit_episodes=30, imit_steps=1200, imit_epochs=5, a3c_workers=12, meta_steps=1_000_000,
-        rl_steps=1_000_000, rl_max_episodes=500, eval_episodes=500, dz_episodes=50, q_epochs=5,
+        dagger_episodes=30, dagger_steps=1200, dagger_rounds=6, dagger_max_epochs=30, gate_episodes=100,
+        a3c_workers=12, meta_steps=1_000_000, rl_steps=1_000_000, rl_max_episodes=500, a2c_envs=48, a2c_workers=12,
+        critic_warmup_steps=60_000, snapshots=10, val_episodes=30, eval_episodes=500, dz_episodes=50, q_epochs=5,
         cola_episodes=500, oracle_rollouts=8, oracle_replan=1, all_params_episodes=20, all_params_horizon=1200,
     ),
 }

@@ -3,18 +3,21 @@
 ``warm_start_gate``: the DAgger student (``colalib.learn.dagger``) against its teacher in each mode of Z, seed by
 seed: the student passes in a weather when its crash rate is within ``crash_margin`` of the teacher's and its mean
 return is at least ``return_ratio`` x the teacher's (sampled actions, as evaluation acts; greedy is reported).
+
+``competence_table``: the trained policies against the bars of the policy issue (``BARS``) on the paired evaluation
+seeds of stage 01, beside the privileged scripted drivers of stage 00 and the reference policies.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from colalib.learn.dagger import TEACHER_MPS
+from colalib.learn import dagger
 from colalib.learn.nets import Actor
 from colalib.report import stats
 
 
-def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_mps: float = TEACHER_MPS,
+def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagger.DaggerConfig | None = None,
                     crash_margin: float = 0.05, return_ratio: float = 0.9, n_jobs: int = 2):
     """The warm-start gate: the student (sampled actions, and greedy for the record) and the teacher on the same
     ``seeds`` in cloudy and in rainy weather (horizon H). Returns (episodes DataFrame, one row per weather with the
@@ -23,11 +26,10 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_mps: float
     import pandas as pd
 
     from colalib.learn.agents import GreedyAgent, PolicyAgent
-    from colalib.sim.drivers import LaneFollower
     from colalib.sim.rollout import evaluate
     from colalib.sim.weather import MODES
 
-    agents = {"teacher": LaneFollower(teacher_mps), "student": PolicyAgent(student),
+    agents = {"teacher": dagger.teacher(teacher_cfg or dagger.DaggerConfig()), "student": PolicyAgent(student),
               "student (greedy)": GreedyAgent(student)}
     eps = pd.concat([evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, desc=f"gate {name} {mode}")[0]
                      .assign(agent=name, mode=mode) for mode in MODES for name, agent in agents.items()],
@@ -48,3 +50,59 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_mps: float
                      "difference_ci_lo": diff["ci_lo"], "difference_ci_hi": diff["ci_hi"],
                      "passed": bool(crash_s <= crash_t + crash_margin and ok_return)})
     return eps, pd.DataFrame(rows)
+
+
+BARS = (
+    # policy, weather, crash-rate limit, return rule
+    ("theta_c", "cloudy", 0.10, "driver"),
+    ("theta_r", "rainy", 0.10, "driver"),
+    ("theta_meta", "cloudy", 0.15, "references"),
+    ("theta_meta", "rainy", 0.15, "references"),
+    ("theta_base", "dynamic", 0.15, "references"),
+    ("theta_maml", "dynamic", 0.15, "references"),
+)
+"""The competence bars of the policy issue: a specialist's mean return >= ``DRIVER_RATIO`` x the best privileged
+scripted driver's in its weather (``driver``); the others' paired return difference to the uniformly random policy
+and to constant Forward has its whole 95 % CI above 0 (``references``)."""
+DRIVER_RATIO = 0.9
+DRIVERS = ("driver_14", "driver_8")
+"""Stage 00's privileged scripted drivers (fast 14 m/s, slow 8 m/s), evaluated on the same seeds."""
+REFERENCES = ("random", "forward")
+
+
+def competence_table(episodes, seeds: list[int]):
+    """One row per bar of ``BARS`` from the paired evaluation episodes (columns policy, mode, seed, reward,
+    collided): crash rate, mean return, the bar's comparison (best driver's return and the ratio, or the paired
+    differences to the references with their CIs) and ``passed``. A bar whose policy or references were not
+    evaluated is left out."""
+    import pandas as pd
+
+    ep = episodes.set_index(["policy", "mode", "seed"]).sort_index()
+    present = set(zip(episodes["policy"], episodes["mode"]))
+    rows = []
+    for policy, mode, crash_limit, rule in BARS:
+        refs = DRIVERS if rule == "driver" else REFERENCES
+        if (policy, mode) not in present or not all((r, mode) in present for r in refs):
+            continue
+        x = ep.loc[(policy, mode)].loc[seeds]
+        crash, ret = float(x["collided"].mean()), float(x["reward"].mean())
+        row = {"policy": policy, "mode": mode, "episodes": len(seeds), "crash_rate": crash, "crash_limit": crash_limit,
+               "mean_reward": ret, "mean_speed": float(x["mean_speed"].mean()), "rule": rule}
+        if rule == "driver":
+            best = max(refs, key=lambda r: ep.loc[(r, mode)].loc[seeds]["reward"].mean())
+            ref = float(ep.loc[(best, mode)].loc[seeds]["reward"].mean())
+            d = stats.paired_difference(x["reward"].to_numpy(), ep.loc[(best, mode)].loc[seeds]["reward"].to_numpy())
+            ok = ret >= DRIVER_RATIO * ref if ref > 0 else ret >= ref
+            row.update(reference=best, reference_reward=ref, ratio=ret / ref if ref else np.nan,
+                       difference=d["mean"], difference_ci_lo=d["ci_lo"], difference_ci_hi=d["ci_hi"])
+        else:
+            diffs = {r: stats.paired_difference(x["reward"].to_numpy(),
+                                                ep.loc[(r, mode)].loc[seeds]["reward"].to_numpy()) for r in refs}
+            worst = min(refs, key=lambda r: diffs[r]["ci_lo"])
+            ok = all(d["ci_lo"] > 0 for d in diffs.values())
+            row.update(reference=worst, reference_reward=float(ep.loc[(worst, mode)].loc[seeds]["reward"].mean()),
+                       ratio=np.nan, difference=diffs[worst]["mean"], difference_ci_lo=diffs[worst]["ci_lo"],
+                       difference_ci_hi=diffs[worst]["ci_hi"])
+        row["passed"] = bool(crash <= crash_limit and ok)
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -23,15 +23,26 @@ from colalib.sim.track import TRAVEL_LANE
 from colalib.sim.vehicles import A_MAX, DELTA_MAX, DRAG
 from colalib.sim.weather import MODES
 
+FOLLOW_GAIN = 0.5
+"""Throttle per m/s of speed error behind a car that limits the speed."""
+
 
 @dataclass
 class LaneFollower(BaseAgent):
-    """Follows the travel lane at ``target_speed`` m/s, keeping a time gap to the car ahead."""
+    """Follows the travel lane at ``target_speed`` m/s, keeping a time gap to the car ahead.
+
+    Throttle: the drag-balancing feed-forward ``DRAG * target / A_MAX`` plus ``speed_gain`` x the speed error; behind
+    a car that limits the speed the gain is always ``FOLLOW_GAIN``. ``cruise_gain = 0`` cruises on the feed-forward
+    alone, which settles at the target speed by the car's dynamics (acceleration ``A_MAX u - DRAG v``): the DAgger
+    teacher's setting, whose free-road action then does not depend on the exact speed, which two camera frames show
+    only roughly."""
 
     target_speed: float = 9.0
     k_lat: float = 0.35
     k_heading: float = 1.6
     time_gap: float = 1.5
+    cruise_gain: float = 0.5
+    """Throttle per m/s of speed error on a free road."""
 
     def command(self, env: DynamicWeatherDriving) -> tuple[float, float]:
         env = env.unwrapped
@@ -46,15 +57,28 @@ class LaneFollower(BaseAgent):
         # Small-angle kinematic bicycle: yaw_rate = v * delta / LENGTH.
         steer = float(np.clip(yaw_rate * ego.LENGTH / v / DELTA_MAX, -1.0, 1.0))
 
-        target = self.target_speed
-        front, _ = env.road.neighbour_vehicles(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
-        if front is not None:
-            gap = lane.local_coordinates(front.position)[0] - s - ego.LENGTH
-            safe = 6.0 + self.time_gap * ego.speed
-            if gap < safe:
-                target = min(target, front.speed * gap / safe)
-        throttle = DRAG * target / A_MAX + 0.5 * (target - ego.speed)
+        gap_speed = self._gap_speed(env, lane, s)
+        target = min(self.target_speed, gap_speed)
+        gain = FOLLOW_GAIN if gap_speed < self.target_speed else self.cruise_gain
+        throttle = DRAG * target / A_MAX + gain * (target - ego.speed)
         return float(np.clip(throttle, -1.0, 1.0)), steer
+
+    def _gap_speed(self, env, lane, s: float) -> float:
+        """The speed the gap to the car ahead allows (inf when the gap is at least 6 m + time_gap x speed)."""
+        ego = env.ego
+        front, _ = env.road.neighbour_vehicles(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
+        if front is None:
+            return np.inf
+        gap = lane.local_coordinates(front.position)[0] - s - ego.LENGTH
+        safe = 6.0 + self.time_gap * ego.speed
+        return front.speed * gap / safe if gap < safe else np.inf
+
+    def following(self, env: DynamicWeatherDriving) -> bool:
+        """Whether the car ahead limits the driver's speed now (a car-following state)."""
+        env = env.unwrapped
+        lane = env.track.lane(env.track.segment_of(env.ego.lane_index), TRAVEL_LANE)
+        s, _ = lane.local_coordinates(env.ego.position)
+        return bool(self._gap_speed(env, lane, s) < self.target_speed)
 
     def action(self, env: DynamicWeatherDriving) -> int:
         """The discrete action nearest to ``command(env)``."""

@@ -18,7 +18,6 @@ once per task.
 from __future__ import annotations
 
 import collections
-import os
 import pickle
 import tempfile
 import time
@@ -28,7 +27,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from colalib.pipeline.parallel import default_backend, split_tasks
+from colalib.pipeline.parallel import default_backend, ray_init, split_tasks
 from colalib.sim.agent import Agent
 
 
@@ -151,11 +150,7 @@ def _run_joblib(args_list, n_jobs, bar):
 def _run_ray(args_list, n_jobs, bar):
     import ray
 
-    if not ray.is_initialized():
-        address = os.environ.get("RAY_ADDRESS")
-        # A cluster brings its own CPUs; locally start an instance with n_jobs CPUs.
-        ray.init(address=address, **({} if address else {"num_cpus": n_jobs}), include_dashboard=False,
-                 log_to_driver=False, configure_logging=False)
+    ray_init(n_jobs)  # a cluster brings its own CPUs; locally an instance with n_jobs CPUs
     task = ray.remote(num_cpus=1)(_chunk)
     # The agent (COLA's precomputed store can be ~100 MB) goes to the object store once, not once per task.
     agent_ref = ray.put(args_list[0][2])
