@@ -116,7 +116,7 @@ def test_snapshot_choice_takes_the_best_mean_validation_return_over_the_models_m
 
     def fake_evaluate(preset, mode, agent, seeds, n_jobs=2, desc=None, **kw):
         calls.append((mode, list(seeds)))
-        score = float(agent.actor.head.bias[0]) + (10.0 if mode == "rainy" else 0.0)
+        score = float(agent.actor.head.bias[0].detach()) + (10.0 if mode == "rainy" else 0.0)
         return pd.DataFrame({"seed": seeds, "reward": [score] * len(seeds), "collided": [False] * len(seeds),
                              "mean_speed": [0.5] * len(seeds)}), None
 

@@ -198,10 +198,14 @@ def model_file(name: str, objective: str = "aligned") -> str:
     return name if objective == "aligned" else f"{name}_{objective}"
 
 
-def _rl_plan(preset, name: str, objective: str, init_key: str):
-    """(config, cache key, file stem) of one RL model."""
+def _check_name(name: str) -> None:
     if name not in RL_MODELS:
         raise ValueError(f"unknown RL model {name!r}; one of {sorted(RL_MODELS)}")
+
+
+def _rl_plan(preset, name: str, objective: str, init_key: str):
+    """(config, cache key, file stem) of one RL model."""
+    _check_name(name)
     if objective != "aligned" and preset.trainer != "a2c":
         raise ValueError(f"the objective ablation ({objective!r}) needs trainer 'a2c', the preset has "
                          f"{preset.trainer!r}")
@@ -252,6 +256,8 @@ def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic,
     after the other here, or Ray tasks when ``RAY_ADDRESS`` is set (``backend``), with the same weights."""
     from colalib.pipeline.parallel import default_backend, run_jobs
 
+    for name, _ in runs:
+        _check_name(name)
     backend = backend or default_backend()
     plans = {_rl_plan(preset, name, obj, init[2]["key"])[2]: (name, obj) for name, obj in runs}
     todo = [(stem, name, obj) for stem, (name, obj) in plans.items()
