@@ -13,8 +13,8 @@ Order and warm starts (each documented in the module that trains it):
 
 RL runs 2 to 5 use the synchronous trainer (``colalib.learn.a2c``, ``preset.trainer = "a2c"``) on the aligned
 training objective (``colalib.learn.objective``), each from a copy of the warm start: first the critic alone learns
-the warm start's returns (``critic_warmup_steps``), then actor and critic learn with a KL term toward the warm start
-that anneals to 0 (kickstarting). Each run keeps ``preset.snapshots`` snapshots; the one with the best mean return
+the warm start's returns (``critic_warmup_steps``), then actor and critic learn with a constant KL term toward the
+warm start (kickstarting). Each run keeps ``preset.snapshots`` snapshots; the one with the best mean return
 on validation seeds (``validation_seeds``, disjoint from every evaluation stream) in the model's own mode(s) is the
 model (``choose_snapshot``), and the choice is recorded in the model's info. ``preset.trainer = "a3c"`` trains with
 the paper's asynchronous A3C (``colalib.learn.a3c``) from the same warm start instead (no snapshots).
@@ -50,8 +50,13 @@ LR_ACTOR = 1e-4
 """Actor learning rate (half the trainer's default: the warm start is worth keeping)."""
 LR_CRITIC = 3e-4
 KL_COEF = 0.5
-"""Initial kickstarting weight toward the warm start; it anneals linearly to 0 over ``KL_ANNEAL`` of the run."""
-KL_ANNEAL = 0.75
+"""Kickstarting weight toward the warm start; with ``KL_ANNEAL`` > 0 it falls linearly to 0 over that share of the
+run."""
+KL_ANNEAL = 0.0
+"""0: constant. Chosen on validation seeds (theta_c in cloudy from the same warm start, 150k steps, 5 snapshots on 10
+validation seeds): annealed over 0.75 of the run, the runs collapsed once the term was gone (last snapshot -302,
+70 % crashes; theta_r in rain: -10 at V 0.02); constant, the last snapshot held 71 with no crash, the best one was
+the same (79.9 annealed, 78.7 constant)."""
 GAMMA = 0.99
 """Discount of the RL runs (the paper's A3C value)."""
 TEACHER_COEF = 0.0
