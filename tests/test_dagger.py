@@ -68,13 +68,13 @@ def test_teacher_round_labels_every_state_with_the_teachers_action():
     from colalib.sim.drivers import run_episode
     from colalib.sim.env import make_env
 
-    ep = dagger._episode(SMOKE, "rainy", 5, 40, None, 1.0, 0.0, 10.0)
+    ep = dagger._episode(SMOKE, "rainy", 5, 40, None, 1.0, 0.0, dagger.teacher(dagger.DaggerConfig()))
     ref = run_episode(make_env(SMOKE, "rainy", horizon=40), dagger.teacher(dagger.DaggerConfig()), 5)
     assert ep["return"] == ref["reward"] and ep["length"] == ref["steps"]
     assert ep["following"].shape == ep["label"].shape and ep["following"].dtype == bool
     torch.manual_seed(0)
     student = Actor()
-    ep = dagger._episode(SMOKE, "cloudy", 6, 25, student, 0.0, 0.0, 10.0)
+    ep = dagger._episode(SMOKE, "cloudy", 6, 25, student, 0.0, 0.0, dagger.teacher(dagger.DaggerConfig()))
     env = make_env(SMOKE, "cloudy", horizon=25)
     teacher = dagger.teacher(dagger.DaggerConfig())
     obs, _ = env.reset(seed=6)

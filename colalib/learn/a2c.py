@@ -144,6 +144,13 @@ def teacher_term(cfg: A2CConfig, logp_all: torch.Tensor, labels: torch.Tensor | 
     return -logp_all[mask].gather(1, labels[mask][:, None]).mean()
 
 
+def kickstart_kl(teacher: Actor, x: torch.Tensor, logp_all: torch.Tensor) -> torch.Tensor:
+    """mean KL(pi_0(.|s) || pi(.|s)) over the batch x, from the policy's log-probabilities ``logp_all`` on x."""
+    with torch.no_grad():
+        logq = torch.log_softmax(teacher(x), 1)
+    return (logq.exp() * (logq - logp_all)).sum(1).mean()
+
+
 def losses(cfg: A2CConfig, actor: Actor, critic: Critic, teacher: Actor | None, x: torch.Tensor,
            actions: torch.Tensor, returns: torch.Tensor, groups: list[torch.Tensor], kl_weight: float,
            labels: torch.Tensor | None = None, following: torch.Tensor | None = None):
@@ -164,9 +171,7 @@ def losses(cfg: A2CConfig, actor: Actor, critic: Critic, teacher: Actor | None, 
         critic_loss = critic_loss + 0.5 * F.mse_loss(values[g], returns[g]) / len(groups)
     kl = torch.zeros(())
     if teacher is not None and kl_weight > 0:
-        with torch.no_grad():
-            logq = torch.log_softmax(teacher(x), 1)
-        kl = (logq.exp() * (logq - logp_all)).sum(1).mean()  # _kl's formula on the logits already computed
+        kl = kickstart_kl(teacher, x, logp_all)
         actor_loss = actor_loss + kl_weight * kl
     imitation = teacher_term(cfg, logp_all, labels, following)
     actor_loss = actor_loss + cfg.teacher_coef * imitation

@@ -13,8 +13,18 @@ import torch
 from torch.nn import functional as F
 
 from colalib.learn import maml
-from colalib.learn.a2c import _flat, _kl_weight, _learn_threads, _returns, _rollout, _Run, descend, teacher_term
-from colalib.learn.nets import Actor, preprocess, sample_actions
+from colalib.learn.a2c import (
+    _flat,
+    _kl_weight,
+    _learn_threads,
+    _returns,
+    _rollout,
+    _Run,
+    descend,
+    kickstart_kl,
+    teacher_term,
+)
+from colalib.learn.nets import preprocess, sample_actions
 from colalib.learn.vecenv import VecEnv
 
 
@@ -66,21 +76,16 @@ def maml_update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Ten
             for p, gp in zip(run.actor.parameters(), grads):
                 p.grad = gp
             kl_w = _kl_weight(cfg, run.steps)
-            xs = preprocess(support["obs"].reshape(-1, *support["obs"].shape[2:]))
-            if run.teacher is not None and kl_w > 0:
-                (kl_w * _kl(run.teacher, run.actor, xs)).backward()
-            if cfg.teacher_coef > 0:
-                lab, fol = (torch.as_tensor(support[k].reshape(-1)) for k in ("label", "following"))
-                term = teacher_term(cfg, torch.log_softmax(run.actor(xs), 1), lab, fol)
-                if term.requires_grad:
-                    (cfg.teacher_coef * term).backward()
+            kick, teach = run.teacher is not None and kl_w > 0, cfg.teacher_coef > 0
+            if kick or teach:  # both terms on theta, from one forward pass over the support states
+                xs = preprocess(support["obs"].reshape(-1, *support["obs"].shape[2:]))
+                logp = torch.log_softmax(run.actor(xs), 1)
+                extra = kl_w * kickstart_kl(run.teacher, xs, logp) if kick else torch.zeros(())
+                if teach:
+                    lab, fol = (torch.as_tensor(support[k].reshape(-1)) for k in ("label", "following"))
+                    extra = extra + cfg.teacher_coef * teacher_term(cfg, logp, lab, fol)
+                if extra.requires_grad:
+                    extra.backward()
             descend(run.opt_a, run.actor, None, cfg.max_grad_norm)
     run.updates += 1
     return obs
-
-
-def _kl(teacher: Actor, actor: Actor, x: torch.Tensor) -> torch.Tensor:
-    """mean KL(pi_0(.|s) || pi(.|s)) over the batch x."""
-    with torch.no_grad():
-        logq = torch.log_softmax(teacher(x), 1)
-    return (logq.exp() * (logq - torch.log_softmax(actor(x), 1))).sum(1).mean()

@@ -93,24 +93,22 @@ def teacher(cfg: DaggerConfig):
 
 
 def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, beta: float, epsilon: float,
-             teacher_mps: float, cruise_gain: float = TEACHER_CRUISE_GAIN) -> dict:
+             driver) -> dict:
     """One episode: the executed action is the teacher's with probability ``beta`` (else the student's sampled
     one, or a random one with probability ``epsilon`` when there is no student); every state gets the teacher's
-    label. Returns obs (T, 6, 84, 84) uint8, label (T,), following (T,) bool (the car ahead limits the teacher's
-    speed), and the episode's return, length and crash flag."""
-    from colalib.sim.drivers import LaneFollower
+    label (``driver``: the teacher, a ``LaneFollower``). Returns obs (T, 6, 84, 84) uint8, label (T,), following
+    (T,) bool (the car ahead limits the teacher's speed), and the episode's return, length and crash flag."""
     from colalib.sim.env import make_env
 
     torch.set_num_threads(1)
     env = make_env(preset, mode, horizon=steps)
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(int(seed))
-    teacher = LaneFollower(target_speed=teacher_mps, cruise_gain=cruise_gain)
     obs, _ = env.reset(seed=seed)
     xs, labels, follow, total, done, info = [], [], [], 0.0, False, {}
     while not done:
-        label = teacher.action(env)
-        follow.append(teacher.following(env))
+        label, following = driver.label(env)
+        follow.append(following)
         if rng.random() < beta:
             action = int(rng.integers(N_ACTIONS)) if student is None and rng.random() < epsilon else label
         else:
@@ -135,7 +133,7 @@ def record_round(preset, cfg: DaggerConfig, round_index: int, student: Actor | N
     jobs = [(mode, seed) for m, mode in enumerate(WEATHERS)
             for seed in spawn_seeds(cfg.seed, cfg.episodes_per_mode, 11, round_index, m)]
     eps = Parallel(n_jobs=n_jobs)(delayed(_episode)(preset, mode, seed, cfg.steps, student, beta, cfg.epsilon,
-                                                    cfg.teacher_mps, cfg.teacher_cruise_gain) for mode, seed in jobs)
+                                                    teacher(cfg)) for mode, seed in jobs)
     n_val = max(1, int(round(cfg.val_fraction * len(eps)))) if len(eps) > 1 else 0
     val = set(np.random.default_rng([cfg.seed, round_index]).permutation(len(eps))[:n_val].tolist())
     return {**{k: np.concatenate([e[k] for e in eps]) for k in DATA_KEYS[:-1]},

@@ -264,9 +264,12 @@ def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic,
     for name, _ in runs:
         _check_name(name)
     backend = backend or default_backend()
-    plans = {_rl_plan(preset, name, obj, init[2]["key"])[2]: (name, obj) for name, obj in runs}
-    todo = [(stem, name, obj) for stem, (name, obj) in plans.items()
-            if load(model_dir(preset) / f"{stem}.pt", _rl_plan(preset, name, obj, init[2]["key"])[1]) is None]
+    plans = {}  # file stem -> (name, objective, cache key)
+    for name, obj in runs:
+        _, key, stem = _rl_plan(preset, name, obj, init[2]["key"])
+        plans[stem] = (name, obj, key)
+    todo = [(stem, name, obj) for stem, (name, obj, key) in plans.items()
+            if load(model_dir(preset) / f"{stem}.pt", key) is None]
     states = (init[0].state_dict(), init[1].state_dict())
     outs = run_jobs(rl_job, [(preset, name, obj, *states, init[2]["key"], progress and backend == "joblib")
                              for _, name, obj in todo], backend, cpus_per_job=2)
@@ -281,8 +284,7 @@ def train_rl(preset, name: str, init: tuple[Actor, Critic, dict], progress: bool
     ``objective``: the training reward (``colalib.learn.objective``); another than ``aligned`` is the objective
     ablation's run of the same model, seeds and budget, saved as ``<name>_<objective>.pt`` (synchronous trainer
     only)."""
-    return train_models(preset, [(name, objective)], init, progress)[_rl_plan(preset, name, objective,
-                                                                               init[2]["key"])[2]]
+    return train_models(preset, [(name, objective)], init, progress)[model_file(name, objective)]
 
 
 def _q_config(preset):

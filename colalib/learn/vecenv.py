@@ -56,7 +56,7 @@ class _Block:
         """The teacher's action in each env's current state and whether the car ahead limits its speed."""
         if any(t is None for t in self.teachers):
             raise ValueError("VecEnv.labels needs every EnvSpec to have teacher_mps > 0")
-        return [(t.action(env), t.following(env)) for t, env in zip(self.teachers, self.envs)]
+        return [t.label(env) for t, env in zip(self.teachers, self.envs)]
 
     def reset(self, items: list[tuple[int, int]]) -> list[np.ndarray]:
         return [self.envs[i].reset(seed=int(seed))[0] for i, seed in items]

@@ -17,6 +17,12 @@ from colalib.learn.nets import Actor
 from colalib.report import stats
 
 
+def at_least(ret: float, ref: float, ratio: float) -> bool:
+    """``ret >= ratio x ref`` for a positive reference return; for a reference <= 0 (where a ratio would reward
+    doing worse), ``ret >= ref``."""
+    return ret >= ratio * ref if ref > 0 else ret >= ref
+
+
 def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagger.DaggerConfig | None = None,
                     crash_margin: float = 0.05, return_ratio: float = 0.9, n_jobs: int = 2):
     """The warm-start gate: the student (sampled actions, and greedy for the record) and the teacher on the same
@@ -41,7 +47,7 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagge
         diff = stats.paired_difference(s["reward"].to_numpy(), t["reward"].to_numpy())
         crash_t, crash_s = float(t["collided"].mean()), float(s["collided"].mean())
         ret_t, ret_s = float(t["reward"].mean()), float(s["reward"].mean())
-        ok_return = ret_s >= return_ratio * ret_t if ret_t > 0 else ret_s >= ret_t
+        ok_return = at_least(ret_s, ret_t, return_ratio)
         rows.append({"mode": mode, "episodes": len(seeds), "teacher_return": ret_t, "student_return": ret_s,
                      "greedy_return": float(by["student (greedy)"]["reward"].mean()),
                      "teacher_crash_rate": crash_t, "student_crash_rate": crash_s,
@@ -88,21 +94,19 @@ def competence_table(episodes, seeds: list[int]):
         crash, ret = float(x["collided"].mean()), float(x["reward"].mean())
         row = {"policy": policy, "mode": mode, "episodes": len(seeds), "crash_rate": crash, "crash_limit": crash_limit,
                "mean_reward": ret, "mean_speed": float(x["mean_speed"].mean()), "rule": rule}
+        ref_rewards = {r: ep.loc[(r, mode)].loc[seeds, "reward"].to_numpy() for r in refs}
+        diffs = {r: stats.paired_difference(x["reward"].to_numpy(), v) for r, v in ref_rewards.items()}
         if rule == "driver":
-            best = max(refs, key=lambda r: ep.loc[(r, mode)].loc[seeds]["reward"].mean())
-            ref = float(ep.loc[(best, mode)].loc[seeds]["reward"].mean())
-            d = stats.paired_difference(x["reward"].to_numpy(), ep.loc[(best, mode)].loc[seeds]["reward"].to_numpy())
-            ok = ret >= DRIVER_RATIO * ref if ref > 0 else ret >= ref
-            row.update(reference=best, reference_reward=ref, ratio=ret / ref if ref else np.nan,
-                       difference=d["mean"], difference_ci_lo=d["ci_lo"], difference_ci_hi=d["ci_hi"])
+            best = max(refs, key=lambda r: ref_rewards[r].mean())
+            ref = float(ref_rewards[best].mean())
+            ok = at_least(ret, ref, DRIVER_RATIO)
+            shown, ratio = best, ret / ref if ref else np.nan
         else:
-            diffs = {r: stats.paired_difference(x["reward"].to_numpy(),
-                                                ep.loc[(r, mode)].loc[seeds]["reward"].to_numpy()) for r in refs}
-            worst = min(refs, key=lambda r: diffs[r]["ci_lo"])
+            shown, ratio = min(refs, key=lambda r: diffs[r]["ci_lo"]), np.nan
             ok = all(d["ci_lo"] > 0 for d in diffs.values())
-            row.update(reference=worst, reference_reward=float(ep.loc[(worst, mode)].loc[seeds]["reward"].mean()),
-                       ratio=np.nan, difference=diffs[worst]["mean"], difference_ci_lo=diffs[worst]["ci_lo"],
-                       difference_ci_hi=diffs[worst]["ci_hi"])
+        d = diffs[shown]
+        row.update(reference=shown, reference_reward=float(ref_rewards[shown].mean()), ratio=ratio,
+                   difference=d["mean"], difference_ci_lo=d["ci_lo"], difference_ci_hi=d["ci_hi"])
         row["passed"] = bool(crash <= crash_limit and ok)
         rows.append(row)
     return pd.DataFrame(rows)

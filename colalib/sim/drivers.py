@@ -31,7 +31,7 @@ FOLLOW_GAIN = 0.5
 class LaneFollower(BaseAgent):
     """Follows the travel lane at ``target_speed`` m/s, keeping a time gap to the car ahead.
 
-    Throttle: the drag-balancing feed-forward ``DRAG * target / A_MAX`` plus ``speed_gain`` x the speed error; behind
+    Throttle: the drag-balancing feed-forward ``DRAG * target / A_MAX`` plus ``cruise_gain`` x the speed error; behind
     a car that limits the speed the gain is always ``FOLLOW_GAIN``. ``cruise_gain = 0`` cruises on the feed-forward
     alone, which settles at the target speed by the car's dynamics (acceleration ``A_MAX u - DRAG v``): the DAgger
     teacher's setting, whose free-road action then does not depend on the exact speed, which two camera frames show
@@ -45,6 +45,12 @@ class LaneFollower(BaseAgent):
     """Throttle per m/s of speed error on a free road."""
 
     def command(self, env: DynamicWeatherDriving) -> tuple[float, float]:
+        """The continuous [throttle/brake, steer] command in the env's current state."""
+        return self._plan(env)[:2]
+
+    def _plan(self, env: DynamicWeatherDriving) -> tuple[float, float, bool]:
+        """(throttle, steer, following): the command and whether the car ahead limits the speed, from one look at
+        the lane and the traffic."""
         env = env.unwrapped
         ego, track = env.ego, env.track
         seg = track.segment_of(ego.lane_index)
@@ -59,9 +65,10 @@ class LaneFollower(BaseAgent):
 
         gap_speed = self._gap_speed(env, lane, s)
         target = min(self.target_speed, gap_speed)
-        gain = FOLLOW_GAIN if gap_speed < self.target_speed else self.cruise_gain
+        following = gap_speed < self.target_speed
+        gain = FOLLOW_GAIN if following else self.cruise_gain
         throttle = DRAG * target / A_MAX + gain * (target - ego.speed)
-        return float(np.clip(throttle, -1.0, 1.0)), steer
+        return float(np.clip(throttle, -1.0, 1.0)), steer, bool(following)
 
     def _gap_speed(self, env, lane, s: float) -> float:
         """The speed the gap to the car ahead allows (inf when the gap is at least 6 m + time_gap x speed)."""
@@ -75,14 +82,16 @@ class LaneFollower(BaseAgent):
 
     def following(self, env: DynamicWeatherDriving) -> bool:
         """Whether the car ahead limits the driver's speed now (a car-following state)."""
-        env = env.unwrapped
-        lane = env.track.lane(env.track.segment_of(env.ego.lane_index), TRAVEL_LANE)
-        s, _ = lane.local_coordinates(env.ego.position)
-        return bool(self._gap_speed(env, lane, s) < self.target_speed)
+        return self._plan(env)[2]
 
     def action(self, env: DynamicWeatherDriving) -> int:
         """The discrete action nearest to ``command(env)``."""
         return nearest_action(*self.command(env))
+
+    def label(self, env: DynamicWeatherDriving) -> tuple[int, bool]:
+        """What a teacher labels a state with: ``(action(env), following(env))`` from one ``_plan``."""
+        throttle, steer, following = self._plan(env)
+        return nearest_action(throttle, steer), following
 
     def reset(self, seed: int, env=None) -> None:
         if env is None:
