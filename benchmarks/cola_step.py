@@ -26,7 +26,7 @@ from colalib.adapt.baselines import COLAAgent
 from colalib.adapt.belief import BayesFilter
 from colalib.adapt.cola import COLAConfig, ExactCOLA, FastCOLA
 from colalib.learn.classifier import WeatherClassifier
-from colalib.learn.nets import Actor
+from colalib.learn.nets import Actor, Critic
 from colalib.learn.trajectories import DzStore, write_episode, write_index
 from colalib.pipeline import results
 
@@ -45,7 +45,8 @@ def synthetic_store(root: Path, episodes: int, T: int) -> DzStore:
     for mode in ("cloudy", "rainy"):
         for i in range(episodes):
             write_episode(root, mode, i, rng.integers(0, 256, (T + 1, 3, 84, 84), dtype=np.uint8),
-                          rng.integers(0, 18, T), rng.normal(0.2, 0.3, T), rng.uniform(0, 80, (T + 1, 3)))
+                          rng.integers(0, 18, T), rng.normal(0.2, 0.3, T), rng.uniform(0, 80, (T + 1, 3)),
+                          rng.normal(0.01, 0.02, T))
     write_index(root)
     return DzStore(root, cache_episodes=2 * episodes)
 
@@ -68,20 +69,20 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    actor, clf = Actor(), WeatherClassifier().eval()
+    actor, critic, clf = Actor(), Critic(), WeatherClassifier().eval()
     with tempfile.TemporaryDirectory() as tmp:
         store = synthetic_store(Path(tmp), episodes=8, T=args.frames + 12)
         out = {}
-        fast = FastCOLA(actor, store, COLAConfig(K=10, params="head"))
+        fast = FastCOLA(actor, store, COLAConfig(K=10, params="head"), critic)
         t0 = time.perf_counter()
         fast.precompute(args.frames, progress=False)
         out["fast_precompute_s_per_step"] = round((time.perf_counter() - t0) / (args.frames + 1), 4)
         out["fast_store_mb_per_1201_steps"] = round(fast.nbytes() / (args.frames + 1) * 1201 / 1e6, 1)
         agents = {
             "fast_head": fast,
-            "exact_head": ExactCOLA(actor, store, COLAConfig(K=10, params="head")),
-            "exact_all": ExactCOLA(actor, store, COLAConfig(K=10, params="all")),
-            "naive_all": NaiveCOLA(actor, store, COLAConfig(K=10, params="all")),
+            "exact_head": ExactCOLA(actor, store, COLAConfig(K=10, params="head"), critic),
+            "exact_all": ExactCOLA(actor, store, COLAConfig(K=10, params="all"), critic),
+            "naive_all": NaiveCOLA(actor, store, COLAConfig(K=10, params="all"), critic),
         }
         for name, cola in agents.items():
             n = args.naive_frames if name in ("naive_all", "exact_all") else args.frames

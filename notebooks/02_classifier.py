@@ -158,6 +158,29 @@ display(Markdown(
     f"farthest bin: {by_margin['accuracy'].iloc[-1]:.3f}."))
 
 # %% [markdown]
+# ## A classifier that errs as often as the paper's (for the filter ablation)
+#
+# The classifier above is more accurate than the paper's 91.7 %, which leaves the Bayesian filter little to correct.
+# Stage 04 also runs the ablation with a weaker classifier: the same training on a share of the training episodes
+# (`preset.cls_weak_fractions`), the one whose **validation** accuracy is nearest 91.7 % kept
+# (`classifier.train_weak`); its test accuracy is reported here.
+
+# %%
+# %%compute
+t0 = time.perf_counter()
+weak, weak_table = classifier.train_weak(data, cfg, preset.cls_weak_fractions)
+t_weak = time.perf_counter() - t0
+weak_path = classifier.save_model(weak, models / "classifier_weak.pt")
+weak_ev = classifier.evaluate(weak, data["frames"][te], data["label"][te])
+weak_table["test_accuracy"] = np.where(weak_table["chosen"], weak_ev["accuracy"], np.nan)
+results.write_csv(out / "weak_classifier.csv", weak_table)
+
+# %%
+weak_table = pd.read_csv(out / "weak_classifier.csv")
+weak_acc = float(weak_table.loc[weak_table["chosen"], "test_accuracy"].iloc[0])
+weak_table.round(4)
+
+# %% [markdown]
 # ## Beliefs over dynamic-weather episodes
 #
 # Dynamic episodes (horizon H) driven by the slow scripted lane follower; every frame is classified, and the three
@@ -221,15 +244,18 @@ display(Markdown(
 outputs = [out / f for f in ("dataset_balance.csv", "dataset_examples.png", "training_curve.csv",
                              "training_curve.png", "confusion.csv", "accuracy_by_margin.csv",
                              "accuracy_by_margin.png", "test_predictions.csv", "belief_steps.csv",
-                             "belief_transient.csv", "belief_transient.png", "belief_summary.csv")]
+                             "belief_transient.csv", "belief_transient.png", "belief_summary.csv",
+                             "weak_classifier.csv")]
 stage.finish({"train": vars(cfg), "filters": {"bayes_floor": 0.01, "switching_rate": 0.01, "switching_floor": 0.01},
              "test_accuracy": acc, "test_accuracy_ci_episodes": ep_ci, "frames": int(len(data["label"])),
-             "seconds": {"data": t_data, "train": t_train, "beliefs": t_belief}, "model": str(model_path.name)},
+             "weak_test_accuracy": weak_acc, "weak_fractions": list(preset.cls_weak_fractions),
+             "seconds": {"data": t_data, "train": t_train, "weak": t_weak, "beliefs": t_belief},
+             "model": str(model_path.name), "weak_model": str(weak_path.name)},
     [cfg.seed, *seeds], outputs)
 
 # %%
 # NBVAL_CHECK_OUTPUT
 print("frames", int(balance["frames"].sum()), "rainy", int(balance.loc[balance["label"] == 1, "frames"].sum()))
-print("test accuracy", round(acc, 3))
+print("test accuracy", round(acc, 3), "weak classifier", round(weak_acc, 3))
 for row in summary.itertuples():
     print(row.belief, "episodic accuracy", round(row.episodic_accuracy, 3))

@@ -1,10 +1,12 @@
 # %% [markdown]
 # # 03 — COLA against the baselines under dynamic weather (Fig. compare, Fig. regret)
 #
-# COLA (Algorithm 2, fast path, K from the preset, Bayesian filter) adapts the meta policy theta at every step from
-# D_z; the baselines are theta_base, theta_MAML adapted on the past K steps, Q-mix, and the oracle (eq. CLO on
-# K-step futures rolled out from clones of the live env). Every method sees the same episode seeds. Regret is
-# against the oracle over the paired episodes.
+# COLA (Algorithm 2, fast path, K from the preset, Bayesian filter, g_hat from theta_meta's critic) adapts the meta
+# policy theta at every step from D_z, with the step rule chosen first on validation seeds; the baselines are
+# theta_base, theta_MAML adapted on the past K steps by its training inner step, Q-mix, and the oracle (eq. CLO on
+# K-step futures rolled out from clones of the live env). The unadapted theta_meta runs beside them, so
+# "COLA - meta" shows what adaptation itself does. Every method sees the same episode seeds. Regret is against the
+# oracle over the paired episodes.
 
 # %% tags=["parameters"]
 PRESET = "default"  # smoke | default | paper: the sizes are in colalib.config
@@ -17,6 +19,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
+from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
 from colalib.adapt.belief import BayesFilter
 from colalib.adapt.cola import COLAConfig, ExactCOLA, FastCOLA
@@ -25,14 +28,15 @@ from colalib.learn.agents import PolicyAgent
 from colalib.learn.classifier import load_model
 from colalib.learn.trajectories import DzStore
 from colalib.pipeline import notebook, results
-from colalib.pipeline.seeding import cola_seeds
+from colalib.pipeline.seeding import cola_seeds, cola_validation_seeds
 from colalib.report import plots, stats
+from colalib.sim.actions import ACTION_NAMES
 from colalib.sim.rollout import evaluate
 
 stage = notebook.open_stage(PRESET, "03_cola_vs_baselines", RECOMPUTE)
 preset, out, REUSE = stage.preset, stage.out, stage.reuse
 seeds = cola_seeds(preset)
-METHODS = ("COLA", "base", "MAML", "Q-mix", "oracle")
+METHODS = ("COLA", "meta", "base", "MAML", "Q-mix", "oracle")
 
 # %% [markdown]
 # ## COLA's fast path: precompute d_{z,t} and G_t over the horizon
@@ -40,19 +44,37 @@ METHODS = ("COLA", "base", "MAML", "Q-mix", "oracle")
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, _, _ = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 base, _, _ = models.load_actor_critic(preset, "theta_base")
-maml, _, maml_info = models.load_actor_critic(preset, "theta_maml")
+maml, maml_critic, maml_info = models.load_actor_critic(preset, "theta_maml")
 q_c, q_r = models.load_q(preset, "Q_c"), models.load_q(preset, "Q_r")
 classifier = load_model(mdir / "classifier.pt")
 store = DzStore(mdir / "D_z")
-cfg = COLAConfig(K=preset.cola_K, max_kl=preset.cola_max_kl)
 t0 = time.perf_counter()
-fast = FastCOLA(meta, store, cfg)
+fast = FastCOLA(meta, store, COLAConfig(K=preset.cola_K), meta_critic)
 fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")  # shared with stages 04-06
 t_pre = time.perf_counter() - t0
 print(f"precomputed {fast.valid.sum()} of {len(fast.valid)} steps in {t_pre:.0f} s"
       f"{' (read from the cache)' if fast.from_cache else ''}; store {fast.nbytes() / 1e6:.1f} MB")
+
+# %% [markdown]
+# ## The step rule, chosen on validation seeds
+#
+# Every candidate of `preset.cola_steps` (the paper's fixed step alpha A^-1 g, and the trust-region step with a
+# line search) runs on dynamic-weather validation seeds disjoint from the evaluation seeds; the best mean return is
+# kept (`colalib.adapt.selection`).
+
+# %%
+# %%compute
+val_seeds = cola_validation_seeds(preset)
+cfg, step_table = selection.choose_step(preset, fast, lambda f: COLAAgent(f, classifier, BayesFilter()), val_seeds)
+fast.cfg = cfg
+results.write_csv(out / "step_choice.csv", step_table)
+results.write_json(out / selection.CHOICE_FILE, selection.config_record(cfg, val_seeds))
+
+# %%
+step_table = pd.read_csv(out / "step_choice.csv")
+step_table.round(3)
 
 # %% [markdown]
 # ## Evaluation on paired dynamic-weather episodes
@@ -61,10 +83,12 @@ print(f"precomputed {fast.valid.sum()} of {len(fast.valid)} steps in {t_pre:.0f}
 # %%compute
 agents = {
     "COLA": COLAAgent(fast, classifier, BayesFilter()),
+    "meta": PolicyAgent(meta),
     "base": PolicyAgent(base),
-    "MAML": MAMLAgent(maml, K=preset.cola_K, alpha=maml_info["config"]["maml_alpha"]),
+    "MAML": MAMLAgent.from_info(maml, maml_critic, maml_info, K=preset.cola_K),
     "Q-mix": QMixAgent(q_c, q_r, classifier, BayesFilter()),
-    "oracle": OracleAgent(ExactCOLA(meta, None, cfg), rollouts=preset.oracle_rollouts, replan=preset.oracle_replan),
+    "oracle": OracleAgent(ExactCOLA(meta, None, cfg, meta_critic), rollouts=preset.oracle_rollouts,
+                          replan=preset.oracle_replan),
 }
 episodes, steps, seconds = [], [], {}
 for name in METHODS:
@@ -86,10 +110,23 @@ summary = pd.DataFrame([{"method": m, **stats.summarize(g["reward"]), "mean_spee
 results.write_csv(out / "summary.csv", summary)
 summary.round(2)
 
+# %% [markdown]
+# ## Which actions each method takes
+#
+# Share of steps per action over the paired episodes (`action_histogram.csv`); Q-mix acts greedily on the mixture of
+# Q_c and Q_r, so a Q function that ranks the actions badly shows up as one action taken almost always.
+
+# %%
+hist = steps.groupby("method", sort=False)["action"].value_counts(normalize=True).rename("share").reset_index()
+hist["action_name"] = [ACTION_NAMES[a] for a in hist["action"]]
+results.write_csv(out / "action_histogram.csv", hist)
+top = hist.sort_values("share", ascending=False).groupby("method", sort=False).head(1).set_index("method")
+top[["action_name", "share"]].round(3)
+
 # %%
 by = {m: g.set_index("seed").loc[seeds, "reward"].to_numpy() for m, g in episodes.groupby("method")}
-paired = pd.DataFrame([{"comparison": f"COLA - {m}", **stats.paired_difference(by["COLA"], by[m])}
-                       for m in METHODS if m != "COLA"])
+pairs = [("COLA", m) for m in METHODS if m != "COLA"] + [("oracle", "meta")]
+paired = pd.DataFrame([{"comparison": f"{a} - {b}", **stats.paired_difference(by[a], by[b])} for a, b in pairs])
 results.write_csv(out / "paired_differences.csv", paired)
 fig = plots.fig_compare(summary)
 fig_paths = stage.save_figure(fig, "fig_compare")
@@ -101,28 +138,35 @@ paired.round(2)
 # %%
 H = preset.horizon
 cum = {m: stats.cumulative_rewards(steps[steps["method"] == m], seeds, H) for m in METHODS}
-reg_rows, exponents = [], {}
+reg_rows, rule_rows = [], []
 for m in METHODS:
     if m == "oracle":
         continue
     reg, lo, hi = stats.regret(cum["oracle"], cum[m])
-    exponents[m] = stats.growth_exponent(reg)
     reg_rows.append(pd.DataFrame({"method": m, "T": np.arange(1, H + 1), "regret": reg, "ci_lo": lo, "ci_hi": hi}))
+    rule_rows.append({"method": m, **stats.regret_slope_change(cum["oracle"], cum[m])})
 regret = pd.concat(reg_rows, ignore_index=True)
+regret_rule = pd.DataFrame(rule_rows)
 results.write_csv(out / "regret.csv", regret)
-fig = plots.fig_regret(regret, exponents)
+results.write_csv(out / "regret_rule.csv", regret_rule)
+fig = plots.fig_regret(regret, dict(zip(regret_rule["method"], regret_rule["mean"])))
 fig_paths += stage.save_figure(fig, "fig_regret")
-display(Markdown("Fitted growth exponents beta of Reg(T) ~ T^beta (beta < 1: sub-linear): " +
-                 ", ".join(f"{m} {b:.2f}" for m, b in exponents.items()) + "."))
+display(Markdown("The regret rule (`stats.regret_slope_change`): the least-squares slope of Reg(T) over the second "
+                 "half of the horizon minus that over the first half, every T included; below 0 = sub-linear. "
+                 "95 % paired-bootstrap CIs over episodes."))
+regret_rule.round(4)
 
 # %%
 # %%compute
 outputs = [*fig_paths, out / "episodes.csv", out / "steps.parquet", out / "summary.csv", out / "paired_differences.csv",
-           out / "regret.csv"]
+           out / "regret.csv", out / "regret_rule.csv", out / "step_choice.csv", out / selection.CHOICE_FILE,
+           out / "action_histogram.csv"]
 stage.finish({
-    "cola": vars(cfg), "store_mb": fast.nbytes() / 1e6, "precompute_s": t_pre, "precompute_from_cache": fast.from_cache,
+    "cola": vars(cfg), "step_choice": {"candidates": [list(c) for c in preset.cola_steps], "chosen": cfg.label(),
+                                       "validation_seeds": val_seeds},
+    "store_mb": fast.nbytes() / 1e6, "precompute_s": t_pre, "precompute_from_cache": fast.from_cache,
     "seconds": seconds,
-    "oracle": {"rollouts": preset.oracle_rollouts, "replan": preset.oracle_replan}, "exponents": exponents},
+    "oracle": {"rollouts": preset.oracle_rollouts, "replan": preset.oracle_replan}},
     seeds, outputs)
 
 # %%
@@ -134,4 +178,8 @@ for row in summary.itertuples():
 # NBVAL_CHECK_OUTPUT
 for row in paired.itertuples():
     print(row.comparison, round(row.mean, 1), [round(row.ci_lo, 1), round(row.ci_hi, 1)])
-print("growth exponents", {m: round(b, 2) for m, b in exponents.items()})
+print("most frequent action", {m: (r.action_name, round(r.share, 3)) for m, r in top.iterrows()})
+for row in regret_rule.itertuples():
+    print("regret slope change", row.method, round(row.mean, 4), [round(row.ci_lo, 4), round(row.ci_hi, 4)])
+for row in step_table.itertuples():
+    print("validation", row.label, round(row.mean_return, 1), "chosen" if row.chosen else "")

@@ -3,7 +3,7 @@
 #
 # Appendix "The Tradeoff of Lookahead Horizon": COLA's average reward +- std for K = 5, 10, 20 in cloudy, rainy and
 # dynamic weather (the paper: K = 10 best in dynamic weather, K = 5 the largest variance). COLA here is the same as
-# in notebook 03 (fast path, Bayesian filter, delta from the preset), on the same paired seeds in every cell; the
+# in notebook 03 (fast path, Bayesian filter, the step rule chosen there), on the same paired seeds in every cell; the
 # K = 10 dynamic cell is notebook 03's COLA run, read from its results instead of rerun. Table speed is COLA's
 # mean speed in each weather from the K = 10 cells.
 #
@@ -23,9 +23,10 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
+from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent, MAMLAgent
 from colalib.adapt.belief import BayesFilter
-from colalib.adapt.cola import COLAConfig, ExactCOLA, FastCOLA
+from colalib.adapt.cola import ExactCOLA, FastCOLA
 from colalib.learn import models
 from colalib.learn.classifier import load_model
 from colalib.learn.trajectories import DzStore
@@ -48,10 +49,11 @@ seeds = cola_seeds(preset)
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, _, _ = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 classifier = load_model(mdir / "classifier.pt")
 store = DzStore(mdir / "D_z", cache_episodes=1024)  # the all-parameter path reads raw frames: keep them all
-stage.reuse_upstream("03_cola_vs_baselines", seeds, K=preset.cola_K, max_kl=preset.cola_max_kl)
+cfg_main = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
+stage.reuse_upstream("03_cola_vs_baselines", seeds, **vars(cfg_main))
 up = pd.read_csv(results.require(PRESET, "03_cola_vs_baselines", "episodes.csv"))
 reused = up[up["method"] == "COLA"].drop(columns="method").assign(K=preset.cola_K, mode="dynamic", source="03")
 print(f"reused {len(reused)} K={preset.cola_K} dynamic episodes from stage 03")
@@ -63,9 +65,9 @@ print(f"reused {len(reused)} K={preset.cola_K} dynamic episodes from stage 03")
 # %%compute
 episodes, seconds, fast_by_K = [reused], {}, {}
 for K in preset.k_values:
-    cfg = COLAConfig(K=K, max_kl=preset.cola_max_kl)
+    cfg = dataclasses.replace(cfg_main, K=K)
     t0 = time.perf_counter()
-    fast = FastCOLA(meta, store, cfg)
+    fast = FastCOLA(meta, store, cfg, meta_critic)
     fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")
     fast_by_K[K] = fast
     seconds[f"precompute K={K}" + (" (cached)" if fast.from_cache else "")] = time.perf_counter() - t0
@@ -135,11 +137,10 @@ speed_table
 # %%
 # %%compute
 ap_seeds = seeds[:preset.all_params_episodes]
-cfg_K = COLAConfig(K=preset.cola_K, max_kl=preset.cola_max_kl)
 variants = {
     "head, fast path": fast_by_K[preset.cola_K],
-    "head, exact path": ExactCOLA(meta, store, cfg_K),
-    "all, exact path": ExactCOLA(meta, store, dataclasses.replace(cfg_K, params="all")),
+    "head, exact path": ExactCOLA(meta, store, cfg_main, meta_critic),
+    "all, exact path": ExactCOLA(meta, store, dataclasses.replace(cfg_main, params="all"), meta_critic),
 }
 ap_rows, ap_episodes = [], []
 for name, cola in variants.items():
@@ -166,27 +167,33 @@ display(Markdown(f"Horizon {preset.all_params_horizon}, {preset.all_params_episo
 ap.round(4)
 
 # %% [markdown]
-# ## Sensitivity of the two untuned step sizes
+# ## Sensitivity to the step sizes
 #
-# COLA's trust region delta (`cola_max_kl`) and the MAML baseline's online step alpha were set, not tuned. Here both
-# are varied on the same dynamic-weather seeds: COLA at K from the preset with other deltas (the fast path's stored
-# d_{z,t} and G_t do not depend on delta, only the step size does), and MAML with other alphas (alpha = 0 is
-# theta_MAML without online adaptation). The main results use the first row of each.
+# COLA's step rule was chosen on validation seeds (stage 03); here every candidate, and step 0 (alpha = 0: theta_meta
+# itself), runs on the evaluation seeds, so a reader sees where adaptation helps and where it hurts (the fast path's
+# stored d_{z,t} and G_t do not depend on the step, only its size does). The MAML baseline's online step alpha is its
+# meta-training value; other alphas (alpha = 0 is theta_MAML without online adaptation) run beside it. The main
+# results use the row marked "(main)".
 
 # %%
 # %%compute
-maml, _, maml_info = models.load_actor_critic(preset, "theta_maml")
+maml, maml_critic, maml_info = models.load_actor_critic(preset, "theta_maml")
 alpha0 = maml_info["config"]["maml_alpha"]
 main_dyn = episodes[(episodes["K"] == preset.cola_K) & (episodes["mode"] == "dynamic")]
-sens = [main_dyn.assign(method="COLA", setting=f"delta={preset.cola_max_kl} (main)")]
-for delta in preset.sens_max_kl:
+sens = [main_dyn.assign(method="COLA", setting=f"{cfg_main.label()} (main)")]
+for rule, size in [("fixed", 0.0), *preset.cola_steps]:
     cola_d = copy.copy(fast_by_K[preset.cola_K])
-    cola_d.cfg = dataclasses.replace(cola_d.cfg, max_kl=delta)
-    ep, _ = evaluate(preset, "dynamic", COLAAgent(cola_d, classifier, BayesFilter()), seeds, desc=f"delta={delta}")
-    sens.append(ep.assign(method="COLA", setting=f"delta={delta}"))
+    cola_d.cfg = selection.candidate_config(cfg_main, rule, size)
+    if cola_d.cfg == cfg_main:
+        continue  # the main run, read from stage 03
+    setting = cola_d.cfg.label() + (" (= theta_meta)" if rule == "fixed" and size == 0 else "")
+    ep, _ = evaluate(preset, "dynamic", COLAAgent(cola_d, classifier, BayesFilter()), seeds, desc=setting)
+    sens.append(ep.assign(method="COLA", setting=setting))
 sens.append(up[up["method"] == "MAML"].drop(columns="method").assign(method="MAML", setting=f"alpha={alpha0} (main)"))
 for alpha in preset.sens_maml_alpha:  # the main alpha's episodes are stage 03's MAML run
-    ep, _ = evaluate(preset, "dynamic", MAMLAgent(maml, K=preset.cola_K, alpha=alpha), seeds, desc=f"alpha={alpha}")
+    agent = MAMLAgent.from_info(maml, maml_critic, maml_info, K=preset.cola_K)
+    agent.alpha = alpha
+    ep, _ = evaluate(preset, "dynamic", agent, seeds, desc=f"alpha={alpha}")
     sens.append(ep.assign(method="MAML", setting=f"alpha={alpha}"))
 results.write_csv(out / "sensitivity_episodes.csv", pd.concat(sens, ignore_index=True))
 
@@ -204,10 +211,11 @@ outputs = [*tab_paths, out / "episodes.csv", out / "summary.csv", out / "paired_
            out / "params_episodes.csv", out / "params_cost.csv", out / "sensitivity_episodes.csv",
            out / "sensitivity.csv", out / "cola_speed.csv"]
 stage.finish({
-    "k_values": list(preset.k_values), "cola": {"max_kl": preset.cola_max_kl, "params": "head", "path": "fast"},
+    "k_values": list(preset.k_values), "cola": {**vars(cfg_main), "path": "fast"},
     "reused": "03_cola_vs_baselines COLA (K = cola_K, dynamic) and MAML (main alpha)", "seconds": seconds,
     "all_params": {"episodes": preset.all_params_episodes, "horizon": preset.all_params_horizon},
-    "sensitivity": {"max_kl": list(preset.sens_max_kl), "maml_alpha": [alpha0, *preset.sens_maml_alpha]}},
+    "sensitivity": {"cola_steps": [["fixed", 0.0], *map(list, preset.cola_steps)],
+                    "maml_alpha": [alpha0, *preset.sens_maml_alpha]}},
     seeds, outputs, timings=[out / "params_timing.csv"])
 
 # %%

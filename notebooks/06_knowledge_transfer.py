@@ -2,11 +2,11 @@
 # # 06 — Knowledge transfer through the off-policy gradients (Fig. rain-speed, cloudy-speed)
 #
 # Sec. "Knowledge transfer": solving eq. (opa) with g_hat_r only gives conservative (slow) driving and with g_hat_c only
-# aggressive (fast) driving, whatever the weather. Here the meta policy is adapted by COLA (fast path, K and delta
-# from the preset) under a fixed belief b = [1, 0] (g_hat_c only) or [0, 1] (g_hat_r only), or not adapted, in
-# cloudy, rainy and dynamic weather, on the same paired seeds (Table speed, COLA's mean speed in each weather, is
-# made by notebook 05 from its K = 10 runs). Last: Fig. off-tra, one online episode beside the time-aligned D_z
-# segments COLA reads at one step.
+# aggressive (fast) driving, whatever the weather. Here the meta policy is adapted by COLA (fast path, K from the
+# preset, the step rule stage 03 chose) under a fixed belief b = [1, 0] (g_hat_c only) or [0, 1] (g_hat_r only), or
+# not adapted, in cloudy, rainy and dynamic weather, on the same paired seeds (Table speed, COLA's mean speed in each
+# weather, is made by notebook 05 from its K = 10 runs). Last: Fig. off-tra, one online episode beside the
+# time-aligned D_z segments COLA reads at one step.
 
 # %% tags=["parameters"]
 PRESET = "default"  # smoke | default | paper: the sizes are in colalib.config
@@ -18,9 +18,10 @@ import time
 import numpy as np
 import pandas as pd
 
+from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent
 from colalib.adapt.belief import BayesFilter, FixedBelief
-from colalib.adapt.cola import COLAConfig, FastCOLA
+from colalib.adapt.cola import FastCOLA
 from colalib.learn import models
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.classifier import load_model
@@ -43,11 +44,11 @@ VARIANTS = ("g_c only", "g_r only", "none (meta)")
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, _, _ = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 classifier = load_model(mdir / "classifier.pt")
 store = DzStore(mdir / "D_z")
-cfg = COLAConfig(K=preset.cola_K, max_kl=preset.cola_max_kl)
-fast = FastCOLA(meta, store, cfg)
+cfg = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
+fast = FastCOLA(meta, store, cfg, meta_critic)
 fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")
 variants = {"g_c only": COLAAgent(fast, classifier, FixedBelief([1.0, 0.0])),
             "g_r only": COLAAgent(fast, classifier, FixedBelief([0.0, 1.0])),

@@ -15,9 +15,10 @@ RECOMPUTE = None  # None: load this stage's results when they are valid, else co
 import pandas as pd
 from IPython.display import Image, Markdown, display
 
+from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent
 from colalib.adapt.belief import BayesFilter
-from colalib.adapt.cola import COLAConfig, FastCOLA
+from colalib.adapt.cola import FastCOLA
 from colalib.learn import models
 from colalib.learn.classifier import load_model
 from colalib.learn.nets import Actor
@@ -45,14 +46,15 @@ layer_table(Actor())
 #
 # The first episode seed whose label changes within the video's horizon (`preset.video_steps`; if none does,
 # the first evaluation seed); COLA as in
-# notebook 03 (fast path, Bayesian filter, K and delta from the preset), its store precomputed for that horizon.
+# notebook 03 (fast path, Bayesian filter, K from the preset, the step rule stage 03 chose), its store precomputed
+# for that horizon.
 
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, _, _ = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 classifier = load_model(mdir / "classifier.pt")
-fast = FastCOLA(meta, DzStore(mdir / "D_z"), COLAConfig(K=preset.cola_K, max_kl=preset.cola_max_kl))
+fast = FastCOLA(meta, DzStore(mdir / "D_z"), selection.chosen_config(preset), meta_critic)
 fast.precompute(preset.video_steps)
 env = make_env(preset, "dynamic", horizon=preset.video_steps)
 try:

@@ -55,6 +55,26 @@ def test_aligned_objective_sums_to_the_evaluation_return_plus_h(mode, action, ex
         training_reward("raw", 0.0, info)
 
 
+@pytest.mark.parametrize("objective", ["aligned", "clip", "sign"])
+def test_training_rewards_of_a_recorded_episode_equal_the_live_ones(objective):
+    """``training_rewards`` of a trajectory (what D_z stores) equals ``training_reward`` on each step's live info,
+    for an episode that ends in a crash after leaving the lane."""
+    from colalib.learn.objective import training_rewards
+    from colalib.sim.agent import ConstantAgent
+    from colalib.sim.rollout import run_episode
+
+    env = DynamicWeatherDriving(mode="cloudy", horizon=200)
+    summary, traj, _ = run_episode(env, ConstantAgent(ACTION_NAMES.index("Sharp Right")), 4, keep_trajectory=True)
+    obs, info = env.reset(seed=4)
+    live, done = [], False
+    while not done:
+        obs, r, done, _, info = env.step(ACTION_NAMES.index("Sharp Right"))
+        live.append(training_reward(objective, r, info))
+    assert summary["collided"] and traj["out_of_lane"].any()
+    got = training_rewards(objective, traj["rewards"], traj["out_of_lane"], traj["terminal"])
+    np.testing.assert_allclose(got, live, rtol=1e-6, atol=1e-7)
+
+
 def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
     from colalib.sim.drivers import LaneFollower
 

@@ -88,6 +88,36 @@ def test_teacher_round_labels_every_state_with_the_teachers_action():
         obs, *_ = env.step(a)
 
 
+def test_perturbed_segments_are_driven_by_the_reckless_driver_and_labelled_by_the_teacher():
+    """perturb = 1: every segment executes the reckless driver's action, and every label is still the teacher's."""
+    from colalib.sim.drivers import run_episode
+    from colalib.sim.env import make_env
+
+    cfg = dagger.DaggerConfig(perturb=1.0, perturb_steps=7)
+    ep = dagger._episode(SMOKE, "cloudy", 3, 30, None, 1.0, 0.0, dagger.teacher(cfg),
+                         (cfg.perturb, cfg.perturb_steps, dagger.reckless(cfg)))
+    ref = run_episode(make_env(SMOKE, "cloudy", horizon=30), dagger.reckless(cfg), 3)
+    assert ep["return"] == ref["reward"] and ep["length"] == ref["steps"]
+    env = make_env(SMOKE, "cloudy", horizon=30)
+    env.reset(seed=3)
+    teacher, reckless = dagger.teacher(cfg), dagger.reckless(cfg)
+    for t in range(ep["length"]):
+        assert ep["label"][t] == teacher.action(env)
+        env.step(reckless.action(env))
+
+
+def test_random_shift_moves_both_frames_together_within_the_pad():
+    x = torch.arange(2 * 6 * 84 * 84, dtype=torch.float32).reshape(2, 6, 84, 84) % 251
+    assert torch.equal(dagger.shift(x, 0, torch.Generator().manual_seed(0)), x)
+    y = dagger.shift(x.to(torch.uint8), 3, torch.Generator().manual_seed(1))
+    assert y.dtype == torch.uint8 and y.shape == (2, 6, 84, 84)
+    x8 = x.to(torch.uint8)
+    for b in range(2):  # some offset (dy, dx) in [-3, 3]^2 reproduces the interior of every channel at once
+        hits = [(dy, dx) for dy in range(-3, 4) for dx in range(-3, 4)
+                if torch.equal(y[b, :, 3:-3, 3:-3], x8[b, :, 3 + dy:81 + dy, 3 + dx:81 + dx])]
+        assert len(hits) >= 1
+
+
 def test_fit_stops_on_the_held_out_loss_and_keeps_the_best_epoch():
     rng = np.random.default_rng(0)
     n = 64

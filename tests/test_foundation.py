@@ -81,7 +81,7 @@ def test_stats():
         stats.mean_std([])
 
 
-def test_regret_and_growth_exponent():
+def test_regret_and_the_slope_change_rule():
     import pandas as pd
 
     steps = pd.DataFrame({"seed": [1, 1, 1, 2, 2], "t": [0, 1, 2, 0, 1], "reward": [1.0, 1.0, 1.0, 2.0, -1.0]})
@@ -90,10 +90,21 @@ def test_regret_and_growth_exponent():
     reg, lo, hi = stats.regret(cum, np.zeros_like(cum))
     np.testing.assert_allclose(reg, [1.5, 1.5, 2.0, 2.0])
     assert np.all(lo <= reg) and np.all(reg <= hi)
-    T = np.arange(1, 1001)
-    assert stats.growth_exponent(3.0 * T ** 0.5) == pytest.approx(0.5)
-    assert stats.growth_exponent(0.2 * T) == pytest.approx(1.0)
-    assert np.isnan(stats.growth_exponent(-T.astype(float)))
+    # slope change by hand: H = 4, Reg = [0, 1, 3, 7]: first-half slope 1, second-half slope 4 -> +3
+    assert stats.slope_change(np.array([0.0, 1.0, 3.0, 7.0])) == pytest.approx(3.0)
+    T = np.arange(1, 1001, dtype=float)
+    assert stats.slope_change(0.2 * T) == pytest.approx(0.0, abs=1e-12)  # linear, of any sign
+    assert stats.slope_change(-0.2 * T + 5) == pytest.approx(0.0, abs=1e-12)
+    assert stats.slope_change(3.0 * T ** 0.5) < 0 < stats.slope_change(T ** 1.5)
+    assert stats.slope_change(-(T ** 0.5)) > 0  # a negative, ever more negative regret is defined too
+    # the rule over paired episodes: sub-linear regret in every episode gives a CI below 0
+    rng = np.random.default_rng(0)
+    cum_m = np.cumsum(rng.normal(0, 0.1, (12, 200)), 1)
+    cum_o = cum_m + 2.0 * np.sqrt(np.arange(1, 201)) * rng.uniform(0.5, 1.5, (12, 1))
+    out = stats.regret_slope_change(cum_o, cum_m, n_boot=2000)
+    assert out["ci_hi"] < 0 and out["ci_lo"] <= out["mean"] <= out["ci_hi"]
+    with pytest.raises(ValueError, match="at least 4"):
+        stats.slope_change(np.zeros(3))
 
 
 def test_write_benchmark(tmp_path, monkeypatch, capsys):

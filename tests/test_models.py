@@ -63,7 +63,8 @@ def test_q_fits_in_two_processes_equal_one_after_the_other(tmp_results):
     jobs = {}
     for name in ("Q_c", "Q_r"):
         trajs = [{"frames": rng.integers(0, 256, (T + 1, 3, 84, 84), dtype=np.uint8), "actions": rng.integers(0, 18, T),
-                  "rewards": rng.normal(0.0, 0.5, T).astype(np.float32)} for T in (30, 20)]
+                  "rewards": rng.normal(0.0, 0.5, T).astype(np.float32), "out_of_lane": rng.random(T) < 0.1,
+                  "terminal": {"f_smr": 0.1, "f_cp": -100.0, "f_dts": 0.0, "collided": True}} for T in (30, 20)]
         jobs[name] = (trajs, critic, f"parent-{name}")
     serial = models.fit_q_models(TINY, jobs, n_jobs=1, progress=False)
     for name in jobs:

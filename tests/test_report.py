@@ -35,6 +35,26 @@ def test_transient_share_counts_only_steps_where_the_beliefs_differ():
     assert frac["mean"] == 1.0 and frac["ci_lo"] == 1.0 and abs(frac["ties"] - 0.7) < 1e-12
 
 
+def test_episodic_difference_is_the_pooled_accuracy_difference():
+    """Pooled over steps (belief.episodic_accuracy), not a mean of per-episode accuracies: a long episode weighs
+    more. Filter: 9/10 and 1/2 correct -> 10/12; classifier: 5/10 and 2/2 -> 7/12; difference 25 pp."""
+    rows = []
+    for seed, T, f_hits, c_hits in ((0, 10, 9, 5), (1, 2, 1, 2)):
+        for t in range(T):
+            rows.append({"filter": "Bayesian filter", "seed": seed, "t": t, "correct": float(t < f_hits)})
+            rows.append({"filter": "vanilla classifier", "seed": seed, "t": t, "correct": float(t < c_hits)})
+    d = claims._episodic_difference(pd.DataFrame(rows))
+    assert abs(d["mean"] - 25.0) < 1e-9 and d["ci_lo"] <= d["mean"] <= d["ci_hi"]
+
+
+def test_regret_parts_follow_the_slope_change_rule():
+    rule = pd.DataFrame({"method": ["COLA", "meta", "base", "MAML", "Q-mix"], "mean": [-1.0, -1.0, 0.5, -0.5, 0.0],
+                         "ci_lo": [-2.0, -2.0, 0.1, -0.9, -0.3], "ci_hi": [-0.5, -0.1, 0.9, -0.1, 0.3]})
+    assert claims.regret_parts(rule.set_index("method")) == ["yes", "yes", "no", "?"]  # meta is not judged
+    rule.loc[0, ["ci_lo", "ci_hi"]] = [-0.5, 0.5]
+    assert claims.regret_parts(rule.set_index("method"))[0] == "?"
+
+
 def test_network_table_is_traced_from_the_real_modules():
     for net, out in ((Actor(), "18"), (Critic(), "1")):
         table = layer_table(net)

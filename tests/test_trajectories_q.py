@@ -4,8 +4,9 @@ import pickle
 
 import numpy as np
 import pytest
+import torch
 
-from colalib.learn.qlearning import n_step_targets_parts
+from colalib.learn.qlearning import QConfig, fitted_q_iteration, n_step_targets_parts
 from colalib.learn.trajectories import DzStore, write_episode, write_index
 from colalib.pipeline.config import get_preset
 from colalib.sim.agent import Agent, BaseAgent, ConstantAgent, RandomAgent
@@ -64,6 +65,37 @@ def test_n_step_targets_hand_computed():
     np.testing.assert_allclose(sums, [1.0, 1.0, 2.5, 1.0])
     np.testing.assert_allclose(factors, [0.25, 0.25, 0.0, 0.0])  # no bootstrap past the end
     np.testing.assert_array_equal(boot, [2, 3, -1, -1])
+
+
+def test_fitted_q_iteration_finds_q_star_of_a_toy_mdp():
+    """A 5-state chain (actions left / stay / right, -0.1 per step, +1 for entering the terminal state 4) with every
+    (state, action) in the replay: fitted Q iteration with max-over-actions targets converges to Q* from value
+    iteration, including actions that lead away from the goal (what on-policy evaluation never corrects)."""
+    S, A, gamma = 5, 3, 0.9
+
+    def step(s, a):
+        s2 = min(max(s + (a - 1), 0), S - 1)
+        return s2, (1.0 if s2 == S - 1 else -0.1), s2 == S - 1
+
+    q_star = np.zeros((S, A))
+    for _ in range(200):
+        v = q_star.max(1)
+        q_star = np.array([[r + (0.0 if done else gamma * v[s2]) for s2, r, done in (step(s, a) for a in range(A))]
+                           for s in range(S)])
+    rows = [(s, a, *step(s, a)) for s in range(S - 1) for a in range(A) for _ in range(8)]
+    data = {"state": np.array([r[0] for r in rows]), "action": np.array([r[1] for r in rows]),
+            "ret": np.array([r[3] for r in rows]), "factor": np.array([0.0 if r[4] else gamma for r in rows]),
+            "boot": np.array([-1 if r[4] else r[2] for r in rows]), "val": np.arange(len(rows)) % 8 == 0}
+    eye = torch.eye(S)
+    torch.manual_seed(0)
+    q0 = torch.nn.Linear(S, A, bias=False)
+    cfg = QConfig(iterations=100, patience=100, batch_size=32, lr=0.05, seed=0)
+    q, curve = fitted_q_iteration(q0, lambda idx: eye[torch.as_tensor(idx)], data, cfg, progress=False)
+    with torch.no_grad():
+        got = q(eye).numpy()
+    np.testing.assert_allclose(got[:S - 1], q_star[:S - 1], atol=0.02)
+    assert (got[:S - 1].argmax(1) == 2).all()  # right is optimal everywhere
+    assert curve[-1]["val_td_error"] < curve[0]["val_td_error"]
 
 
 def test_paired_seeds_are_identical_across_methods():

@@ -219,13 +219,16 @@ def block_cola() -> str | None:
 
     s = pd.read_csv(path)
     paired = pd.read_csv(ROOT / "results/default/03_cola_vs_baselines/paired_differences.csv")
-    ex = m["params"]["exponents"]
-    lines = ["| method | episodes | mean reward [95 % CI] | mean speed V | crash rate | regret exponent |",
+    rule_path = ROOT / "results/default/03_cola_vs_baselines/regret_rule.csv"
+    rule = pd.read_csv(rule_path).set_index("method") if rule_path.exists() else pd.DataFrame()
+    lines = ["| method | episodes | mean reward [95 % CI] | mean speed V | crash rate | "
+             "regret slope change [95 % CI] |",
              "|---|---|---|---|---|---|"]
     for r in s.itertuples():
-        beta = f"{ex[r.method]:.2f}" if r.method in ex else ""
+        sc = (f"{rule.loc[r.method, 'mean']:+.4f} [{rule.loc[r.method, 'ci_lo']:+.4f}, "
+              f"{rule.loc[r.method, 'ci_hi']:+.4f}]" if r.method in rule.index else "")
         lines.append(f"| {r.method} | {r.n} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | {r.mean_speed:.2f} | "
-                     f"{r.crash_rate:.2f} | {beta} |")
+                     f"{r.crash_rate:.2f} | {sc} |")
     lines += ["", "| paired difference | mean [95 % CI] |", "|---|---|"]
     lines += [f"| {r.comparison} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] |" for r in paired.itertuples()]
     tab = _figure_md("tab_episodic.md") if _load("results/default/04_filter_ablation/manifest.json") else None
@@ -269,7 +272,8 @@ def block_k_tradeoff() -> str | None:
               f"{r.reward_mean:.1f} | {r.seconds_per_step:.3f} |" for r in c.itertuples()]
     sens = ROOT / "results/default/05_k_tradeoff/sensitivity.csv"
     if sens.exists():
-        lines += ["", "Step-size sensitivity (dynamic weather, the same seeds as notebook 03):", "",
+        lines += ["", "Step-size sensitivity (dynamic weather, the evaluation seeds of notebook 03; COLA's main step "
+                  "was chosen on validation seeds in stage 03, these rows are reported, not chosen from):", "",
                   "| method | setting | mean reward [95 % CI] | mean speed V | crash rate |", "|---|---|---|---|---|"]
         sv = pd.read_csv(sens)
         lines += [f"| {r.method} | {r.setting} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | {r.mean_speed:.2f} | "
@@ -281,8 +285,8 @@ def block_k_tradeoff() -> str | None:
             f"{m} {best.loc[m, 'setting']} ({best.loc[m, 'mean']:.1f})" for m in best.index) + "."]
         if beaten:
             lines.append(f"At its best step size {', '.join(beaten)} scores above COLA's main setting "
-                         f"({main['COLA']:.1f}): Fig. compare and the claims table use the main settings, so "
-                         "their COLA - MAML difference reflects an untuned baseline step.")
+                         f"({main['COLA']:.1f}) on these seeds: Fig. compare and the claims table use the main "
+                         "settings (COLA's chosen on validation seeds, MAML's its meta-training step).")
     return "\n".join(lines)
 
 

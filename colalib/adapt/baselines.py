@@ -8,8 +8,8 @@ step, as in Algorithm 2), and ``observe(reward)`` after the env's step. ``trace`
 - ``PolicyAgent`` (``colalib.learn.agents``): a fixed policy (theta_base for the base baseline), sampling from
   pi(.|s; theta).
 - ``COLAAgent``: classifier -> belief -> ``colalib.adapt.cola`` step -> act.
-- ``MAMLAgent``: theta_MAML adapted at every step by one policy-gradient step on the PAST K transitions it
-  experienced (reward-to-go within the window, rewards clipped to [-1, 1]): theta_t = theta_MAML + alpha g.
+- ``MAMLAgent``: theta_MAML adapted at every step by its meta-training inner step (``colalib.learn.maml.adapt``) on
+  the PAST K transitions it experienced, with critic advantages.
 - ``QMixAgent``: a_t = argmax_a sum_z b_t(z) Q_z(s_t, a).
 - ``OracleAgent``: eq. (CLO) solved with K-step futures rolled out from clones of the live env (true weather,
   true traffic) with the meta policy; the same linear/quadratic solve as COLA, on real instead of stored
@@ -25,9 +25,12 @@ import numpy as np
 import torch
 
 from colalib.adapt import trpo
-from colalib.adapt.cola import COLABase, SegmentBatch, reward_to_go
+from colalib.adapt.cola import COLABase, SegmentBatch
+from colalib.learn import maml
+from colalib.learn.actor_critic import n_step_returns
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.nets import Actor, preprocess, sample_action, sample_actions
+from colalib.learn.objective import training_reward
 
 
 class COLAAgent(PolicyAgent):
@@ -73,41 +76,62 @@ class QMixAgent(PolicyAgent):
 
 
 class MAMLAgent(PolicyAgent):
-    def __init__(self, actor: Actor, K: int = 10, alpha: float = 0.01, params: str = "head"):
+    """theta_MAML adapted at every step by its meta-training inner step (``colalib.learn.maml.adapt``: the same
+    loss, all parameters, the same alpha, entropy term and advantage normalisation) on the past K transitions it
+    experienced: the advantages are the n-step returns of the window's training rewards (``objective``),
+    bootstrapped with theta_MAML's critic at the current state, minus V(s_h), as the trainer's support half computes
+    them. ``from_info`` reads these settings from the model's training config."""
+
+    def __init__(self, actor: Actor, critic, K: int = 10, alpha: float = 0.01, entropy_coef: float = 0.01,
+                 normalize: bool = True, gamma: float = 0.99, objective: str = "aligned"):
         if K < 1:
             raise ValueError(f"K must be >= 1, got {K}")
+        if alpha < 0:
+            raise ValueError(f"alpha must be >= 0, got {alpha}")
         super().__init__(actor)
-        self.meta = copy.deepcopy(actor).eval()
-        self.K, self.alpha = K, alpha
-        self.params = trpo.select(self.actor, params if params == "head" else "all")
-        self.meta_params = trpo.select(self.meta, params if params == "head" else "all")
-        self.theta = trpo.get_flat(self.meta_params)
+        self.meta, self.critic = copy.deepcopy(actor).eval(), copy.deepcopy(critic).eval()
+        self.K, self.alpha, self.entropy_coef, self.normalize = K, alpha, entropy_coef, normalize
+        self.gamma, self.objective = gamma, objective
+
+    @classmethod
+    def from_info(cls, actor: Actor, critic, info: dict, K: int = 10) -> MAMLAgent:
+        """The agent with the inner step theta_MAML was trained with (its model info's ``config``: the synchronous
+        trainer's ``entropy_coef`` and ``normalize_advantages``, or the asynchronous one's ``entropy_beta``, which
+        does not normalise)."""
+        cfg = info["config"]
+        return cls(actor, critic, K=K, alpha=cfg["maml_alpha"],
+                   entropy_coef=cfg.get("entropy_coef", cfg.get("entropy_beta", 0.01)),
+                   normalize=cfg.get("normalize_advantages", False), gamma=cfg.get("gamma", 0.99),
+                   objective=cfg.get("objective", "aligned"))
 
     def reset(self, seed: int, env=None) -> None:
         super().reset(seed, env)
-        self.past: list = []  # (obs, action, reward) of the steps already taken
-        trpo.set_flat(self.params, self.theta)
+        self.past: list = []  # [obs, action, env reward, training reward] of the steps already taken
+        self.actor = self.meta
 
-    def gradient(self) -> torch.Tensor:
-        """Policy gradient at theta_MAML on the past K transitions only."""
+    def window(self, obs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(x, actions, advantages) of the past K transitions, bootstrapped from V(obs), the current state."""
         window = self.past[-self.K:]
-        obs = preprocess(np.stack([o for o, _, _ in window]))
-        acts = torch.as_tensor([a for _, a, _ in window])
-        w = torch.as_tensor(reward_to_go(np.clip([r for _, _, r in window], -1, 1)), dtype=torch.float32)
-        logp = torch.log_softmax(self.meta(obs), -1).gather(1, acts[:, None])[:, 0]
-        grads = torch.autograd.grad((logp * w).sum(), list(self.meta_params.values()))
-        return torch.cat([g.reshape(-1) for g in grads])
+        x = preprocess(np.stack([o for o, _, _, _ in window]))
+        with torch.no_grad():
+            values = self.critic(x).numpy()
+            bootstrap = float(self.critic(preprocess(obs))[0])
+        returns = n_step_returns([w for _, _, _, w in window], bootstrap, self.gamma)
+        return x, torch.as_tensor([a for _, a, _, _ in window]), torch.as_tensor(returns - values, dtype=torch.float32)
 
     def act(self, obs, info=None) -> int:
+        if self.past:
+            o, a, r, _ = self.past[-1]  # info is the step's that earned r: its training reward
+            self.past[-1] = (o, a, r, training_reward(self.objective, r, info or {"f_smr": r, "out_of_lane": False}))
         if self.past and self.alpha != 0:  # alpha = 0 leaves theta_MAML as it is: no gradient to pay for
-            trpo.set_flat(self.params, self.theta + self.alpha * self.gradient())
+            self.actor = maml.adapt(self.meta, *self.window(obs), self.alpha, self.entropy_coef, self.normalize)
         a = sample_action(self.actor, obs, self.gen)
-        self.past.append((obs, a, None))
+        self.past.append((obs, a, None, None))
         return a
 
     def observe(self, reward: float) -> None:
-        o, a, _ = self.past[-1]
-        self.past[-1] = (o, a, float(reward))
+        o, a, _, _ = self.past[-1]
+        self.past[-1] = (o, a, float(reward), None)
         self.past = self.past[-self.K:]
 
 
@@ -128,27 +152,41 @@ class OracleAgent(PolicyAgent):
 
     def futures(self, live_obs) -> tuple[list, list, list]:
         """K-step futures from clones of the live env under the meta policy theta (true weather): lists of
-        observations (k_i, 6, 84, 84), actions (k_i,) and reward-to-go (k_i,), one per rollout i (k_i <= K: a
-        rollout ends where its clone's episode ended). The clones step in lockstep, so the actions of all running
-        rollouts come from one batched forward pass."""
+        observations (k_i, 6, 84, 84), actions (k_i,) and COLA's weights W (k_i,) (``COLABase.weights``: critic
+        advantages of the training rewards bootstrapped at the rollout's last state, or the clipped reward-to-go),
+        one per rollout i (k_i <= K: a rollout ends where its clone's episode ended). The clones step in lockstep,
+        so the actions of all running rollouts come from one batched forward pass."""
+        cfg = self.cola.cfg
         sims = [self.env.clone() for _ in range(self.rollouts)]
         obs = [live_obs] * self.rollouts
-        xs, acts, rs = ([[] for _ in sims] for _ in range(3))
+        xs, acts, rs, trs = ([[] for _ in sims] for _ in range(4))
+        ended = [False] * self.rollouts
         running = list(range(self.rollouts))
-        for _ in range(self.cola.cfg.K):
+        for _ in range(cfg.K):
             actions = sample_actions(self.cola.meta, np.stack([obs[i] for i in running]), self.rng)
             still = []
             for i, a in zip(running, actions):
                 xs[i].append(obs[i])
                 acts[i].append(a)
-                obs[i], r, done, _, _ = sims[i].step(a)
-                rs[i].append(float(np.clip(r, -1, 1)))
-                if not done:
+                obs[i], r, done, _, info = sims[i].step(a)
+                rs[i].append(float(r))
+                trs[i].append(training_reward(cfg.objective, r, info))
+                if done:
+                    ended[i] = True
+                else:
                     still.append(i)
             running = still
             if not running:
                 break
-        return [np.stack(x) for x in xs], [np.array(a) for a in acts], [reward_to_go(r) for r in rs]
+        weights = []
+        for i in range(self.rollouts):
+            ep = {"rewards": np.array(rs[i]), "train_rewards": np.array(trs[i])}
+            if cfg.estimator == "critic":
+                with torch.no_grad():
+                    v = self.cola.critic(preprocess(np.stack([*xs[i], obs[i]]))).numpy().astype(np.float64)
+                ep["values"] = np.append(v[:-1], 0.0 if ended[i] else v[-1])
+            weights.append(self.cola.weights(ep, 0, len(rs[i])))
+        return [np.stack(x) for x in xs], [np.array(a) for a in acts], weights
 
     def solve(self, live_obs) -> dict:
         obs_l, act_l, w_l = self.futures(live_obs)
@@ -159,9 +197,9 @@ class OracleAgent(PolicyAgent):
                              {"true": len(obs_l)})
         g = self.cola.gradient(batch, "true")
         d = trpo.conjugate_gradient(self.cola.fvp(batch), g, self.cola.cfg.cg_iters)
-        scale = self.cola._step_scale(float(g @ d))
-        self.cola._apply(scale * d)
-        return {"scale": scale, "norm": float((scale * d).norm())}
+        step, diag = self.cola.step_from(d, float(g @ d), lambda: batch, {"true": 1.0})
+        self.cola._apply(step)
+        return {**diag, "norm": float(step.norm())}
 
     def act(self, obs, info=None) -> int:
         if self.t % self.replan == 0:

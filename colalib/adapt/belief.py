@@ -143,6 +143,23 @@ def episodic_accuracy(pred: np.ndarray, true: np.ndarray, mask: np.ndarray | Non
     return float(((pred == true) & mask).sum() / mask.sum())
 
 
+def episodic_hits(pred: np.ndarray, true: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per episode: (correct counted steps, counted steps), each (N,); ``episodic_accuracy`` is their sums' ratio."""
+    pred, true = np.asarray(pred), np.asarray(true)
+    mask = np.ones_like(pred, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    return ((pred == true) & mask).sum(axis=1), mask.sum(axis=1)
+
+
+def episodic_accuracy_ci(pred: np.ndarray, true: np.ndarray, mask: np.ndarray | None = None, level: float = 0.95,
+                         n_boot: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap CI of ``episodic_accuracy`` (the same pooled statistic) over resampled episodes."""
+    hits, counts = episodic_hits(pred, true, mask)
+    idx = np.random.default_rng(seed).integers(0, len(hits), (n_boot, len(hits)))
+    boots = hits[idx].sum(1) / np.maximum(counts[idx].sum(1), 1)
+    lo, hi = np.quantile(boots, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
 class FixedBelief:
     """b_t = b at every t, whatever the camera shows. ``FixedBelief([1, 0])`` adapts the meta policy with
     g_hat_c only and ``FixedBelief([0, 1])`` with g_hat_r only (paper Fig. rain-speed / cloudy-speed)."""

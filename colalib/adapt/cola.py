@@ -3,14 +3,28 @@
 At every online step t the agent updates its belief b_t over Z_hat = {z_c, z_r} and adapts the meta policy theta:
 
     g_hat(b_t; theta) = sum_z b_t(z) g_hat_{z,t},
-    g_hat_{z,t} = mean over the stored trajectories of mode z of  sum_h grad log pi(a_h | s_h; theta) R^h,
+    g_hat_{z,t} = mean over the stored trajectories of mode z of  sum_h grad log pi(a_h | s_h; theta) W_h,
 
 where the sum runs over the time-aligned K-step segment tau_hat_t^K = (s_t, a_t, ..., s_{t+K}) of each trajectory in
-D_z and R^h = sum_{k >= h} r_k is the reward-to-go within the segment (rewards clipped to [-1, 1] as in training).
-A_hat_t is the KL Hessian (Fisher) of pi(.|s; theta) over the states of all segments at t (shared by the modes),
-and theta_{t+1} solves eq. (opa) at theta:
+D_z. The weight W_h (``COLAConfig.estimator``):
 
-    theta_{t+1} = theta + step * A_hat_t^-1 g_hat,  step = sqrt(2 delta / (g_hat^T A_hat_t^-1 g_hat))  or a fixed alpha.
+- ``critic`` (default; the paper's implementation, Sec. 2: "the cumulative reward R^h(tau) in g(tau; theta) is
+  replaced with a Q-value estimator (critic)"): the advantage under theta_meta's critic V and its training
+  objective, ``A_h = sum_{j=h}^{t+k-1} gamma^(j-h) r_j + gamma^(t+k-h) V(s_{t+k}) - V(s_h)`` with r the stored
+  training rewards of D_z and V(s_{t+k}) = 0 when the episode ended at t + k (``critic_advantages``);
+- ``reinforce``: the reward-to-go R^h = sum_{k >= h} r_k within the segment of the env rewards (clipped to [-1, 1]
+  with ``reward_clip``), with no baseline: what this artifact used before; on smoke models its direction had cosine
+  0.006-0.41 with the same estimator given a mean baseline, i.e. it mostly said "make the sampled actions likelier".
+
+A_hat_t is the KL Hessian (Fisher) of pi(.|s; theta) over the states of all segments at t (shared by the modes),
+and theta_{t+1} = theta + step, x = A_hat_t^-1 g_hat (CG), with the step rule ``COLAConfig.step_rule``:
+
+- ``fixed``: step = alpha x, the paper's fixed step (its Appendix: a fixed step size works);
+- ``trust_region``: step = sqrt(2 delta / g^T x) x, the solution of eq. (opa), then (``line_search``) backtracked
+  (``trpo.line_search``) until the mean KL over the segment states is <= delta and the surrogate
+  sum_z b(z) mean_segments sum_h pi_theta'(a_h|s_h) / pi_theta(a_h|s_h) W_h improves on theta; no step if none does.
+
+Stage 03 chooses the rule and its size on validation seeds (``colalib.adapt.selection``).
 
 End of stored trajectories: a trajectory that ended before t (a collision) has no segment at t and is skipped; one
 that ends within [t, t + K) contributes its shorter segment. When no trajectory of a mode is still running at t,
@@ -20,8 +34,8 @@ Two ways to compute the same step:
 
 - exact path (``ExactCOLA``): the CG solve online at every step, as the paper states it;
 - fast path (``FastCOLA``): theta and D_z are fixed, so ``precompute`` stores d_{z,t} = A_t^-1 g_{z,t} and
-  G_t[z, z'] = g_{z,t}^T d_{z',t} offline; online theta_{t+1} = theta + step(b_t) sum_z b_t(z) d_{z,t} with
-  step(b) = sqrt(2 delta / (b^T G_t b)). With converged CG the two are equal (A^-1 is linear), which a test checks.
+  G_t[z, z'] = g_{z,t}^T d_{z',t} offline; online x = sum_z b_t(z) d_{z,t} and g^T x = b^T G_t b. With converged CG
+  the two are equal (A^-1 is linear), which a test checks.
 
 Which parameters adapt is ``COLAConfig.params``: ``"head"`` (the actor's output layer; the trunk's features of every
 stored state are computed once, so the Fisher products are cheap) or ``"all"`` (every actor parameter, as the
@@ -37,36 +51,79 @@ import numpy as np
 import torch
 
 from colalib.adapt import trpo
-from colalib.learn.nets import Actor, preprocess, sample_action
+from colalib.learn.nets import Actor, Critic, preprocess, sample_action
 from colalib.sim.weather import MODES  # belief index 0 = z_c, 1 = z_r
+
+ESTIMATORS = ("critic", "reinforce")
+STEP_RULES = ("fixed", "trust_region")
+STEP_FIELDS = ("step_rule", "step_size", "max_kl", "line_search")
+"""The fields applied online (not part of the fast path's precomputed d_{z,t}, G_t)."""
 
 
 @dataclass
 class COLAConfig:
     K: int = 10
     """Lookahead horizon (paper: 10 in the main results; 5 and 20 in Table K)."""
+    estimator: str = "critic"
+    """W_h of g_hat: ``critic`` advantages (the paper's implementation) or ``reinforce`` reward-to-go."""
+    gamma: float = 0.99
+    """Discount of the critic advantages (theta_meta's training discount)."""
+    step_rule: str = "fixed"
+    """``fixed`` (alpha A^-1 g) or ``trust_region`` (eq. opa with delta = ``max_kl``)."""
+    step_size: float = 1.0
+    """alpha of the fixed rule (0: no adaptation, theta_t = theta)."""
     max_kl: float = 0.01
-    """delta of eq. (opa)."""
-    fixed_step: float | None = None
-    """alpha: theta' = theta + alpha A^-1 g (the paper found a fixed step works); None: the trust-region step."""
+    """delta of the trust-region rule."""
+    line_search: bool = True
+    """Trust-region rule: backtrack on KL and the surrogate (``trpo.line_search``)."""
     damping: float = 0.1
     cg_iters: int = 10
     params: str = "head"
     """``head`` or ``all``."""
     reward_clip: bool = True
+    """``reinforce`` estimator: clip the env rewards to [-1, 1]."""
+    objective: str = "aligned"
+    """theta_meta's training objective (``colalib.learn.objective``): the rewards its critic estimates (D_z stores
+    them; the oracle computes them on its futures)."""
 
     def __post_init__(self):
         if int(self.K) != self.K or self.K < 1:
             raise ValueError(f"K must be an integer >= 1, got {self.K!r}")
         if self.params not in ("head", "all"):
             raise ValueError(f"params must be 'head' or 'all', got {self.params!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+        if self.step_rule not in STEP_RULES:
+            raise ValueError(f"step_rule must be one of {STEP_RULES}, got {self.step_rule!r}")
         if self.max_kl <= 0:
             raise ValueError(f"max_kl must be > 0, got {self.max_kl!r}")
+        if self.step_size < 0:
+            raise ValueError(f"step_size (alpha) must be >= 0, got {self.step_size!r}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
+
+    def label(self) -> str:
+        """The step rule and size, e.g. ``fixed alpha=0.5`` or ``trust_region delta=0.01``."""
+        return (f"fixed alpha={self.step_size:g}" if self.step_rule == "fixed"
+                else f"trust_region delta={self.max_kl:g}")
 
 
 def reward_to_go(rewards: np.ndarray) -> np.ndarray:
     """R^h = sum_{k >= h} r_k within a segment. (k,) -> (k,)."""
     return np.cumsum(np.asarray(rewards, dtype=np.float64)[::-1])[::-1].copy()
+
+
+def critic_advantages(rewards: np.ndarray, values: np.ndarray, bootstrap: float, gamma: float) -> np.ndarray:
+    """A_h = sum_{j=h}^{k-1} gamma^(j-h) r_j + gamma^(k-h) bootstrap - V(s_h) for h = 0 .. k-1 of one segment:
+    rewards (k,), values (k,) = V(s_h), bootstrap = V(s_k) (0 when the episode ended at s_k). (k,) -> (k,)."""
+    rewards, values = np.asarray(rewards, np.float64), np.asarray(values, np.float64)
+    if rewards.shape != values.shape:
+        raise ValueError(f"rewards {rewards.shape} and values {values.shape} must both have one entry per step")
+    ret, out = float(bootstrap), np.empty(len(rewards))
+    for h in range(len(rewards) - 1, -1, -1):
+        ret = rewards[h] + gamma * ret
+        out[h] = ret
+    return out - values
 
 
 class SegmentBatch:
@@ -83,10 +140,16 @@ class SegmentBatch:
 
 
 class COLABase:
-    """Shared machinery: the adapted module, its parameter view, and the per-t gradients and Fisher."""
+    """Shared machinery: the adapted module, its parameter view, and the per-t gradients, Fisher and step rule.
 
-    def __init__(self, actor: Actor, store, cfg: COLAConfig):
+    ``critic``: theta_meta's critic (needed by the ``critic`` estimator; never adapted)."""
+
+    def __init__(self, actor: Actor, store, cfg: COLAConfig, critic: Critic | None = None):
+        if cfg.estimator == "critic" and critic is None:
+            raise ValueError("the critic estimator needs theta_meta's critic: COLA(actor, store, cfg, critic=...) "
+                             "(models.load_actor_critic), or COLAConfig(estimator='reinforce')")
         self.cfg, self.store = cfg, store
+        self.critic = None if critic is None else copy.deepcopy(critic).eval()
         self.meta = copy.deepcopy(actor).eval()  # theta, never modified
         self.actor = copy.deepcopy(actor).eval()  # theta_t, what acts
         if cfg.params == "head":
@@ -106,36 +169,53 @@ class COLABase:
             return
         for mode in MODES:
             for episode in range(len(self.store.by_mode.get(mode, []))):
-                if self.cfg.params == "all":
-                    self.store.segment(mode, episode, 0, 1)  # loads the episode's frames into the store's cache
-                else:
-                    self._episode(mode, episode)
+                self._episode(mode, episode)
 
-    # -- inputs of the adapted module for stored observations ------------------------------------------
+    # -- what the segments of one stored episode need, read once ---------------------------------------
+    @torch.no_grad()
     def _episode(self, mode: str, episode: int) -> dict:
-        """What the head path needs of one stored episode, read from D_z once: trunk features (T, 512),
-        actions (T,), rewards (T,). (Reading segments from the store at every t would decompress every
-        episode file about K times per step.)"""
+        """One stored episode, read from D_z once: actions (T,), the weights' inputs (env rewards (T,); with the
+        critic estimator, training rewards (T,) and V(s_0..s_T) (T + 1,), V(s_T) = 0 since an episode ends in a
+        terminal state, a crash or t = H) and, on the head path, trunk features (T, 512). (Reading segments from
+        the store at every t would decompress every episode file about K times per step.)"""
         key = (mode, episode)
         if key not in self._feature_cache:
             T = self.store.lengths(mode)[episode]
             seg = self.store.segment(mode, episode, 0, T)
-            with torch.no_grad():
-                feats = torch.cat([self.meta.trunk(preprocess(seg["obs"][i:i + 256])) for i in range(0, T, 256)])
-            self._feature_cache[key] = {"features": feats, "actions": seg["actions"], "rewards": seg["rewards"]}
+            ep = {"actions": seg["actions"], "rewards": seg["rewards"]}
+            if self.cfg.params == "head":
+                ep["features"] = torch.cat([self.meta.trunk(preprocess(seg["obs"][i:i + 256]))
+                                            for i in range(0, T, 256)])
+            if self.cfg.estimator == "critic":
+                if "train_rewards" not in seg:
+                    raise ValueError(f"D_z at {self.store.root} has no training rewards (recorded by older code); "
+                                     "rerun stage 01_meta_training, or use COLAConfig(estimator='reinforce')")
+                values = torch.cat([self.critic(preprocess(seg["obs"][i:i + 256])) for i in range(0, T, 256)])
+                ep["train_rewards"] = seg["train_rewards"]
+                ep["values"] = np.append(values.numpy().astype(np.float64), 0.0)
+            self._feature_cache[key] = ep
         return self._feature_cache[key]
 
+    def weights(self, ep: dict, t: int, k: int) -> np.ndarray:
+        """W_h of the segment [t, t + k) of one stored episode (``_episode``'s record)."""
+        if self.cfg.estimator == "critic":
+            return critic_advantages(ep["train_rewards"][t:t + k], ep["values"][t:t + k], ep["values"][t + k],
+                                     self.cfg.gamma)
+        r = ep["rewards"][t:t + k]
+        return reward_to_go(np.clip(r, -1.0, 1.0) if self.cfg.reward_clip else r)
+
     def _segment(self, mode: str, episode: int, t: int) -> tuple[torch.Tensor, np.ndarray, np.ndarray] | None:
-        """(inputs, actions, rewards) of tau_hat_t^K of one episode, or None when it had ended before t."""
-        if self.cfg.params == "all":
-            seg = self.store.segment(mode, episode, t, self.cfg.K)
-            return None if seg is None else (preprocess(seg["obs"]), seg["actions"], seg["rewards"])
+        """(inputs, actions, W) of tau_hat_t^K of one episode, or None when it had ended before t."""
         T = self.store.lengths(mode)[episode]
         if t >= T:
             return None
         ep = self._episode(mode, episode)
         k = min(self.cfg.K, T - t)
-        return ep["features"][t:t + k], ep["actions"][t:t + k], ep["rewards"][t:t + k]
+        if self.cfg.params == "all":
+            x = preprocess(self.store.segment(mode, episode, t, self.cfg.K)["obs"])
+        else:
+            x = ep["features"][t:t + k]
+        return x, ep["actions"][t:t + k], self.weights(ep, t, k)
 
     def batch_at(self, t: int) -> SegmentBatch:
         inputs, actions, weights, counts = {}, {}, {}, {}
@@ -145,11 +225,10 @@ class COLABase:
                 seg = self._segment(mode, ep, t)
                 if seg is None:
                     continue
-                x, a, r = seg
-                r = np.clip(r, -1.0, 1.0) if self.cfg.reward_clip else r
+                x, a, w = seg
                 xs.append(x)
                 acts.append(torch.as_tensor(a))
-                ws.append(torch.as_tensor(reward_to_go(r), dtype=torch.float32))
+                ws.append(torch.as_tensor(w, dtype=torch.float32))
                 n += 1
             inputs[mode] = torch.cat(xs) if xs else torch.zeros(0)
             actions[mode] = torch.cat(acts) if acts else torch.zeros(0, dtype=torch.long)
@@ -158,7 +237,7 @@ class COLABase:
         return SegmentBatch(inputs, actions, weights, counts)
 
     def gradient(self, batch: SegmentBatch, mode: str) -> torch.Tensor:
-        """g_hat_{z,t}: mean over segments of sum_h grad log pi(a_h|s_h) R^h (zero without segments)."""
+        """g_hat_{z,t}: mean over segments of sum_h grad log pi(a_h|s_h) W_h (zero without segments)."""
         params = trpo.select(self.module, "all")
         if batch.counts[mode] == 0:
             return torch.zeros_like(self.theta)
@@ -172,10 +251,36 @@ class COLABase:
         params = trpo.select(self.module, "all")
         return lambda v: trpo.fisher_vector_product(self.module, params, x, v, self.cfg.damping)
 
-    def _step_scale(self, gAg: float) -> float:
-        if self.cfg.fixed_step is not None:
-            return float(self.cfg.fixed_step)
-        return float(np.sqrt(2.0 * self.cfg.max_kl / gAg)) if gAg > 0 else 0.0
+    def step_from(self, x: torch.Tensor, gAg: float, batch_of=None, belief=None) -> tuple[torch.Tensor, dict]:
+        """The step of the configured rule from the natural-gradient direction x = A^-1 g (g^T x = ``gAg``);
+        ``batch_of()`` gives the segment batch and ``belief`` the weights of the modes the trust-region line search
+        evaluates (called only then). Returns (step, diagnostics)."""
+        if self.cfg.step_rule == "fixed":
+            scale = float(self.cfg.step_size)
+            return scale * x, {"scale": scale, "backtracks": 0}
+        scale = float(np.sqrt(2.0 * self.cfg.max_kl / gAg)) if gAg > 0 else 0.0
+        step, k = scale * x, 0
+        if self.cfg.line_search and scale > 0:
+            batch = batch_of()
+            step, k = trpo.line_search(step, *self._kl_and_improvement(batch, belief), self.cfg.max_kl)
+            scale *= 0.5 ** k if k < 10 else 0.0
+        return step, {"scale": scale, "backtracks": k}
+
+    def _kl_and_improvement(self, batch: SegmentBatch, belief):
+        """``trpo.kl_and_surrogate`` over the segment states at t: the surrogate
+        sum_z b(z) mean_segments sum_h (ratio_h - 1) W_h, every mode's rows weighted by b(z) / n_z (``belief``: an
+        array over ``MODES``, or a dict by the batch's group names)."""
+        order = [m for m in batch.inputs if batch.counts.get(m, 0)]  # the row order of all_inputs
+        total = sum(len(batch.inputs[m]) for m in order)
+        groups, start = [], 0
+        for m in order:
+            n = len(batch.inputs[m])
+            actions, weights = torch.zeros(total, dtype=torch.long), torch.zeros(total)
+            actions[start:start + n], weights[start:start + n] = batch.actions[m], batch.weights[m]
+            b = belief[m] if isinstance(belief, dict) else belief[MODES.index(m)]
+            groups.append((actions, weights, float(b) / batch.counts[m]))
+            start += n
+        return trpo.kl_and_surrogate(self.module, trpo.select(self.module, "all"), batch.all_inputs, groups)
 
     def _apply(self, delta: torch.Tensor | None) -> None:
         trpo.set_flat(self.adapt, self.theta if delta is None else self.theta + delta)
@@ -193,13 +298,12 @@ class ExactCOLA(COLABase):
         batch = self.batch_at(t)
         if batch.all_inputs is None:
             self._apply(None)
-            return {"scale": 0.0, "norm": 0.0}
+            return {"scale": 0.0, "backtracks": 0, "norm": 0.0}
         g = sum(float(belief[i]) * self.gradient(batch, m) for i, m in enumerate(MODES))
         x = trpo.conjugate_gradient(self.fvp(batch), g, self.cfg.cg_iters)
-        scale = self._step_scale(float(g @ x))
-        delta = scale * x
+        delta, diag = self.step_from(x, float(g @ x), lambda: batch, belief)
         self._apply(delta)
-        return {"scale": scale, "norm": float(delta.norm())}
+        return {**diag, "norm": float(delta.norm())}
 
 
 class FastCOLA(COLABase):
@@ -210,21 +314,23 @@ class FastCOLA(COLABase):
 
     def cache_key(self, horizon: int) -> str:
         """What the stored d_{z,t}, G_t depend on: the code (``fingerprint.code_hash``), theta (the whole actor: the
-        trunk makes the head's inputs), D_z, K, the CG settings, reward clipping and the horizon; not delta or the
-        fixed step (applied online)."""
+        trunk makes the head's inputs), the critic, D_z, K, the estimator, the CG settings and the horizon; not the
+        step rule (``STEP_FIELDS``, applied online)."""
         import hashlib
 
         from colalib.pipeline.fingerprint import code_hash
 
         h = hashlib.sha256(code_hash(__name__).encode())
-        for name, tensor in sorted(self.meta.state_dict().items()):
-            h.update(name.encode())
-            h.update(tensor.detach().contiguous().numpy().tobytes())
+        nets = {"actor": self.meta, **({} if self.critic is None else {"critic": self.critic})}
+        for net_name, net in nets.items():
+            for name, tensor in sorted(net.state_dict().items()):
+                h.update(f"{net_name}.{name}".encode())
+                h.update(tensor.detach().contiguous().numpy().tobytes())
         h.update((self.store.root / "index.json").read_bytes())
         key_file = self.store.root / "key.json"
         if key_file.exists():
             h.update(key_file.read_bytes())
-        cfg = {k: v for k, v in vars(self.cfg).items() if k not in ("max_kl", "fixed_step")}
+        cfg = {k: v for k, v in vars(self.cfg).items() if k not in STEP_FIELDS}
         h.update(repr((sorted(cfg.items()), int(horizon))).encode())
         return h.hexdigest()[:20]
 
@@ -279,10 +385,9 @@ class FastCOLA(COLABase):
     def step(self, t: int, belief: np.ndarray) -> dict:
         if t >= len(self.valid) or not self.valid[t]:
             self._apply(None)
-            return {"scale": 0.0, "norm": 0.0}
+            return {"scale": 0.0, "backtracks": 0, "norm": 0.0}
         b = np.asarray(belief, dtype=np.float64)
         direction = torch.from_numpy(b.astype(np.float32) @ self.d[t])
-        scale = self._step_scale(float(b @ self.G[t] @ b))
-        delta = scale * direction
+        delta, diag = self.step_from(direction, float(b @ self.G[t] @ b), lambda: self.batch_at(t), b)
         self._apply(delta)
-        return {"scale": scale, "norm": float(delta.norm())}
+        return {**diag, "norm": float(delta.norm())}

@@ -197,3 +197,34 @@ def line_search(step: torch.Tensor, kl_at: Callable[[torch.Tensor], float],
         if kl_at(s) <= max_kl and improvement_at(s) > 0:
             return s, k
     return torch.zeros_like(step), max_backtracks
+
+
+def kl_and_surrogate(module: nn.Module, params: dict[str, torch.Tensor], obs: torch.Tensor,
+                     groups: Sequence[tuple[torch.Tensor, torch.Tensor, float]]):
+    """``(kl_at, improvement_at)`` of a flat step s (P,) from the parameters' current values, for ``line_search``.
+
+    ``kl_at(s)``: mean over the states ``obs`` (N, ...) of KL(pi_theta(.|s) || pi_theta+s(.|s)).
+    ``improvement_at(s)``: the importance-sampled surrogate gain ``sum_groups c * sum_i (ratio_i - 1) w_i`` with
+    ratio_i = pi_theta+s(a_i|s_i) / pi_theta(a_i|s_i), one group (actions (N,), weights (N,), coefficient c) per
+    set of samples, aligned with ``obs`` row by row (a weight 0 excludes a row)."""
+    theta = get_flat(params)
+    with torch.no_grad():
+        old = torch.log_softmax(module(obs), -1)
+
+    def logp(s):
+        with torch.no_grad():
+            return torch.log_softmax(functional_call(module, unflatten(params, theta + s), (obs,), strict=False), -1)
+
+    def kl_at(s):
+        return float((old.exp() * (old - logp(s))).sum(-1).mean())
+
+    def improvement_at(s):
+        new = logp(s)
+        total = 0.0
+        for actions, weights, coef in groups:
+            a = actions[:, None]
+            ratio = (new.gather(1, a) - old.gather(1, a)).exp()[:, 0]
+            total += float(coef) * float(((ratio - 1) * weights).sum())
+        return total
+
+    return kl_at, improvement_at

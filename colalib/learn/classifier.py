@@ -343,3 +343,43 @@ def _belief_chunk(preset, model: WeatherClassifier, chunk: list, driver_speed: f
             obs, _, terminated, _, info = env.step(driver.action(env))
             t += 1
     return rows
+
+
+PAPER_ACCURACY = 0.917
+"""The paper's classifier test accuracy (91.7 %)."""
+
+
+def subset_train(data: dict, fraction: float, seed: int) -> dict:
+    """``data`` with only a ``fraction`` of its training episodes kept in the ``train`` split (the others' frames
+    are marked ``unused``); validation and test are unchanged. Episodes are drawn per mode, at least one each."""
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
+    split = data["split"].copy()
+    rng = np.random.default_rng(seed)
+    for mode in np.unique(data["mode"]):
+        tr = (data["split"] == "train") & (data["mode"] == mode)
+        episodes = np.unique(data["seed"][tr])
+        keep = rng.choice(episodes, size=max(1, int(round(fraction * len(episodes)))), replace=False)
+        split[tr & ~np.isin(data["seed"], keep)] = "unused"
+    return {**data, "split": split}
+
+
+def train_weak(data: dict, cfg: TrainConfig, fractions, target: float = PAPER_ACCURACY, progress: bool = True):
+    """Classifiers trained on ``fractions`` of the training episodes (``subset_train``, the same ``cfg``); keeps the
+    one whose *validation* accuracy is nearest ``target`` (the paper's 91.7 %: a classifier that errs as often as
+    the paper's, for the filter ablation). Returns (model, table with one row per fraction)."""
+    import pandas as pd
+
+    va = data["split"] == "val"
+    rows, fitted = [], []
+    for i, fraction in enumerate(fractions):
+        sub = subset_train(data, fraction, cfg.seed + 1 + i)
+        model, _ = train(sub, cfg, progress=progress)
+        acc = evaluate(model, data["frames"][va], data["label"][va])["accuracy"]
+        rows.append({"fraction": float(fraction), "train_frames": int((sub["split"] == "train").sum()),
+                     "val_accuracy": acc})
+        fitted.append(model)
+    table = pd.DataFrame(rows)
+    best = int(np.abs(table["val_accuracy"].to_numpy() - target).argmin())
+    table["chosen"] = table.index == best
+    return fitted[best], table

@@ -78,6 +78,15 @@ class DaggerConfig:
     """Weight of the states in which the car ahead limits the teacher's speed (module docstring)."""
     balance: float = 0.0
     """Exponent of optional class weights ``(count / mean count) ^ -balance`` (0: none; biases sampled actions)."""
+    perturb: float = 0.0
+    """Probability that a segment of ``perturb_steps`` steps is driven by the reckless driver (module docstring)."""
+    perturb_steps: int = 40
+    reckless_mps: float = 13.0
+    """The reckless driver's target speed (m/s) ..."""
+    reckless_gap: float = 0.0
+    """... and time gap (s): it closes on the car ahead until 6 m."""
+    augment: int = 0
+    """Random shift of each training image by up to this many pixels (the same for both frames; 0: none)."""
     seed: int = 0
 
 
@@ -92,11 +101,20 @@ def teacher(cfg: DaggerConfig):
     return LaneFollower(target_speed=cfg.teacher_mps, cruise_gain=cfg.teacher_cruise_gain)
 
 
+def reckless(cfg: DaggerConfig):
+    """The driver of the perturbed segments: a lane follower that closes on the car ahead (``cfg.reckless_*``)."""
+    from colalib.sim.drivers import LaneFollower
+
+    return LaneFollower(target_speed=cfg.reckless_mps, time_gap=cfg.reckless_gap)
+
+
 def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, beta: float, epsilon: float,
-             driver) -> dict:
+             driver, perturb: tuple[float, int, object] | None = None) -> dict:
     """One episode: the executed action is the teacher's with probability ``beta`` (else the student's sampled
     one, or a random one with probability ``epsilon`` when there is no student); every state gets the teacher's
-    label (``driver``: the teacher, a ``LaneFollower``). Returns obs (T, 6, 84, 84) uint8, label (T,), following
+    label (``driver``: the teacher, a ``LaneFollower``). ``perturb = (probability, steps, driver)``: each segment of
+    ``steps`` steps is driven by ``driver`` with that probability (labels stay the teacher's). Returns obs
+    (T, 6, 84, 84) uint8, label (T,), following
     (T,) bool (the car ahead limits the teacher's speed), and the episode's return, length and crash flag."""
     from colalib.sim.env import make_env
 
@@ -105,11 +123,15 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(int(seed))
     obs, _ = env.reset(seed=seed)
-    xs, labels, follow, total, done, info = [], [], [], 0.0, False, {}
+    xs, labels, follow, total, done, info, perturbed = [], [], [], 0.0, False, {}, False
     while not done:
         label, following = driver.label(env)
         follow.append(following)
-        if rng.random() < beta:
+        if perturb is not None and len(labels) % perturb[1] == 0:
+            perturbed = rng.random() < perturb[0]
+        if perturbed:
+            action = perturb[2].action(env)
+        elif rng.random() < beta:
             action = int(rng.integers(N_ACTIONS)) if student is None and rng.random() < epsilon else label
         else:
             action = sample_action(student, obs, gen)
@@ -132,8 +154,9 @@ def record_round(preset, cfg: DaggerConfig, round_index: int, student: Actor | N
     beta = 1.0 if student is None else cfg.beta0 ** round_index
     jobs = [(mode, seed) for m, mode in enumerate(WEATHERS)
             for seed in spawn_seeds(cfg.seed, cfg.episodes_per_mode, 11, round_index, m)]
+    perturb = (cfg.perturb, cfg.perturb_steps, reckless(cfg)) if cfg.perturb > 0 else None
     eps = Parallel(n_jobs=n_jobs)(delayed(_episode)(preset, mode, seed, cfg.steps, student, beta, cfg.epsilon,
-                                                    teacher(cfg)) for mode, seed in jobs)
+                                                    teacher(cfg), perturb) for mode, seed in jobs)
     n_val = max(1, int(round(cfg.val_fraction * len(eps)))) if len(eps) > 1 else 0
     val = set(np.random.default_rng([cfg.seed, round_index]).permutation(len(eps))[:n_val].tolist())
     return {**{k: np.concatenate([e[k] for e in eps]) for k in DATA_KEYS[:-1]},
@@ -156,6 +179,21 @@ def sample_weights(data: dict, cfg: DaggerConfig, idx: np.ndarray) -> torch.Tens
     return torch.as_tensor(np.where(data["following"][idx], cfg.follow_weight, 1.0), dtype=torch.float32)
 
 
+def shift(obs: torch.Tensor, pad: int, gen: torch.Generator) -> torch.Tensor:
+    """Each image of the batch ``obs`` (B, C, H, W) shifted by a random integer offset in [-pad, pad] per axis, edges
+    replicated (the random-shift augmentation of DrQ, Kostrikov et al. 2021); all channels of an image (both frames)
+    move together. ``pad = 0`` returns ``obs``."""
+    if pad == 0:
+        return obs
+    b, _, h, w = obs.shape
+    padded = F.pad(obs.float(), (pad, pad, pad, pad), mode="replicate")
+    dy, dx = torch.randint(0, 2 * pad + 1, (2, b), generator=gen)
+    rows = (dy[:, None] + torch.arange(h))[:, None, :, None]
+    cols = (dx[:, None] + torch.arange(w))[:, None, None, :]
+    out = padded[torch.arange(b)[:, None, None, None], torch.arange(obs.shape[1])[None, :, None, None], rows, cols]
+    return out.to(obs.dtype)
+
+
 def weighted_loss(logits: torch.Tensor, labels: torch.Tensor, sample_w: torch.Tensor, class_w: torch.Tensor,
                   reduction: str = "mean") -> torch.Tensor:
     """Cross-entropy of each sample x its sample weight x its label's class weight; ``mean``: the weighted mean
@@ -175,13 +213,15 @@ def fit(actor: Actor, data: dict, cfg: DaggerConfig, seed: int, progress: bool =
     tr, va = np.flatnonzero(~data["val"]), np.flatnonzero(data["val"])
     weights = class_weights(data["label"][tr], cfg.balance)
     best, best_state, since, curve = np.inf, copy.deepcopy(actor.state_dict()), 0, []
+    gen = torch.Generator().manual_seed(int(seed))
     for epoch in range(cfg.max_epochs):
         order = tr[np.random.default_rng([seed, epoch]).permutation(len(tr))]
         losses = []
         for b in tqdm(range(0, len(order), cfg.batch_size), desc=f"dagger epoch {epoch + 1}", leave=False,
                       disable=not progress):
             idx = np.sort(order[b:b + cfg.batch_size])
-            loss = weighted_loss(actor(torch.from_numpy(data["obs"][idx])), torch.from_numpy(data["label"][idx]),
+            x = shift(torch.from_numpy(data["obs"][idx]), cfg.augment, gen)
+            loss = weighted_loss(actor(x), torch.from_numpy(data["label"][idx]),
                                  sample_weights(data, cfg, idx), weights)
             opt.zero_grad()
             loss.backward()

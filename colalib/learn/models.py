@@ -290,7 +290,7 @@ def train_rl(preset, name: str, init: tuple[Actor, Critic, dict], progress: bool
 def _q_config(preset):
     from colalib.learn.qlearning import QConfig
 
-    return QConfig(epochs=preset.q_epochs, seed=preset.seed)
+    return QConfig(iterations=preset.q_iterations, seed=preset.seed)
 
 
 def _q_key(preset, name: str, trajectories: list[dict], parent_key: str) -> str:
@@ -356,8 +356,10 @@ def load_q(preset, name: str) -> QNetwork:
     return q.eval()
 
 
-def record_dz(preset, actor: Actor, parent_key: str) -> Path:
-    """D_z: ``preset.dz_episodes`` trajectories of theta_meta (horizon H) under z_c and z_r."""
+def record_dz(preset, actor: Actor, parent_key: str, objective: str = "aligned") -> Path:
+    """D_z: ``preset.dz_episodes`` trajectories of theta_meta (horizon H) under z_c and z_r, with the training
+    rewards of ``objective`` (theta_meta's, which its critic estimates)."""
+    from colalib.learn import objective as objectives
     from colalib.learn.agents import PolicyAgent
     from colalib.learn.trajectories import write_episode, write_index
     from colalib.pipeline.seeding import spawn_seeds
@@ -365,8 +367,8 @@ def record_dz(preset, actor: Actor, parent_key: str) -> Path:
     from colalib.sim.weather import MODES
 
     root = model_dir(preset) / "D_z"
-    key = make_key("D_z", code_hash("colalib.learn.trajectories", "colalib.learn.agents"), parent_key,
-                   preset.dz_episodes, preset.horizon)
+    key = make_key("D_z", code_hash("colalib.learn.trajectories", "colalib.learn.agents", objectives.__name__),
+                   parent_key, preset.dz_episodes, preset.horizon, objective)
     marker = root / "key.json"
     if marker.exists() and json.loads(marker.read_text()).get("key") == key and (root / "index.json").exists():
         return root
@@ -376,7 +378,8 @@ def record_dz(preset, actor: Actor, parent_key: str) -> Path:
         seeds = spawn_seeds(preset.seed, preset.dz_episodes, 6, m)
         _, trajs = evaluate(preset, mode, PolicyAgent(actor), seeds, keep_trajectories=True)
         for i, tr in enumerate(trajs):
-            write_episode(root, mode, i, tr["frames"], tr["actions"], tr["rewards"], tr["z"])
+            train = objectives.training_rewards(objective, tr["rewards"], tr["out_of_lane"], tr["terminal"])
+            write_episode(root, mode, i, tr["frames"], tr["actions"], tr["rewards"], tr["z"], train)
     write_index(root)
     results.write_json(marker, {"key": key})
     return root

@@ -46,3 +46,17 @@ def training_reward(objective: str, reward: float, info: dict) -> float:
     if objective == "sign":
         return float(np.sign(reward))
     raise ValueError(f"unknown training objective {objective!r}; use one of {OBJECTIVES}")
+
+
+def training_rewards(objective: str, rewards: np.ndarray, out_of_lane: np.ndarray, terminal: dict) -> np.ndarray:
+    """The training rewards (T,) of a recorded episode (``colalib.sim.rollout``'s trajectory: env ``rewards``,
+    per-step ``out_of_lane`` flags, and the ``terminal`` step's reward terms), ``training_reward`` at every step.
+    A step before the last earns the env reward F_SMR(V_t) only; the last step's info is ``terminal``."""
+    rewards, out_of_lane = np.asarray(rewards, np.float64), np.asarray(out_of_lane, bool)
+    if rewards.shape != out_of_lane.shape:
+        raise ValueError(f"rewards {rewards.shape} and out_of_lane {out_of_lane.shape} must have one entry per step")
+    out = np.array([training_reward(objective, r, {"f_smr": r, "out_of_lane": o})
+                    for r, o in zip(rewards[:-1], out_of_lane[:-1])] + [0.0] * min(1, len(rewards)))
+    if len(rewards):
+        out[-1] = training_reward(objective, rewards[-1], {**terminal, "out_of_lane": bool(out_of_lane[-1])})
+    return out.astype(np.float32)

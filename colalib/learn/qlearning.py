@@ -1,22 +1,32 @@
-"""Q_c and Q_r for the Q-mix baseline: Q functions under the stationary cloudy and rainy modes.
+"""Q_c and Q_r for the Q-mix baseline: Q-learning of the optimal action values under each stationary mode.
 
-How they are fitted: n-step TD policy evaluation of each specialist on its own rollouts. For theta_z rolled
-out in mode z (the rollouts of Fig. poor's diagonal cells, shared with that evaluation),
+Q-mix acts greedily on ``sum_z b(z) Q_z(s, a)``, so each Q_z must rank every action, not only evaluate the actions
+its specialist took. This module fits them by **fitted Q iteration** (Ernst et al. 2005; Riedmiller 2005) on the
+replay of theta_z rolled out in mode z (the rollouts of Fig. poor's diagonal cells), with n-step targets that take a
+max over actions at the bootstrap state, as n-step Q-learning does (the DQN family; Hessel et al. 2018):
 
-    Q_z(s_t, a_t) <- sum_{k<n} gamma^k r_{t+k} + gamma^n Q_target(s_{t+n}, a_{t+n}),
+    y_t = sum_{k<n} gamma^k r_{t+k} + gamma^n max_a Q_target(s_{t+n}, a)      (no bootstrap past the episode's end),
 
-with rewards clipped to [-1, 1] as in training, the bootstrap dropped past the end of an episode, a target
-network refreshed every epoch, and a Huber loss. The trunk starts from theta_z's critic (same structure), so
-Q_z inherits V_z's features; the 18-way head starts at V_z's output for every action.
+r the training rewards of the specialists' objective (``colalib.learn.objective``, stored with each rollout), a
+Huber loss, and the target network frozen for one iteration (one pass over the replay) and then refreshed. A share
+of the episodes is held out; the iterations stop when the held-out TD error against the current target has not
+improved for ``patience`` iterations (or at ``iterations``), keeping the best iteration's weights. The trunk starts
+from theta_z's critic (same structure) and every action's head output from V_z.
+
+``fitted_q_iteration`` is the algorithm on any Q network and observation function (a toy MDP with a known Q* tests
+it); ``fit_q`` applies it to camera rollouts.
 """
 
 from __future__ import annotations
 
+import copy
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import nn
 from torch.nn import functional as F
 
 from colalib.learn.nets import Critic, QNetwork
@@ -27,9 +37,16 @@ from colalib.sim.actions import N_ACTIONS
 class QConfig:
     n_step: int = 10
     gamma: float = 0.99
-    epochs: int = 4
+    iterations: int = 4
+    """Most fitted-Q iterations (one pass over the replay each, the target refreshed after each)."""
+    patience: int = 2
+    """Stop when the held-out TD error has not improved for this many iterations."""
+    val_fraction: float = 0.15
+    """Share of the episodes held out for the stopping rule."""
     batch_size: int = 64
     lr: float = 1e-4
+    objective: str = "aligned"
+    """The training rewards the Q values are of (the specialists' training objective)."""
     seed: int = 0
 
 
@@ -41,7 +58,7 @@ def _obs(frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
 def n_step_targets_parts(rewards: np.ndarray, n: int, gamma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each t: (discounted n-step reward sum, gamma^n or 0, index of the bootstrap state or -1).
 
-    rewards (T,) clipped. The bootstrap is dropped (factor 0) when t + n >= T: the episode ended.
+    The bootstrap is dropped (factor 0) when t + n >= T: the episode ended (a crash or t = H, both terminal).
     """
     T = len(rewards)
     sums, factors, boot = np.zeros(T), np.zeros(T), np.full(T, -1)
@@ -53,9 +70,65 @@ def n_step_targets_parts(rewards: np.ndarray, n: int, gamma: float) -> tuple[np.
     return sums, factors, boot
 
 
-def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool = True):
-    """Fit Q on trajectories (frames, actions, rewards). Returns (QNetwork, per-epoch curve)."""
+def fitted_q_iteration(q: nn.Module, obs_of: Callable[[np.ndarray], torch.Tensor], data: dict, cfg: QConfig,
+                       progress: bool = True) -> tuple[nn.Module, list[dict]]:
+    """Fitted Q iteration (module docstring) of ``q`` (a copy; obs -> (B, actions) values).
+
+    ``data``: one entry per transition: ``state`` (index for ``obs_of``), ``action``, ``ret`` (discounted n-step
+    reward sum), ``factor`` (gamma^n, 0 without bootstrap), ``boot`` (the bootstrap state's index, -1 without) and
+    ``val`` (held out). ``obs_of(indices)`` gives the network's input. Returns the best iteration's network and the
+    per-iteration curve (train loss, held-out TD error)."""
     from tqdm import tqdm
+
+    q = copy.deepcopy(q).train()
+    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
+    tr, va = np.flatnonzero(~data["val"]), np.flatnonzero(data["val"])
+
+    def targets(target: nn.Module, idx: np.ndarray) -> torch.Tensor:
+        y = torch.as_tensor(data["ret"][idx], dtype=torch.float32)
+        has = data["boot"][idx] >= 0
+        if has.any():
+            with torch.no_grad():
+                best = target(obs_of(data["boot"][idx][has])).max(1).values
+            y[torch.from_numpy(has)] += torch.as_tensor(data["factor"][idx][has], dtype=torch.float32) * best
+        return y
+
+    def td_loss(net: nn.Module, target: nn.Module, idx: np.ndarray) -> torch.Tensor:
+        pred = net(obs_of(data["state"][idx])).gather(1, torch.as_tensor(data["action"][idx])[:, None])[:, 0]
+        return F.smooth_l1_loss(pred, targets(target, idx), reduction="sum")
+
+    best, best_state, since, curve = np.inf, copy.deepcopy(q.state_dict()), 0, []
+    for it in range(cfg.iterations):
+        target = copy.deepcopy(q).eval()
+        order = tr[np.random.default_rng([cfg.seed, it]).permutation(len(tr))]
+        t0, losses = time.perf_counter(), []
+        for b in tqdm(range(0, len(order), cfg.batch_size), desc=f"Q iteration {it + 1}", disable=not progress,
+                      leave=False):
+            idx = np.sort(order[b:b + cfg.batch_size])
+            loss = td_loss(q, target, idx) / len(idx)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+        with torch.no_grad():
+            held = (sum(float(td_loss(q, target, va[b:b + 256])) for b in range(0, len(va), 256)) / len(va)
+                    if len(va) else float("nan"))
+        curve.append({"iteration": it + 1, "td_loss": float(np.mean(losses)), "val_td_error": held,
+                      "seconds": time.perf_counter() - t0})
+        if not len(va) or held < best - 1e-6:
+            best, best_state, since = held, copy.deepcopy(q.state_dict()), 0
+        else:
+            since += 1
+            if since >= cfg.patience:
+                break
+    q.load_state_dict(best_state)
+    return q.eval(), curve
+
+
+def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool = True):
+    """Fit Q_z on rollouts (``colalib.sim.rollout`` trajectories: frames, actions, rewards, out_of_lane, terminal).
+    Returns (QNetwork, per-iteration curve)."""
+    from colalib.learn.objective import training_rewards
 
     torch.manual_seed(cfg.seed)
     q = QNetwork()
@@ -63,40 +136,25 @@ def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool
     with torch.no_grad():
         q.head.weight.copy_(critic.head.weight.repeat(N_ACTIONS, 1))
         q.head.bias.copy_(critic.head.bias.repeat(N_ACTIONS))
-    rows = []  # (episode, t, sum, factor, boot)
+    starts = np.cumsum([0] + [len(tr["actions"]) for tr in trajectories])
+    n_val = int(round(cfg.val_fraction * len(trajectories))) if len(trajectories) > 1 else 0
+    held = set(np.random.default_rng([cfg.seed, 1]).permutation(len(trajectories))[:n_val].tolist())
+    parts = {k: [] for k in ("state", "action", "ret", "factor", "boot", "val")}
     for e, tr in enumerate(trajectories):
-        r = np.clip(tr["rewards"], -1.0, 1.0)
+        r = training_rewards(cfg.objective, tr["rewards"], tr["out_of_lane"], tr["terminal"])
         sums, factors, boot = n_step_targets_parts(r, cfg.n_step, cfg.gamma)
-        rows.extend((e, t, sums[t], factors[t], boot[t]) for t in range(len(r)))
-    rows = np.array(rows, dtype=np.float64)
-    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
-    curve = []
-    for epoch in range(cfg.epochs):
-        target = QNetwork()
-        target.load_state_dict(q.state_dict())
-        target.eval()
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(rows))
-        t0, losses = time.perf_counter(), []
-        for b in tqdm(range(0, len(rows), cfg.batch_size), desc=f"Q epoch {epoch + 1}", disable=not progress,
-                      leave=False):
-            batch = rows[np.sort(order[b:b + cfg.batch_size])]
-            ep, t = batch[:, 0].astype(int), batch[:, 1].astype(int)
-            obs = np.stack([_obs(trajectories[e]["frames"], np.array([s]))[0] for e, s in zip(ep, t)])
-            acts = np.array([trajectories[e]["actions"][s] for e, s in zip(ep, t)])
-            y = torch.as_tensor(batch[:, 2], dtype=torch.float32)
-            has_boot = batch[:, 4] >= 0
-            if has_boot.any():
-                bidx = batch[has_boot, 4].astype(int)
-                bobs = np.stack([_obs(trajectories[e]["frames"], np.array([s]))[0] for e, s in zip(ep[has_boot], bidx)])
-                bact = np.array([trajectories[e]["actions"][s] for e, s in zip(ep[has_boot], bidx)])
-                with torch.no_grad():
-                    qb = target(torch.from_numpy(bobs)).gather(1, torch.from_numpy(bact)[:, None])[:, 0]
-                y[torch.from_numpy(has_boot)] += torch.as_tensor(batch[has_boot, 3], dtype=torch.float32) * qb
-            pred = q(torch.from_numpy(obs)).gather(1, torch.from_numpy(acts)[:, None])[:, 0]
-            loss = F.smooth_l1_loss(pred, y)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(loss.item())
-        curve.append({"epoch": epoch + 1, "td_loss": float(np.mean(losses)), "seconds": time.perf_counter() - t0})
-    return q.eval(), curve
+        T = len(r)
+        parts["state"].append(starts[e] + np.arange(T))
+        parts["action"].append(np.asarray(tr["actions"], np.int64))
+        parts["ret"].append(sums)
+        parts["factor"].append(factors)
+        parts["boot"].append(np.where(boot >= 0, starts[e] + boot, -1))
+        parts["val"].append(np.full(T, e in held))
+    data = {k: np.concatenate(v) for k, v in parts.items()}
+    episode_of = np.repeat(np.arange(len(trajectories)), np.diff(starts))
+
+    def obs_of(idx: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.stack([_obs(trajectories[e]["frames"], np.array([i - starts[e]]))[0]
+                                          for e, i in zip(episode_of[idx], idx)]))
+
+    return fitted_q_iteration(q, obs_of, data, cfg, progress)

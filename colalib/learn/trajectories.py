@@ -6,7 +6,9 @@ s_{t+K}) of these trajectories. One episode is one compressed ``.npz`` file unde
 - ``frames``  uint8 (T + 1, 3, 84, 84): the current camera frame of every observation (s_0 .. s_T);
   observation s_t is ``concat(frames[t - 1], frames[t])`` with ``frames[-1] := frames[0]`` (as the env does
   at reset), so storing frames halves the size of storing observations;
-- ``actions`` int64 (T,), ``rewards`` float32 (T,), ``z`` float64 (T + 1, 3), ``t`` int64 (T + 1,).
+- ``actions`` int64 (T,), ``rewards`` float32 (T,), ``z`` float64 (T + 1, 3), ``t`` int64 (T + 1,);
+- ``train_rewards`` float32 (T,): the rewards under the policy's training objective (``colalib.learn.objective``),
+  what the critic of theta_meta estimates and COLA's critic advantages use (absent in a store written without).
 
 T < H when the episode ended early (a collision). ``index.json`` lists each file's mode and length, so the
 loader knows every episode's extent without opening it, and opens an episode only when a segment of it is
@@ -24,18 +26,22 @@ import numpy as np
 from colalib.pipeline import results
 
 
-def write_episode(root: Path, mode: str, index: int, frames, actions, rewards, z) -> Path:
-    """Write one episode atomically. frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,), z (T+1, 3)."""
+def write_episode(root: Path, mode: str, index: int, frames, actions, rewards, z, train_rewards=None) -> Path:
+    """Write one episode atomically. frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,), z (T+1, 3),
+    optional train_rewards (T,)."""
     frames = np.asarray(frames, dtype=np.uint8)
     T = len(actions)
-    if frames.shape != (T + 1, 3, 84, 84) or np.shape(z) != (T + 1, 3) or len(rewards) != T:
-        raise ValueError(f"inconsistent episode: frames {frames.shape}, actions {T}, z {np.shape(z)}")
+    if (frames.shape != (T + 1, 3, 84, 84) or np.shape(z) != (T + 1, 3) or len(rewards) != T
+            or (train_rewards is not None and len(train_rewards) != T)):
+        raise ValueError(f"inconsistent episode: frames {frames.shape}, actions {T}, rewards {len(rewards)}, "
+                         f"z {np.shape(z)}, train_rewards {None if train_rewards is None else len(train_rewards)}")
+    extra = {} if train_rewards is None else {"train_rewards": np.asarray(train_rewards, np.float32)}
     path = Path(root) / mode / f"episode_{index:04d}.npz"
     with results.atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez_compressed(f, frames=frames, actions=np.asarray(actions, np.int64),
                                 rewards=np.asarray(rewards, np.float32), z=np.asarray(z, np.float64),
-                                t=np.arange(T + 1))
+                                t=np.arange(T + 1), **extra)
     return path
 
 
@@ -91,7 +97,8 @@ class DzStore:
 
     def segment(self, mode: str, episode: int, t: int, K: int) -> dict | None:
         """tau_hat_t^K of one episode: obs (k, 6, 84, 84) uint8 for s_t..s_{t+k-1}, actions, rewards (k,),
-        next_obs (6, 84, 84) = s_{t+k}, t (k,), and ``ended`` (the episode ended within the segment).
+        next_obs (6, 84, 84) = s_{t+k}, t (k,), and ``ended`` (the episode ended within the segment); also
+        train_rewards (k,) when the store has them.
 
         k = min(K, T - t): a segment is cut where its episode ended. Returns None when t >= T (the episode
         was over by step t); callers skip it; there is no resampling.
@@ -108,8 +115,11 @@ class DzStore:
         idx = np.arange(t, t + k + 1)
         frames = ep["frames"]
         obs_all = np.concatenate([frames[np.maximum(idx - 1, 0)], frames[idx]], axis=1)
-        return {"obs": obs_all[:-1], "next_obs": obs_all[-1], "actions": ep["actions"][t:t + k],
-                "rewards": ep["rewards"][t:t + k], "t": ep["t"][t:t + k], "ended": t + k >= T}
+        out = {"obs": obs_all[:-1], "next_obs": obs_all[-1], "actions": ep["actions"][t:t + k],
+               "rewards": ep["rewards"][t:t + k], "t": ep["t"][t:t + k], "ended": t + k >= T}
+        if "train_rewards" in ep:
+            out["train_rewards"] = ep["train_rewards"][t:t + k]
+        return out
 
     def segments_at(self, mode: str, t: int, K: int) -> list[dict]:
         """The time-aligned segments of every stored episode of ``mode`` that was still running at t."""

@@ -78,8 +78,8 @@ class Preset:
     """Evaluation episodes per (policy, weather) cell, on paired seeds."""
     dz_episodes: int
     """Trajectories of theta_meta stored in D_z per training mode."""
-    q_epochs: int
-    """Epochs of n-step TD fitting of Q_c and Q_r."""
+    q_iterations: int
+    """Most fitted-Q iterations of Q_c and Q_r (``colalib.learn.qlearning``; held-out TD error stops them earlier)."""
     # -- stages 03-06: COLA and the baselines (colalib.adapt.cola, colalib.adapt.baselines) --
     cola_episodes: int
     """Dynamic-weather evaluation episodes per method (paired seeds)."""
@@ -87,18 +87,24 @@ class Preset:
     """K-step futures the oracle rolls out per solve."""
     oracle_replan: int
     """The oracle re-solves every this many steps (cost saving; 1 = every step)."""
+    cls_weak_fractions: tuple[float, ...] = (0.05, 0.1, 0.2)
+    """Shares of the training episodes the weaker classifiers see (stage 02 keeps the one whose validation accuracy
+    is nearest the paper's 91.7 %, for the filter ablation of stage 04)."""
+    cola_val_episodes: int = 8
+    """Dynamic-weather validation episodes per candidate step rule (stage 03's choice; seeds disjoint from the
+    evaluation seeds, ``seeding.cola_validation_seeds``)."""
     cola_K: int = 10
     """Lookahead horizon K of the main results."""
-    cola_max_kl: float = 0.05
-    """Trust region delta of eq. (opa)."""
+    cola_steps: tuple[tuple[str, float], ...] = (("fixed", 0.1), ("fixed", 1.0), ("fixed", 10.0),
+                                                 ("trust_region", 0.01), ("trust_region", 0.05))
+    """COLA's candidate step rules (rule, size): alpha of the fixed step or delta of the trust region. Stage 03 keeps
+    the best on validation seeds; stage 05 reports all of them and step 0 (= theta_meta) on the evaluation seeds."""
     k_values: tuple[int, ...] = (5, 10, 20)
     """Lookahead horizons of Table K (stage 05)."""
     all_params_episodes: int = 2
     """Dynamic-weather episodes of the all-actor-parameters COLA variant (stage 05; exact path, ~2 s per step)."""
     all_params_horizon: int = 30
     """Horizon of those episodes (the head variant runs on the same seeds and horizon beside it)."""
-    sens_max_kl: tuple[float, ...] = (0.01, 0.2)
-    """Other trust-region sizes delta tried for COLA beside ``cola_max_kl`` (stage 05; delta was not tuned)."""
     sens_maml_alpha: tuple[float, ...] = (0.0, 0.001)
     """Other online step sizes alpha tried for the MAML baseline beside its training value (stage 05)."""
     trainer: str = "a2c"
@@ -110,6 +116,10 @@ class Preset:
     def __post_init__(self):
         if self.trainer not in ("a2c", "a3c"):
             raise ValueError(f"preset {self.name!r}: unknown trainer {self.trainer!r}; use 'a2c' or 'a3c'")
+        for rule, size in self.cola_steps:
+            if rule not in ("fixed", "trust_region") or not size > 0:
+                raise ValueError(f"preset {self.name!r}: bad COLA step candidate {(rule, size)!r}; use ('fixed', "
+                                 "alpha > 0) or ('trust_region', delta > 0)")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -120,11 +130,13 @@ PRESETS: dict[str, Preset] = {
         name="smoke", horizon=200, delta_t=1.0, n_npc=6,
         fig_frames=6, video_steps=40, check_episodes=4, check_horizon=600,
         cls_episodes_stationary=3, cls_episodes_dynamic=6, cls_steps=120, cls_frame_every=3, cls_epochs=1,
+        cls_weak_fractions=(0.5,),
         belief_episodes=3,
         dagger_episodes=1, dagger_steps=40, dagger_rounds=1, dagger_max_epochs=1, gate_episodes=2,
         a3c_workers=1, meta_steps=416, rl_steps=416, rl_max_episodes=None, a2c_envs=2, a2c_workers=0,
-        critic_warmup_steps=32, snapshots=2, val_episodes=1, eval_episodes=3, dz_episodes=2, q_epochs=1,
-        cola_episodes=2, oracle_rollouts=2, oracle_replan=10, all_params_episodes=1, all_params_horizon=6,
+        critic_warmup_steps=32, snapshots=2, val_episodes=1, eval_episodes=3, dz_episodes=2, q_iterations=1,
+        cola_episodes=2, cola_val_episodes=1, oracle_rollouts=2, oracle_replan=10,
+        all_params_episodes=1, all_params_horizon=6,
     ),
     "default": Preset(
         name="default", horizon=1200, delta_t=1.0, n_npc=6,
@@ -133,8 +145,9 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=40,
         dagger_episodes=8, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
         a3c_workers=2, meta_steps=200_000, rl_steps=150_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
-        critic_warmup_steps=20_000, snapshots=4, val_episodes=10, eval_episodes=20, dz_episodes=8, q_epochs=2,
-        cola_episodes=20, oracle_rollouts=4, oracle_replan=5, all_params_episodes=2, all_params_horizon=30,
+        critic_warmup_steps=20_000, snapshots=4, val_episodes=10, eval_episodes=20, dz_episodes=8, q_iterations=8,
+        cola_episodes=20, cola_val_episodes=8, oracle_rollouts=4, oracle_replan=5,
+        all_params_episodes=2, all_params_horizon=30,
     ),
     "paper": Preset(
         name="paper", horizon=1200, delta_t=1.0, n_npc=6,
@@ -143,8 +156,10 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=500,
         dagger_episodes=30, dagger_steps=1200, dagger_rounds=6, dagger_max_epochs=30, gate_episodes=100,
         a3c_workers=12, meta_steps=1_000_000, rl_steps=1_000_000, rl_max_episodes=500, a2c_envs=48, a2c_workers=12,
-        critic_warmup_steps=60_000, snapshots=10, val_episodes=30, eval_episodes=500, dz_episodes=50, q_epochs=5,
-        cola_episodes=500, oracle_rollouts=8, oracle_replan=1, all_params_episodes=20, all_params_horizon=1200,
+        critic_warmup_steps=60_000, snapshots=10, val_episodes=30, eval_episodes=500, dz_episodes=50,
+        q_iterations=20,
+        cola_episodes=500, cola_val_episodes=50, oracle_rollouts=8, oracle_replan=1,
+        all_params_episodes=20, all_params_horizon=1200,
     ),
 }
 

@@ -52,3 +52,13 @@ COLA_SEED_STREAM = 8
 def cola_seeds(preset, n: int | None = None) -> list[int]:
     """The paired evaluation seeds of stages 03-06: ``n`` (default ``preset.cola_episodes``) of them."""
     return spawn_seeds(preset.seed, preset.cola_episodes if n is None else n, COLA_SEED_STREAM)
+
+
+COLA_VALIDATION_STREAM = 13
+"""Spawn-key of the dynamic-weather validation seeds on which stage 03 chooses COLA's step rule (disjoint from
+``COLA_SEED_STREAM``)."""
+
+
+def cola_validation_seeds(preset, n: int | None = None) -> list[int]:
+    """The validation seeds of COLA's step choice: ``n`` (default ``preset.cola_val_episodes``) of them."""
+    return spawn_seeds(preset.seed, preset.cola_val_episodes if n is None else n, COLA_VALIDATION_STREAM)

@@ -41,7 +41,7 @@ _MODELS = tuple(f"models/{m}.pt" for m in ("theta_meta", "theta_c", "theta_r", "
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("00_environment"),
     Stage("01_meta_training", artifacts=_MODELS),
-    Stage("02_classifier", artifacts=("models/classifier.pt",)),
+    Stage("02_classifier", artifacts=("models/classifier.pt", "models/classifier_weak.pt")),
     Stage("03_cola_vs_baselines", ("01_meta_training", "02_classifier")),
     Stage("04_filter_ablation", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
     Stage("05_k_tradeoff", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),

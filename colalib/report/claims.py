@@ -37,6 +37,11 @@ PAPER = {
     "k_best": "Table K: K = 10 best in dynamic weather (159.89 vs 109.72 at K = 5, 124.03 at K = 20)",
     "k_variance": "Table K: K = 5 the largest std in every weather (47.80 / 60.83 / 57.45)",
     "classifier": "Appendix: classifier test accuracy 91.7 %",
+    "cola_meta": "(implied by Sec. 3: adapting theta_meta online should help it; not a figure of the paper)",
+    "oracle_bound": "(Fig. exp (c) measures regret against the oracle: it should be the best of the methods)",
+    "transient_full": "Fig. exp (d): filter above the classifier for most t",
+    "episodic_acc_full": "Table episodic: filter 91.18 % vs classifier 90.41 %",
+    "episodic_reward_full": "Table episodic: filter 152.37 ± 49.58 vs classifier 122.44 ± 54.80",
 }
 RESTS_ON = {
     "transfer": ("theta_c", "theta_r"),
@@ -44,12 +49,15 @@ RESTS_ON = {
     "cola_oracle": ("theta_meta",),
     "qmix_worst": ("theta_meta", "theta_base", "theta_maml", "theta_c", "theta_r"),
     "regret": ("theta_meta", "theta_base", "theta_maml", "theta_c", "theta_r"),
+    "cola_meta": ("theta_meta",), "oracle_bound": ("theta_meta",),
     "transient": ("theta_meta",), "episodic_acc": ("theta_meta",), "episodic_reward": ("theta_meta",),
+    "transient_full": ("theta_meta",), "episodic_acc_full": ("theta_meta",), "episodic_reward_full": ("theta_meta",),
     "speed": ("theta_meta",), "k_best": ("theta_meta",), "k_variance": ("theta_meta",),
     "classifier": (),
 }
 """The trained policies each claim's episodes are driven by (the classifier's test set is scripted)."""
-N_BOOT = 2000
+N_BOOT = 10_000
+"""Bootstrap resamples of every CI the claims compute."""
 
 
 def _verdict(parts: list[str]) -> str:
@@ -101,24 +109,6 @@ def judge(rows: pd.DataFrame, failing: set[str]) -> pd.DataFrame:
     return rows.drop(columns="key")
 
 
-def _bootstrap_exponents(cum: dict, seed: int = 0) -> dict:
-    """Growth exponent of Reg(T) per method and its bootstrap CI (episodes resampled jointly)."""
-    rng = np.random.default_rng(seed)
-    n = len(cum["oracle"])
-    idx = rng.integers(0, n, (N_BOOT // 4, n))
-    out = {}
-    for m, c in cum.items():
-        if m == "oracle":
-            continue
-        diff = cum["oracle"] - c
-        point = stats.growth_exponent(diff.mean(0))
-        boots = np.array([stats.growth_exponent(diff[i].mean(0)) for i in idx])
-        boots = boots[np.isfinite(boots)]
-        lo, hi = np.quantile(boots, [0.025, 0.975]) if boots.size else (np.nan, np.nan)
-        out[m] = {"mean": point, "ci_lo": float(lo), "ci_hi": float(hi)}
-    return out
-
-
 def claims(preset: str) -> pd.DataFrame:
     """One row per claim of the paper, from the result files of ``preset`` (stages 01 to 06)."""
     rows = []
@@ -145,42 +135,55 @@ def claims(preset: str) -> pd.DataFrame:
         "no" if do["ci_hi"] < -margin or do["ci_lo"] > margin else "?"
     rows.append(_row("COLA close to the oracle", "cola_oracle", f"COLA - oracle {_fmt(do)} (margin ±{margin:.1f})",
                      "CI of COLA - oracle inside ±10 % of |oracle mean reward|", [within]))
-    dq = {m: _diff(by3[m], by3["Q-mix"]) for m in by3 if m != "Q-mix"}
+    dq = {m: _diff(by3[m], by3["Q-mix"]) for m in by3 if m not in ("Q-mix", "meta")}  # the paper's methods
     rows.append(_row("Q-mix is the worst", "qmix_worst", "; ".join(f"{m} - Q-mix {_fmt(d)}" for m, d in dq.items()),
                      "paired reward difference method - Q-mix > 0 for every other method",
                      [_side(d["ci_lo"], d["ci_hi"]) for d in dq.values()]))
 
-    st3 = pd.read_parquet(results.require(preset, "03_cola_vs_baselines", "steps.parquet"))
-    seeds3 = sorted(set(ep3["seed"]))
-    H = int(json.loads(results.require(preset, "03_cola_vs_baselines").read_text())["preset_fields"]["horizon"])
-    cum = {m: stats.cumulative_rewards(st3[st3["method"] == m], seeds3, H) for m in by3}
-    ex = _bootstrap_exponents(cum)
-    parts = [_side(1.0 - ex["COLA"]["ci_hi"], 1.0 - ex["COLA"]["ci_lo"])]  # COLA: beta < 1
-    parts += ["no" if e["ci_hi"] < 1 else "yes" if e["ci_lo"] >= 1 else "?" for m, e in ex.items() if m != "COLA"]
-    rows.append(_row("Only COLA's regret is sub-linear", "regret",
-                     "; ".join(f"{m} beta {e['mean']:.2f} [{e['ci_lo']:.2f}, {e['ci_hi']:.2f}]" for m, e in ex.items()),
-                     "fitted exponent beta of Reg(T) ~ T^beta: COLA's CI below 1, every baseline's at or above 1",
-                     parts))
+    if "meta" in by3:
+        dm = _diff(by3["COLA"], by3["meta"])
+        rows.append(_row("COLA improves on the policy it adapts (not a claim of the paper)", "cola_meta",
+                         f"COLA - meta {_fmt(dm)}", "paired reward difference COLA - unadapted theta_meta > 0",
+                         [_side(dm["ci_lo"], dm["ci_hi"])]))
+        dom = _diff(by3["oracle"], by3["meta"])
+        rows.append(_row("The oracle is an upper bound (a check of this artifact)", "oracle_bound",
+                         f"oracle - meta {_fmt(dom)}", "paired reward difference oracle - unadapted theta_meta > 0",
+                         [_side(dom["ci_lo"], dom["ci_hi"])]))
 
-    st4 = pd.read_parquet(results.require(preset, "04_filter_ablation", "steps.parquet"))
-    st4 = st4.assign(correct=((st4["belief"] > 0.5).astype(int) == st4["label"]).astype(float))
-    acc = _paired(st4.groupby(["filter", "seed"], as_index=False)["correct"].mean(), "filter", "correct")
-    da = _diff(100 * acc["Bayesian filter"], 100 * acc["vanilla classifier"])
-    frac = _transient_fraction(st4, H)
-    rows.append(_row("Filter above the classifier in transient accuracy", "transient",
-                     f"filter higher at {frac['mean']:.2f} [{frac['ci_lo']:.2f}, {frac['ci_hi']:.2f}] of the steps "
-                     f"where they differ (equal at {frac['ties']:.2f} of all steps)",
-                     "among steps where the two transient accuracies differ, the share where the filter's is "
-                     "higher: CI above 0.5",
-                     [_side(frac["ci_lo"], frac["ci_hi"], 0.5)]))
-    rows.append(_row("Filter above the classifier in episodic accuracy", "episodic_acc",
-                     f"filter - classifier {_fmt(da, ' pp')}",
-                     "paired per-episode accuracy difference > 0", [_side(da["ci_lo"], da["ci_hi"])]))
-    ep4 = pd.read_csv(results.require(preset, "04_filter_ablation", "episodes.csv"))
-    by4 = _paired(ep4, "filter")
-    dw = _diff(by4["Bayesian filter"], by4["vanilla classifier"])
-    rows.append(_row("Filter above the classifier in reward", "episodic_reward", f"filter - classifier {_fmt(dw)}",
-                     "paired reward difference > 0", [_side(dw["ci_lo"], dw["ci_hi"])]))
+    rule = pd.read_csv(results.require(preset, "03_cola_vs_baselines", "regret_rule.csv")).set_index("method")
+    parts = regret_parts(rule)
+    rows.append(_row("Only COLA's regret is sub-linear", "regret",
+                     "; ".join(f"{m} {r['mean']:+.4f} [{r['ci_lo']:+.4f}, {r['ci_hi']:+.4f}]"
+                               for m, r in rule.iterrows()),
+                     "slope change of Reg(T) (second-half least-squares slope minus first-half, every T; "
+                     "stats.regret_slope_change): COLA's CI below 0, every baseline's not below 0", parts))
+    H = int(json.loads(results.require(preset, "03_cola_vs_baselines").read_text())["preset_fields"]["horizon"])
+
+    st4_all = pd.read_parquet(results.require(preset, "04_filter_ablation", "steps.parquet"))
+    st4_all = st4_all.assign(correct=((st4_all["belief"] > 0.5).astype(int) == st4_all["label"]).astype(float))
+    ep4_all = pd.read_csv(results.require(preset, "04_filter_ablation", "episodes.csv"))
+    # The weak classifier errs about as often as the paper's 91.7 % (stage 02): the paper's setting; the full one
+    # is reported beside it.
+    for cls_name, suffix, note in (("weak", "", " (classifier at the paper's accuracy)"),
+                                   ("full", "_full", " (this artifact's more accurate classifier)")):
+        st4 = st4_all[st4_all["classifier"] == cls_name]
+        ep4 = ep4_all[ep4_all["classifier"] == cls_name]
+        frac = _transient_fraction(st4, H)
+        rows.append(_row("Filter above the classifier in transient accuracy" + note, "transient" + suffix,
+                         f"filter higher at {frac['mean']:.2f} [{frac['ci_lo']:.2f}, {frac['ci_hi']:.2f}] of the "
+                         f"steps where they differ (equal at {frac['ties']:.2f} of all steps)",
+                         "among steps where the two transient accuracies differ, the share where the filter's is "
+                         "higher: CI above 0.5", [_side(frac["ci_lo"], frac["ci_hi"], 0.5)]))
+        da = _episodic_difference(st4)
+        rows.append(_row("Filter above the classifier in episodic accuracy" + note, "episodic_acc" + suffix,
+                         f"filter - classifier {_fmt(da, ' pp')}",
+                         "paired difference of the episodic accuracy (pooled over the steps of the episodes, "
+                         "belief.episodic_accuracy; episodes resampled) > 0", [_side(da["ci_lo"], da["ci_hi"])]))
+        by4 = _paired(ep4, "filter")
+        dw = _diff(by4["Bayesian filter"], by4["vanilla classifier"])
+        rows.append(_row("Filter above the classifier in reward" + note, "episodic_reward" + suffix,
+                         f"filter - classifier {_fmt(dw)}", "paired reward difference > 0",
+                         [_side(dw["ci_lo"], dw["ci_hi"])]))
 
     ep6 = pd.read_csv(results.require(preset, "06_knowledge_transfer", "episodes.csv"))
     parts, text = [], []
@@ -223,6 +226,36 @@ def claims(preset: str) -> pd.DataFrame:
     return judge(pd.DataFrame(rows), below_bar(table))
 
 
+def regret_parts(rule: pd.DataFrame) -> list[str]:
+    """The regret claim's parts from stage 03's ``regret_rule.csv`` (indexed by method): COLA's slope change CI
+    below 0 ('yes'), and for each of the paper's baselines (not the unadapted meta arm) a CI not below 0 ('yes':
+    not sub-linear; 'no' when its CI is below 0; '?' when it straddles 0)."""
+    parts = [_side(-rule.loc["COLA", "ci_hi"], -rule.loc["COLA", "ci_lo"])]
+    parts += ["yes" if r.ci_lo >= 0 else "no" if r.ci_hi < 0 else "?" for m, r in rule.iterrows()
+              if m not in ("COLA", "meta")]
+    return parts
+
+
+def _episodic_difference(steps: pd.DataFrame, seed: int = 0) -> dict:
+    """Bayesian filter - vanilla classifier in episodic accuracy (percentage points), the pooled statistic of
+    ``belief.episodic_accuracy`` on each side, with a paired bootstrap over episodes (the same resampled seeds on
+    both sides). ``steps``: filter, seed, correct."""
+    sums = {f: steps[steps["filter"] == f].groupby("seed")["correct"].agg(["sum", "count"])
+            for f in ("Bayesian filter", "vanilla classifier")}
+    seeds = sorted(set(sums["Bayesian filter"].index) & set(sums["vanilla classifier"].index))
+    h = {f: sums[f].loc[seeds].to_numpy(dtype=np.float64) for f in sums}
+
+    def pooled(a, rows):
+        return 100 * a[rows, 0].sum(-1) / a[rows, 1].sum(-1)
+
+    idx = np.random.default_rng(seed).integers(0, len(seeds), (N_BOOT, len(seeds)))
+    boots = pooled(h["Bayesian filter"], idx) - pooled(h["vanilla classifier"], idx)
+    lo, hi = np.quantile(boots, [0.025, 0.975])
+    allr = np.arange(len(seeds))
+    return {"mean": float(pooled(h["Bayesian filter"], allr) - pooled(h["vanilla classifier"], allr)),
+            "ci_lo": float(lo), "ci_hi": float(hi)}
+
+
 def _std_difference(a: np.ndarray, b: np.ndarray, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(a), (N_BOOT, len(a)))
@@ -256,7 +289,7 @@ def _transient_fraction(steps: pd.DataFrame, horizon: int, seed: int = 0) -> dic
     n = len(hits["Bayesian filter"])
     point, ties = share(np.arange(n))
     rng = np.random.default_rng(seed)
-    boots = [share(rng.integers(0, n, n))[0] for _ in range(N_BOOT // 4)]
+    boots = [share(rng.integers(0, n, n))[0] for _ in range(N_BOOT)]
     lo, hi = np.quantile(boots, [0.025, 0.975])
     return {"mean": point, "ci_lo": float(lo), "ci_hi": float(hi), "ties": ties}
 

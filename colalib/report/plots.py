@@ -125,13 +125,14 @@ def fig_compare(summary):
     return fig
 
 
-def fig_regret(regret, exponents: dict):
-    """Fig. exp (c): Reg(T) per method with its bootstrap band, and a linear O(T) guide."""
+def fig_regret(regret, slope_changes: dict):
+    """Fig. exp (c): Reg(T) per method with its bootstrap band, and a linear O(T) guide; the legend gives each
+    method's slope change (``stats.slope_change``; < 0: sub-linear)."""
     fig, ax = plt.subplots(figsize=(3.6, 2.4))
     top = 0.0
     for m, g in regret.groupby("method", sort=False):
         c = METHOD_COLORS.get(m, None)
-        ax.plot(g["T"], g["regret"], color=c, lw=1, label=f"{m} (beta={exponents.get(m, np.nan):.2f})")
+        ax.plot(g["T"], g["regret"], color=c, lw=1, label=f"{m} (slope change {slope_changes.get(m, np.nan):+.3g})")
         ax.fill_between(g["T"], g["ci_lo"], g["ci_hi"], color=c, alpha=0.15, lw=0)
         top = max(top, float(g["regret"].max()))
     T = regret["T"].to_numpy()

@@ -57,7 +57,7 @@ def cumulative_rewards(steps, seeds, horizon: int):
     return out
 
 
-def regret(cum_oracle: np.ndarray, cum_method: np.ndarray, level: float = 0.95, n_boot: int = 2000, seed: int = 0):
+def regret(cum_oracle: np.ndarray, cum_method: np.ndarray, level: float = 0.95, n_boot: int = 10_000, seed: int = 0):
     """Reg(T) = E[sum_{t<=T} r_oracle - sum_{t<=T} r_method] over paired episodes, with a bootstrap band.
 
     cum_*: (episodes, H) cumulative rewards on the same seeds. Returns (reg, lo, hi), each (H,).
@@ -73,11 +73,34 @@ def regret(cum_oracle: np.ndarray, cum_method: np.ndarray, level: float = 0.95, 
     return reg, lo, hi
 
 
-def growth_exponent(reg: np.ndarray, t0: int = 10) -> float:
-    """Least-squares slope beta of log Reg(T) on log T over T >= t0 with Reg(T) > 0 (Reg ~ T^beta; beta < 1 is
-    sub-linear). NaN when fewer than 3 such points."""
-    T = np.arange(1, len(reg) + 1)
-    sel = (T >= t0) & (np.asarray(reg) > 0)
-    if sel.sum() < 3:
-        return float("nan")
-    return float(np.polyfit(np.log(T[sel]), np.log(np.asarray(reg)[sel]), 1)[0])
+def slope_change(reg: np.ndarray) -> np.ndarray:
+    """s2 - s1 of Reg(T) (..., H): the least-squares slope of Reg(T) on T over the second half of the horizon
+    (T > H/2) minus the slope over the first half (T <= H/2), every T included whatever the sign of Reg. Negative:
+    regret grows more slowly later (sub-linear); 0: linear; positive: faster (super-linear)."""
+    reg = np.asarray(reg, dtype=np.float64)
+    H = reg.shape[-1]
+    if H < 4:
+        raise ValueError(f"the slope change needs a horizon of at least 4 steps, got {H}")
+    half = H // 2
+
+    def slope(y, T):
+        Tc = T - T.mean()
+        return (y - y.mean(-1, keepdims=True)) @ Tc / (Tc @ Tc)
+
+    T = np.arange(1, H + 1, dtype=np.float64)
+    return slope(reg[..., half:], T[half:]) - slope(reg[..., :half], T[:half])
+
+
+def regret_slope_change(cum_oracle: np.ndarray, cum_method: np.ndarray, level: float = 0.95, n_boot: int = 10_000,
+                        seed: int = 0) -> dict:
+    """The regret rule: ``slope_change`` of Reg(T) over paired episodes (cum_*: (episodes, H)), with its percentile
+    bootstrap CI over episodes (resampled jointly for every T). A CI below 0 says Reg(T) is sub-linear."""
+    diff = np.asarray(cum_oracle, dtype=np.float64) - np.asarray(cum_method, dtype=np.float64)
+    if diff.ndim != 2 or diff.shape[0] < 1:
+        raise ValueError(f"need (episodes, H) arrays, got {diff.shape}")
+    point = float(slope_change(diff.mean(0)))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, diff.shape[0], (n_boot, diff.shape[0]))
+    boots = np.concatenate([slope_change(diff[i].mean(1)) for i in np.array_split(idx, max(1, n_boot // 1000))])
+    lo, hi = np.quantile(boots, [(1 - level) / 2, (1 + level) / 2])
+    return {"mean": point, "ci_lo": float(lo), "ci_hi": float(hi)}

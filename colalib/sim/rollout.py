@@ -30,6 +30,9 @@ import torch
 from colalib.pipeline.parallel import default_backend, ray_init, split_tasks
 from colalib.sim.agent import Agent
 
+TERMINAL_TERMS = ("f_smr", "f_cp", "f_dts", "collided", "out_of_lane")
+"""The last step's info entries a trajectory keeps (the reward terms of the terminal step)."""
+
 
 def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps: bool = False,
                 timed: bool = False):
@@ -38,7 +41,9 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
     ``timed`` adds the episode's wall ``seconds`` to the summary (a cost measurement; off by default because a
     time is not reproducible and the summaries are).
 
-    The trajectory holds frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,) and z (T+1, 3). Step records
+    The trajectory holds frames (T+1, 3, 84, 84) uint8, actions (T,), rewards (T,), z (T+1, 3), out_of_lane (T,)
+    bool and ``terminal``, the reward terms of the last step's info (what ``colalib.learn.objective`` needs to turn
+    the rewards into training rewards). Step records
     are one dict per step t = 0 .. T-1: the action taken at s_t, the reward it got, the mode z_t and label of s_t,
     the speed and lane flags after the step, and the agent's belief b_t (when it has one).
     """
@@ -46,7 +51,7 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
     obs, info = env.reset(seed=seed)
     agent.reset(seed, env)
     total, steps, speed, done = 0.0, 0, 0.0, False
-    frames, actions, rewards, zs = [obs[3:]], [], [], [info["z"]]
+    frames, actions, rewards, zs, out = [obs[3:]], [], [], [info["z"]], []
     records = []
     while not done:
         a = agent.act(obs, info)
@@ -67,6 +72,7 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
             actions.append(a)
             rewards.append(r)
             zs.append(info["z"])
+            out.append(bool(info["out_of_lane"]))
     summary = {"seed": seed, "reward": total, "steps": steps, "mean_speed": speed / max(steps, 1),
                "collided": bool(info["collided"]), "n_out": int(info["n_out"])}
     if timed:
@@ -74,7 +80,8 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
     traj = None
     if keep_trajectory:
         traj = {"frames": np.stack(frames), "actions": np.array(actions), "rewards": np.array(rewards, np.float32),
-                "z": np.stack(zs)}
+                "z": np.stack(zs), "out_of_lane": np.array(out, bool),
+                "terminal": {k: info[k] for k in TERMINAL_TERMS if k in info}}
     return summary, traj, (records if keep_steps else None)
 
 
