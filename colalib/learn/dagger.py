@@ -24,11 +24,26 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   the weighted loss is minimised by ``w_a p(a|s)`` renormalised, and a prototype trained with ``balance = 0.5``
   drove at 0.69x / 0.62x of the teacher's speed (return 0.48x / 0.64x in cloudy / rainy, 30 seeds each) because it
   braked at random; folding ``-log w_a`` back into its logits made it crash in 50-62 % of episodes instead: the
-  up-weighted brakes had hidden that it did not brake where it must.
+  up-weighted brakes had hidden that it did not brake where it must. With the perturbed segments below, the data
+  has car-following states enough: ``FOLLOW_WEIGHT = 1`` (no weighting) drove faster than 4 at the same crash rates
+  (return ratio 0.81 / 0.61 vs 0.77 / 0.59, V 0.75 / 0.80 vs 0.73 / 0.68, cloudy / rainy), so 1 is the default.
 - **Each fit converges**: Adam on the aggregate data until the held-out cross-entropy (a split by episode) has not
   improved for ``patience`` epochs, keeping the best epoch's weights; each round starts from the previous round's.
 - **Rounds mix** ``beta_r = beta0^r``: in round r the teacher's action is executed with probability beta_r, else
   the student's sampled one (round 0: the teacher drives, with ``epsilon`` random actions for recovery states).
+- **Perturbed segments** (``perturb``; the noise injection of DART, Laskey et al. 2017, in the form of a driver):
+  each segment of ``perturb_steps`` steps is driven, with probability ``perturb``, by a reckless lane follower
+  (``reckless_mps`` m/s, time gap ``reckless_gap``) that closes on the car ahead, while the teacher still labels
+  every state. The teacher keeps a 21 m gap, and a student that follows it never sees a car a few metres ahead:
+  the first DAgger students drove into slower cars at throttle 0.5 with P(brake) ~ 0 at gaps of 2-5 m (every crash
+  of the 30-seed gate was such a rear-end collision). With ``perturb = 0.3`` (same sizes, 30 gate seeds per weather)
+  the sampled student's crash rate fell from 6.7 % / 3.3 % to 0 % / 3.3 % (cloudy / rainy) and its return ratio to
+  the teacher rose from 0.40 / 0.47 to 0.77 / 0.59; with ``perturb = 0.15`` it crashed in 10 % / 13 % (both with
+  ``follow_weight = 1``). So ``PERTURB = 0.3``.
+- **No image augmentation by default** (``augment``, the random shift of DrQ, kept as an option): shifting the
+  camera image moves the lane markings, so the steering labels (a function of the lateral offset and heading the
+  image shows) no longer match it; with ``augment = 4`` and ``perturb = 0.3`` the student drove at V 0.35 / 0.45
+  instead of 0.73 / 0.68 (return ratio 0.26 / 0.33).
 
 ``colalib.report.competence.warm_start_gate`` measures the student against the teacher on the same seeds per
 weather, seed by seed.
@@ -50,8 +65,10 @@ TEACHER_MPS = 10.0
 """The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14)."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
-FOLLOW_WEIGHT = 4.0
-"""Weight of a car-following state's cross-entropy (other states: 1)."""
+FOLLOW_WEIGHT = 1.0
+"""Weight of a car-following state's cross-entropy (other states: 1; module docstring)."""
+PERTURB = 0.3
+"""Share of the segments driven by the reckless driver (module docstring)."""
 
 
 @dataclass
@@ -69,7 +86,8 @@ class DaggerConfig:
     val_fraction: float = 0.15
     """Share of each round's episodes held out for the stopping rule."""
     max_epochs: int = 30
-    patience: int = 3
+    patience: int = 2
+    """Epochs without a better held-out loss before a fit stops (the setting every probe of the docstring used)."""
     batch_size: int = 128
     lr: float = 3e-4
     teacher_mps: float = TEACHER_MPS
@@ -78,7 +96,7 @@ class DaggerConfig:
     """Weight of the states in which the car ahead limits the teacher's speed (module docstring)."""
     balance: float = 0.0
     """Exponent of optional class weights ``(count / mean count) ^ -balance`` (0: none; biases sampled actions)."""
-    perturb: float = 0.0
+    perturb: float = PERTURB
     """Probability that a segment of ``perturb_steps`` steps is driven by the reckless driver (module docstring)."""
     perturb_steps: int = 40
     reckless_mps: float = 13.0
