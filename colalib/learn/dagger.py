@@ -40,6 +40,10 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   the sampled student's crash rate fell from 6.7 % / 3.3 % to 0 % / 3.3 % (cloudy / rainy) and its return ratio to
   the teacher rose from 0.40 / 0.47 to 0.77 / 0.59; with ``perturb = 0.15`` it crashed in 10 % / 13 % (both with
   ``follow_weight = 1``). So ``PERTURB = 0.3``.
+- **Data per round**: each fit stops after its first epoch on the aggregate data (the held-out loss rises from the
+  second), so the fits are data-limited; 16 instead of 8 episodes per weather per round (the default preset's
+  ``dagger_episodes``) gave 0 % / 0 % crashes and a return ratio of 0.82 / 0.86 (cloudy / rainy; greedy 1.09 /
+  1.09) instead of 0 % / 3.3 % and 0.81 / 0.61, for 1833 s of training instead of about 1000.
 - **No image augmentation by default** (``augment``, the random shift of DrQ, kept as an option): shifting the
   camera image moves the lane markings, so the steering labels (a function of the lateral offset and heading the
   image shows) no longer match it; with ``augment = 4`` and ``perturb = 0.3`` the student drove at V 0.35 / 0.45

@@ -143,7 +143,7 @@ PRESETS: dict[str, Preset] = {
         fig_frames=8, video_steps=400, check_episodes=20, check_horizon=1200,
         cls_episodes_stationary=16, cls_episodes_dynamic=48, cls_steps=600, cls_frame_every=2, cls_epochs=6,
         belief_episodes=40,
-        dagger_episodes=8, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
+        dagger_episodes=16, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
         a3c_workers=2, meta_steps=200_000, rl_steps=150_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
         critic_warmup_steps=20_000, snapshots=4, val_episodes=10, eval_episodes=20, dz_episodes=8, q_iterations=8,
         cola_episodes=20, cola_val_episodes=8, oracle_rollouts=4, oracle_replan=5,
