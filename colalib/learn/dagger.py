@@ -36,7 +36,7 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   (``reckless_mps`` m/s, time gap ``reckless_gap``) that closes on the car ahead, while the teacher still labels
   every state. The teacher keeps a 21 m gap, and a student that follows it never sees a car a few metres ahead:
   the first DAgger students drove into slower cars at throttle 0.5 with P(brake) ~ 0 at gaps of 2-5 m (every crash
-  of the 30-seed gate was such a rear-end collision). With ``perturb = 0.3`` (same sizes, 30 gate seeds per weather)
+  in replays of the gate's crashing seeds, three draws each, was such a rear-end collision). With ``perturb = 0.3`` (same sizes, 30 gate seeds per weather)
   the sampled student's crash rate fell from 6.7 % / 3.3 % to 0 % / 3.3 % (cloudy / rainy) and its return ratio to
   the teacher rose from 0.40 / 0.47 to 0.77 / 0.59; with ``perturb = 0.15`` it crashed in 10 % / 13 % (both with
   ``follow_weight = 1``). So ``PERTURB = 0.3``.
