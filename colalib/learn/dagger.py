@@ -36,10 +36,10 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   (``reckless_mps`` m/s, time gap ``reckless_gap``) that closes on the car ahead, while the teacher still labels
   every state. The teacher keeps a 21 m gap, and a student that follows it never sees a car a few metres ahead:
   the first DAgger students drove into slower cars at throttle 0.5 with P(brake) ~ 0 at gaps of 2-5 m (every crash
-  in replays of the gate's crashing seeds, three draws each, was such a rear-end collision). With ``perturb = 0.3`` (same sizes, 30 gate seeds per weather)
-  the sampled student's crash rate fell from 6.7 % / 3.3 % to 0 % / 3.3 % (cloudy / rainy) and its return ratio to
-  the teacher rose from 0.40 / 0.47 to 0.77 / 0.59; with ``perturb = 0.15`` it crashed in 10 % / 13 % (both with
-  ``follow_weight = 1``). So ``PERTURB = 0.3``.
+  in replays of the gate's crashing seeds, three draws each, was such a rear-end collision). With
+  ``perturb = 0.3`` (same sizes, 30 gate seeds per weather) the sampled student's crash rate fell from 6.7 % /
+  3.3 % to 0 % / 3.3 % (cloudy / rainy) and its return ratio to the teacher rose from 0.40 / 0.47 to 0.77 / 0.59;
+  with ``perturb = 0.15`` it crashed in 10 % / 13 % (both with ``follow_weight = 1``). So ``PERTURB = 0.3``.
 - **Data per round**: each fit stops after its first epoch on the aggregate data (the held-out loss rises from the
   second), so the fits are data-limited; 16 instead of 8 episodes per weather per round (the default preset's
   ``dagger_episodes``) gave 0 % / 0 % crashes and a return ratio of 0.82 / 0.86 (cloudy / rainy; greedy 1.09 /
