@@ -178,13 +178,15 @@ class OracleAgent(PolicyAgent):
             running = still
             if not running:
                 break
+        if cfg.estimator == "critic":  # V of every visited state and of each rollout's last one, one forward pass
+            with torch.no_grad():
+                v = self.cola.critic(preprocess(np.stack([s for i in range(self.rollouts) for s in (*xs[i], obs[i])])))
+            v = np.split(v.numpy().astype(np.float64), np.cumsum([len(x) + 1 for x in xs])[:-1])
         weights = []
         for i in range(self.rollouts):
             ep = {"rewards": np.array(rs[i]), "train_rewards": np.array(trs[i])}
             if cfg.estimator == "critic":
-                with torch.no_grad():
-                    v = self.cola.critic(preprocess(np.stack([*xs[i], obs[i]]))).numpy().astype(np.float64)
-                ep["values"] = np.append(v[:-1], 0.0 if ended[i] else v[-1])
+                ep["values"] = np.append(v[i][:-1], 0.0 if ended[i] else v[i][-1])
             weights.append(self.cola.weights(ep, 0, len(rs[i])))
         return [np.stack(x) for x in xs], [np.array(a) for a in acts], weights
 

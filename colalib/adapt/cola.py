@@ -51,6 +51,7 @@ import numpy as np
 import torch
 
 from colalib.adapt import trpo
+from colalib.learn.actor_critic import n_step_returns
 from colalib.learn.nets import Actor, Critic, preprocess, sample_action
 from colalib.sim.weather import MODES  # belief index 0 = z_c, 1 = z_r
 
@@ -119,11 +120,13 @@ def critic_advantages(rewards: np.ndarray, values: np.ndarray, bootstrap: float,
     rewards, values = np.asarray(rewards, np.float64), np.asarray(values, np.float64)
     if rewards.shape != values.shape:
         raise ValueError(f"rewards {rewards.shape} and values {values.shape} must both have one entry per step")
-    ret, out = float(bootstrap), np.empty(len(rewards))
-    for h in range(len(rewards) - 1, -1, -1):
-        ret = rewards[h] + gamma * ret
-        out[h] = ret
-    return out - values
+    return n_step_returns(rewards, float(bootstrap), gamma) - values
+
+
+@torch.no_grad()
+def batched(net, obs: np.ndarray, batch: int = 256) -> torch.Tensor:
+    """``net`` on uint8 observations (N, 6, 84, 84), ``batch`` at a time (the stored episodes are long)."""
+    return torch.cat([net(preprocess(obs[i:i + batch])) for i in range(0, len(obs), batch)])
 
 
 class SegmentBatch:
@@ -184,13 +187,12 @@ class COLABase:
             seg = self.store.segment(mode, episode, 0, T)
             ep = {"actions": seg["actions"], "rewards": seg["rewards"]}
             if self.cfg.params == "head":
-                ep["features"] = torch.cat([self.meta.trunk(preprocess(seg["obs"][i:i + 256]))
-                                            for i in range(0, T, 256)])
+                ep["features"] = batched(self.meta.trunk, seg["obs"])
             if self.cfg.estimator == "critic":
                 if "train_rewards" not in seg:
                     raise ValueError(f"D_z at {self.store.root} has no training rewards (recorded by older code); "
                                      "rerun stage 01_meta_training, or use COLAConfig(estimator='reinforce')")
-                values = torch.cat([self.critic(preprocess(seg["obs"][i:i + 256])) for i in range(0, T, 256)])
+                values = batched(self.critic, seg["obs"])
                 ep["train_rewards"] = seg["train_rewards"]
                 ep["values"] = np.append(values.numpy().astype(np.float64), 0.0)
             self._feature_cache[key] = ep
@@ -263,7 +265,7 @@ class COLABase:
         if self.cfg.line_search and scale > 0:
             batch = batch_of()
             step, k = trpo.line_search(step, *self._kl_and_improvement(batch, belief), self.cfg.max_kl)
-            scale *= 0.5 ** k if k < 10 else 0.0
+            scale *= trpo.BACKTRACK ** k if k < trpo.MAX_BACKTRACKS else 0.0
         return step, {"scale": scale, "backtracks": k}
 
     def _kl_and_improvement(self, batch: SegmentBatch, belief):
@@ -271,16 +273,11 @@ class COLABase:
         sum_z b(z) mean_segments sum_h (ratio_h - 1) W_h, every mode's rows weighted by b(z) / n_z (``belief``: an
         array over ``MODES``, or a dict by the batch's group names)."""
         order = [m for m in batch.inputs if batch.counts.get(m, 0)]  # the row order of all_inputs
-        total = sum(len(batch.inputs[m]) for m in order)
-        groups, start = [], 0
-        for m in order:
-            n = len(batch.inputs[m])
-            actions, weights = torch.zeros(total, dtype=torch.long), torch.zeros(total)
-            actions[start:start + n], weights[start:start + n] = batch.actions[m], batch.weights[m]
-            b = belief[m] if isinstance(belief, dict) else belief[MODES.index(m)]
-            groups.append((actions, weights, float(b) / batch.counts[m]))
-            start += n
-        return trpo.kl_and_surrogate(self.module, trpo.select(self.module, "all"), batch.all_inputs, groups)
+        coef = {m: float(belief[m] if isinstance(belief, dict) else belief[MODES.index(m)]) / batch.counts[m]
+                for m in order}
+        actions = torch.cat([batch.actions[m] for m in order])
+        weights = torch.cat([batch.weights[m] * coef[m] for m in order])
+        return trpo.kl_and_surrogate(self.module, trpo.select(self.module, "all"), batch.all_inputs, actions, weights)
 
     def _apply(self, delta: torch.Tensor | None) -> None:
         trpo.set_flat(self.adapt, self.theta if delta is None else self.theta + delta)

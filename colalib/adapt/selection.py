@@ -11,6 +11,7 @@ choice with ``chosen_config``.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 
@@ -35,19 +36,20 @@ def choose_step(preset, fast, make_agent, seeds: list[int], progress: bool = Tru
     """Evaluate every candidate of ``preset.cola_steps`` on the validation ``seeds``; return the chosen config and
     the table (one row per candidate: rule, size, mean return, crash rate, speed, chosen).
 
-    ``fast``: the precomputed ``FastCOLA`` (its config's step fields are replaced per candidate; the precomputed
-    arrays do not depend on them); ``make_agent(fast)``: the COLA agent around it (classifier and filter)."""
+    ``fast``: the precomputed ``FastCOLA`` (each candidate is a shallow copy with its own step fields; the
+    precomputed arrays do not depend on them); ``make_agent(fast)``: the COLA agent around it (classifier and
+    filter)."""
     from colalib.sim.rollout import evaluate
 
     base, rows = fast.cfg, []
     for rule, size in preset.cola_steps:
-        fast.cfg = candidate_config(base, rule, size)
-        ep, _ = evaluate(preset, "dynamic", make_agent(fast), seeds, desc=f"COLA {fast.cfg.label()} (validation)",
-                         progress=progress)
-        rows.append({"step_rule": rule, "size": float(size), "label": fast.cfg.label(),
+        candidate = copy.copy(fast)  # shares the precomputed arrays
+        candidate.cfg = candidate_config(base, rule, size)
+        ep, _ = evaluate(preset, "dynamic", make_agent(candidate), seeds, progress=progress,
+                         desc=f"COLA {candidate.cfg.label()} (validation)")
+        rows.append({"step_rule": rule, "size": float(size), "label": candidate.cfg.label(),
                      "mean_return": float(ep["reward"].mean()), "crash_rate": float(ep["collided"].mean()),
                      "mean_speed": float(ep["mean_speed"].mean()), "episodes": len(ep)})
-    fast.cfg = base
     table = pd.DataFrame(rows)
     best = int(table["mean_return"].to_numpy().argmax())  # the first maximum: ties keep the earlier candidate
     table["chosen"] = table.index == best

@@ -187,9 +187,15 @@ def trust_region_step(g: torch.Tensor, x: torch.Tensor, max_kl: float) -> tuple[
     return scale * x, scale
 
 
+BACKTRACK = 0.5
+"""``line_search``'s step fraction per backtrack ..."""
+MAX_BACKTRACKS = 10
+"""... and the most backtracks before it gives up (a zero step)."""
+
+
 def line_search(step: torch.Tensor, kl_at: Callable[[torch.Tensor], float],
-                improvement_at: Callable[[torch.Tensor], float], max_kl: float, backtrack: float = 0.5,
-                max_backtracks: int = 10) -> tuple[torch.Tensor, int]:
+                improvement_at: Callable[[torch.Tensor], float], max_kl: float, backtrack: float = BACKTRACK,
+                max_backtracks: int = MAX_BACKTRACKS) -> tuple[torch.Tensor, int]:
     """Backtracking on the full step: the first fraction backtrack^k whose KL <= max_kl and whose surrogate
     improvement is positive. Returns (accepted step, k); a zero step if none is accepted."""
     for k in range(max_backtracks):
@@ -199,14 +205,13 @@ def line_search(step: torch.Tensor, kl_at: Callable[[torch.Tensor], float],
     return torch.zeros_like(step), max_backtracks
 
 
-def kl_and_surrogate(module: nn.Module, params: dict[str, torch.Tensor], obs: torch.Tensor,
-                     groups: Sequence[tuple[torch.Tensor, torch.Tensor, float]]):
+def kl_and_surrogate(module: nn.Module, params: dict[str, torch.Tensor], obs: torch.Tensor, actions: torch.Tensor,
+                     weights: torch.Tensor):
     """``(kl_at, improvement_at)`` of a flat step s (P,) from the parameters' current values, for ``line_search``.
 
     ``kl_at(s)``: mean over the states ``obs`` (N, ...) of KL(pi_theta(.|s) || pi_theta+s(.|s)).
-    ``improvement_at(s)``: the importance-sampled surrogate gain ``sum_groups c * sum_i (ratio_i - 1) w_i`` with
-    ratio_i = pi_theta+s(a_i|s_i) / pi_theta(a_i|s_i), one group (actions (N,), weights (N,), coefficient c) per
-    set of samples, aligned with ``obs`` row by row (a weight 0 excludes a row)."""
+    ``improvement_at(s)``: the importance-sampled surrogate gain ``sum_i (ratio_i - 1) w_i`` with
+    ratio_i = pi_theta+s(a_i|s_i) / pi_theta(a_i|s_i); ``actions`` and ``weights`` (N,) are aligned with ``obs``."""
     theta = get_flat(params)
     with torch.no_grad():
         old = torch.log_softmax(module(obs), -1)
@@ -218,13 +223,10 @@ def kl_and_surrogate(module: nn.Module, params: dict[str, torch.Tensor], obs: to
     def kl_at(s):
         return float((old.exp() * (old - logp(s))).sum(-1).mean())
 
+    a = actions[:, None]
+
     def improvement_at(s):
-        new = logp(s)
-        total = 0.0
-        for actions, weights, coef in groups:
-            a = actions[:, None]
-            ratio = (new.gather(1, a) - old.gather(1, a)).exp()[:, 0]
-            total += float(coef) * float(((ratio - 1) * weights).sum())
-        return total
+        ratio = (logp(s).gather(1, a) - old.gather(1, a)).exp()[:, 0]
+        return float(((ratio - 1) * weights).sum())
 
     return kl_at, improvement_at

@@ -55,8 +55,7 @@ def training_rewards(objective: str, rewards: np.ndarray, out_of_lane: np.ndarra
     rewards, out_of_lane = np.asarray(rewards, np.float64), np.asarray(out_of_lane, bool)
     if rewards.shape != out_of_lane.shape:
         raise ValueError(f"rewards {rewards.shape} and out_of_lane {out_of_lane.shape} must have one entry per step")
-    out = np.array([training_reward(objective, r, {"f_smr": r, "out_of_lane": o})
-                    for r, o in zip(rewards[:-1], out_of_lane[:-1])] + [0.0] * min(1, len(rewards)))
-    if len(rewards):
-        out[-1] = training_reward(objective, rewards[-1], {**terminal, "out_of_lane": bool(out_of_lane[-1])})
-    return out.astype(np.float32)
+    infos = [{"f_smr": r, "out_of_lane": bool(o)} for r, o in zip(rewards, out_of_lane)]
+    if infos:
+        infos[-1] = {**terminal, "out_of_lane": infos[-1]["out_of_lane"]}
+    return np.array([training_reward(objective, r, i) for r, i in zip(rewards, infos)], np.float32)

@@ -39,9 +39,6 @@ PAPER = {
     "classifier": "Appendix: classifier test accuracy 91.7 %",
     "cola_meta": "(implied by Sec. 3: adapting theta_meta online should help it; not a figure of the paper)",
     "oracle_bound": "(Fig. exp (c) measures regret against the oracle: it should be the best of the methods)",
-    "transient_full": "Fig. exp (d): filter above the classifier for most t",
-    "episodic_acc_full": "Table episodic: filter 91.18 % vs classifier 90.41 %",
-    "episodic_reward_full": "Table episodic: filter 152.37 ± 49.58 vs classifier 122.44 ± 54.80",
 }
 RESTS_ON = {
     "transfer": ("theta_c", "theta_r"),
@@ -51,11 +48,14 @@ RESTS_ON = {
     "regret": ("theta_meta", "theta_base", "theta_maml", "theta_c", "theta_r"),
     "cola_meta": ("theta_meta",), "oracle_bound": ("theta_meta",),
     "transient": ("theta_meta",), "episodic_acc": ("theta_meta",), "episodic_reward": ("theta_meta",),
-    "transient_full": ("theta_meta",), "episodic_acc_full": ("theta_meta",), "episodic_reward_full": ("theta_meta",),
     "speed": ("theta_meta",), "k_best": ("theta_meta",), "k_variance": ("theta_meta",),
     "classifier": (),
 }
 """The trained policies each claim's episodes are driven by (the classifier's test set is scripted)."""
+FILTER_CLAIMS = ("transient", "episodic_acc", "episodic_reward")
+"""Judged with the classifier at the paper's accuracy; ``<key>_full`` is the same claim with the full classifier."""
+for _key in FILTER_CLAIMS:
+    PAPER[f"{_key}_full"], RESTS_ON[f"{_key}_full"] = PAPER[_key], RESTS_ON[_key]
 N_BOOT = 10_000
 """Bootstrap resamples of every CI the claims compute."""
 
@@ -140,15 +140,14 @@ def claims(preset: str) -> pd.DataFrame:
                      "paired reward difference method - Q-mix > 0 for every other method",
                      [_side(d["ci_lo"], d["ci_hi"]) for d in dq.values()]))
 
-    if "meta" in by3:
-        dm = _diff(by3["COLA"], by3["meta"])
-        rows.append(_row("COLA improves on the policy it adapts (not a claim of the paper)", "cola_meta",
-                         f"COLA - meta {_fmt(dm)}", "paired reward difference COLA - unadapted theta_meta > 0",
-                         [_side(dm["ci_lo"], dm["ci_hi"])]))
-        dom = _diff(by3["oracle"], by3["meta"])
-        rows.append(_row("The oracle is an upper bound (a check of this artifact)", "oracle_bound",
-                         f"oracle - meta {_fmt(dom)}", "paired reward difference oracle - unadapted theta_meta > 0",
-                         [_side(dom["ci_lo"], dom["ci_hi"])]))
+    dm = _diff(by3["COLA"], by3["meta"])
+    rows.append(_row("COLA improves on the policy it adapts (not a claim of the paper)", "cola_meta",
+                     f"COLA - meta {_fmt(dm)}", "paired reward difference COLA - unadapted theta_meta > 0",
+                     [_side(dm["ci_lo"], dm["ci_hi"])]))
+    dom = _diff(by3["oracle"], by3["meta"])
+    rows.append(_row("The oracle is an upper bound (a check of this artifact)", "oracle_bound",
+                     f"oracle - meta {_fmt(dom)}", "paired reward difference oracle - unadapted theta_meta > 0",
+                     [_side(dom["ci_lo"], dom["ci_hi"])]))
 
     rule = pd.read_csv(results.require(preset, "03_cola_vs_baselines", "regret_rule.csv")).set_index("method")
     parts = regret_parts(rule)

@@ -62,15 +62,23 @@ def regret(cum_oracle: np.ndarray, cum_method: np.ndarray, level: float = 0.95, 
 
     cum_*: (episodes, H) cumulative rewards on the same seeds. Returns (reg, lo, hi), each (H,).
     """
-    diff = np.asarray(cum_oracle) - np.asarray(cum_method)
+    diff = _paired_curves(cum_oracle, cum_method)
+    lo, hi = np.quantile(_resampled_means(diff, n_boot, seed), [(1 - level) / 2, (1 + level) / 2], axis=0)
+    return diff.mean(axis=0), lo, hi
+
+
+def _paired_curves(cum_oracle, cum_method) -> np.ndarray:
+    diff = np.asarray(cum_oracle, dtype=np.float64) - np.asarray(cum_method, dtype=np.float64)
     if diff.ndim != 2 or diff.shape[0] < 1:
         raise ValueError(f"need (episodes, H) arrays, got {diff.shape}")
-    reg = diff.mean(axis=0)
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, diff.shape[0], (n_boot, diff.shape[0]))
-    boots = diff[idx].mean(axis=1)
-    lo, hi = np.quantile(boots, [(1 - level) / 2, (1 + level) / 2], axis=0)
-    return reg, lo, hi
+    return diff
+
+
+def _resampled_means(diff: np.ndarray, n_boot: int, seed: int, chunk: int = 1000) -> np.ndarray:
+    """Mean curves (n_boot, H) of ``diff`` (episodes, H) over episodes resampled with replacement, ``chunk``
+    resamples at a time (all at once would hold n_boot x episodes x H values: 1.9 GB at the default preset)."""
+    idx = np.random.default_rng(seed).integers(0, diff.shape[0], (n_boot, diff.shape[0]))
+    return np.concatenate([diff[i].mean(axis=1) for i in np.array_split(idx, max(1, n_boot // chunk))])
 
 
 def slope_change(reg: np.ndarray) -> np.ndarray:
@@ -95,12 +103,7 @@ def regret_slope_change(cum_oracle: np.ndarray, cum_method: np.ndarray, level: f
                         seed: int = 0) -> dict:
     """The regret rule: ``slope_change`` of Reg(T) over paired episodes (cum_*: (episodes, H)), with its percentile
     bootstrap CI over episodes (resampled jointly for every T). A CI below 0 says Reg(T) is sub-linear."""
-    diff = np.asarray(cum_oracle, dtype=np.float64) - np.asarray(cum_method, dtype=np.float64)
-    if diff.ndim != 2 or diff.shape[0] < 1:
-        raise ValueError(f"need (episodes, H) arrays, got {diff.shape}")
+    diff = _paired_curves(cum_oracle, cum_method)
     point = float(slope_change(diff.mean(0)))
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, diff.shape[0], (n_boot, diff.shape[0]))
-    boots = np.concatenate([slope_change(diff[i].mean(1)) for i in np.array_split(idx, max(1, n_boot // 1000))])
-    lo, hi = np.quantile(boots, [(1 - level) / 2, (1 + level) / 2])
+    lo, hi = np.quantile(slope_change(_resampled_means(diff, n_boot, seed)), [(1 - level) / 2, (1 + level) / 2])
     return {"mean": point, "ci_lo": float(lo), "ci_hi": float(hi)}
