@@ -246,7 +246,14 @@ def block_claims() -> str | None:
     text = _figure_md("claims.md")
     if text is None:
         return None
-    return text[text.index("| claim"):]
+    table = text[text.index("| claim"):]
+    if not (ROOT / "results/default/01_meta_training/competence.csv").exists():
+        # colalib.report.claims judges a claim "untested" when its policies miss their bars in competence.csv; a
+        # run made before that table existed was never checked, so none of its verdicts stands.
+        table = ("**Every row below is untested**: these results were made before stage 01 wrote its competence "
+                 "table (`competence.csv`), so no policy under them was checked against its bar; the verdict column "
+                 "is what the code of that run said, not a result, until the default rerun.\n\n" + table)
+    return table
 
 
 def block_k_tradeoff() -> str | None:
@@ -272,8 +279,10 @@ def block_k_tradeoff() -> str | None:
               f"{r.reward_mean:.1f} | {r.seconds_per_step:.3f} |" for r in c.itertuples()]
     sens = ROOT / "results/default/05_k_tradeoff/sensitivity.csv"
     if sens.exists():
-        lines += ["", "Step-size sensitivity (dynamic weather, the evaluation seeds of notebook 03; COLA's main step "
-                  "was chosen on validation seeds in stage 03, these rows are reported, not chosen from):", "",
+        chosen = (ROOT / "results/default/03_cola_vs_baselines/step_choice.json").exists()
+        lines += ["", "Step-size sensitivity (dynamic weather, the evaluation seeds of notebook 03" + (
+            "; COLA's main step was chosen on validation seeds in stage 03, these rows are reported, not chosen "
+            "from):" if chosen else "; results of the code before the validation choice: the steps were set):"), "",
                   "| method | setting | mean reward [95 % CI] | mean speed V | crash rate |", "|---|---|---|---|---|"]
         sv = pd.read_csv(sens)
         lines += [f"| {r.method} | {r.setting} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | {r.mean_speed:.2f} | "
@@ -286,7 +295,8 @@ def block_k_tradeoff() -> str | None:
         if beaten:
             lines.append(f"At its best step size {', '.join(beaten)} scores above COLA's main setting "
                          f"({main['COLA']:.1f}) on these seeds: Fig. compare and the claims table use the main "
-                         "settings (COLA's chosen on validation seeds, MAML's its meta-training step).")
+                         "settings" + (" (COLA's chosen on validation seeds, MAML's its meta-training step)."
+                                       if chosen else ", which were set, not tuned."))
     return "\n".join(lines)
 
 
