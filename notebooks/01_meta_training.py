@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from colalib.learn import models
+from colalib.learn import models, qmodels
 from colalib.learn.agents import PolicyAgent
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import spawn_seeds
@@ -42,7 +42,9 @@ gate_seeds = models.validation_seeds(preset, preset.gate_episodes)
 #
 # Round 0 clones the teacher's own episodes; in each later round the student drives and the teacher labels every state
 # it visits. The gate compares student and teacher on the same validation seeds in each weather: the student's crash
-# rate within 5 points of the teacher's and its mean return at least 0.9x the teacher's, with sampled actions.
+# rate within 5 points of the teacher's and its mean return at least 0.9x the teacher's, with sampled actions. The
+# warm start is the fitted student with its logits divided by the temperature chosen on the temperature seeds (its
+# sampled actions spread where the fit is unsure; `colalib.learn.dagger.sharpen`), disjoint from the gate's.
 
 # %%
 # %%compute
@@ -54,14 +56,18 @@ rounds = pd.DataFrame([{"round": r["round"], "samples": r["samples"], "epochs": 
                         "driving_return": np.mean([e["return"] for e in r["episodes"]])}
                        for r in warm[2]["rounds"]]).drop(columns=["epoch"])
 results.write_csv(out / "warm_start_rounds.csv", rounds)
+temperatures = pd.DataFrame(warm[2]["temperature_rows"])
+results.write_csv(out / "warm_start_temperature.csv",
+                  temperatures.assign(chosen=temperatures["temperature"] == warm[2]["temperature"]))
 gate_episodes, gate = competence.warm_start_gate(preset, warm[0], gate_seeds, models.dagger_config(preset))
 t_gate = time.perf_counter() - t0
 results.write_csv(out / "warm_start_gate.csv", gate)
 results.write_csv(out / "warm_start_gate_episodes.csv", gate_episodes)
-print(f"{warm[2]['samples']} labelled states, {warm[2]['seconds']:.0f} s")
+print(f"{warm[2]['samples']} labelled states, {warm[2]['seconds']:.0f} s; temperature {warm[2]['temperature']:g}")
 
 # %%
 display(pd.read_csv(out / "warm_start_rounds.csv").round(3))
+display(pd.read_csv(out / "warm_start_temperature.csv").round(3))
 pd.read_csv(out / "warm_start_gate.csv").round(3)
 
 # %% [markdown]
@@ -205,7 +211,7 @@ print({m: (len(v), int(np.mean(v))) for m, v in dz_info.items()}, f"{size_mb:.1f
 # %%compute
 t0 = time.perf_counter()
 # Q_c and Q_r are independent fits: one process each.
-q_models = models.fit_q_models(preset, {qname: (rollouts[pname], trained[pname][1], trained[pname][2]["key"])
+q_models = qmodels.fit_q_models(preset, {qname: (rollouts[pname], trained[pname][1], trained[pname][2]["key"])
                                         for qname, pname in (("Q_c", "theta_c"), ("Q_r", "theta_r"))})
 for qname, (_, info) in q_models.items():
     print(qname, "held-out TD error per iteration", [round(c["val_td_error"], 4) for c in info["curve"]],
@@ -216,6 +222,7 @@ t_q = time.perf_counter() - t0
 # %%compute
 outputs = [*fig_paths, out / "learning_curves.csv", out / "learning_curves.png", out / "evaluation_episodes.csv",
            out / "evaluation_summary.csv", out / "competence.csv", out / "warm_start_rounds.csv",
+           out / "warm_start_temperature.csv",
            out / "warm_start_gate.csv", out / "warm_start_gate_episodes.csv", out / "snapshot_validation.csv",
            out / "objective_ablation_episodes.csv", out / "objective_ablation.csv"]
 stage.finish({
@@ -223,8 +230,10 @@ stage.finish({
                    "config": i["config"], "snapshot": i.get("snapshot"), "snapshot_steps": i.get("snapshot_steps")}
                for n, (_, _, i) in trained.items()},
     "warmstart": {"key": warm[2]["key"], "seconds": warm[2]["seconds"], "samples": warm[2]["samples"],
-                  "config": warm[2]["config"], "gate_passed": {r.mode: bool(r.passed) for r in gate.itertuples()}},
-    "validation_seeds": {"warm_start_gate": gate_seeds, "snapshot_choice": models.validation_seeds(preset)},
+                  "config": warm[2]["config"], "temperature": warm[2]["temperature"],
+                  "gate_passed": {r.mode: bool(r.passed) for r in gate.itertuples()}},
+    "validation_seeds": {"warm_start_gate": gate_seeds, "snapshot_choice": models.validation_seeds(preset),
+                         "warm_start_temperature": warm[2]["temperature_seeds"]},
     "competence": {f"{r.policy}@{r.mode}": bool(r.passed) for r in table.itertuples()},
     "objective_ablation": ablation_info,
     "dz": {"episodes": dz_info, "megabytes": size_mb},

@@ -23,7 +23,7 @@ from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
 from colalib.adapt.belief import BayesFilter
 from colalib.adapt.cola import COLAConfig, ExactCOLA, FastCOLA
-from colalib.learn import models
+from colalib.learn import models, qmodels
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.classifier import load_model
 from colalib.learn.trajectories import DzStore
@@ -47,7 +47,7 @@ mdir = models.model_dir(preset)
 meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 base, _, _ = models.load_actor_critic(preset, "theta_base")
 maml, maml_critic, maml_info = models.load_actor_critic(preset, "theta_maml")
-q_c, q_r = models.load_q(preset, "Q_c"), models.load_q(preset, "Q_r")
+q_c, q_r = qmodels.load_q(preset, "Q_c"), qmodels.load_q(preset, "Q_r")
 classifier = load_model(mdir / "classifier.pt")
 store = DzStore(mdir / "D_z")
 t0 = time.perf_counter()

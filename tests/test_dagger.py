@@ -192,3 +192,34 @@ def test_competence_table_applies_each_bar_by_hand():
     assert table.loc[("theta_meta", "cloudy"), "passed"]
     m = table.loc[("theta_meta", "rainy")]
     assert not m["passed"] and m["reference"] == "random" and m["difference_ci_lo"] <= 0 < m["difference_ci_hi"]
+
+
+def test_sharpen_divides_the_logits_by_the_temperature():
+    torch.manual_seed(0)
+    actor = Actor().eval()
+    obs = torch.randint(0, 255, (3, 6, 84, 84), dtype=torch.uint8)
+    before = _flat(actor).clone()
+    with torch.no_grad():
+        logits = actor(obs).double()
+        for t in (1.0, 0.5, 2.0):
+            probs = torch.softmax(dagger.sharpen(actor, t)(obs).double(), 1)
+            ref = torch.exp(logits / t) / torch.exp(logits / t).sum(1, keepdim=True)
+            torch.testing.assert_close(probs, ref, rtol=1e-5, atol=1e-7)
+    assert torch.equal(_flat(actor), before)  # a copy: the fitted actor is unchanged
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="temperature must be a positive number"):
+            dagger.sharpen(actor, bad)
+
+
+def test_pick_temperature_takes_the_best_mean_over_weathers_and_the_larger_on_ties():
+    rows = [{"temperature": 1.0, "mode": "cloudy", "mean_reward": 80.0},
+            {"temperature": 1.0, "mode": "rainy", "mean_reward": 90.0},
+            {"temperature": 0.5, "mode": "cloudy", "mean_reward": 110.0},
+            {"temperature": 0.5, "mode": "rainy", "mean_reward": 40.0},  # mean 75: a crash in rain costs it
+            {"temperature": 0.7, "mode": "cloudy", "mean_reward": 95.0},
+            {"temperature": 0.7, "mode": "rainy", "mean_reward": 95.0}]
+    assert dagger.pick_temperature(rows) == 0.7
+    tie = [{"temperature": t, "mode": "cloudy", "mean_reward": 1.0} for t in (0.4, 0.8, 0.6)]
+    assert dagger.pick_temperature(tie) == 0.8
+    with pytest.raises(ValueError, match="at least one row"):
+        dagger.pick_temperature([])

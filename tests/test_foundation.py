@@ -16,6 +16,11 @@ def test_presets():
     assert get_preset("paper").horizon == 1200
     with pytest.raises(ValueError, match=r"unknown preset 'fast'.*smoke"):
         get_preset("fast")
+    import dataclasses
+
+    for bad in ((), (1.0, 0.0)):
+        with pytest.raises(ValueError, match=r"warm_temperatures must be positive.*\(1\.0,\)"):
+            dataclasses.replace(get_preset("smoke"), warm_temperatures=bad)
 
 
 def test_spawn_seeds_deterministic_and_distinct():

@@ -116,7 +116,9 @@ def test_closure_follows_every_import_form_and_package_inits(tmp_path):
     before = fingerprint.code_hash("colalib.a.y", package=pkg)
     (pkg / "b" / "unused.py").write_text("# edited\n")
     assert fingerprint.code_hash("colalib.a.y", package=pkg) == before  # not imported: not an input
-    (pkg / "b" / "z.py").write_text("from colalib.a import x  # edited\n")
+    (pkg / "b" / "z.py").write_text('"""Docstring."""\nfrom colalib.a import x  # edited\n\n')
+    assert fingerprint.code_hash("colalib.a.y", package=pkg) == before  # docstring, comment, layout: same code
+    (pkg / "b" / "z.py").write_text("from colalib.a import x\nY = 2\n")
     assert fingerprint.code_hash("colalib.a.y", package=pkg) != before  # imported inside a function: an input
     (pkg / "b" / "w.py").write_text("from . import z\n")
     with pytest.raises(ValueError, match="absolute imports only"):
@@ -133,9 +135,9 @@ def test_model_keys_follow_the_trainers_imports(tmp_path, monkeypatch):
     copy = tmp_path / "colalib"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
     before = {m: fingerprint.code_hash(m, package=copy) for m in ("colalib.learn.a2c", "colalib.learn.dagger")}
-    (copy / "report" / "plots.py").write_text((copy / "report" / "plots.py").read_text() + "\n# edited\n")
+    (copy / "report" / "plots.py").write_text((copy / "report" / "plots.py").read_text() + "\nEDITED = 1\n")
     assert {m: fingerprint.code_hash(m, package=copy) for m in before} == before
-    (copy / "sim" / "env.py").write_text((copy / "sim" / "env.py").read_text() + "\n# edited\n")
+    (copy / "sim" / "env.py").write_text((copy / "sim" / "env.py").read_text() + "\nEDITED = 1\n")
     assert all(fingerprint.code_hash(m, package=copy) != h for m, h in before.items())
 
 
@@ -169,3 +171,14 @@ def test_subpackages_re_export_their_entry_points():
         mod = importlib.import_module(name)
         assert mod.__all__ and all(hasattr(mod, n) for n in mod.__all__), name
     assert Path(fingerprint.__file__).parent.name == "pipeline"
+
+
+def test_code_text_ignores_docstrings_comments_and_layout_only():
+    a = '"""Module."""\nimport os\n\n\nclass C:\n    """Class."""\n\n    def f(self, x):  # note\n' \
+        '        """Doc."""\n        return x + 1\n'
+    b = "import os\nclass C:\n    def f(self, x):\n        return (x +\n                1)\n"
+    assert fingerprint.code_text(a) == fingerprint.code_text(b)
+    assert fingerprint.code_text(b) != fingerprint.code_text(b.replace("x + ", "x - ").replace("(x +", "(x -"))
+    only_doc = 'def f():\n    """Only a docstring."""\n'
+    assert fingerprint.code_text(only_doc) == fingerprint.code_text("def f():\n    pass\n")
+    assert fingerprint.code_text('X = "a string, not a docstring"\n') != fingerprint.code_text('X = "other"\n')

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from colalib.learn import a3c, models
+from colalib.learn import a3c, models, qmodels
 from colalib.pipeline import results
 from colalib.pipeline.config import get_preset
 
@@ -23,8 +23,32 @@ def test_model_cache_reuses_and_invalidates(tmp_results):
     mtime = path.stat().st_mtime_ns
     _, _, info2 = models.train_warmstart(TINY, progress=False)
     assert info2["key"] == info1["key"] and path.stat().st_mtime_ns == mtime  # loaded, not retrained
+    student = tmp_results / "results" / "unit-tiny" / "models" / "dagger_student.pt"
+    student_mtime = student.stat().st_mtime_ns
+    _, _, info_t = models.train_warmstart(dataclasses.replace(TINY, warm_temperatures=(0.5,)), progress=False)
+    assert info_t["key"] != info1["key"] and info_t["temperature"] == 0.5  # a new choice ...
+    assert info_t["student_key"] == info1["student_key"] and student.stat().st_mtime_ns == student_mtime  # same fit
     _, _, info3 = models.train_warmstart(dataclasses.replace(TINY, dagger_steps=14), progress=False)
     assert info3["key"] != info1["key"] and path.stat().st_mtime_ns != mtime
+    assert info3["student_key"] != info1["student_key"] and student.stat().st_mtime_ns != student_mtime
+
+
+def test_warm_start_is_the_student_at_the_chosen_temperature(tmp_results):
+    import torch
+
+    from colalib.learn import dagger
+
+    actor, _, info = models.train_warmstart(TINY, progress=False)
+    student, _ = models.train_student(TINY, progress=False)
+    assert info["temperature"] in TINY.warm_temperatures
+    assert {(r["temperature"], r["mode"]) for r in info["temperature_rows"]} == \
+        {(t, m) for t in TINY.warm_temperatures for m in ("cloudy", "rainy")}
+    assert info["temperature"] == dagger.pick_temperature(info["temperature_rows"])
+    assert info["temperature_seeds"] == models.temperature_seeds(TINY)
+    assert not set(info["temperature_seeds"]) & set(models.validation_seeds(TINY, TINY.gate_episodes))
+    want = models.rounded(dagger.sharpen(student, info["temperature"]).state_dict())
+    for k, v in actor.state_dict().items():
+        torch.testing.assert_close(v, want[k], rtol=0, atol=0)
 
 
 def test_missing_model_names_the_make_target(tmp_results):
@@ -66,20 +90,20 @@ def test_q_fits_in_two_processes_equal_one_after_the_other(tmp_results):
                   "rewards": rng.normal(0.0, 0.5, T).astype(np.float32), "out_of_lane": rng.random(T) < 0.1,
                   "terminal": {"f_smr": 0.1, "f_cp": -100.0, "f_dts": 0.0, "collided": True}} for T in (30, 20)]
         jobs[name] = (trajs, critic, f"parent-{name}")
-    serial = models.fit_q_models(TINY, jobs, n_jobs=1, progress=False)
+    serial = qmodels.fit_q_models(TINY, jobs, n_jobs=1, progress=False)
     for name in jobs:
         (tmp_results / "results" / "unit-tiny" / "models" / f"{name}.pt").unlink()
-    parallel = models.fit_q_models(TINY, jobs, n_jobs=2)
+    parallel = qmodels.fit_q_models(TINY, jobs, n_jobs=2)
     for name in jobs:
         for (k, a), b in zip(serial[name][0].state_dict().items(), parallel[name][0].state_dict().values()):
             torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)
         assert serial[name][1]["key"] == parallel[name][1]["key"] and parallel[name][1]["samples"] == 50
     path = tmp_results / "results" / "unit-tiny" / "models" / "Q_c.pt"
     mtime = path.stat().st_mtime_ns
-    models.fit_q_models(TINY, jobs, n_jobs=2)  # both cached: loaded, not refitted
+    qmodels.fit_q_models(TINY, jobs, n_jobs=2)  # both cached: loaded, not refitted
     assert path.stat().st_mtime_ns == mtime
     with pytest.raises(ValueError, match="n_jobs must be >= 1"):
-        models.fit_q_models(TINY, jobs, n_jobs=0)
+        qmodels.fit_q_models(TINY, jobs, n_jobs=0)
 
 
 def test_model_files_hold_float16_and_load_the_rounded_weights(tmp_results):

@@ -168,8 +168,8 @@ def block_policies() -> str | None:
     import pandas as pd
 
     gate = pd.read_csv(base / "warm_start_gate.csv")
-    lines = ["Warm start (DAgger student vs its teacher, validation seeds, sampled actions; "
-             "`warm_start_gate.csv`):", "",
+    lines = ["Warm start (DAgger student at the chosen temperature vs its teacher, validation seeds, sampled "
+             "actions; `warm_start_gate.csv`):", "",
              "| weather | episodes | teacher reward | student reward (greedy) | ratio | teacher crash rate | "
              "student crash rate (greedy) | gate |", "|---|---|---|---|---|---|---|---|"]
     for r in gate.itertuples():
@@ -177,6 +177,15 @@ def block_policies() -> str | None:
                      f"({r.greedy_return:.1f}) | {r.return_ratio:.2f} | {r.teacher_crash_rate:.2f} | "
                      f"{r.student_crash_rate:.2f} ({r.greedy_crash_rate:.2f}) | "
                      f"{'pass' if r.passed else 'below bar'} |")
+    if (base / "warm_start_temperature.csv").exists():
+        temp = pd.read_csv(base / "warm_start_temperature.csv")
+        lines += ["", "Warm-start temperature (the fitted student's logits / T, temperature seeds, sampled actions; "
+                  "`warm_start_temperature.csv`):", "",
+                  "| T | weather | episodes | mean reward | crash rate | mean speed V | chosen |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in temp.itertuples():
+            lines.append(f"| {r.temperature:g} | {r.mode} | {r.episodes} | {r.mean_reward:.1f} | {r.crash_rate:.2f} "
+                         f"| {r.mean_speed:.2f} | {'yes' if r.chosen else ''} |")
     comp = pd.read_csv(base / "competence.csv")
     lines += ["", "Competence (paired evaluation seeds; `competence.csv`):", "",
               "| policy | weather | crash rate (bar) | mean reward | compared with | reference reward | bar |",

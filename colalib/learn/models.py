@@ -9,7 +9,8 @@ Order and warm starts (each documented in the module that trains it):
 4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy);
 5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a2c`` mode ``maml``);
 6. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.learn.trajectories``);
-7. ``Q_c``, ``Q_r``  Q functions of theta_c / theta_r on their own rollouts (``colalib.learn.qlearning``).
+7. ``Q_c``, ``Q_r``  Q functions of theta_c / theta_r on their own rollouts (``colalib.learn.qlearning``, cached by
+   ``colalib.learn.qmodels``).
 
 RL runs 2 to 5 use the synchronous trainer (``colalib.learn.a2c``, ``preset.trainer = "a2c"``) on the aligned
 training objective (``colalib.learn.objective``), each from a copy of the warm start: first the critic alone learns
@@ -36,7 +37,7 @@ from pathlib import Path
 import torch
 
 from colalib.learn import a2c, a3c, dagger
-from colalib.learn.nets import Actor, Critic, QNetwork
+from colalib.learn.nets import Actor, Critic
 from colalib.pipeline import results
 from colalib.pipeline.fingerprint import code_hash
 
@@ -150,19 +151,50 @@ def a3c_config(preset, name: str) -> a3c.A3CConfig:
                          n_npc=preset.n_npc, seed=_rl_seed(preset, name), lr_schedule=FINE_TUNE_LR)
 
 
-def train_warmstart(preset, progress: bool = True) -> tuple[Actor, Critic, dict]:
-    """The DAgger student (trained or loaded). The critic in the file is an untrained one of the run's seed: each RL
-    run fits its own critic first."""
+def temperature_seeds(preset, n: int | None = None) -> list[int]:
+    """Seeds on which the warm start's temperature is chosen (``dagger.choose_temperature``): spawn key 14, disjoint
+    from the gate's and the snapshots' (key 12) and from every evaluation stream."""
+    from colalib.pipeline.seeding import spawn_seeds
+
+    return spawn_seeds(preset.seed, preset.temperature_episodes if n is None else n, 14)
+
+
+def train_student(preset, progress: bool = True) -> tuple[Actor, dict]:
+    """The fitted DAgger student (trained or loaded from ``dagger_student.pt``) and its info (rounds, samples,
+    seconds, config, key)."""
     cfg = dagger_config(preset)
-    key = make_key("warmstart", code_hash(dagger.__name__), dataclasses.asdict(cfg), preset.horizon, preset.n_npc)
-    path = model_dir(preset) / "warmstart.pt"
+    key = make_key("student", code_hash(dagger.__name__), dataclasses.asdict(cfg), preset.horizon, preset.n_npc)
+    path = model_dir(preset) / "dagger_student.pt"
     if load(path, key) is None:
         t0 = time.perf_counter()
         actor, record = dagger.train(preset, cfg, progress=progress)
-        torch.manual_seed(cfg.seed)
         info = {"key": key, "rounds": record["rounds"], "samples": record["rounds"][-1]["samples"],
                 "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
-        save(path, key, info, actor=actor, critic=Critic())
+        save(path, key, info, actor=actor)
+    state = load(path, key)
+    actor = Actor()
+    actor.load_state_dict(state["actor"])
+    return actor.eval(), state["info"]
+
+
+def train_warmstart(preset, progress: bool = True) -> tuple[Actor, Critic, dict]:
+    """The warm start: the DAgger student (``train_student``) sharpened by the temperature chosen on the temperature
+    seeds (``dagger.choose_temperature`` over ``preset.warm_temperatures``). The critic in the file is an untrained
+    one of the run's seed: each RL run fits its own critic first. Its info adds ``temperature`` and
+    ``temperature_rows`` (every candidate's validation numbers) to the student's."""
+    student, sinfo = train_student(preset, progress)
+    seeds = temperature_seeds(preset)
+    key = make_key("warmstart", sinfo["key"], code_hash(dagger.__name__), list(preset.warm_temperatures), seeds)
+    path = model_dir(preset) / "warmstart.pt"
+    if load(path, key) is None:
+        t0 = time.perf_counter()
+        temperature, rows = dagger.choose_temperature(preset, student, preset.warm_temperatures, seeds,
+                                                      progress=progress)
+        torch.manual_seed(preset.seed)
+        info = {**sinfo, "key": key, "student_key": sinfo["key"], "temperature": temperature,
+                "temperature_rows": rows, "temperature_seeds": seeds,
+                "seconds_temperature": time.perf_counter() - t0}
+        save(path, key, info, actor=dagger.sharpen(student, temperature), critic=Critic())
     return load_actor_critic(preset, "warmstart")
 
 
@@ -285,75 +317,6 @@ def train_rl(preset, name: str, init: tuple[Actor, Critic, dict], progress: bool
     ablation's run of the same model, seeds and budget, saved as ``<name>_<objective>.pt`` (synchronous trainer
     only)."""
     return train_models(preset, [(name, objective)], init, progress)[model_file(name, objective)]
-
-
-def _q_config(preset):
-    from colalib.learn.qlearning import QConfig
-
-    return QConfig(iterations=preset.q_iterations, seed=preset.seed)
-
-
-def _q_key(preset, name: str, trajectories: list[dict], parent_key: str) -> str:
-    return make_key(name, code_hash("colalib.learn.qlearning"), dataclasses.asdict(_q_config(preset)), parent_key,
-                    len(trajectories))
-
-
-def _fit_q_timed(trajectories, critic, cfg, progress):
-    from colalib.learn.qlearning import fit_q
-
-    torch.set_num_threads(1)  # also in a worker process
-    t0 = time.perf_counter()
-    q, curve = fit_q(trajectories, critic, cfg, progress)
-    return q, curve, time.perf_counter() - t0
-
-
-def fit_q_models(preset, jobs: dict, n_jobs: int = 2, progress: bool = True) -> dict:
-    """Fit (or load) Q networks on specialists' rollouts: Q_c on theta_c's, Q_r on theta_r's.
-
-    ``jobs``: name -> (trajectories, critic, parent_key). The fits are independent and each runs on one core, so
-    up to ``n_jobs`` run at once, one process each (a fit seeds itself: the numbers are those of fitting them one
-    after the other, tested). A fit whose model file matches its key is loaded instead.
-    Returns name -> (QNetwork, info).
-    """
-    from joblib import Parallel, delayed
-
-    if int(n_jobs) < 1:
-        raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
-    cfg = _q_config(preset)
-    keys = {name: _q_key(preset, name, trajs, parent) for name, (trajs, _, parent) in jobs.items()}
-    paths = {name: model_dir(preset) / f"{name}.pt" for name in jobs}
-    todo = [name for name in jobs if load(paths[name], keys[name]) is None]
-    if int(n_jobs) == 1 or len(todo) <= 1:
-        fitted = [_fit_q_timed(jobs[name][0], jobs[name][1], cfg, progress) for name in todo]
-    else:  # each worker gets its specialist's rollouts (joblib memory-maps the frame arrays)
-        fitted = Parallel(n_jobs=min(int(n_jobs), len(todo)))(
-            delayed(_fit_q_timed)(jobs[name][0], jobs[name][1], cfg, False) for name in todo)
-    for name, (q, curve, seconds) in zip(todo, fitted):
-        info = {"key": keys[name], "curve": curve, "seconds": seconds,
-                "samples": int(sum(len(t["actions"]) for t in jobs[name][0]))}
-        save(paths[name], keys[name], info, q=q)
-    out = {}
-    for name in jobs:
-        state = load(paths[name])
-        q = QNetwork()
-        q.load_state_dict(state["q"])
-        out[name] = (q.eval(), state["info"])
-    return out
-
-
-def fit_q_model(preset, name: str, trajectories: list[dict], critic: Critic, parent_key: str, progress=True):
-    """Fit (or load) one Q network (``fit_q_models`` with one job). Returns (QNetwork, info)."""
-    return fit_q_models(preset, {name: (trajectories, critic, parent_key)}, 1, progress)[name]
-
-
-def load_q(preset, name: str) -> QNetwork:
-    state = load(model_dir(preset) / f"{name}.pt")
-    if state is None:
-        raise FileNotFoundError(f"no {name} for preset {preset.name!r}; run `make figures PRESET={preset.name}` "
-                                "(stage 01_meta_training) first")
-    q = QNetwork()
-    q.load_state_dict(state["q"])
-    return q.eval()
 
 
 def record_dz(preset, actor: Actor, parent_key: str, objective: str = "aligned") -> Path:

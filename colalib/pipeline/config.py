@@ -87,6 +87,11 @@ class Preset:
     """K-step futures the oracle rolls out per solve."""
     oracle_replan: int
     """The oracle re-solves every this many steps (cost saving; 1 = every step)."""
+    warm_temperatures: tuple[float, ...] = (1.0, 0.6, 0.4, 0.25)
+    """Candidate temperatures of the warm start's logits (``colalib.learn.dagger.sharpen``); stage 01 keeps the one
+    with the best mean return on the temperature seeds (1.0: the fitted DAgger student as it is)."""
+    temperature_episodes: int = 20
+    """Episodes per weather and candidate temperature (``models.temperature_seeds``)."""
     cls_weak_fractions: tuple[float, ...] = (0.05, 0.1, 0.2)
     """Shares of the training episodes the weaker classifiers see (stage 02 keeps the one whose validation accuracy
     is nearest the paper's 91.7 %, for the filter ablation of stage 04)."""
@@ -116,6 +121,9 @@ class Preset:
     def __post_init__(self):
         if self.trainer not in ("a2c", "a3c"):
             raise ValueError(f"preset {self.name!r}: unknown trainer {self.trainer!r}; use 'a2c' or 'a3c'")
+        if not self.warm_temperatures or not all(t > 0 for t in self.warm_temperatures):
+            raise ValueError(f"preset {self.name!r}: warm_temperatures must be positive numbers, got "
+                             f"{self.warm_temperatures!r}; (1.0,) keeps the fitted warm start")
         for rule, size in self.cola_steps:
             if rule not in ("fixed", "trust_region") or not size > 0:
                 raise ValueError(f"preset {self.name!r}: bad COLA step candidate {(rule, size)!r}; use ('fixed', "
@@ -130,7 +138,7 @@ PRESETS: dict[str, Preset] = {
         name="smoke", horizon=200, delta_t=1.0, n_npc=6,
         fig_frames=6, video_steps=40, check_episodes=4, check_horizon=600,
         cls_episodes_stationary=3, cls_episodes_dynamic=6, cls_steps=120, cls_frame_every=3, cls_epochs=1,
-        cls_weak_fractions=(0.5,),
+        cls_weak_fractions=(0.5,), warm_temperatures=(1.0, 0.5), temperature_episodes=1,
         belief_episodes=3,
         dagger_episodes=1, dagger_steps=40, dagger_rounds=1, dagger_max_epochs=1, gate_episodes=2,
         a3c_workers=1, meta_steps=416, rl_steps=416, rl_max_episodes=None, a2c_envs=2, a2c_workers=0,
@@ -157,7 +165,7 @@ PRESETS: dict[str, Preset] = {
         dagger_episodes=30, dagger_steps=1200, dagger_rounds=6, dagger_max_epochs=30, gate_episodes=100,
         a3c_workers=12, meta_steps=1_000_000, rl_steps=1_000_000, rl_max_episodes=500, a2c_envs=48, a2c_workers=12,
         critic_warmup_steps=60_000, snapshots=10, val_episodes=30, eval_episodes=500, dz_episodes=50,
-        q_iterations=20,
+        q_iterations=20, temperature_episodes=50,
         cola_episodes=500, cola_val_episodes=50, oracle_rollouts=8, oracle_replan=1,
         all_params_episodes=20, all_params_horizon=1200,
     ),

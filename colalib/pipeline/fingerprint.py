@@ -4,8 +4,10 @@ COLA's fast-path store.
 What a computation depends on is the code it runs. Here that is read off the imports: ``closure(names)`` is every
 ``colalib`` module that the modules ``names`` import, at any depth of their code (a function-level import counts),
 transitively, together with the ``__init__`` of every package on the way (Python runs them). ``code_hash(names)``
-is a sha256 over the relative path and source of each of those files. A cached result whose key holds its
-``code_hash`` can therefore not outlive an edit of any module it imports, and no list of files is kept by hand.
+is a sha256 over the relative path and the code of each of those files: its syntax tree without docstrings
+(``code_text``), so an edit of a comment, a docstring or the layout changes no key, and any other edit does. A cached
+result whose key holds its ``code_hash`` can therefore not outlive a change of what any module it imports computes,
+and no list of files is kept by hand (a docstring that records a measurement can be written after the run).
 
 Imports inside ``colalib`` are absolute (``ruff``'s TID252 bans relative ones), so a module name is its file:
 ``colalib.sim.env`` is ``colalib/sim/env.py``, ``colalib.sim`` is ``colalib/sim/__init__.py``.
@@ -87,12 +89,25 @@ def files(names: Iterable[str], package: Path = PACKAGE, sources: Iterable[str] 
     return [module_file(m, package) for m in closure(names, package, sources, exclude)]
 
 
+def code_text(source: str) -> str:
+    """What a module computes, as text: its syntax tree (``ast.dump``, no line numbers) with the docstrings of the
+    module, its classes and functions removed, so comments, docstrings and formatting do not enter it."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
+                    and isinstance(first.value.value, str):
+                node.body = node.body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+
+
 def code_hash(*names: str, package: Path = PACKAGE) -> str:
-    """sha256 (16 hex digits) over the path and source of every module in ``closure(names)``."""
+    """sha256 (16 hex digits) over the path and code (``code_text``) of every module in ``closure(names)``."""
     if not names:
         raise ValueError("code_hash needs at least one module name, e.g. code_hash('colalib.learn.a3c')")
     h = hashlib.sha256()
     for path in files(names, package):
         h.update(str(path.relative_to(package)).encode() + b"\0")
-        h.update(path.read_bytes() + b"\0")
+        h.update(code_text(path.read_text()).encode() + b"\0")
     return h.hexdigest()[:16]

@@ -104,8 +104,14 @@ class Pipeline:
         for f in files:
             if f.exists():
                 rel = str(f.relative_to(self.root))
-                # The notebook counts by its code only: opening it in JupyterLab must not invalidate a stage.
-                data = "\n".join(_code_cells(f)).encode() if f.suffix == ".ipynb" else f.read_bytes()
+                # The notebook counts by its code only: opening it in JupyterLab must not invalidate a stage; a
+                # module by its code without docstrings (fingerprint.code_text), as every model key.
+                if f.suffix == ".ipynb":
+                    data = "\n".join(_code_cells(f)).encode()
+                elif f.suffix == ".py":
+                    data = fingerprint.code_text(f.read_text()).encode()
+                else:
+                    data = f.read_bytes()
                 out[rel] = hashlib.sha256(data).hexdigest()
         self._inputs[name] = out
         return out

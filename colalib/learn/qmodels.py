@@ -1,0 +1,84 @@
+"""Q_c and Q_r as stage-01 models (the Q-mix baseline's): fitted by ``colalib.learn.qlearning`` on the
+specialists' rollouts, cached under ``results/<preset>/models/`` by a key of their code, configuration, parent
+model and data (``colalib.learn.models``' cache), fitted in parallel processes with the numbers of one after the
+other."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import torch
+
+from colalib.learn.models import load, make_key, model_dir, save
+from colalib.learn.nets import Critic, QNetwork
+from colalib.pipeline.fingerprint import code_hash
+
+
+def _q_config(preset):
+    from colalib.learn.qlearning import QConfig
+
+    return QConfig(iterations=preset.q_iterations, seed=preset.seed)
+
+
+def _q_key(preset, name: str, trajectories: list[dict], parent_key: str) -> str:
+    return make_key(name, code_hash("colalib.learn.qlearning"), dataclasses.asdict(_q_config(preset)), parent_key,
+                    len(trajectories))
+
+
+def _fit_q_timed(trajectories, critic, cfg, progress):
+    from colalib.learn.qlearning import fit_q
+
+    torch.set_num_threads(1)  # also in a worker process
+    t0 = time.perf_counter()
+    q, curve = fit_q(trajectories, critic, cfg, progress)
+    return q, curve, time.perf_counter() - t0
+
+
+def fit_q_models(preset, jobs: dict, n_jobs: int = 2, progress: bool = True) -> dict:
+    """Fit (or load) Q networks on specialists' rollouts: Q_c on theta_c's, Q_r on theta_r's.
+
+    ``jobs``: name -> (trajectories, critic, parent_key). The fits are independent and each runs on one core, so
+    up to ``n_jobs`` run at once, one process each (a fit seeds itself: the numbers are those of fitting them one
+    after the other, tested). A fit whose model file matches its key is loaded instead.
+    Returns name -> (QNetwork, info).
+    """
+    from joblib import Parallel, delayed
+
+    if int(n_jobs) < 1:
+        raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
+    cfg = _q_config(preset)
+    keys = {name: _q_key(preset, name, trajs, parent) for name, (trajs, _, parent) in jobs.items()}
+    paths = {name: model_dir(preset) / f"{name}.pt" for name in jobs}
+    todo = [name for name in jobs if load(paths[name], keys[name]) is None]
+    if int(n_jobs) == 1 or len(todo) <= 1:
+        fitted = [_fit_q_timed(jobs[name][0], jobs[name][1], cfg, progress) for name in todo]
+    else:  # each worker gets its specialist's rollouts (joblib memory-maps the frame arrays)
+        fitted = Parallel(n_jobs=min(int(n_jobs), len(todo)))(
+            delayed(_fit_q_timed)(jobs[name][0], jobs[name][1], cfg, False) for name in todo)
+    for name, (q, curve, seconds) in zip(todo, fitted):
+        info = {"key": keys[name], "curve": curve, "seconds": seconds,
+                "samples": int(sum(len(t["actions"]) for t in jobs[name][0]))}
+        save(paths[name], keys[name], info, q=q)
+    out = {}
+    for name in jobs:
+        state = load(paths[name])
+        q = QNetwork()
+        q.load_state_dict(state["q"])
+        out[name] = (q.eval(), state["info"])
+    return out
+
+
+def fit_q_model(preset, name: str, trajectories: list[dict], critic: Critic, parent_key: str, progress=True):
+    """Fit (or load) one Q network (``fit_q_models`` with one job). Returns (QNetwork, info)."""
+    return fit_q_models(preset, {name: (trajectories, critic, parent_key)}, 1, progress)[name]
+
+
+def load_q(preset, name: str) -> QNetwork:
+    state = load(model_dir(preset) / f"{name}.pt")
+    if state is None:
+        raise FileNotFoundError(f"no {name} for preset {preset.name!r}; run `make figures PRESET={preset.name}` "
+                                "(stage 01_meta_training) first")
+    q = QNetwork()
+    q.load_state_dict(state["q"])
+    return q.eval()
