@@ -49,22 +49,22 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   image shows) no longer match it; with ``augment = 4`` and ``perturb = 0.3`` the student drove at V 0.35 / 0.45
   instead of 0.73 / 0.68 (return ratio 0.26 / 0.33).
 
-- **A sharper policy than the fit** (``sharpen``, ``choose_temperature``): the fitted student's action
-  distribution matches the teacher's labels in each state only as well as two 84 x 84 frames tell the states apart,
-  so where it is unsure it spreads its mass, and sampling that spread (evaluation samples actions, as the paper's
-  stochastic policies act) drives slower than what it has learned: the d10 student of the list above returned 0.82
-  / 0.86 of the teacher with sampled actions and 1.09 / 1.09 with greedy ones (30 gate seeds per weather, no crash
-  either way). The warm start is therefore the fitted actor with its logits divided by a temperature ``T <= 1``
-  (the output layer scaled by 1 / T: the same network, pi_T(a|s) proportional to pi(a|s)^(1/T)), T chosen among
+- **A sharper policy than the fit** (``sharpen``, ``choose_temperature``): the fitted student's action distribution
+  matches the teacher's labels in each state only as well as two 84 x 84 frames tell the states apart, so where it
+  is unsure it spreads its mass, and sampling that spread (evaluation samples actions, as the paper's stochastic
+  policies act) drives slower than what it has learned: the d10 student of the list above returned 0.82 / 0.86 of
+  the teacher with sampled actions and 1.09 / 1.09 with greedy ones (30 gate seeds per weather, no crash either
+  way). The warm start is therefore the fitted actor with its logits divided by a temperature ``T <= 1`` (the output
+  layer scaled by 1 / T: the same network, pi_T(a|s) proportional to pi(a|s)^(1/T)), T chosen among
   ``preset.warm_temperatures`` by the best mean return over cloudy and rainy on the temperature seeds
   (``colalib.learn.models.temperature_seeds``, spawn key 14, disjoint from the gate's, the snapshots' and every
   evaluation stream). Measured on the d10 student (a probe, 20 seeds per weather disjoint from the gate's; cloudy /
-  rainy, mean return at mean speed V): T = 1: 81.2 / 87.8 at V 0.75 / 0.78; T = 0.6: 96.4 / 101.2 at 0.83 / 0.85; T = 0.4: 101.5 / 69.9 (two
-  crashes in rain); T = 0.25: 101.9 / 104.3 at 0.85 / 0.86, no crash. On the 30 gate seeds per weather the d10
-  student at T = 0.25 returned 107.7 / 108.1 against the teacher's 99.2 / 99.7 (1.09x, V 0.88 vs 0.82, no crash
-  in 60 sampled and 60 greedy episodes): it passes the gate, which the fit (T = 1) did not (the stage's
-  ``warm_start_temperature.csv`` and ``warm_start_gate.csv`` have the numbers of the shipped run). T = 1 (the fit
-  as it is) stays a candidate, so ``warm_temperatures = (1.0,)`` is the plain DAgger student.
+  rainy, mean return at mean speed V): T = 1: 81.2 / 87.8 at V 0.75 / 0.78; T = 0.6: 96.4 / 101.2 at 0.83 / 0.85;
+  T = 0.4: 101.5 / 69.9 (two crashes in rain); T = 0.25: 101.9 / 104.3 at 0.85 / 0.86, no crash. On the 30 gate seeds
+  per weather the d10 student at T = 0.25 returned 107.7 / 108.1 against the teacher's 99.2 / 99.7 (1.09x, V 0.88 vs
+  0.82, no crash in 60 sampled and 60 greedy episodes): it passes the gate, which the fit (T = 1) did not (the
+  stage's ``warm_start_temperature.csv`` and ``warm_start_gate.csv`` have the numbers of the shipped run). T = 1
+  (the fit as it is) stays a candidate, so ``warm_temperatures = (1.0,)`` is the plain DAgger student.
 
 ``colalib.report.competence.warm_start_gate`` measures the student against the teacher on the same seeds per
 weather, seed by seed.
