@@ -1,5 +1,6 @@
 """Presets, seeding, atomic result files and provenance."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -14,10 +15,15 @@ from colalib.report import stats
 def test_presets():
     assert set(PRESETS) == {"smoke", "default", "paper"}
     assert get_preset("paper").horizon == 1200
-    with pytest.raises(ValueError, match=r"unknown preset 'fast'.*smoke"):
+    with pytest.raises(ValueError, match=r"unknown preset 'fast'.*smoke.*-seed<N>"):
         get_preset("fast")
-    import dataclasses
-
+    one = get_preset("default-seed1")
+    assert one.seed == 1 and one.name == "default-seed1"
+    assert dataclasses.replace(one, name="default", seed=0) == get_preset("default")  # only name and seed differ
+    assert spawn_seeds(one.seed, 3, 7) != spawn_seeds(get_preset("default").seed, 3, 7)
+    for bad in ("default-seed", "fast-seed1", "default-seed-1"):
+        with pytest.raises(ValueError, match="unknown preset"):
+            get_preset(bad)
     for bad in ((), (1.0, 0.0)):
         with pytest.raises(ValueError, match=r"warm_temperatures must be positive.*\(1\.0,\)"):
             dataclasses.replace(get_preset("smoke"), warm_temperatures=bad)

@@ -83,7 +83,10 @@ from colalib.learn.nets import Actor, sample_action
 from colalib.sim.actions import N_ACTIONS
 
 TEACHER_MPS = 10.0
-"""The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14)."""
+"""The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14). A faster
+one is not safe in rain: at 13 m/s (its feed-forward throttle settles near 15 m/s) the teacher returned 123.9 in
+cloudy weather but crashed in 6 of 30 rain episodes (return 1.4; the 30 gate seeds, with the d10 settings), so
+the mode-agnostic teacher stays at 10 m/s and driving faster in cloudy weather is left to RL."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 FOLLOW_WEIGHT = 1.0

@@ -50,9 +50,13 @@ FINE_TUNE_LR = (1e-5, 1e-6)
 LR_ACTOR = 1e-4
 """Actor learning rate (half the trainer's default: the warm start is worth keeping)."""
 LR_CRITIC = 3e-4
-KL_COEF = 0.5
+KL_COEF = 0.1
 """Kickstarting weight toward the warm start; with ``KL_ANNEAL`` > 0 it falls linearly to 0 over that share of the
-run."""
+run. Chosen on the snapshot-validation seeds (theta_c in cloudy from the d10 DAgger student at T = 0.25, 150k
+steps, 5 snapshots on 10 validation seeds): at 0.5 the sharpened warm start did not move (validation return
+66.2 / 65.9 / 65.8 / 65.7 / 65.1, the same one crash in 10 at every snapshot), at 0.1 it did (65.4 / 63.9 / 65.2 /
+66.9 / 94.9, the last without a crash; training episodes reached V 0.91-0.97 in the last 30k steps). (From the
+unsharpened students of earlier probes, 0.5 was what kept RL from collapsing: ``KL_ANNEAL``.)"""
 KL_ANNEAL = 0.0
 """0: constant. Chosen on validation seeds (theta_c in cloudy from the same warm start, 150k steps, 5 snapshots on 10
 validation seeds): annealed over 0.75 of the run, the runs collapsed once the term was gone (last snapshot -302,

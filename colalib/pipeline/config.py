@@ -8,6 +8,7 @@ Later stages add their fields here, documented the same way.
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass
 
 
@@ -172,11 +173,20 @@ PRESETS: dict[str, Preset] = {
 }
 
 
+SEED_SUFFIX = re.compile(r"^(?P<base>[a-z]+)-seed(?P<seed>[0-9]+)$")
+"""``<preset>-seed<N>``: the preset at root seed N, with its own results folder (the training-seed study)."""
+
+
 def get_preset(name: str) -> Preset:
-    """The preset called ``name``; an unknown name raises with the valid choices."""
+    """The preset called ``name``; ``<preset>-seed<N>`` is that preset at root seed N (``results/<name>/``, every
+    seed derived from N). An unknown name raises with the valid choices."""
+    m = SEED_SUFFIX.match(name) if isinstance(name, str) else None
+    if m and m["base"] in PRESETS:
+        return dataclasses.replace(PRESETS[m["base"]], name=name, seed=int(m["seed"]))
     try:
         return PRESETS[name]
     except (KeyError, TypeError):
         raise ValueError(
-            f"unknown preset {name!r}; choose one of {sorted(PRESETS)} (e.g. `make figures PRESET=smoke`)"
+            f"unknown preset {name!r}; choose one of {sorted(PRESETS)}, or <preset>-seed<N> for root seed N "
+            "(e.g. `make figures PRESET=smoke`, `PRESET=default-seed1`)"
         ) from None
