@@ -23,10 +23,9 @@ from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
 from colalib.adapt.belief import BayesFilter
 from colalib.adapt.cola import COLAConfig, ExactCOLA, FastCOLA
-from colalib.learn import models, qmodels
+from colalib.learn import dz, models, qmodels
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.classifier import load_model
-from colalib.learn.trajectories import DzStore
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import cola_seeds, cola_validation_seeds
 from colalib.report import plots, stats
@@ -49,7 +48,7 @@ base, _, _ = models.load_actor_critic(preset, "theta_base")
 maml, maml_critic, maml_info = models.load_actor_critic(preset, "theta_maml")
 q_c, q_r = qmodels.load_q(preset, "Q_c"), qmodels.load_q(preset, "Q_r")
 classifier = load_model(mdir / "classifier.pt")
-store = DzStore(mdir / "D_z")
+store = dz.store(preset)  # recorded again from theta_meta when it is not here (colalib.learn.dz)
 t0 = time.perf_counter()
 fast = FastCOLA(meta, store, COLAConfig(K=preset.cola_K), meta_critic)
 fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")  # shared with stages 04-06

@@ -20,9 +20,8 @@ from IPython.display import Markdown, display
 from colalib.adapt import belief, selection
 from colalib.adapt.baselines import COLAAgent
 from colalib.adapt.cola import FastCOLA
-from colalib.learn import models
+from colalib.learn import dz, models
 from colalib.learn.classifier import load_model
-from colalib.learn.trajectories import DzStore
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import cola_seeds
 from colalib.report import stats, tables
@@ -40,7 +39,7 @@ mdir = models.model_dir(preset)
 meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 classifiers = {name: load_model(mdir / file) for name, file in CLASSIFIERS.items()}
 cfg = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
-fast = FastCOLA(meta, DzStore(mdir / "D_z"), cfg, meta_critic)
+fast = FastCOLA(meta, dz.store(preset), cfg, meta_critic)
 fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")  # stage 03's, when it is there
 beliefs = {"Bayesian filter": belief.BayesFilter(), "vanilla classifier": belief.VanillaBelief(),
            "switching filter": belief.SwitchingBayesFilter(rate=0.01, floor=0.01)}

@@ -27,9 +27,8 @@ from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent, MAMLAgent
 from colalib.adapt.belief import BayesFilter
 from colalib.adapt.cola import ExactCOLA, FastCOLA
-from colalib.learn import models
+from colalib.learn import dz, models
 from colalib.learn.classifier import load_model
-from colalib.learn.trajectories import DzStore
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import cola_seeds
 from colalib.report import stats, tables
@@ -51,7 +50,7 @@ seeds = cola_seeds(preset)
 mdir = models.model_dir(preset)
 meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 classifier = load_model(mdir / "classifier.pt")
-store = DzStore(mdir / "D_z", cache_episodes=1024)  # the all-parameter path reads raw frames: keep them all
+store = dz.store(preset, cache_episodes=1024)  # the all-parameter path reads raw frames: keep them all
 cfg_main = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
 stage.reuse_upstream("03_cola_vs_baselines", seeds, **vars(cfg_main))
 up = pd.read_csv(results.require(PRESET, "03_cola_vs_baselines", "episodes.csv"))
