@@ -22,10 +22,9 @@ from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent
 from colalib.adapt.belief import BayesFilter, FixedBelief
 from colalib.adapt.cola import FastCOLA
-from colalib.learn import models
+from colalib.learn import dz, models
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.classifier import load_model
-from colalib.learn.trajectories import DzStore
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import cola_seeds
 from colalib.report import plots, stats
@@ -46,7 +45,7 @@ VARIANTS = ("g_c only", "g_r only", "none (meta)")
 mdir = models.model_dir(preset)
 meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 classifier = load_model(mdir / "classifier.pt")
-store = DzStore(mdir / "D_z")
+store = dz.store(preset)  # recorded again from theta_meta when it is not here (colalib.learn.dz)
 cfg = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
 fast = FastCOLA(meta, store, cfg, meta_critic)
 fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")

@@ -19,10 +19,9 @@ from colalib.adapt import selection
 from colalib.adapt.baselines import COLAAgent
 from colalib.adapt.belief import BayesFilter
 from colalib.adapt.cola import FastCOLA
-from colalib.learn import models
+from colalib.learn import dz, models
 from colalib.learn.classifier import load_model
 from colalib.learn.nets import Actor
-from colalib.learn.trajectories import DzStore
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import cola_seeds
 from colalib.report import claims, video
@@ -54,7 +53,7 @@ layer_table(Actor())
 mdir = models.model_dir(preset)
 meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
 classifier = load_model(mdir / "classifier.pt")
-fast = FastCOLA(meta, DzStore(mdir / "D_z"), selection.chosen_config(preset), meta_critic)
+fast = FastCOLA(meta, dz.store(preset), selection.chosen_config(preset), meta_critic)
 fast.precompute(preset.video_steps)
 env = make_env(preset, "dynamic", horizon=preset.video_steps)
 try:

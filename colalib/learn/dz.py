@@ -1,4 +1,4 @@
-"""D_z for the adaptation stages (03-05): the stored trajectories of theta_meta, recorded again from it when absent.
+"""D_z for the adaptation stages (03-07): the stored trajectories of theta_meta, recorded again from it when absent.
 
 Stage 01 records D_z (``colalib.learn.models.record_dz``: ``preset.dz_episodes`` episodes of theta_meta in each mode
 of Z, from fixed seeds, each episode's actions drawn from a generator seeded with its seed). Its camera frames are
