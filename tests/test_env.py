@@ -357,3 +357,51 @@ def test_fast_driver_loses_in_rain_but_not_in_cloud():
             reward[mode, speed] = np.mean([run_episode(env, LaneFollower(speed), s)["reward"] for s in seeds])
     assert reward["cloudy", FAST_MPS] > reward["cloudy", SLOW_MPS]
     assert reward["rainy", FAST_MPS] < reward["rainy", SLOW_MPS] - 100
+
+
+def _standing_car_ahead(mode: str, gap0: float, seed: int = 2) -> DynamicWeatherDriving:
+    """An env whose only traffic car stands (crashed, speed 0) ``gap0`` m ahead of the ego's front bumper on the
+    travel lane."""
+    from colalib.sim.track import TRAVEL_LANE
+
+    env = DynamicWeatherDriving(mode=mode, horizon=400, n_npc=1)
+    env.reset(seed=seed)
+    ego, car = env.ego, next(v for v in env.road.vehicles if v is not env.ego)
+    lane = env.track.lane(env.track.segment_of(ego.lane_index), TRAVEL_LANE)
+    s = lane.local_coordinates(ego.position)[0] + ego.LENGTH + gap0
+    car.position, car.heading, car.speed, car.crashed = lane.position(s, 0.0), lane.heading_at(s), 0.0, True
+    car.on_state_update()
+    return env
+
+
+def test_clear_distance_rule_allows_the_speed_of_a_stop_within_the_gap():
+    """gap_rule = clear_distance: the allowed speed is sqrt(2 clear_decel (gap - STANDSTILL_M)) by hand, whatever
+    the car ahead's speed (the time-gap rule scales with it); the teacher in rain stops behind a standing car
+    without touching it; a bad rule or deceleration names the fix."""
+    from colalib.sim.drivers import STANDSTILL_M
+    from colalib.sim.track import TRAVEL_LANE
+
+    clear, timed = LaneFollower(10.0, gap_rule="clear_distance", clear_decel=3.0), LaneFollower(10.0)
+    for gap0 in (15.0, 30.0):
+        env = _standing_car_ahead("rainy", gap0)
+        ego, car = env.ego, next(v for v in env.road.vehicles if v is not env.ego)
+        lane = env.track.lane(env.track.segment_of(ego.lane_index), TRAVEL_LANE)
+        s = lane.local_coordinates(ego.position)[0]
+        gap = lane.local_coordinates(car.position)[0] - s - ego.LENGTH
+        assert abs(gap - gap0) < 1e-6
+        ego.speed = 10.0
+        safe = 6.0 + 1.5 * 10.0
+        for speed in (0.0, 6.0):
+            car.speed = speed
+            assert clear._gap_speed(env, lane, s) == pytest.approx(np.sqrt(2 * 3.0 * (gap0 - STANDSTILL_M)))
+            assert timed._gap_speed(env, lane, s) == (np.inf if gap >= safe else pytest.approx(speed * gap / safe))
+    car.speed = 0.0
+    for _ in range(300):
+        _, _, done, _, info = env.step(clear.action(env))
+        assert not info["collided"] and not done
+    gap_end = lane.local_coordinates(car.position)[0] - lane.local_coordinates(ego.position)[0] - ego.LENGTH
+    assert ego.speed < 0.5 and 0.0 < gap_end < STANDSTILL_M + 2.0, (ego.speed, gap_end)
+    with pytest.raises(ValueError, match="gap_rule"):
+        LaneFollower(gap_rule="distance")
+    with pytest.raises(ValueError, match="clear_decel"):
+        LaneFollower(gap_rule="clear_distance", clear_decel=0.0)

@@ -182,3 +182,6 @@ def test_code_text_ignores_docstrings_comments_and_layout_only():
     only_doc = 'def f():\n    """Only a docstring."""\n'
     assert fingerprint.code_text(only_doc) == fingerprint.code_text("def f():\n    pass\n")
     assert fingerprint.code_text('X = "a string, not a docstring"\n') != fingerprint.code_text('X = "other"\n')
+    attr = 'X = 1\n"""X measured: 3.2."""\n\n\nclass D:\n    a: int = 2\n    """Field doc."""\n'
+    assert fingerprint.code_text(attr) == fingerprint.code_text("X = 1\nclass D:\n    a: int = 2\n")
+    assert fingerprint.code_text(attr) != fingerprint.code_text(attr.replace("a: int = 2", "a: int = 3"))

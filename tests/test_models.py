@@ -33,6 +33,16 @@ def test_model_cache_reuses_and_invalidates(tmp_results):
     assert info3["student_key"] != info1["student_key"] and student.stat().st_mtime_ns != student_mtime
 
 
+def test_a_current_warm_start_loads_without_the_student(tmp_results, monkeypatch):
+    """Shipped results may hold warmstart.pt alone: loading it neither needs nor refits the DAgger student."""
+    _, _, info1 = models.train_warmstart(TINY, progress=False)
+    (tmp_results / "results" / "unit-tiny" / "models" / "dagger_student.pt").unlink()
+    assert info1["student_key"] == models.student_key(TINY)
+    monkeypatch.setattr(models.dagger, "train", lambda *a, **k: pytest.fail("the student was refitted"))
+    _, _, info2 = models.train_warmstart(TINY, progress=False)
+    assert info2["key"] == info1["key"]
+
+
 def test_warm_start_is_the_student_at_the_chosen_temperature(tmp_results):
     import torch
 

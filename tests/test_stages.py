@@ -272,3 +272,24 @@ def test_editing_a_downstream_notebook_reruns_it_and_its_dependants_never_stage_
     nb.cells.append(nbformat.v4.new_code_cell('print("a reader edits the notebook")'))
     nbformat.write(nb, nb_path)
     assert Pipeline("smoke", root=root).plan() == ["05_k_tradeoff", "07_report"]
+
+
+def test_the_shipped_models_are_what_the_downstream_notebooks_load():
+    """Stage 01's artifacts (the models git ships for the default preset) are exactly the stage-01 models that the
+    notebooks of stages 03-07 load, and .gitignore lets each of them (and stage 02's classifiers) into git."""
+    import re
+
+    from colalib.pipeline.stages import SHIPPED_MODELS
+
+    loaded = set()
+    for path in sorted((ROOT / "notebooks").glob("0[3-7]_*.py")):
+        text = path.read_text()
+        loaded |= set(re.findall(r'load_actor_critic\(preset, "(\w+)"\)', text))
+        loaded |= set(re.findall(r'load_q\(preset, "(\w+)"\)', text))
+    assert loaded == set(SHIPPED_MODELS)
+    assert STAGES["01_meta_training"].artifacts == tuple(f"models/{m}.pt" for m in SHIPPED_MODELS)
+    files = [f"results/default/{a}" for s in ("01_meta_training", "02_classifier") for a in STAGES[s].artifacts]
+    ignored = subprocess.run(["git", "check-ignore", "--no-index", *files], cwd=ROOT, capture_output=True, text=True)
+    assert ignored.stdout.split() == [], ignored.stdout
+    assert subprocess.run(["git", "check-ignore", "--no-index", "results/default/models/theta_c.pt"], cwd=ROOT,
+                          capture_output=True).returncode == 0  # the rest stays out

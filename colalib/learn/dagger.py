@@ -16,6 +16,20 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
   and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. The
   teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL.
+- **The teacher slows for the car ahead by the gap alone** (``TEACHER_GAP_RULE = "clear_distance"``: never faster
+  than a stop at 3 m/s^2 within the gap allows, ``LaneFollower.gap_rule``), not by stage 00's time-gap rule, whose
+  target speed is the car ahead's speed x gap / (6 m + 1.5 s x speed). Two frames 50 ms apart do not show the speed
+  of a car 20 m ahead (its image grows by well under a pixel between them), so the time-gap labels for a standing
+  car ("emergency brake at 19 m") and for one at the ego's speed ("cruise") came from the same images, and the
+  sharpened student took the commoner one. Measured on the first full default run's student (the time-gap teacher):
+  every one of its 4 crashes in 30 rain gate episodes was a rear-end collision with a standing or crawling car,
+  where the teacher labelled "brake" from a gap of 19-20 m and the student (greedy and sampled alike) first braked
+  at 8 m; on the wet road (grip 0.45 g, 4.4 m/s^2) a stop from 9 m/s needs 9.2 m, so it hit (in dry weather, at
+  8 m/s^2, the same late braking stops in 5 m: 1 crash in 30 cloudy episodes). The car ahead is visible in those
+  frames (a blue blob at 20-25 m through the rain's fog). The clear-distance rule's decision depends only on the gap
+  and the ego's speed, which the frames do show; as a driver it is as good (the 30 probe seeds per weather,
+  ``spawn_seeds(123, 30, 99)``: return 101.5 / 102.2 with no crash vs the time-gap teacher's 99.2 / 99.7, cloudy /
+  rainy; V 0.84 / 0.85 vs 0.82 / 0.83).
 - **Car-following states weighted, labels not**: each state's cross-entropy counts ``follow_weight`` times when
   the car ahead limits the teacher's speed (``LaneFollower.following``, privileged, known at labelling time; ~9 %
   of the teacher's states), else once. A weight that depends on the state only leaves the minimiser of the loss,
@@ -89,6 +103,8 @@ cloudy weather but crashed in 6 of 30 rain episodes (return 1.4; the 30 gate see
 the mode-agnostic teacher stays at 10 m/s and driving faster in cloudy weather is left to RL."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
+TEACHER_GAP_RULE = "clear_distance"
+"""The teacher slows for the car ahead by the gap alone (``LaneFollower.gap_rule``; module docstring)."""
 FOLLOW_WEIGHT = 1.0
 """Weight of a car-following state's cross-entropy (other states: 1; module docstring)."""
 PERTURB = 0.3
@@ -116,6 +132,8 @@ class DaggerConfig:
     lr: float = 3e-4
     teacher_mps: float = TEACHER_MPS
     teacher_cruise_gain: float = TEACHER_CRUISE_GAIN
+    teacher_gap_rule: str = TEACHER_GAP_RULE
+    """``clear_distance`` (default) or stage 00's ``time_gap`` (``LaneFollower.gap_rule``; module docstring)."""
     follow_weight: float = FOLLOW_WEIGHT
     """Weight of the states in which the car ahead limits the teacher's speed (module docstring)."""
     balance: float = 0.0
@@ -140,7 +158,8 @@ def teacher(cfg: DaggerConfig):
     """The privileged scripted teacher of ``cfg`` (a lane follower)."""
     from colalib.sim.drivers import LaneFollower
 
-    return LaneFollower(target_speed=cfg.teacher_mps, cruise_gain=cfg.teacher_cruise_gain)
+    return LaneFollower(target_speed=cfg.teacher_mps, cruise_gain=cfg.teacher_cruise_gain,
+                        gap_rule=cfg.teacher_gap_rule)
 
 
 def reckless(cfg: DaggerConfig):

@@ -163,19 +163,26 @@ def temperature_seeds(preset, n: int | None = None) -> list[int]:
     return spawn_seeds(preset.seed, preset.temperature_episodes if n is None else n, 14)
 
 
+def student_key(preset) -> str:
+    """The key of the fitted DAgger student: the code of ``dagger`` (and what it imports), its configuration, the
+    horizon and the traffic. Computed without loading or training anything."""
+    return make_key("student", code_hash(dagger.__name__), dataclasses.asdict(dagger_config(preset)),
+                    preset.horizon, preset.n_npc)
+
+
 def train_student(preset, progress: bool = True) -> tuple[Actor, dict]:
     """The fitted DAgger student (trained or loaded from ``dagger_student.pt``) and its info (rounds, samples,
     seconds, config, key)."""
-    cfg = dagger_config(preset)
-    key = make_key("student", code_hash(dagger.__name__), dataclasses.asdict(cfg), preset.horizon, preset.n_npc)
-    path = model_dir(preset) / "dagger_student.pt"
-    if load(path, key) is None:
+    key, path = student_key(preset), model_dir(preset) / "dagger_student.pt"
+    state = load(path, key)
+    if state is None:
         t0 = time.perf_counter()
+        cfg = dagger_config(preset)
         actor, record = dagger.train(preset, cfg, progress=progress)
         info = {"key": key, "rounds": record["rounds"], "samples": record["rounds"][-1]["samples"],
                 "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
         save(path, key, info, actor=actor)
-    state = load(path, key)
+        state = load(path, key)
     actor = Actor()
     actor.load_state_dict(state["actor"])
     return actor.eval(), state["info"]
@@ -185,12 +192,14 @@ def train_warmstart(preset, progress: bool = True) -> tuple[Actor, Critic, dict]
     """The warm start: the DAgger student (``train_student``) sharpened by the temperature chosen on the temperature
     seeds (``dagger.choose_temperature`` over ``preset.warm_temperatures``). The critic in the file is an untrained
     one of the run's seed: each RL run fits its own critic first. Its info adds ``temperature`` and
-    ``temperature_rows`` (every candidate's validation numbers) to the student's."""
-    student, sinfo = train_student(preset, progress)
+    ``temperature_rows`` (every candidate's validation numbers) to the student's. A current ``warmstart.pt`` is
+    used as it is: the student is neither loaded nor trained (``student_key``)."""
     seeds = temperature_seeds(preset)
-    key = make_key("warmstart", sinfo["key"], code_hash(dagger.__name__), list(preset.warm_temperatures), seeds)
+    key = make_key("warmstart", student_key(preset), code_hash(dagger.__name__), list(preset.warm_temperatures),
+                   seeds)
     path = model_dir(preset) / "warmstart.pt"
     if load(path, key) is None:
+        student, sinfo = train_student(preset, progress)
         t0 = time.perf_counter()
         temperature, rows = dagger.choose_temperature(preset, student, preset.warm_temperatures, seeds,
                                                       progress=progress)

@@ -28,6 +28,7 @@ class EnvSpec:
     """> 0: the env's worker also holds the privileged scripted teacher (``LaneFollower`` at this target speed), whose
     label of the current state ``VecEnv.labels`` returns."""
     teacher_cruise_gain: float = 0.0
+    teacher_gap_rule: str = "time_gap"
 
 
 def _make(spec: EnvSpec):
@@ -49,7 +50,8 @@ class _Block:
         from colalib.sim.drivers import LaneFollower
 
         self.envs = [_make(s) for s in specs]
-        self.teachers = [LaneFollower(s.teacher_mps, cruise_gain=s.teacher_cruise_gain) if s.teacher_mps > 0
+        self.teachers = [LaneFollower(s.teacher_mps, cruise_gain=s.teacher_cruise_gain,
+                                     gap_rule=s.teacher_gap_rule) if s.teacher_mps > 0
                          else None for s in specs]
 
     def labels(self, _=None) -> list[tuple[int, bool]]:

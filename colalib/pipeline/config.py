@@ -62,7 +62,9 @@ class Preset:
     meta_steps: int
     """Env steps of Algorithm 1 (theta_meta) and of MAML (theta_maml)."""
     rl_steps: int
-    """Env steps of each single-mode RL run (theta_c, theta_r, theta_base)."""
+    """Env steps of each single-mode RL run (theta_c, theta_r, theta_base, and the objective ablation's runs). Default
+    300k: in a 150k-step probe of theta_c (KL weight 0.1) the best validation snapshot was the last one and the
+    training returns were still rising (``colalib.learn.models.KL_COEF``)."""
     rl_max_episodes: int | None
     """Also stop each A3C run after this many episodes (paper: 500); None: steps only (A3C only)."""
     a2c_envs: int
@@ -153,8 +155,8 @@ PRESETS: dict[str, Preset] = {
         cls_episodes_stationary=16, cls_episodes_dynamic=48, cls_steps=600, cls_frame_every=2, cls_epochs=6,
         belief_episodes=40,
         dagger_episodes=16, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
-        a3c_workers=2, meta_steps=200_000, rl_steps=150_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
-        critic_warmup_steps=20_000, snapshots=4, val_episodes=10, eval_episodes=20, dz_episodes=8, q_iterations=8,
+        a3c_workers=2, meta_steps=200_000, rl_steps=300_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
+        critic_warmup_steps=20_000, snapshots=6, val_episodes=10, eval_episodes=20, dz_episodes=8, q_iterations=8,
         cola_episodes=20, cola_val_episodes=8, oracle_rollouts=4, oracle_replan=5,
         all_params_episodes=2, all_params_horizon=30,
     ),

@@ -90,15 +90,19 @@ def files(names: Iterable[str], package: Path = PACKAGE, sources: Iterable[str] 
 
 
 def code_text(source: str) -> str:
-    """What a module computes, as text: its syntax tree (``ast.dump``, no line numbers) with the docstrings of the
-    module, its classes and functions removed, so comments, docstrings and formatting do not enter it."""
+    """What a module computes, as text: its syntax tree (``ast.dump``, no line numbers) without the statements that
+    are a bare string (the docstrings of the module, its classes and functions, and the attribute docstrings under
+    constants and dataclass fields, which record measurements), so comments, docstrings and formatting do not enter
+    it; a string that is a value (``X = "a"``) does."""
     tree = ast.parse(source)
     for node in ast.walk(tree):
-        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
-            first = node.body[0]
-            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
-                    and isinstance(first.value.value, str):
-                node.body = node.body[1:] or [ast.Pass()]
+        for field in ("body", "orelse", "finalbody"):
+            body = getattr(node, field, None)
+            if not isinstance(body, list) or not body or not isinstance(body[0], ast.stmt):
+                continue
+            kept = [s for s in body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant)
+                                            and isinstance(s.value.value, str))]
+            setattr(node, field, kept or [ast.Pass()])
     return ast.dump(tree)
 
 

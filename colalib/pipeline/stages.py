@@ -33,11 +33,15 @@ class Stage:
     name: str
     upstream: tuple[str, ...] = ()
     artifacts: tuple[str, ...] = ()
-    """Files under ``results/<preset>/`` that downstream stages read but git does not ship."""
+    """Files under ``results/<preset>/`` that downstream stages read: git ships them for the default preset
+    (``.gitignore``), so a clone that edits a downstream notebook reruns that stage, never the one that trained
+    them. What downstream stages can rebuild from these (D_z from theta_meta, ``colalib.learn.dz.store``) is not
+    one."""
 
 
-_MODELS = tuple(f"models/{m}.pt" for m in ("theta_meta", "theta_c", "theta_r", "theta_base", "theta_maml",
-                                           "Q_c", "Q_r")) + ("models/D_z/index.json",)
+SHIPPED_MODELS = ("theta_meta", "theta_base", "theta_maml", "Q_c", "Q_r")
+"""The stage-01 models that stages 03-07 load (theta_c and theta_r are evaluated in stage 01 only)."""
+_MODELS = tuple(f"models/{m}.pt" for m in SHIPPED_MODELS)
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("00_environment"),
     Stage("01_meta_training", artifacts=_MODELS),

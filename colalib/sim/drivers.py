@@ -25,6 +25,9 @@ from colalib.sim.weather import MODES
 
 FOLLOW_GAIN = 0.5
 """Throttle per m/s of speed error behind a car that limits the speed."""
+STANDSTILL_M = 4.0
+"""The gap (m) the ``clear_distance`` rule stops at behind a standing car."""
+GAP_RULES = ("time_gap", "clear_distance")
 
 
 @dataclass
@@ -43,6 +46,19 @@ class LaneFollower(BaseAgent):
     time_gap: float = 1.5
     cruise_gain: float = 0.5
     """Throttle per m/s of speed error on a free road."""
+    gap_rule: str = "time_gap"
+    """How the car ahead limits the speed: ``time_gap`` (stage 00's drivers: keep ``6 m + time_gap x speed``,
+    slowing in proportion to the car ahead's speed) or ``clear_distance`` (never faster than a stop within the gap
+    allows, ``sqrt(2 clear_decel (gap - STANDSTILL_M))``, whatever the car ahead's speed: a rule whose decision
+    needs only what a camera shows, the DAgger teacher's; ``colalib.learn.dagger``)."""
+    clear_decel: float = 3.0
+    """The deceleration (m/s^2) the ``clear_distance`` rule plans with (below the wet road's grip, 0.45 g)."""
+
+    def __post_init__(self):
+        if self.gap_rule not in GAP_RULES:
+            raise ValueError(f"gap_rule={self.gap_rule!r}: use one of {GAP_RULES}")
+        if not self.clear_decel > 0:
+            raise ValueError(f"clear_decel={self.clear_decel!r}: must be > 0 (m/s^2)")
 
     def command(self, env: DynamicWeatherDriving) -> tuple[float, float]:
         """The continuous [throttle/brake, steer] command in the env's current state."""
@@ -71,12 +87,16 @@ class LaneFollower(BaseAgent):
         return float(np.clip(throttle, -1.0, 1.0)), steer, bool(following)
 
     def _gap_speed(self, env, lane, s: float) -> float:
-        """The speed the gap to the car ahead allows (inf when the gap is at least 6 m + time_gap x speed)."""
+        """The speed the gap to the car ahead allows: ``time_gap``: inf when the gap is at least 6 m + time_gap x
+        speed, else the car ahead's speed x gap / that distance; ``clear_distance``: the speed from which a stop at
+        ``clear_decel`` ends ``STANDSTILL_M`` behind it (``gap_rule``)."""
         ego = env.ego
         front, _ = env.road.neighbour_vehicles(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
         if front is None:
             return np.inf
         gap = lane.local_coordinates(front.position)[0] - s - ego.LENGTH
+        if self.gap_rule == "clear_distance":
+            return float(np.sqrt(2.0 * self.clear_decel * max(gap - STANDSTILL_M, 0.0)))
         safe = 6.0 + self.time_gap * ego.speed
         return front.speed * gap / safe if gap < safe else np.inf
 
