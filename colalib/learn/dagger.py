@@ -29,7 +29,14 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   frames (a blue blob at 20-25 m through the rain's fog). The clear-distance rule's decision depends only on the gap
   and the ego's speed, which the frames do show; as a driver it is as good (the 30 probe seeds per weather,
   ``spawn_seeds(123, 30, 99)``: return 101.5 / 102.2 with no crash vs the time-gap teacher's 99.2 / 99.7, cloudy /
-  rainy; V 0.84 / 0.85 vs 0.82 / 0.83).
+  rainy; V 0.84 / 0.85 vs 0.82 / 0.83). The student it teaches (the default sizes, a probe whose fit is the
+  shipped run's) agrees with it on held-out car-following states 22-29 % of the time after each round, against
+  5-13 % for the time-gap teacher's student; at its chosen T = 0.4 it returned 102.8 / 104.2 against the teacher's
+  101.5 / 102.2 on the probe seeds (ratio 1.01 / 1.02, one crash in 30 rain episodes sampled, none greedy). On 100
+  further rain seeds (``spawn_seeds(123, 100, 97)``) it crashed in 4 (return 93.0), where the time-gap student at
+  its T = 0.25 crashed in none (112.4): the failures moved to close quarters (the rule follows closer, 4 m +
+  v^2 / 6 m/s^2, than the time gap's 6 m + 1.5 s x v): in replays it lost the lane 7 m behind a car, and crept into
+  a queue at 3 m/s. Over every rain episode measured, the two students crash about as often (5 / 150 vs 4 / 180).
 - **Car-following states weighted, labels not**: each state's cross-entropy counts ``follow_weight`` times when
   the car ahead limits the teacher's speed (``LaneFollower.following``, privileged, known at labelling time; ~9 %
   of the teacher's states), else once. A weight that depends on the state only leaves the minimiser of the loss,
