@@ -145,6 +145,30 @@ def test_readme_blocks_are_up_to_date_with_the_result_files():
         assert found.group(1).rstrip("\n") == body, f"README block {name!r} is stale: run tools/update_readme.py"
 
 
+def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monkeypatch):
+    """The training-seed block reads each seed's competence.csv, shows every (policy, weather) row per seed, and
+    names the command for a seed not run yet."""
+    import importlib.util
+
+    import pandas as pd
+
+    from colalib.pipeline import results
+
+    spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    assert mod.block_seed_competence() is None
+    for name, reward, passed in (("default", 120.0, True), ("default-seed2", 90.5, False)):
+        out = tmp_path / "results" / name / "01_meta_training"
+        out.mkdir(parents=True)
+        pd.DataFrame([{"policy": "theta_c", "mode": "cloudy", "mean_reward": reward, "crash_rate": 0.05,
+                       "passed": passed}]).to_csv(out / "competence.csv", index=False)
+    body = mod.block_seed_competence()
+    assert "| theta_c | cloudy | 120.0, crashes 0.05: pass | not run yet | 90.5, crashes 0.05: below bar |" in body
+    assert "--preset default-seed1`" in body and "--preset default-seed2`" not in body
+
+
 def test_claims_on_policies_below_their_bars_are_untested():
     import pandas as pd
 

@@ -374,9 +374,41 @@ def block_paper_cost() -> str | None:
     return "\n".join(lines)
 
 
+SEED_RUNS = (("default", 0), ("default-seed1", 1), ("default-seed2", 2))
+"""The training-seed study of stage 01: the default preset at root seeds 0, 1 and 2 (``config.get_preset``)."""
+
+
+def block_seed_competence() -> str | None:
+    """Stage 01's competence bars at each root seed of the study, side by side (each seed's ``competence.csv``)."""
+    import pandas as pd
+
+    tables = {seed: ROOT / "results" / name / "01_meta_training" / "competence.csv" for name, seed in SEED_RUNS}
+    found = {seed: pd.read_csv(path) for seed, path in tables.items() if path.exists()}
+    if not found:
+        return None
+    rows = {}
+    for seed, comp in found.items():
+        for r in comp.itertuples():
+            rows.setdefault((r.policy, r.mode), {})[seed] = \
+                f"{r.mean_reward:.1f}, crashes {r.crash_rate:.2f}: {'pass' if r.passed else 'below bar'}"
+    lines = ["Competence per training seed (the default preset at root seeds 0, 1, 2, each in its own results "
+             "folder; `results/default*/01_meta_training/competence.csv`; mean reward, crash rate, bar):", "",
+             "| policy | weather | " + " | ".join(f"seed {seed}" for _, seed in SEED_RUNS) + " |",
+             "|---|---|" + "---|" * len(SEED_RUNS)]
+    for (policy, mode), cells in rows.items():
+        lines.append(f"| {policy} | {mode} | " + " | ".join(cells.get(seed, "not run yet") for _, seed in SEED_RUNS)
+                     + " |")
+    missing = [name for name, seed in SEED_RUNS if seed not in found]
+    if missing:
+        lines += ["", "Not run yet: " + ", ".join(f"`python -m colalib.pipeline run 01_meta_training --preset {m}`"
+                                                  for m in missing) + "."]
+    return "\n".join(lines)
+
+
 BLOCKS = {"paper-cost": block_paper_cost, "claims": block_claims, "k-tradeoff": block_k_tradeoff,
           "speed": block_speed, "scaling": block_scaling, "classifier": block_classifier, "cola": block_cola,
-          "cola-step": block_cola_step, "policies": block_policies, "bench": block_bench,
+          "cola-step": block_cola_step, "policies": block_policies, "seed-competence": block_seed_competence,
+          "bench": block_bench,
           "stage-times": block_stage_times, "mode-check": block_mode_check, "status": block_status}
 
 
