@@ -106,6 +106,50 @@ def test_perturbed_segments_are_driven_by_the_reckless_driver_and_labelled_by_th
         env.step(reckless.action(env))
 
 
+def test_hazard_puts_a_standing_car_in_the_travel_lane_and_lets_it_go():
+    """rate = 1: at the drawn step a car stands in the travel lane the drawn distance ahead (the teacher stops
+    behind it without a crash); once the ego has waited ``hold`` steps within ``near`` m it drives on; rate = 0
+    records the same episode as no hazard; bad settings name the fix."""
+    from colalib.sim.env import make_env
+    from colalib.sim.hazards import Hazard, car_ahead
+    from colalib.sim.track import TRAVEL_LANE
+
+    preset = get_preset("default")
+    teacher = dagger.teacher(dagger.DaggerConfig())
+    env = make_env(preset, "rainy", horizon=400)
+    env.reset(seed=0)
+    hz = Hazard(1.0, 400, hold=40, ahead=(70.0, 70.0), first=10)
+    hz.reset(np.random.default_rng(1))
+    standing, released = False, False
+    for t in range(400):
+        on = hz.update(env, t)
+        if hz.car is not None and t == hz.start:
+            u = env.unwrapped
+            s_ego = u.track.travel_coordinates(u.ego.position, u.ego.lane_index)[0]
+            s_car = u.track.travel_coordinates(hz.car.position, hz.car.lane_index)[0]
+            assert hz.car.lane_index[2] == TRAVEL_LANE and hz.car.speed == 0.0
+            assert abs((s_car - s_ego) % u.track.length - 70.0) < 1e-6
+        if on and hz.since is not None:
+            standing = True
+            front, gap = car_ahead(env)
+            assert front is hz.car and hz.car.speed < 0.1 and gap > 0
+        if standing and not on:
+            released = True
+            assert not hz.car.crashed
+            break
+        _, _, done, _, info = env.step(teacher.action(env))
+        assert not info["collided"] and not done
+    assert standing and released
+    cfg = dagger.DaggerConfig()
+    a = dagger._episode(SMOKE, "cloudy", 3, 30, None, 1.0, 0.0, dagger.teacher(cfg))
+    b = dagger._episode(SMOKE, "cloudy", 3, 30, None, 1.0, 0.0, dagger.teacher(cfg), None, Hazard(0.0, 30))
+    assert a["return"] == b["return"] and np.array_equal(a["label"], b["label"])
+    with pytest.raises(ValueError, match="hazard rate"):
+        Hazard(1.5, 30)
+    with pytest.raises(ValueError, match="hold"):
+        Hazard(0.5, 30, hold=0)
+
+
 def test_random_shift_moves_both_frames_together_within_the_pad():
     x = torch.arange(2 * 6 * 84 * 84, dtype=torch.float32).reshape(2, 6, 84, 84) % 251
     assert torch.equal(dagger.shift(x, 0, torch.Generator().manual_seed(0)), x)

@@ -16,27 +16,18 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
   and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. The
   teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL.
-- **The teacher slows for the car ahead by the gap alone** (``TEACHER_GAP_RULE = "clear_distance"``: never faster
-  than a stop at 3 m/s^2 within the gap allows, ``LaneFollower.gap_rule``), not by stage 00's time-gap rule, whose
-  target speed is the car ahead's speed x gap / (6 m + 1.5 s x speed). Two frames 50 ms apart do not show the speed
-  of a car 20 m ahead (its image grows by well under a pixel between them), so the time-gap labels for a standing
-  car ("emergency brake at 19 m") and for one at the ego's speed ("cruise") came from the same images, and the
-  sharpened student took the commoner one. Measured on the first full default run's student (the time-gap teacher):
-  every one of its 4 crashes in 30 rain gate episodes was a rear-end collision with a standing or crawling car,
-  where the teacher labelled "brake" from a gap of 19-20 m and the student (greedy and sampled alike) first braked
-  at 8 m; on the wet road (grip 0.45 g, 4.4 m/s^2) a stop from 9 m/s needs 9.2 m, so it hit (in dry weather, at
-  8 m/s^2, the same late braking stops in 5 m: 1 crash in 30 cloudy episodes). The car ahead is visible in those
-  frames (a blue blob at 20-25 m through the rain's fog). The clear-distance rule's decision depends only on the gap
-  and the ego's speed, which the frames do show; as a driver it is as good (the 30 probe seeds per weather,
-  ``spawn_seeds(123, 30, 99)``: return 101.5 / 102.2 with no crash vs the time-gap teacher's 99.2 / 99.7, cloudy /
-  rainy; V 0.84 / 0.85 vs 0.82 / 0.83). The student it teaches (the default sizes, a probe whose fit is the
-  shipped run's) agrees with it on held-out car-following states 22-29 % of the time after each round, against
-  5-13 % for the time-gap teacher's student; at its chosen T = 0.4 it returned 102.8 / 104.2 against the teacher's
-  101.5 / 102.2 on the probe seeds (ratio 1.01 / 1.02, one crash in 30 rain episodes sampled, none greedy). On 100
-  further rain seeds (``spawn_seeds(123, 100, 97)``) it crashed in 4 (return 93.0), where the time-gap student at
-  its T = 0.25 crashed in none (112.4): the failures moved to close quarters (the rule follows closer, 4 m +
-  v^2 / 6 m/s^2, than the time gap's 6 m + 1.5 s x v): in replays it lost the lane 7 m behind a car, and crept into
-  a queue at 3 m/s. Over every rain episode measured, the two students crash about as often (5 / 150 vs 4 / 180).
+- **Standing cars in the data** (``hazard``, ``colalib.sim.hazards``). Every crash of the first full default run's
+  student (4 of 30 rain gate episodes, 1 of 30 cloudy) was a rear-end collision with a standing or crawling car
+  that the teacher braked for at 19-20 m and the student (greedy and sampled alike) at about 8 m; on the wet road
+  (0.45 g) a stop from 9 m/s needs 9.2 m. The car is visible in those frames (a blob at 20-25 m through the fog),
+  but such events are rare in recorded driving. A teacher that slows by the gap alone (``TEACHER_GAP_RULE``
+  option ``clear_distance``: the time-gap rule's target depends on the car ahead's speed, which two frames 50 ms
+  apart do not show) taught its student car following better (held-out agreement on car-following states 22-29 %
+  vs 5-13 %) but not this: on the same 30 gate seeds it crashed in 2 / 4 (cloudy / rainy), on the same standing
+  cars, braking at 6.6 m, and it crashed in 4 of 100 further rain episodes (``spawn_seeds(123, 100, 97)``) where
+  the time-gap student crashed in none, so the teacher keeps the time gap. ``hazard`` is the share of recorded
+  episodes in which a traffic car out of sight is made to stand in the travel lane 60-120 m ahead until the ego
+  has waited behind it.
 - **Car-following states weighted, labels not**: each state's cross-entropy counts ``follow_weight`` times when
   the car ahead limits the teacher's speed (``LaneFollower.following``, privileged, known at labelling time; ~9 %
   of the teacher's states), else once. A weight that depends on the state only leaves the minimiser of the loss,
@@ -69,7 +60,6 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   camera image moves the lane markings, so the steering labels (a function of the lateral offset and heading the
   image shows) no longer match it; with ``augment = 4`` and ``perturb = 0.3`` the student drove at V 0.35 / 0.45
   instead of 0.73 / 0.68 (return ratio 0.26 / 0.33).
-
 - **A sharper policy than the fit** (``sharpen``, ``choose_temperature``): the fitted student's action distribution
   matches the teacher's labels in each state only as well as two 84 x 84 frames tell the states apart, so where it
   is unsure it spreads its mass, and sampling that spread (evaluation samples actions, as the paper's stochastic
@@ -102,6 +92,7 @@ from torch.nn import functional as F
 
 from colalib.learn.nets import Actor, sample_action
 from colalib.sim.actions import N_ACTIONS
+from colalib.sim.hazards import Hazard
 
 TEACHER_MPS = 10.0
 """The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14). A faster
@@ -110,12 +101,15 @@ cloudy weather but crashed in 6 of 30 rain episodes (return 1.4; the 30 gate see
 the mode-agnostic teacher stays at 10 m/s and driving faster in cloudy weather is left to RL."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
-TEACHER_GAP_RULE = "clear_distance"
+TEACHER_GAP_RULE = "time_gap"
 """The teacher slows for the car ahead by the gap alone (``LaneFollower.gap_rule``; module docstring)."""
 FOLLOW_WEIGHT = 1.0
 """Weight of a car-following state's cross-entropy (other states: 1; module docstring)."""
 PERTURB = 0.3
 """Share of the segments driven by the reckless driver (module docstring)."""
+HAZARD = 0.5
+"""Share of the recorded episodes in which the car ahead stops and stands (``colalib.sim.hazards``; module
+docstring)."""
 
 
 @dataclass
@@ -140,7 +134,7 @@ class DaggerConfig:
     teacher_mps: float = TEACHER_MPS
     teacher_cruise_gain: float = TEACHER_CRUISE_GAIN
     teacher_gap_rule: str = TEACHER_GAP_RULE
-    """``clear_distance`` (default) or stage 00's ``time_gap`` (``LaneFollower.gap_rule``; module docstring)."""
+    """Stage 00's ``time_gap`` (default) or ``clear_distance`` (``LaneFollower.gap_rule``; module docstring)."""
     follow_weight: float = FOLLOW_WEIGHT
     """Weight of the states in which the car ahead limits the teacher's speed (module docstring)."""
     balance: float = 0.0
@@ -152,6 +146,10 @@ class DaggerConfig:
     """The reckless driver's target speed (m/s) ..."""
     reckless_gap: float = 0.0
     """... and time gap (s): it closes on the car ahead until 6 m."""
+    hazard: float = HAZARD
+    """Probability per recorded episode of a standing-car event (``colalib.sim.hazards.Hazard``)."""
+    hazard_hold: int = 100
+    """Steps the stopped car stands before it drives on."""
     augment: int = 0
     """Random shift of each training image by up to this many pixels (the same for both frames; 0: none)."""
     seed: int = 0
@@ -177,11 +175,12 @@ def reckless(cfg: DaggerConfig):
 
 
 def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, beta: float, epsilon: float,
-             driver, perturb: tuple[float, int, object] | None = None) -> dict:
+             driver, perturb: tuple[float, int, object] | None = None, hazard=None) -> dict:
     """One episode: the executed action is the teacher's with probability ``beta`` (else the student's sampled
     one, or a random one with probability ``epsilon`` when there is no student); every state gets the teacher's
     label (``driver``: the teacher, a ``LaneFollower``). ``perturb = (probability, steps, driver)``: each segment of
-    ``steps`` steps is driven by ``driver`` with that probability (labels stay the teacher's). Returns obs
+    ``steps`` steps is driven by ``driver`` with that probability (labels stay the teacher's); ``hazard`` (a
+    ``colalib.sim.hazards.Hazard``, drawn from its own generator of the seed) stops the car ahead once. Returns obs
     (T, 6, 84, 84) uint8, label (T,), following
     (T,) bool (the car ahead limits the teacher's speed), and the episode's return, length and crash flag."""
     from colalib.sim.env import make_env
@@ -191,8 +190,12 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(int(seed))
     obs, _ = env.reset(seed=seed)
+    if hazard is not None:
+        hazard.reset(np.random.default_rng([int(seed), 7]))
     xs, labels, follow, total, done, info, perturbed = [], [], [], 0.0, False, {}, False
     while not done:
+        if hazard is not None:
+            hazard.update(env, len(labels))
         label, following = driver.label(env)
         follow.append(following)
         if perturb is not None and len(labels) % perturb[1] == 0:
@@ -223,8 +226,9 @@ def record_round(preset, cfg: DaggerConfig, round_index: int, student: Actor | N
     jobs = [(mode, seed) for m, mode in enumerate(WEATHERS)
             for seed in spawn_seeds(cfg.seed, cfg.episodes_per_mode, 11, round_index, m)]
     perturb = (cfg.perturb, cfg.perturb_steps, reckless(cfg)) if cfg.perturb > 0 else None
+    hazard = Hazard(cfg.hazard, cfg.steps, cfg.hazard_hold) if cfg.hazard > 0 else None
     eps = Parallel(n_jobs=n_jobs)(delayed(_episode)(preset, mode, seed, cfg.steps, student, beta, cfg.epsilon,
-                                                    teacher(cfg), perturb) for mode, seed in jobs)
+                                                    teacher(cfg), perturb, hazard) for mode, seed in jobs)
     n_val = max(1, int(round(cfg.val_fraction * len(eps)))) if len(eps) > 1 else 0
     val = set(np.random.default_rng([cfg.seed, round_index]).permutation(len(eps))[:n_val].tolist())
     return {**{k: np.concatenate([e[k] for e in eps]) for k in DATA_KEYS[:-1]},
