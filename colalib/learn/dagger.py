@@ -27,7 +27,12 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   cars, braking at 6.6 m, and it crashed in 4 of 100 further rain episodes (``spawn_seeds(123, 100, 97)``) where
   the time-gap student crashed in none, so the teacher keeps the time gap. ``hazard`` is the share of recorded
   episodes in which a traffic car out of sight is made to stand in the travel lane 60-120 m ahead until the ego
-  has waited behind it.
+  has waited ``hazard_hold`` steps behind it. Measured on hazard episodes (600 steps, one such car, 30 seeds per
+  weather, ``spawn_seeds(123, 30, 94)``, sampled actions; cloudy / rainy crashes): teacher 0 / 0; the student
+  without hazards 8 / 11; with ``hazard = 0.5, hazard_hold = 100`` 1 / 5, but it drove slowly everywhere (T = 0.25,
+  temperature seeds: 64.4 / 72.7 at V 0.58 / 0.64 against 105.7 / 107.0 at 0.87 / 0.88 without hazards; its rounds'
+  held-out accuracy 0.67-0.72 against 0.76-0.78): 5 s of waiting behind each standing car taught it to brake for
+  any car ahead, which two frames cannot tell from a moving one. Hence the default hold of 20 steps (1 s).
 - **Car-following states weighted, labels not**: each state's cross-entropy counts ``follow_weight`` times when
   the car ahead limits the teacher's speed (``LaneFollower.following``, privileged, known at labelling time; ~9 %
   of the teacher's states), else once. A weight that depends on the state only leaves the minimiser of the loss,
@@ -148,8 +153,8 @@ class DaggerConfig:
     """... and time gap (s): it closes on the car ahead until 6 m."""
     hazard: float = HAZARD
     """Probability per recorded episode of a standing-car event (``colalib.sim.hazards.Hazard``)."""
-    hazard_hold: int = 100
-    """Steps the stopped car stands before it drives on."""
+    hazard_hold: int = 20
+    """Steps the standing car waits once the ego is near it before it drives on (module docstring)."""
     augment: int = 0
     """Random shift of each training image by up to this many pixels (the same for both frames; 0: none)."""
     seed: int = 0
