@@ -32,7 +32,8 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   without hazards 8 / 11; with ``hazard = 0.5, hazard_hold = 100`` 1 / 5, but it drove slowly everywhere (T = 0.25,
   temperature seeds: 64.4 / 72.7 at V 0.58 / 0.64 against 105.7 / 107.0 at 0.87 / 0.88 without hazards; its rounds'
   held-out accuracy 0.67-0.72 against 0.76-0.78): 5 s of waiting behind each standing car taught it to brake for
-  any car ahead, which two frames cannot tell from a moving one. Hence the default hold of 20 steps (1 s).
+  any car ahead, which two frames cannot tell from a moving one. With the default hold of 20 steps (1 s): 2 / 11,
+  at 92.5 / 99.9 and V 0.81 / 0.85 (T = 0.25): the speed comes back, the rain benefit does not (an open trade-off).
 - **Car-following states weighted, labels not**: each state's cross-entropy counts ``follow_weight`` times when
   the car ahead limits the teacher's speed (``LaneFollower.following``, privileged, known at labelling time; ~9 %
   of the teacher's states), else once. A weight that depends on the state only leaves the minimiser of the loss,
