@@ -83,8 +83,7 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   stage's ``warm_start_temperature.csv`` and ``warm_start_gate.csv`` have the numbers of the shipped run). T = 1
   (the fit as it is) stays a candidate, so ``warm_temperatures = (1.0,)`` is the plain DAgger student.
 
-``colalib.report.competence.warm_start_gate`` measures the student against the teacher on the same seeds per
-weather, seed by seed.
+``colalib.report.competence.warm_start_gate`` gates the student against the teacher, seed by seed.
 """
 
 from __future__ import annotations
