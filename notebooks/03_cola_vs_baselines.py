@@ -43,12 +43,13 @@ METHODS = ("COLA", "meta", "base", "MAML", "Q-mix", "oracle")
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
+theta_meta = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = theta_meta
 base, _, _ = models.load_actor_critic(preset, "theta_base")
 maml, maml_critic, maml_info = models.load_actor_critic(preset, "theta_maml")
 q_c, q_r = qmodels.load_q(preset, "Q_c"), qmodels.load_q(preset, "Q_r")
 classifier = load_model(mdir / "classifier.pt")
-store = dz.store(preset)  # recorded again from theta_meta when it is not here (colalib.learn.dz)
+store = dz.store(preset, theta_meta)  # recorded again from theta_meta when it is not here (colalib.learn.dz)
 t0 = time.perf_counter()
 fast = FastCOLA(meta, store, COLAConfig(K=preset.cola_K), meta_critic)
 fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")  # shared with stages 04-06

@@ -36,10 +36,11 @@ CLASSIFIERS = {"full": "classifier.pt", "weak": "classifier_weak.pt"}  # weak: n
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
+theta_meta = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = theta_meta
 classifiers = {name: load_model(mdir / file) for name, file in CLASSIFIERS.items()}
 cfg = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
-fast = FastCOLA(meta, dz.store(preset), cfg, meta_critic)
+fast = FastCOLA(meta, dz.store(preset, theta_meta), cfg, meta_critic)
 fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")  # stage 03's, when it is there
 beliefs = {"Bayesian filter": belief.BayesFilter(), "vanilla classifier": belief.VanillaBelief(),
            "switching filter": belief.SwitchingBayesFilter(rate=0.01, floor=0.01)}

@@ -48,9 +48,10 @@ seeds = cola_seeds(preset)
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
+theta_meta = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = theta_meta
 classifier = load_model(mdir / "classifier.pt")
-store = dz.store(preset, cache_episodes=1024)  # the all-parameter path reads raw frames: keep them all
+store = dz.store(preset, theta_meta, cache_episodes=1024)  # the all-parameter path reads raw frames: keep them all
 cfg_main = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
 stage.reuse_upstream("03_cola_vs_baselines", seeds, **vars(cfg_main))
 up = pd.read_csv(results.require(PRESET, "03_cola_vs_baselines", "episodes.csv"))

@@ -43,9 +43,10 @@ VARIANTS = ("g_c only", "g_r only", "none (meta)")
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
+theta_meta = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = theta_meta
 classifier = load_model(mdir / "classifier.pt")
-store = dz.store(preset)  # recorded again from theta_meta when it is not here (colalib.learn.dz)
+store = dz.store(preset, theta_meta)  # recorded again from theta_meta when it is not here (colalib.learn.dz)
 cfg = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
 fast = FastCOLA(meta, store, cfg, meta_critic)
 fast.precompute(preset.horizon, cache_dir=mdir / "cola_fast")

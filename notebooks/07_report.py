@@ -51,9 +51,10 @@ layer_table(Actor())
 # %%
 # %%compute
 mdir = models.model_dir(preset)
-meta, meta_critic, _ = models.load_actor_critic(preset, "theta_meta")
+theta_meta = models.load_actor_critic(preset, "theta_meta")
+meta, meta_critic, _ = theta_meta
 classifier = load_model(mdir / "classifier.pt")
-fast = FastCOLA(meta, dz.store(preset), selection.chosen_config(preset), meta_critic)
+fast = FastCOLA(meta, dz.store(preset, theta_meta), selection.chosen_config(preset), meta_critic)
 fast.precompute(preset.video_steps)
 env = make_env(preset, "dynamic", horizon=preset.video_steps)
 try:

@@ -107,13 +107,13 @@ the mode-agnostic teacher stays at 10 m/s and driving faster in cloudy weather i
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_GAP_RULE = "time_gap"
-"""The teacher slows for the car ahead by the gap alone (``LaneFollower.gap_rule``; module docstring)."""
+"""The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 FOLLOW_WEIGHT = 1.0
 """Weight of a car-following state's cross-entropy (other states: 1; module docstring)."""
 PERTURB = 0.3
 """Share of the segments driven by the reckless driver (module docstring)."""
 HAZARD = 0.5
-"""Share of the recorded episodes in which the car ahead stops and stands (``colalib.sim.hazards``; module
+"""Share of the recorded episodes in which a car is made to stand ahead (``colalib.sim.hazards``; module
 docstring)."""
 
 

@@ -14,7 +14,9 @@ from colalib.learn import models
 from colalib.learn.trajectories import DzStore
 
 
-def store(preset, cache_episodes: int = 4) -> DzStore:
-    """D_z of ``preset``'s theta_meta (recorded first if missing or stale), opened with ``cache_episodes``."""
-    actor, _, info = models.load_actor_critic(preset, "theta_meta")
+def store(preset, theta_meta: tuple | None = None, cache_episodes: int = 4) -> DzStore:
+    """D_z of ``preset``'s theta_meta (recorded first if missing or stale), opened with ``cache_episodes``.
+    ``theta_meta``: what ``models.load_actor_critic(preset, "theta_meta")`` returned, if the caller has it (else
+    it is loaded here)."""
+    actor, _, info = theta_meta or models.load_actor_critic(preset, "theta_meta")
     return DzStore(models.record_dz(preset, actor, info["key"]), cache_episodes=cache_episodes)

@@ -30,6 +30,17 @@ STANDSTILL_M = 4.0
 GAP_RULES = ("time_gap", "clear_distance")
 
 
+def gap_ahead(env, lane, s: float) -> tuple[object | None, float]:
+    """The traffic car ahead of the ego in the travel lane and the gap to it in m (``lane``: the ego's segment's
+    travel lane, ``s``: the ego's position along it); ``(None, inf)`` when there is none."""
+    env = env.unwrapped
+    ego = env.ego
+    front, _ = env.road.neighbour_vehicles(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
+    if front is None:
+        return None, np.inf
+    return front, float(lane.local_coordinates(front.position)[0] - s - ego.LENGTH)
+
+
 @dataclass
 class LaneFollower(BaseAgent):
     """Follows the travel lane at ``target_speed`` m/s, keeping a time gap to the car ahead.
@@ -91,10 +102,9 @@ class LaneFollower(BaseAgent):
         speed, else the car ahead's speed x gap / that distance; ``clear_distance``: the speed from which a stop at
         ``clear_decel`` ends ``STANDSTILL_M`` behind it (``gap_rule``)."""
         ego = env.ego
-        front, _ = env.road.neighbour_vehicles(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
+        front, gap = gap_ahead(env, lane, s)
         if front is None:
             return np.inf
-        gap = lane.local_coordinates(front.position)[0] - s - ego.LENGTH
         if self.gap_rule == "clear_distance":
             return float(np.sqrt(2.0 * self.clear_decel * max(gap - STANDSTILL_M, 0.0)))
         safe = 6.0 + self.time_gap * ego.speed

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from colalib.sim.drivers import gap_ahead
 from colalib.sim.track import TRAVEL_LANE
 
 
@@ -23,11 +24,12 @@ def car_ahead(env) -> tuple[object | None, float]:
     env = env.unwrapped
     ego, track = env.ego, env.track
     lane = track.lane(track.segment_of(ego.lane_index), TRAVEL_LANE)
-    front, _ = env.road.neighbour_vehicles(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
-    if front is None:
-        return None, np.inf
-    s = lane.local_coordinates(ego.position)[0]
-    return front, float(lane.local_coordinates(front.position)[0] - s - ego.LENGTH)
+    return gap_ahead(env, lane, lane.local_coordinates(ego.position)[0])
+
+
+def _loop_distance(a: float, b: float, length: float) -> float:
+    """|a - b| along a loop of ``length`` (the shorter way round)."""
+    return abs((a - b + length / 2) % length - length / 2)
 
 
 @dataclass
@@ -73,10 +75,9 @@ class Hazard:
         if not npcs:
             return False
         loop = {id(v): track.travel_coordinates(v.position, v.lane_index)[0] for v in npcs}
-        far = max(npcs, key=lambda v: abs((loop[id(v)] - s_ego + length / 2) % length - length / 2))
+        far = max(npcs, key=lambda v: _loop_distance(loop[id(v)], s_ego, length))
         for v in npcs:
-            if v is not far and v.lane_index[2] == TRAVEL_LANE and \
-                    abs((loop[id(v)] - s_car + length / 2) % length - length / 2) < 15.0:
+            if v is not far and v.lane_index[2] == TRAVEL_LANE and _loop_distance(loop[id(v)], s_car, length) < 15.0:
                 return False
         pos, heading, lane_index = track.pose_at(s_car, TRAVEL_LANE)
         far.position, far.heading, far.speed = np.array(pos, float), heading, 0.0
@@ -92,9 +93,10 @@ class Hazard:
             return False
         if self.car is None and not self._place(env):
             return False
-        front, gap = car_ahead(env)
-        if self.since is None and front is self.car and gap <= self.near:
-            self.since = t
+        if self.since is None:
+            front, gap = car_ahead(env)
+            if front is self.car and gap <= self.near:
+                self.since = t
         if self.since is not None and t - self.since >= self.hold:
             self.car.crashed = False
             self.start = None
