@@ -3,10 +3,12 @@
 Both train from the same initial nets in dynamic weather with the default sizes of this machine kind (A2C: 16 envs
 in 2 env worker processes, one batched forward per step, a gradient step every 16 steps; A3C: 2 worker processes,
 a gradient step every 10 steps each), in alternating rounds in the same process; the ratio of their median rates
-is the measurement (goal of issue 13: >= 2.5). Each round's first seconds (process start, imports) are excluded by
-timing a warm-up run first. Writes results/benchmarks/train_throughput.json.
+is the measurement (goal of issue 13: >= 2.5). A rate is steady-state: each round times a short and a long run of a
+trainer and divides the extra steps by the extra seconds, so the fixed costs of a run (spawning the worker
+processes, imports, building the envs), which a training run of 10^5 steps never feels, cancel; the end-to-end
+rate of the long run is recorded beside it. Writes results/benchmarks/train_throughput.json.
 
-    .venv/bin/python benchmarks/train_throughput.py [--steps 6000] [--rounds 2]
+    .venv/bin/python benchmarks/train_throughput.py [--steps 8192] [--short 2048] [--rounds 2]
 """
 
 from __future__ import annotations
@@ -22,36 +24,52 @@ from colalib.learn import a2c, a3c
 from colalib.pipeline import results
 
 
-def a2c_rate(steps: int, seed: int) -> float:
+def a2c_seconds(steps: int, seed: int) -> float:
     cfg = a2c.A2CConfig(mode="dynamic", n_envs=16, workers=2, n_step=16, max_steps=steps, seed=seed)
     t0 = time.perf_counter()
     a2c.train(cfg, progress=False)
-    return steps / (time.perf_counter() - t0)
+    return time.perf_counter() - t0
 
 
-def a3c_rate(steps: int, seed: int) -> float:
+def a3c_seconds(steps: int, seed: int) -> float:
     cfg = a3c.A3CConfig(mode="dynamic", workers=2, max_steps=steps, seed=seed, checkpoint_every_s=1e9)
     t0 = time.perf_counter()
     a3c.train(cfg, progress=False)
-    return steps / (time.perf_counter() - t0)
+    return time.perf_counter() - t0
+
+
+def steady_rate(seconds, short: int, long: int, seed: int) -> tuple[float, float]:
+    """(steady-state steps/s from a short and a long run, end-to-end steps/s of the long run)."""
+    t_short, t_long = seconds(short, seed), seconds(long, seed)
+    return (long - short) / (t_long - t_short), long / t_long
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=6000, help="env steps per timed run")
+    p.add_argument("--steps", type=int, default=8192, help="env steps of the long timed run")
+    p.add_argument("--short", type=int, default=2048, help="env steps of the short timed run")
     p.add_argument("--rounds", type=int, default=2)
     args = p.parse_args(argv)
+    if not 0 < args.short < args.steps:
+        raise SystemExit(f"--short {args.short} must be > 0 and below --steps {args.steps}")
     torch.set_num_threads(1)
-    a2c_rate(512, 99)  # warm-up: page cache, imports
+    a2c_seconds(512, 99)  # warm-up: page cache, imports
     rates = {"a2c": [], "a3c": []}
+    end_to_end = {"a2c": [], "a3c": []}
     for r in range(args.rounds):
-        rates["a2c"].append(a2c_rate(args.steps, r))
-        rates["a3c"].append(a3c_rate(args.steps, r))
+        for name, seconds in (("a2c", a2c_seconds), ("a3c", a3c_seconds)):
+            steady, whole = steady_rate(seconds, args.short, args.steps, r)
+            rates[name].append(steady)
+            end_to_end[name].append(whole)
     med = {k: statistics.median(v) for k, v in rates.items()}
+    whole = {k: statistics.median(v) for k, v in end_to_end.items()}
     results.write_benchmark("train_throughput", {
         "a2c_steps_per_s": round(med["a2c"], 1), "a3c_steps_per_s": round(med["a3c"], 1),
         "ratio": round(med["a2c"] / med["a3c"], 2), "rounds": {k: [round(x, 1) for x in v] for k, v in rates.items()},
-        "steps_per_run": args.steps, "a2c": {"n_envs": 16, "workers": 2, "n_step": 16}, "a3c": {"workers": 2}},
+        "end_to_end_steps_per_s": {k: round(v, 1) for k, v in whole.items()},
+        "end_to_end_ratio": round(whole["a2c"] / whole["a3c"], 2),
+        "steps_per_run": {"short": args.short, "long": args.steps},
+        "a2c": {"n_envs": 16, "workers": 2, "n_step": 16}, "a3c": {"workers": 2}},
         args)
     return 0
 

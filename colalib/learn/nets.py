@@ -18,13 +18,15 @@ OBS_SHAPE = (6, 84, 84)
 
 
 def preprocess(obs) -> torch.Tensor:
-    """uint8 (B, 6, 84, 84) (numpy or tensor) -> float32 in [-1, 1]."""
+    """uint8 (B, 6, 84, 84) (numpy or tensor) -> float32 in [-1, 1], in channels-last memory order (the same
+    values and shape; the convolutions run faster on it on CPU: a gradient step of actor, critic and kickstart
+    teacher on 256 samples took 188 ms instead of 309 ms on this machine, batch-1 and batch-16 forwards the same)."""
     x = torch.as_tensor(obs)
     if x.ndim == 3:
         x = x[None]
     if x.shape[1:] != OBS_SHAPE:
         raise ValueError(f"observations must be (B, 6, 84, 84), got {tuple(x.shape)}")
-    return x.float() / 127.5 - 1.0
+    return (x.float() / 127.5 - 1.0).contiguous(memory_format=torch.channels_last)
 
 
 class Trunk(nn.Sequential):
