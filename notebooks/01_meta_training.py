@@ -60,14 +60,21 @@ temperatures = pd.DataFrame(warm[2]["temperature_rows"])
 results.write_csv(out / "warm_start_temperature.csv",
                   temperatures.assign(chosen=temperatures["temperature"] == warm[2]["temperature"]))
 gate_episodes, gate = competence.warm_start_gate(preset, warm[0], gate_seeds, models.dagger_config(preset))
-t_gate = time.perf_counter() - t0
 results.write_csv(out / "warm_start_gate.csv", gate)
 results.write_csv(out / "warm_start_gate_episodes.csv", gate_episodes)
+# The event behind the students' crashes, made certain: one car stands ahead in each episode (a record, not a gate).
+standing_seeds = models.standing_car_seeds(preset)
+standing_episodes, standing = competence.standing_car_table(preset, warm[0], standing_seeds,
+                                                            models.dagger_config(preset), steps=preset.dagger_steps)
+results.write_csv(out / "warm_start_standing_car.csv", standing)
+results.write_csv(out / "warm_start_standing_car_episodes.csv", standing_episodes)
+t_gate = time.perf_counter() - t0
 print(f"{warm[2]['samples']} labelled states, {warm[2]['seconds']:.0f} s; temperature {warm[2]['temperature']:g}")
 
 # %%
 display(pd.read_csv(out / "warm_start_rounds.csv").round(3))
 display(pd.read_csv(out / "warm_start_temperature.csv").round(3))
+display(pd.read_csv(out / "warm_start_standing_car.csv").round(3))
 pd.read_csv(out / "warm_start_gate.csv").round(3)
 
 # %% [markdown]
@@ -223,7 +230,8 @@ t_q = time.perf_counter() - t0
 outputs = [*fig_paths, out / "learning_curves.csv", out / "learning_curves.png", out / "evaluation_episodes.csv",
            out / "evaluation_summary.csv", out / "competence.csv", out / "warm_start_rounds.csv",
            out / "warm_start_temperature.csv",
-           out / "warm_start_gate.csv", out / "warm_start_gate_episodes.csv", out / "snapshot_validation.csv",
+           out / "warm_start_gate.csv", out / "warm_start_gate_episodes.csv", out / "warm_start_standing_car.csv",
+           out / "warm_start_standing_car_episodes.csv", out / "snapshot_validation.csv",
            out / "objective_ablation_episodes.csv", out / "objective_ablation.csv"]
 stage.finish({
     "models": {n: {"key": i["key"], "trainer": i["trainer"], "episodes": len(i["curve"]), "seconds": i["seconds"],
@@ -233,7 +241,8 @@ stage.finish({
                   "config": warm[2]["config"], "temperature": warm[2]["temperature"],
                   "gate_passed": {r.mode: bool(r.passed) for r in gate.itertuples()}},
     "validation_seeds": {"warm_start_gate": gate_seeds, "snapshot_choice": models.validation_seeds(preset),
-                         "warm_start_temperature": warm[2]["temperature_seeds"]},
+                         "warm_start_temperature": warm[2]["temperature_seeds"],
+                         "warm_start_standing_car": standing_seeds},
     "competence": {f"{r.policy}@{r.mode}": bool(r.passed) for r in table.itertuples()},
     "objective_ablation": ablation_info,
     "dz": {"episodes": dz_info, "megabytes": size_mb},
@@ -258,5 +267,7 @@ print("competence", {f"{r.policy}@{r.mode}": (round(r.crash_rate, 2), round(r.me
                      for r in table.itertuples()})
 print("gate", {r.mode: (round(r.student_return, 1), round(r.teacher_return, 1), r.passed)
                for r in pd.read_csv(out / "warm_start_gate.csv").itertuples()})
+print("standing car", {r.mode: (round(r.student_crash_rate, 2), round(r.teacher_crash_rate, 2))
+                       for r in pd.read_csv(out / "warm_start_standing_car.csv").itertuples()})
 for k, d in diffs.items():
     print("transfer", k, round(d["mean"], 1), [round(d["ci_lo"], 1), round(d["ci_hi"], 1)])

@@ -202,6 +202,33 @@ def test_gate_applies_its_rule_on_paired_seeds():
         assert r.difference == pytest.approx(r.student_return - r.teacher_return)
 
 
+def test_hazard_agent_meets_a_standing_car_and_standing_car_table_pairs_seeds():
+    """HazardAgent acts as the agent it wraps (same actions on the same observations) while a car stands ahead in
+    every episode: the teacher meets it (it waits behind it) without a crash; the table's rows are the paired
+    per-seed means."""
+    from colalib.report.competence import standing_car_table
+    from colalib.sim.env import make_env
+    from colalib.sim.hazards import HazardAgent
+    from colalib.sim.rollout import run_episode
+
+    teacher = dagger.teacher(dagger.DaggerConfig())
+    agent = HazardAgent(teacher, 300, hold=40)
+    summary, _, _ = run_episode(make_env(get_preset("default"), "rainy", horizon=300), agent, 4)
+    assert agent.hazard.since is not None and not summary["collided"]
+    env = make_env(SMOKE, "cloudy", horizon=30)
+    obs, info = env.reset(seed=3)
+    agent = HazardAgent(teacher, 30)
+    agent.reset(3, env)
+    assert agent.act(obs, info) == teacher.act(obs, info)
+    torch.manual_seed(2)
+    eps, rows = standing_car_table(SMOKE, Actor(), [1, 2], steps=30, n_jobs=2)
+    assert set(eps["agent"]) == {"teacher", "student"} and len(rows) == 2 and set(eps["steps"]) <= set(range(31))
+    for r in rows.itertuples():
+        e = eps[eps["mode"] == r.mode]
+        assert r.student_crash_rate == e[e["agent"] == "student"]["collided"].mean()
+        assert r.difference == pytest.approx(r.student_return - r.teacher_return)
+
+
 def test_competence_table_applies_each_bar_by_hand():
     """Synthetic paired episodes: theta_c passes (no crash, 0.95x the better driver), theta_r fails on crashes
     (2 of 4 > 10 %), theta_meta passes in cloudy (above random and Forward on every seed) and fails in rain (its

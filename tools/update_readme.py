@@ -186,6 +186,17 @@ def block_policies() -> str | None:
         for r in temp.itertuples():
             lines.append(f"| {r.temperature:g} | {r.mode} | {r.episodes} | {r.mean_reward:.1f} | {r.crash_rate:.2f} "
                          f"| {r.mean_speed:.2f} | {'yes' if r.chosen else ''} |")
+    if (base / "warm_start_standing_car.csv").exists():
+        car = pd.read_csv(base / "warm_start_standing_car.csv")
+        lines += ["", "Standing car ahead (one traffic car stands in the travel lane in every episode, the event "
+                  "behind the students' gate crashes; own validation seeds, sampled actions; a record, not a gate; "
+                  "`warm_start_standing_car.csv`):", "",
+                  "| weather | episodes x steps | teacher crash rate | student crash rate | teacher reward | "
+                  "student reward | student - teacher [95 % CI] |", "|---|---|---|---|---|---|---|"]
+        for r in car.itertuples():
+            lines.append(f"| {r.mode} | {r.episodes} x {r.steps} | {r.teacher_crash_rate:.2f} | "
+                         f"{r.student_crash_rate:.2f} | {r.teacher_return:.1f} | {r.student_return:.1f} | "
+                         f"{r.difference:.1f} [{r.difference_ci_lo:.1f}, {r.difference_ci_hi:.1f}] |")
     comp = pd.read_csv(base / "competence.csv")
     lines += ["", "Competence (paired evaluation seeds; `competence.csv`):", "",
               "| policy | weather | crash rate (bar) | mean reward | compared with | reference reward | bar |",

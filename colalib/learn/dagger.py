@@ -97,7 +97,7 @@ from torch.nn import functional as F
 
 from colalib.learn.nets import Actor, sample_action
 from colalib.sim.actions import N_ACTIONS
-from colalib.sim.hazards import Hazard
+from colalib.sim.hazards import Hazard, hazard_rng
 
 TEACHER_MPS = 10.0
 """The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14). A faster
@@ -196,7 +196,7 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
     gen = torch.Generator().manual_seed(int(seed))
     obs, _ = env.reset(seed=seed)
     if hazard is not None:
-        hazard.reset(np.random.default_rng([int(seed), 7]))
+        hazard.reset(hazard_rng(seed))
     xs, labels, follow, total, done, info, perturbed = [], [], [], 0.0, False, {}, False
     while not done:
         if hazard is not None:

@@ -163,6 +163,14 @@ def temperature_seeds(preset, n: int | None = None) -> list[int]:
     return spawn_seeds(preset.seed, preset.temperature_episodes if n is None else n, 14)
 
 
+def standing_car_seeds(preset, n: int | None = None) -> list[int]:
+    """Seeds of the standing-car table (``colalib.report.competence.standing_car_table``; as many as the gate's by
+    default): spawn key 15, disjoint from the gate's, the temperature's and every evaluation stream."""
+    from colalib.pipeline.seeding import spawn_seeds
+
+    return spawn_seeds(preset.seed, preset.gate_episodes if n is None else n, 15)
+
+
 def student_key(preset) -> str:
     """The key of the fitted DAgger student: the code of ``dagger`` (and what it imports), its configuration, the
     horizon and the traffic. Computed without loading or training anything."""

@@ -4,6 +4,10 @@
 seed: the student passes in a weather when its crash rate is within ``crash_margin`` of the teacher's and its mean
 return is at least ``return_ratio`` x the teacher's (sampled actions, as evaluation acts; greedy is reported).
 
+``standing_car_table``: the same two on episodes in which one traffic car stands in the travel lane ahead
+(``colalib.sim.hazards.HazardAgent``), the event behind every crash of the students in the gate: a record, not a
+gate.
+
 ``competence_table``: the trained policies against the bars of the policy issue (``BARS``) on the paired evaluation
 seeds of stage 01, beside the privileged scripted drivers of stage 00 and the reference policies.
 """
@@ -32,14 +36,11 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagge
     import pandas as pd
 
     from colalib.learn.agents import GreedyAgent, PolicyAgent
-    from colalib.sim.rollout import evaluate
     from colalib.sim.weather import MODES
 
     agents = {"teacher": dagger.teacher(teacher_cfg or dagger.DaggerConfig()), "student": PolicyAgent(student),
               "student (greedy)": GreedyAgent(student)}
-    eps = pd.concat([evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, desc=f"gate {name} {mode}")[0]
-                     .assign(agent=name, mode=mode) for mode in MODES for name, agent in agents.items()],
-                    ignore_index=True)
+    eps = _episodes(preset, agents, seeds, n_jobs, "gate")
     rows = []
     for mode in MODES:
         by = {a: g.set_index("seed").loc[seeds] for a, g in eps[eps["mode"] == mode].groupby("agent")}
@@ -55,6 +56,47 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagge
                      "return_ratio": ret_s / ret_t if ret_t else np.nan, "difference": diff["mean"],
                      "difference_ci_lo": diff["ci_lo"], "difference_ci_hi": diff["ci_hi"],
                      "passed": bool(crash_s <= crash_t + crash_margin and ok_return)})
+    return eps, pd.DataFrame(rows)
+
+
+def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, horizon: int | None = None):
+    """Every agent on ``seeds`` in each mode of Z: one DataFrame with columns ``agent`` and ``mode`` added."""
+    import pandas as pd
+
+    from colalib.sim.rollout import evaluate
+    from colalib.sim.weather import MODES
+
+    return pd.concat([evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, horizon=horizon,
+                               desc=f"{desc} {name} {mode}")[0].assign(agent=name, mode=mode)
+                      for mode in MODES for name, agent in agents.items()], ignore_index=True)
+
+
+def standing_car_table(preset, student: Actor, seeds: list[int], teacher_cfg: dagger.DaggerConfig | None = None,
+                       steps: int = 600, hold: int = 100, n_jobs: int = 2):
+    """Teacher and student (sampled actions) on ``seeds`` x the modes of Z, ``steps``-step episodes in each of
+    which one car stands ahead until the ego has waited ``hold`` steps behind it (``HazardAgent``). Returns
+    (episodes, one row per mode: crash rates, mean returns and speeds, and the paired return difference student -
+    teacher with its 95 % CI)."""
+    import pandas as pd
+
+    from colalib.learn.agents import PolicyAgent
+    from colalib.sim.hazards import HazardAgent
+    from colalib.sim.weather import MODES
+
+    agents = {"teacher": HazardAgent(dagger.teacher(teacher_cfg or dagger.DaggerConfig()), steps, hold),
+              "student": HazardAgent(PolicyAgent(student), steps, hold)}
+    eps = _episodes(preset, agents, seeds, n_jobs, "standing car", horizon=steps)
+    rows = []
+    for mode in MODES:
+        by = {a: g.set_index("seed").loc[seeds] for a, g in eps[eps["mode"] == mode].groupby("agent")}
+        t, s = by["teacher"], by["student"]
+        diff = stats.paired_difference(s["reward"].to_numpy(), t["reward"].to_numpy())
+        rows.append({"mode": mode, "episodes": len(seeds), "steps": steps, "hold": hold,
+                     "teacher_crash_rate": float(t["collided"].mean()),
+                     "student_crash_rate": float(s["collided"].mean()),
+                     "teacher_return": float(t["reward"].mean()), "student_return": float(s["reward"].mean()),
+                     "teacher_speed": float(t["mean_speed"].mean()), "student_speed": float(s["mean_speed"].mean()),
+                     "difference": diff["mean"], "difference_ci_lo": diff["ci_lo"], "difference_ci_hi": diff["ci_hi"]})
     return eps, pd.DataFrame(rows)
 
 

@@ -6,7 +6,8 @@ crawling car, braked for 7-11 m later than the teacher did
 holds few approaches to a standing car. ``Hazard`` makes one: at a step drawn per episode, a traffic car out of the
 ego's view (the one farthest from it) stands in the travel lane some way ahead, marked crashed so that it stays
 put (highway-env holds a crashed car still), until the ego has waited behind it; then it drives on (IDM again). It
-is a data-collection device only: evaluation episodes never use it.
+is a data-collection device, and a benchmark (``HazardAgent``: any agent on episodes with one standing car, stage
+01's standing-car table); the paired evaluation episodes never use it.
 """
 
 from __future__ import annotations
@@ -102,3 +103,37 @@ class Hazard:
             self.start = None
             return False
         return True
+
+
+def hazard_rng(seed: int) -> np.random.Generator:
+    """The generator of episode ``seed``'s hazard draws (its own stream, apart from the env's and the agent's)."""
+    return np.random.default_rng([int(seed), 7])
+
+
+class HazardAgent:
+    """``agent`` driving episodes in which one car stands ahead (``Hazard(1.0, steps, hold)``: every episode has
+    the event, drawn from ``hazard_rng(seed)``); the hazard is updated before each action, as in DAgger's recorded
+    episodes. An ``colalib.sim.agent.Agent`` itself, so ``colalib.sim.rollout.evaluate`` runs it on paired seeds."""
+
+    def __init__(self, agent, steps: int, hold: int = 100):
+        self.agent, self.hazard = agent, Hazard(1.0, steps, hold)
+        self.env, self.t = None, 0
+
+    def warm_up(self) -> None:
+        self.agent.warm_up()
+
+    def reset(self, seed: int, env) -> None:
+        self.agent.reset(seed, env)
+        self.hazard.reset(hazard_rng(seed))
+        self.env, self.t = env, 0
+
+    def act(self, obs: np.ndarray, info: dict | None = None) -> int:
+        self.hazard.update(self.env, self.t)
+        self.t += 1
+        return self.agent.act(obs, info)
+
+    def observe(self, reward: float) -> None:
+        self.agent.observe(reward)
+
+    def diagnostics(self, t: int) -> dict:
+        return self.agent.diagnostics(t)
