@@ -36,7 +36,7 @@ $(STAMP): environment.lock pyproject.toml
 figures: setup
 	$(PY) -m colalib.pipeline run --preset $(PRESET) --jobs $(JOBS)
 	$(PY) tools/update_readme.py
-	@echo "figures for preset $(PRESET) are in $(if $(filter smoke,$(PRESET)),results/smoke/figures,paper_figures)/"
+	@echo "figures for preset $(PRESET) are in $(if $(filter default paper,$(PRESET)),paper_figures,results/$(PRESET)/figures)/"
 
 # Every stage again from scratch, trained models included.
 reproduce: setup

@@ -12,6 +12,18 @@ from colalib.pipeline.seeding import seed_everything, spawn_seeds
 from colalib.report import stats
 
 
+def test_figures_of_a_seed_run_stay_in_its_results_folder(tmp_path, monkeypatch):
+    """paper_figures/ holds the default (and paper) preset's figures; smoke's and a training-seed run's go to their
+    own results folder, so running default-seed1 never overwrites the shipped figures."""
+    from colalib.pipeline import results
+
+    monkeypatch.setattr(results, "ROOT", tmp_path)
+    monkeypatch.setattr(results, "PAPER_FIGURES", tmp_path / "paper_figures")
+    assert results.figure_dir("default") == results.figure_dir("paper") == tmp_path / "paper_figures"
+    for name in ("smoke", "default-seed1", "paper-seed2"):
+        assert results.figure_dir(name) == tmp_path / "results" / name / "figures"
+
+
 def test_presets():
     assert set(PRESETS) == {"smoke", "default", "paper"}
     assert get_preset("paper").horizon == 1200

@@ -93,9 +93,9 @@ def main(argv=None) -> int:
             if target.exists():
                 shutil.rmtree(target) if target.is_dir() else target.unlink()
             shutil.copytree(item, target) if item.is_dir() else shutil.copy2(item, target)
-        if args.preset != "smoke":
+        if args.preset in ("default", "paper"):  # results.figure_dir: the others keep theirs in results/<preset>/
             shutil.copytree(clone / "paper_figures", ROOT / "paper_figures", dirs_exist_ok=True)
-        print(f"adopted results/{args.preset}/ and paper_figures/ from {clone}")
+        print(f"adopted results/{args.preset}/ (and paper_figures/ for default and paper) from {clone}")
     if args.keep:
         print(f"clone kept at {clone}")
     else:

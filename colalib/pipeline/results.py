@@ -53,8 +53,9 @@ def require(preset: str, stage: str, name: str = "manifest.json") -> Path:
 
 
 def figure_dir(preset: str) -> Path:
-    """``paper_figures/`` for the default and paper presets, ``results/smoke/figures`` for smoke."""
-    path = results_dir(preset, "figures") if preset == "smoke" else PAPER_FIGURES
+    """``paper_figures/`` for the default and paper presets; ``results/<preset>/figures`` for every other (smoke,
+    and the training-seed runs ``<preset>-seed<N>``, whose figures must not overwrite the shipped ones)."""
+    path = PAPER_FIGURES if preset in ("default", "paper") else results_dir(preset, "figures")
     path.mkdir(parents=True, exist_ok=True)
     return path
 
