@@ -3,8 +3,9 @@
 #
 # Three things that read the other stages' outputs: the actor/critic structure traced from `colalib.nets`
 # (`paper_figures/fig_network`); one dynamic-weather COLA episode as a video with the belief, the adaptation step
-# size and the speed beside the camera; and `paper_figures/claims.md`, each of the paper's claims tested on the
-# result files of stages 01 to 06 (`colalib.claims`).
+# size and the speed beside the camera; and this run's claims table (`claims.csv`), each of the paper's claims tested
+# on the result files of stages 01 to 06 (`colalib.report.claims`); stage 08 puts the runs of the training-seed study
+# side by side and pooled in `paper_figures/claims.md`.
 
 # %% tags=["parameters"]
 PRESET = "default"  # smoke | default | paper: the sizes are in colalib.config
@@ -80,13 +81,11 @@ Image(filename=str(out / "cola_episode.gif"))
 # %%
 table = claims.claims(PRESET)
 results.write_csv(out / "claims.csv", table)
-claims_md = results.figure_dir(PRESET) / "claims.md"
-results.write_bytes(claims_md, claims.to_markdown(table).encode())
 display(Markdown(claims.to_markdown(table)))
 
 # %%
 # %%compute
-outputs = [*fig_paths, out / "video_steps.csv", out / "cola_episode.gif", out / "claims.csv", claims_md]
+outputs = [*fig_paths, out / "video_steps.csv", out / "cola_episode.gif", out / "claims.csv"]
 stage.finish({
     "video": {"seed": video_seed, "steps": summary["steps"], "every": 2}}, [video_seed], outputs)
 

@@ -107,21 +107,85 @@ def test_figures_and_tables_are_byte_identical_when_redrawn(tmp_path, monkeypatc
 
 
 def test_shipped_claims_are_generated_from_the_shipped_results():
-    """paper_figures/claims.md is exactly what colalib.report.claims makes of results/default: never edited by hand.
-    Checked while stage 07's shipped results are valid for this code; a stale stage 07 is listed in the README's
-    status block instead (tests/test_stages.py checks that block), and its claims.md is the old code's."""
+    """paper_figures/claims.md is exactly what colalib.report.seed_study makes of results/default and its
+    training-seed runs: never edited by hand. Checked while stage 08's shipped results are valid for this code; a
+    stale stage is listed in the README's status block instead (tests/test_stages.py checks that block)."""
     import pytest
 
     from colalib.pipeline import results
     from colalib.pipeline.stages import Pipeline
+    from colalib.report import seed_study
 
     shipped = results.PAPER_FIGURES / "claims.md"
-    if not (results.ROOT / "results/default/07_report/manifest.json").exists():
-        pytest.skip("no shipped default results")
-    problems = Pipeline("default").problems("07_report")
+    if not (results.ROOT / "results/default/08_seed_study/manifest.json").exists():
+        pytest.skip("no shipped default seed study")
+    problems = Pipeline("default").problems("08_seed_study")
     if problems:
-        pytest.skip(f"shipped 07_report is stale ({'; '.join(problems)}): see the README status block")
-    assert claims.to_markdown(claims.claims("default")) == shipped.read_text()
+        pytest.skip(f"shipped 08_seed_study is stale ({'; '.join(problems)}): see the README status block")
+    presets = seed_study.study_presets("default")
+    assert seed_study.to_markdown(seed_study.claims_by_seed(presets), presets) == shipped.read_text()
+
+
+def _smoke_results():
+    import pytest
+
+    from colalib.pipeline.stages import Pipeline
+
+    pipe = Pipeline("smoke")
+    if any(pipe.problems(s) for s in ("02_classifier", "03_cola_vs_baselines", "07_report")):
+        pytest.skip("no valid smoke results: `make test` runs the smoke pipeline before the tests")
+
+
+def test_pooled_recomputations_equal_the_stages_own_numbers():
+    """On one run, the pooled code paths give stage 03's regret rule and stage 02's test accuracy and CI (the same
+    numbers computed again from the per-step and per-frame files)."""
+    import json
+
+    from colalib.pipeline import results
+
+    _smoke_results()
+    steps = pd.read_parquet(results.require("smoke", "03_cola_vs_baselines", "steps.parquet"))
+    seeds = sorted(set(pd.read_csv(results.require("smoke", "03_cola_vs_baselines", "episodes.csv"))["seed"]))
+    H = json.loads(results.require("smoke", "03_cola_vs_baselines").read_text())["preset_fields"]["horizon"]
+    rule = pd.read_csv(results.require("smoke", "03_cola_vs_baselines", "regret_rule.csv")).set_index("method")
+    again = claims.pooled_regret_rule(steps, seeds, H)
+    assert sorted(again.index) == sorted(rule.index)
+    # (the CSV keeps 6 significant digits)
+    np.testing.assert_allclose(again.loc[rule.index].to_numpy(), rule[["mean", "ci_lo", "ci_hi"]].to_numpy(),
+                               rtol=1e-5, atol=1e-6)
+    m2 = json.loads(results.require("smoke", "02_classifier").read_text())["params"]
+    acc = claims.pooled_accuracy(pd.read_csv(results.require("smoke", "02_classifier", "test_predictions.csv")))
+    np.testing.assert_allclose([acc["mean"], acc["ci_lo"], acc["ci_hi"]],
+                               [m2["test_accuracy"], *m2["test_accuracy_ci_episodes"]], rtol=1e-9, atol=1e-12)
+
+
+def test_pooled_runs_keep_their_episodes_apart_and_one_run_is_its_own_table():
+    """Pooling a run with itself doubles its episodes under shifted seeds (none pair across runs); the seed study
+    of one run shows that run's own verdicts and CIs, pooled and per seed, all agreeing; the seed tables' spread
+    is the sample sd over runs."""
+    import pytest
+
+    from colalib.pipeline import results
+    from colalib.report import seed_study
+
+    _smoke_results()
+    one = claims._Runs(["smoke"]).read("03_cola_vs_baselines", "episodes.csv")
+    two = claims._Runs(["smoke", "smoke"]).read("03_cola_vs_baselines", "episodes.csv")
+    assert len(two) == 2 * len(one) and set(two["seed"]) == set(one["seed"]) | {
+        s + claims.RUN_SEED_OFFSET for s in one["seed"]}
+    assert list(claims.claims(["smoke", "smoke"])["claim"]) == list(claims.claims("smoke")["claim"])
+    own = pd.read_csv(results.require("smoke", "07_report", "claims.csv"))
+    table = seed_study.claims_by_seed(["smoke"])
+    assert list(table["seed 0"]) == [f"{r['verdict']}: {r['ours (95 % CI)']}" for _, r in own.iterrows()]
+    assert list(table["pooled (95 % CI)"]) == list(own["ours (95 % CI)"])
+    assert list(table["pooled verdict"]) == list(own["verdict"]) and set(table["agree"]) == {"1 of 1"}
+    tabs = seed_study.seed_tables(["smoke"])
+    k = pd.read_csv(results.require("smoke", "05_k_tradeoff", "summary.csv")).set_index(["K", "mode"])
+    first = tabs["tab_k_tradeoff"].iloc[0]
+    assert first["Cloudy"] == f"{k.loc[(first['K'], 'cloudy'), 'mean']:.1f} (1 run)"
+    assert seed_study._spread([1.0, 2.0, 3.0], "{:.1f}") == "2.0 ± 1.0"
+    with pytest.raises(ValueError, match="at least one preset"):
+        claims._Runs([])
 
 
 def test_readme_blocks_are_up_to_date_with_the_result_files():
@@ -167,6 +231,17 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
     body = mod.block_seed_competence()
     assert "| theta_c | cloudy | 120.0, crashes 0.05: pass | not run yet | 90.5, crashes 0.05: below bar |" in body
     assert "--preset default-seed1`" in body and "--preset default-seed2`" not in body
+    # the first screen: each claim's pooled verdict, agreement and per-seed verdicts, and the bars per seed
+    assert "No default training-seed study" in mod.block_headline()
+    study = tmp_path / "results" / "default" / "08_seed_study"
+    study.mkdir(parents=True)
+    pd.DataFrame([{"claim": "COLA beats base", "paper": "p", "seed 0": "reproduced: +1 [+0.5, +2]",
+                   "seed 1": "untested (policies below bar: theta_meta): +3 [-1, +4]", "seed 2": "inconclusive: x",
+                   "pooled (95 % CI)": "+2 [+1, +3]", "pooled verdict": "reproduced", "agree": "1 of 3"}]
+                 ).to_csv(study / "claims_by_seed.csv", index=False)
+    head = mod.block_headline()
+    assert "| COLA beats base | reproduced | 1 of 3 | reproduced | untested | inconclusive |" in head
+    assert "seed 0: 1 of 1 bars pass; seed 1: not run; seed 2: 0 of 1 bars pass." in head
 
 
 def test_claims_on_policies_below_their_bars_are_untested():

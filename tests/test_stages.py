@@ -29,14 +29,15 @@ FAKE_STAGES = {"s1": Stage("s1", artifacts=("s1/model.bin",)), "s2": Stage("s2",
                "s3": Stage("s3", ("s1",))}
 
 
-def _fake_repo(root: Path) -> Path:
-    """A repository with two tiny notebook stages (s2 depends on s1) that write results like real ones."""
+def _fake_repo(root: Path, stages: dict | None = None, preset: str = "smoke") -> Path:
+    """A repository with tiny notebook stages (``FAKE_STAGES`` unless given: s2 and s3 depend on s1) that write
+    results like real ones."""
     (root / "notebooks").mkdir(parents=True)
     (root / "colalib").mkdir()
     (root / "environment.lock").write_text("pandas==1\n")
-    for name in FAKE_STAGES:
+    for name in stages or FAKE_STAGES:
         nb = nbformat.v4.new_notebook()
-        params = nbformat.v4.new_code_cell('PRESET = "smoke"')
+        params = nbformat.v4.new_code_cell(f'PRESET = "{preset}"')
         params.metadata["tags"] = ["parameters"]
         nb.cells = [params, nbformat.v4.new_code_cell(f'NAME = "{name}"\n' + FAKE_CODE)]
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
@@ -76,6 +77,35 @@ def test_key_follows_code_not_notebook_metadata(tmp_path):
     assert _pipe(root).key("s2") != k1  # an upstream edit changes the downstream key too
     (root / "environment.lock").write_text("pandas==2\n")
     assert Pipeline("smoke", root=root, stages=FAKE_STAGES).key("s1") != k1
+
+
+def test_a_stage_over_the_training_seeds_runs_them_first_and_tracks_them(tmp_path):
+    """A stage with ``seed_runs`` (stage 08) at a preset with a seed study: the runner first brings that stage of
+    each training-seed run up to date (in its own results folder), the stage's key holds theirs, and a seed run
+    whose result is broken makes it invalid and is rerun alone."""
+    from colalib.pipeline.stages import STUDY_SEEDS
+
+    stages = {"s1": Stage("s1"), "agg": Stage("agg", ("s1",), seed_runs="s1")}
+    root = _fake_repo(tmp_path / "repo", stages, preset="default")
+    pipe = Pipeline("default", root=root, stages=stages)
+    seeds = [f"default-seed{k}" for k in STUDY_SEEDS["default"]]
+    assert [p.preset.name for p in pipe.seed_pipelines("agg")] == seeds and pipe.seed_pipelines("s1") == []
+    assert Pipeline("smoke", root=root, stages=stages).seed_pipelines("agg") == []
+    times = runner.run(pipe, log=lambda *_: None)
+    assert set(times) == {"s1", "agg"} | {f"{s}/s1" for s in seeds}
+    for s in seeds:  # the seed runs ran their s1 only, in their own folders
+        assert (root / "results" / s / "s1" / "manifest.json").exists()
+        assert not (root / "results" / s / "agg").exists()
+    pipe = Pipeline("default", root=root, stages=stages)
+    assert pipe.plan() == []
+    (root / "results" / seeds[1] / "s1" / "a.csv").write_text("x\n")  # a seed run's result broken
+    assert any(seeds[1] in p for p in pipe.problems("agg")) and pipe.plan() == ["agg"]
+    assert set(runner.run(pipe, log=lambda *_: None)) == {"agg", f"{seeds[1]}/s1"}
+    nb = nbformat.read(root / "notebooks" / "s1.ipynb", as_version=4)
+    key = Pipeline("default", root=root, stages=stages).key("agg")
+    nb.cells[1].source += "\n# edited"
+    nbformat.write(nb, root / "notebooks" / "s1.ipynb")
+    assert Pipeline("default", root=root, stages=stages).key("agg") != key
 
 
 def test_stage_killed_mid_run_leaves_nothing_trusted_then_reruns(tmp_path):
@@ -271,7 +301,7 @@ def test_editing_a_downstream_notebook_reruns_it_and_its_dependants_never_stage_
     nb = nbformat.read(nb_path, as_version=4)
     nb.cells.append(nbformat.v4.new_code_cell('print("a reader edits the notebook")'))
     nbformat.write(nb, nb_path)
-    assert Pipeline("smoke", root=root).plan() == ["05_k_tradeoff", "07_report"]
+    assert Pipeline("smoke", root=root).plan() == ["05_k_tradeoff", "07_report", "08_seed_study"]
 
 
 def test_the_shipped_models_are_what_the_downstream_notebooks_load():

@@ -416,7 +416,44 @@ def block_seed_competence() -> str | None:
     return "\n".join(lines)
 
 
-BLOCKS = {"paper-cost": block_paper_cost, "claims": block_claims, "k-tradeoff": block_k_tradeoff,
+def _short(verdict: str) -> str:
+    return verdict.split(" (")[0]
+
+
+def block_headline() -> str:
+    """The first screen: what reproduced and what did not (stage 08's ``claims_by_seed.csv``: the verdict pooled over
+    the training seeds, how many seeds agree, each seed's verdict) and how many competence bars each seed's policies
+    pass (``competence.csv``): the claims are only tested where they do."""
+    import pandas as pd
+
+    path = ROOT / "results/default/08_seed_study/claims_by_seed.csv"
+    if not path.exists():
+        return ("No default training-seed study is shipped yet (`results/default/08_seed_study/` is made by the full "
+                "default run); the claims table below is from an older single run whose policies were never checked "
+                "against their competence bars, so none of its verdicts stands.")
+    table = pd.read_csv(path)
+    seeds = [c for c in table.columns if c.startswith("seed ")]
+    lines = ["What reproduced (`results/default/08_seed_study/claims_by_seed.csv`; `paper_figures/claims.md` has the "
+             "CIs):", "", "| claim | pooled over the seeds | seeds agreeing | " + " | ".join(seeds) + " |",
+             "|---|---|---|" + "---|" * len(seeds)]
+    for _, r in table.iterrows():
+        lines.append(f"| {r['claim']} | {r['pooled verdict']} | {r['agree']} | "
+                     + " | ".join(_short(str(r[c]).split(": ")[0]) for c in seeds) + " |")
+    cells = []
+    for name, seed in SEED_RUNS:
+        comp = ROOT / "results" / name / "01_meta_training" / "competence.csv"
+        if comp.exists():
+            c = pd.read_csv(comp)
+            cells.append(f"seed {seed}: {int(c['passed'].sum())} of {len(c)} bars pass")
+        else:
+            cells.append(f"seed {seed}: not run")
+    lines += ["", "Competence of the policies under the claims (`results/default*/01_meta_training/competence.csv`; "
+              "the per-bar table is under Policies): " + "; ".join(cells) + "."]
+    return "\n".join(lines)
+
+
+BLOCKS = {"headline": block_headline, "paper-cost": block_paper_cost, "claims": block_claims,
+          "k-tradeoff": block_k_tradeoff,
           "speed": block_speed, "scaling": block_scaling, "classifier": block_classifier, "cola": block_cola,
           "cola-step": block_cola_step, "policies": block_policies, "seed-competence": block_seed_competence,
           "bench": block_bench,

@@ -2,7 +2,8 @@
 
 ``run --preset P [--jobs N]`` (what ``make figures`` calls, with N = 2) executes the planned stages
 (``colalib.pipeline.stages.Pipeline.plan``) with papermill, up to N at a time, each once its upstream stages are
-done, and skips a stage whose results are still valid. Executed copies go to ``results/<P>/notebooks/``.
+done, and skips a stage whose results are still valid. Executed copies go to ``results/<P>/notebooks/``. A planned
+stage that reads the training-seed runs (stage 08) first has each of them run the same way.
 
 Before a stage runs, its record and manifest are removed, so a stage killed half-way (SIGTERM, Ctrl-C) leaves no
 manifest: a later stage's ``results.require`` refuses its outputs and the next ``run`` repeats it. The runner
@@ -63,10 +64,15 @@ def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, l
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r} (e.g. `make figures JOBS=2`)")
     todo = pipe.plan(targets, force)
+    times: dict[str, float] = {}
+    for name in todo:  # stage 08 reads the training-seed runs: bring them up to date first, one after the other
+        for seed_pipe in pipe.seed_pipelines(name):
+            sub = run(seed_pipe, [pipe.stage(name).seed_runs], force, log, jobs)
+            times.update({f"{seed_pipe.preset.name}/{k}": v for k, v in sub.items()})
     if not todo:
         for name in targets or pipe.stages:
             log(f"[stages] {pipe.preset.name}/{name}: up to date")
-    pending, running, times, failure = list(todo), {}, {}, None
+    pending, running, failure = list(todo), {}, None
 
     def kill_all():
         for proc, _, _ in running.values():

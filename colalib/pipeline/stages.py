@@ -37,7 +37,15 @@ class Stage:
     (``.gitignore``), so a clone that edits a downstream notebook reruns that stage, never the one that trained
     them. What downstream stages can rebuild from these (D_z from theta_meta, ``colalib.learn.dz.store``) is not
     one."""
+    seed_runs: str | None = None
+    """A stage of every training-seed run of the study (``STUDY_SEEDS``) that this stage also reads: its key holds
+    their keys, it is invalid while they are, and the runner brings those runs up to date first (stage 08)."""
 
+
+STUDY_SEEDS: dict[str, tuple[int, ...]] = {"default": (1, 2), "paper": (1, 2)}
+"""The training-seed study: root seeds run besides a preset's own (0), each as the preset ``<preset>-seed<N>`` in
+``results/<preset>-seed<N>/``; stage 08 (``colalib.report.seed_study``) pools them. None for smoke (CI): its stage
+08 pools its one run."""
 
 SHIPPED_MODELS = ("theta_meta", "theta_base", "theta_maml", "Q_c", "Q_r")
 """The stage-01 models that stages 03-07 load (theta_c and theta_r are evaluated in stage 01 only)."""
@@ -53,6 +61,7 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("06_knowledge_transfer", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
     Stage("07_report", ("00_environment", "01_meta_training", "02_classifier", "03_cola_vs_baselines",
                         "04_filter_ablation", "05_k_tradeoff", "06_knowledge_transfer")),
+    Stage("08_seed_study", ("07_report",), seed_runs="07_report"),
 )}
 
 
@@ -86,6 +95,14 @@ class Pipeline:
         if name not in self.stages:
             raise ValueError(f"unknown stage {name!r}; choose from {list(self.stages)}")
         return self.stages[name]
+
+    def seed_pipelines(self, name: str) -> list[Pipeline]:
+        """The training-seed runs whose ``seed_runs`` stage stage ``name`` reads (``STUDY_SEEDS``; none for a
+        stage without ``seed_runs``)."""
+        if self.stage(name).seed_runs is None:
+            return []
+        return [Pipeline(f"{self.preset.name}-seed{k}", self.root, self.stages)
+                for k in STUDY_SEEDS.get(self.preset.name, ())]
 
     def notebook(self, name: str) -> Path:
         return self.root / "notebooks" / f"{name}.ipynb"
@@ -124,6 +141,9 @@ class Pipeline:
         if name not in self._keys:
             parts = {"stage": name, "inputs": self.inputs(name), "preset": self.preset.to_dict(),
                      "upstream": {u: self.key(u) for u in self.stage(name).upstream}}
+            seed_runs = {p.preset.name: p.key(self.stage(name).seed_runs) for p in self.seed_pipelines(name)}
+            if seed_runs:
+                parts["seed_runs"] = seed_runs
             self._keys[name] = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:20]
         return self._keys[name]
 
@@ -134,7 +154,12 @@ class Pipeline:
             return ["never run (no stage.json)"]
         if json.loads(record.read_text()).get("key") != self.key(name):
             return ["inputs changed (notebook, colalib code, preset, environment.lock or an upstream stage)"]
-        return self.output_problems(name)
+        seeds = []
+        for p in self.seed_pipelines(name):
+            bad = p.problems(self.stage(name).seed_runs)
+            if bad:
+                seeds.append(f"training-seed run {p.preset.name} {self.stage(name).seed_runs}: {bad[0]}")
+        return seeds + self.output_problems(name)
 
     def output_problems(self, name: str) -> list[str]:
         """Outputs listed in the stage's manifest that are missing or differ from their recorded sha256."""

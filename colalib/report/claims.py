@@ -11,6 +11,11 @@ Every test is a paired bootstrap over episodes (all methods of a stage share the
 
 Nothing here is written by hand: ``claims(preset)`` reads ``results/<preset>/<stage>/`` and ``paper`` holds the
 paper's reported numbers (with where they are in the paper).
+
+``claims([p0, p1, ...])`` pools runs (the training-seed study, ``colalib.report.seed_study``): the episodes of every
+run are concatenated, each run's episode seeds kept apart (``RUN_SEED_OFFSET``), so every paired bootstrap resamples
+the pooled episodes; the regret rule and the classifier's accuracy are recomputed from the pooled per-step and
+per-frame files, and a claim is untested when its policies miss a bar in any run.
 """
 
 from __future__ import annotations
@@ -58,6 +63,9 @@ for _key in FILTER_CLAIMS:
     PAPER[f"{_key}_full"], RESTS_ON[f"{_key}_full"] = PAPER[_key], RESTS_ON[_key]
 N_BOOT = 10_000
 """Bootstrap resamples of every CI the claims compute."""
+RUN_SEED_OFFSET = 2**33
+"""Run i's episode seeds are shifted by i x this when runs are pooled (seeds are below 2^32), so episodes of
+different runs never pair."""
 
 
 def _verdict(parts: list[str]) -> str:
@@ -109,11 +117,47 @@ def judge(rows: pd.DataFrame, failing: set[str]) -> pd.DataFrame:
     return rows.drop(columns="key")
 
 
-def claims(preset: str) -> pd.DataFrame:
-    """One row per claim of the paper, from the result files of ``preset`` (stages 01 to 06)."""
+class _Runs:
+    """The result files of one run or of several pooled ones (module docstring)."""
+
+    def __init__(self, presets: list[str]):
+        if not presets:
+            raise ValueError("claims need at least one preset, e.g. claims('default')")
+        self.presets = presets
+
+    def read(self, stage: str, name: str) -> pd.DataFrame:
+        reader = pd.read_parquet if name.endswith(".parquet") else pd.read_csv
+        frames = []
+        for i, p in enumerate(self.presets):
+            f = reader(results.require(p, stage, name))
+            frames.append(f.assign(seed=f["seed"] + i * RUN_SEED_OFFSET) if i and "seed" in f else f)
+        return pd.concat(frames, ignore_index=True)
+
+    def field(self, stage: str, name: str) -> int:
+        """A preset field recorded in the stage's manifest, the same in every run."""
+        values = {int(json.loads(results.require(p, stage).read_text())["preset_fields"][name]) for p in self.presets}
+        if len(values) != 1:
+            raise ValueError(f"the pooled runs {self.presets} differ in {name} ({sorted(values)}): pool runs of "
+                             "one preset at different root seeds")
+        return values.pop()
+
+    def failing(self) -> set[str]:
+        out = set()
+        for p in self.presets:
+            path = results.ROOT / "results" / p / "01_meta_training" / "competence.csv"
+            if path.exists():
+                out |= below_bar(pd.read_csv(results.require(p, "01_meta_training", "competence.csv")))
+        return out
+
+
+def claims(preset) -> pd.DataFrame:
+    """One row per claim of the paper, from the result files of ``preset`` (stages 01 to 06), or of a list of
+    presets pooled (module docstring)."""
+    runs = _Runs([preset] if isinstance(preset, str) else list(preset))
+    pooled = len(runs.presets) > 1  # else one run: its stages' own numbers
     rows = []
 
-    ev = pd.read_csv(results.require(preset, "01_meta_training", "evaluation_episodes.csv"))
+    ev = runs.read("01_meta_training", "evaluation_episodes.csv")
     by = _paired(ev.assign(cell=ev["policy"] + "@" + ev["mode"]), "cell")
     dc = _diff(by["theta_c@cloudy"], by["theta_r@cloudy"])
     dr = _diff(by["theta_r@rainy"], by["theta_c@rainy"])
@@ -122,7 +166,7 @@ def claims(preset: str) -> pd.DataFrame:
                      "each mode's specialist beats the other's (paired reward difference > 0)",
                      [_side(dc["ci_lo"], dc["ci_hi"]), _side(dr["ci_lo"], dr["ci_hi"])]))
 
-    ep3 = pd.read_csv(results.require(preset, "03_cola_vs_baselines", "episodes.csv"))
+    ep3 = runs.read("03_cola_vs_baselines", "episodes.csv")
     by3 = _paired(ep3, "method")
     ds = {m: _diff(by3["COLA"], by3[m]) for m in ("base", "MAML", "Q-mix")}
     rows.append(_row("COLA beats base, MAML and Q-mix", "cola_beats",
@@ -149,18 +193,22 @@ def claims(preset: str) -> pd.DataFrame:
                      f"oracle - meta {_fmt(dom)}", "paired reward difference oracle - unadapted theta_meta > 0",
                      [_side(dom["ci_lo"], dom["ci_hi"])]))
 
-    rule = pd.read_csv(results.require(preset, "03_cola_vs_baselines", "regret_rule.csv")).set_index("method")
+    H = runs.field("03_cola_vs_baselines", "horizon")
+    if pooled:
+        rule = pooled_regret_rule(runs.read("03_cola_vs_baselines", "steps.parquet"), sorted(set(ep3["seed"])), H)
+    else:
+        rule = pd.read_csv(results.require(runs.presets[0], "03_cola_vs_baselines", "regret_rule.csv"))
+        rule = rule.set_index("method")
     parts = regret_parts(rule)
     rows.append(_row("Only COLA's regret is sub-linear", "regret",
                      "; ".join(f"{m} {r['mean']:+.4f} [{r['ci_lo']:+.4f}, {r['ci_hi']:+.4f}]"
                                for m, r in rule.iterrows()),
                      "slope change of Reg(T) (second-half least-squares slope minus first-half, every T; "
                      "stats.regret_slope_change): COLA's CI below 0, every baseline's not below 0", parts))
-    H = int(json.loads(results.require(preset, "03_cola_vs_baselines").read_text())["preset_fields"]["horizon"])
 
-    st4_all = pd.read_parquet(results.require(preset, "04_filter_ablation", "steps.parquet"))
+    st4_all = runs.read("04_filter_ablation", "steps.parquet")
     st4_all = st4_all.assign(correct=((st4_all["belief"] > 0.5).astype(int) == st4_all["label"]).astype(float))
-    ep4_all = pd.read_csv(results.require(preset, "04_filter_ablation", "episodes.csv"))
+    ep4_all = runs.read("04_filter_ablation", "episodes.csv")
     # The weak classifier errs about as often as the paper's 91.7 % (stage 02): the paper's setting; the full one
     # is reported beside it.
     for cls_name, suffix, note in (("weak", "", " (classifier at the paper's accuracy)"),
@@ -184,7 +232,7 @@ def claims(preset: str) -> pd.DataFrame:
                          f"filter - classifier {_fmt(dw)}", "paired reward difference > 0",
                          [_side(dw["ci_lo"], dw["ci_hi"])]))
 
-    ep6 = pd.read_csv(results.require(preset, "06_knowledge_transfer", "episodes.csv"))
+    ep6 = runs.read("06_knowledge_transfer", "episodes.csv")
     parts, text = [], []
     for mode, g in ep6.groupby("mode", sort=False):
         v = _paired(g, "variant", "mean_speed")
@@ -195,8 +243,8 @@ def claims(preset: str) -> pd.DataFrame:
     rows.append(_row("g_c aggressive, g_r conservative in any mode", "speed", "; ".join(text),
                      "paired mean-speed differences g_c - meta > 0 and meta - g_r > 0 in every mode", parts))
 
-    ep5 = pd.read_csv(results.require(preset, "05_k_tradeoff", "episodes.csv"))
-    K0 = int(json.loads(results.require(preset, "05_k_tradeoff").read_text())["preset_fields"]["cola_K"])
+    ep5 = runs.read("05_k_tradeoff", "episodes.csv")
+    K0 = runs.field("05_k_tradeoff", "cola_K")
     dyn = _paired(ep5[ep5["mode"] == "dynamic"], "K")
     dk = {K: _diff(dyn[K0], dyn[K]) for K in dyn if K != K0}
     rows.append(_row(f"K = {K0} best in dynamic weather", "k_best",
@@ -216,13 +264,34 @@ def claims(preset: str) -> pd.DataFrame:
     rows.append(_row(f"K = {Kmin} has the largest variance", "k_variance", "; ".join(text),
                      "paired bootstrap of the std difference > 0, every mode and K", parts))
 
-    m2 = json.loads(results.require(preset, "02_classifier").read_text())["params"]
-    a, (lo, hi) = 100 * m2["test_accuracy"], (100 * x for x in m2["test_accuracy_ci_episodes"])
+    if pooled:
+        acc = pooled_accuracy(runs.read("02_classifier", "test_predictions.csv"))
+        a, lo, hi = (100 * acc[k] for k in ("mean", "ci_lo", "ci_hi"))
+    else:
+        m2 = json.loads(results.require(runs.presets[0], "02_classifier").read_text())["params"]
+        a, (lo, hi) = 100 * m2["test_accuracy"], (100 * x for x in m2["test_accuracy_ci_episodes"])
     rows.append(_row("Classifier accuracy >= 91.7 %", "classifier", f"{a:.2f} % [{lo:.2f}, {hi:.2f}]",
                      "test accuracy CI (over test episodes) above 91.7 %", [_side(lo, hi, 91.7)]))
-    competence = results.ROOT / "results" / preset / "01_meta_training" / "competence.csv"
-    table = pd.read_csv(results.require(preset, "01_meta_training", "competence.csv")) if competence.exists() else None
-    return judge(pd.DataFrame(rows), below_bar(table))
+    return judge(pd.DataFrame(rows), runs.failing())
+
+
+def pooled_regret_rule(steps: pd.DataFrame, seeds: list[int], horizon: int) -> pd.DataFrame:
+    """Stage 03's regret rule (``stats.regret_slope_change`` of every method against the oracle) on the pooled
+    per-step rewards (``steps``: method, seed, t, reward) of ``seeds``, indexed by method."""
+    cum = {m: stats.cumulative_rewards(g, seeds, horizon) for m, g in steps.groupby("method")}
+    return pd.DataFrame([{"method": m, **stats.regret_slope_change(cum["oracle"], c)} for m, c in cum.items()
+                         if m != "oracle"]).set_index("method")
+
+
+def pooled_accuracy(pred: pd.DataFrame, seed: int = 0) -> dict:
+    """The classifier's test accuracy over the pooled test frames (``pred``: mode, seed, label, p_rainy; rainy when
+    p_rainy > 0.5) with the CI of stage 02: a bootstrap over whole test episodes (N_BOOT resamples)."""
+    correct = ((pred["p_rainy"].to_numpy() > 0.5).astype(int) == pred["label"].to_numpy()).astype(float)
+    ep = pd.factorize(pred["mode"] + pred["seed"].astype(str))[0]
+    per_ep = pd.DataFrame({"ep": ep, "c": correct}).groupby("ep")["c"].agg(["sum", "count"]).to_numpy()
+    boot = np.random.default_rng(seed).integers(0, len(per_ep), (N_BOOT, len(per_ep)))
+    lo, hi = np.quantile(per_ep[boot, 0].sum(1) / per_ep[boot, 1].sum(1), [0.025, 0.975])
+    return {"mean": float(correct.mean()), "ci_lo": float(lo), "ci_hi": float(hi)}
 
 
 def regret_parts(rule: pd.DataFrame) -> list[str]:

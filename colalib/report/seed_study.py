@@ -1,0 +1,103 @@
+"""The claims and the paper's tables across training seeds: the pipeline at root seeds 0, 1, 2, side by side and pooled.
+
+A preset's study is its own run and the runs ``<preset>-seed<N>`` for N in ``colalib.pipeline.stages.STUDY_SEEDS``
+(``study_presets``; each a whole pipeline in ``results/<preset>-seed<N>/``, every seed derived from N). Stage 08
+reads them:
+
+- ``claims_by_seed``: for every claim, each run's verdict and CI (its stage 07 ``claims.csv``, one computation per
+  run) and the pooled verdict and CI (``colalib.report.claims.claims`` over all runs: the paired episodes of every
+  run resampled together), and how many runs agree with the pooled verdict. A claim whose policies miss a bar in
+  any run is untested when pooled.
+- ``seed_tables``: Table episodic, Table K and Table speed with each cell the mean over the runs of the run's
+  number (its stage 04 / 05 summary) and the standard deviation over the runs, the spread that training seeds
+  add to the episode spread within one run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from colalib.pipeline import results
+from colalib.report import claims as claims_mod
+from colalib.sim.weather import MODES
+
+
+def study_presets(base: str) -> list[str]:
+    """``base`` and its training-seed runs (``STUDY_SEEDS``; none for smoke)."""
+    from colalib.pipeline.stages import STUDY_SEEDS
+
+    return [base] + [f"{base}-seed{k}" for k in STUDY_SEEDS.get(base, ())]
+
+
+def _seed(preset: str) -> int:
+    from colalib.pipeline.config import get_preset
+
+    return get_preset(preset).seed
+
+
+def claims_by_seed(presets: list[str]) -> pd.DataFrame:
+    """One row per claim: the paper's number, for each run ``seed N: verdict`` and its CI, the pooled CI and
+    verdict, and ``agree``: how many runs' verdicts equal the pooled one."""
+    per_run = {p: pd.read_csv(results.require(p, "07_report", "claims.csv")) for p in presets}
+    pooled = claims_mod.claims(presets)
+    rows = []
+    for _, r in pooled.iterrows():
+        row = {"claim": r["claim"], "paper": r["paper"]}
+        verdicts = []
+        for p, table in per_run.items():
+            match = table[table["claim"] == r["claim"]]
+            if len(match) != 1:
+                raise ValueError(f"claim {r['claim']!r} is not once in {p}'s claims.csv: rerun its stage 07 "
+                                 f"(`make figures PRESET={p}`)")
+            m = match.iloc[0]
+            verdicts.append(m["verdict"])
+            row[f"seed {_seed(p)}"] = f"{m['verdict']}: {m['ours (95 % CI)']}"
+        row["pooled (95 % CI)"] = r["ours (95 % CI)"]
+        row["pooled verdict"] = r["verdict"]
+        row["agree"] = f"{sum(v == r['verdict'] for v in verdicts)} of {len(verdicts)}"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _spread(values: list[float], fmt: str) -> str:
+    """``mean ± sd`` over the runs (the sd with n - 1; only the mean for one run)."""
+    v = np.asarray(values, float)
+    if len(v) == 1:
+        return fmt.format(v[0]) + " (1 run)"
+    return f"{fmt.format(v.mean())} ± {fmt.format(v.std(ddof=1))}"
+
+
+def seed_tables(presets: list[str]) -> dict[str, pd.DataFrame]:
+    """Table episodic, Table K and Table speed over the runs (module docstring), keyed ``tab_episodic``,
+    ``tab_k_tradeoff``, ``tab_speed``."""
+    ep = [pd.read_csv(results.require(p, "04_filter_ablation", "summary.csv")).set_index(["classifier", "filter"])
+          for p in presets]
+    episodic = pd.DataFrame([{"belief": f, "classifier": c,
+                              "episodic accuracy (%)": _spread([100 * t.loc[(c, f), "episodic_accuracy"] for t in ep],
+                                                               "{:.2f}"),
+                              "average reward": _spread([t.loc[(c, f), "reward_mean"] for t in ep], "{:.1f}")}
+                             for c, f in ep[0].index])
+    ks = [pd.read_csv(results.require(p, "05_k_tradeoff", "summary.csv")).set_index(["K", "mode"]) for p in presets]
+    k_values = sorted({K for K, _ in ks[0].index})
+    k_table = pd.DataFrame([{"K": K, **{m.capitalize(): _spread([t.loc[(K, m), "mean"] for t in ks], "{:.1f}")
+                                        for m in MODES}} for K in k_values])
+    sp = [pd.read_csv(results.require(p, "05_k_tradeoff", "cola_speed.csv")).set_index("mode") for p in presets]
+    speed = pd.DataFrame([{"Algorithm": "COLA", **{m.capitalize(): _spread([t.loc[m, "mean"] for t in sp], "{:.2f}")
+                                                   for m in MODES}}])
+    return {"tab_episodic": episodic, "tab_k_tradeoff": k_table, "tab_speed": speed}
+
+
+def to_markdown(table: pd.DataFrame, presets: list[str]) -> str:
+    """``paper_figures/claims.md``: the per-run and pooled verdicts, with how they are made."""
+    from colalib.report.tables import to_markdown as md
+
+    runs = ", ".join(f"`results/{p}/`" for p in presets)
+    head = ("# The paper's claims, tested on our runs\n\nGenerated by `colalib.report.seed_study` (stage 08) from the "
+            f"result files of {len(presets)} training run(s), {runs} (never by hand). Each seed column is that run's "
+            "own test (its stage 07 `claims.csv`); *pooled* resamples the paired episodes of every run together "
+            "(`colalib.report.claims`); *agree* counts the runs whose verdict is the pooled one. Verdicts: "
+            "*reproduced* (every part's 95 % CI on the claimed side), *not reproduced* (some part's CI on the "
+            "opposite side), *inconclusive* (otherwise), *untested* (the claim's policies miss their competence "
+            "bars in stage 01's competence.csv, in any run when pooled; the CI is shown, not judged).\n\n")
+    return head + md(table)
