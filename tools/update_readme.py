@@ -42,7 +42,23 @@ def block_bench() -> str | None:
           if "neighbour_search_speedup" in b else []),
         "",
         f"Measured by `make bench` at commit `{_commit(b['provenance']['git_commit'])}`.",
+        *_train_throughput_lines(),
     ])
+
+
+def _train_throughput_lines() -> list[str]:
+    t = _load("results/benchmarks/train_throughput.json")
+    if t is None:
+        return []
+    return ["", "Training throughput (`benchmarks/train_throughput.py`, env steps/s on 2 cores, steady state: a short "
+            "and a long run per trainer, process start cancelled; `results/benchmarks/train_throughput.json`):", "",
+            "| trainer | steady state | end to end (long run) |", "|---|---|---|",
+            f"| synchronous A2C (16 envs, 2 worker processes) | {t['a2c_steps_per_s']} | "
+            f"{t['end_to_end_steps_per_s']['a2c']} |",
+            f"| asynchronous A3C (2 workers) | {t['a3c_steps_per_s']} | {t['end_to_end_steps_per_s']['a3c']} |",
+            f"| ratio (issue 13's bar: >= 2.5; {'met' if t['ratio'] >= 2.5 else 'not met'}) | {t['ratio']} | "
+            f"{t['end_to_end_ratio']} |", "",
+            f"Measured at commit `{_commit(t['provenance']['git_commit'])}`."]
 
 
 def block_cola_step() -> str | None:
