@@ -2,8 +2,8 @@
 
 A deviation from the paper (which trains A3C with 12 asynchronous workers), made for two measured reasons: with two
 asynchronous workers every run was a different draw (the claims table changed sign between runs), and a batched
-synchronous update is about twice the env steps per second on 2 cores (``benchmarks/train_throughput.py``). The
-asynchronous trainer stays available (``colalib.learn.a3c``).
+synchronous update is 1.7x the env steps per second on 2 cores (steady state, ``benchmarks/train_throughput.py``).
+The asynchronous trainer stays available (``colalib.learn.a3c``).
 
 One update (CleanRL's ``ppo_atari`` layout without the clipped epochs; SB3's A2C):
 
