@@ -182,7 +182,10 @@ def test_pooled_runs_keep_their_episodes_apart_and_one_run_is_its_own_table():
     tabs = seed_study.seed_tables(["smoke"])
     k = pd.read_csv(results.require("smoke", "05_k_tradeoff", "summary.csv")).set_index(["K", "mode"])
     first = tabs["tab_k_tradeoff"].iloc[0]
-    assert first["Cloudy"] == f"{k.loc[(first['K'], 'cloudy'), 'mean']:.1f} (1 run)"
+    assert list(tabs["tab_k_tradeoff"].columns) == ["K", "Cloudy", "Rainy", "Dynamic"]
+    for mode in ("cloudy", "rainy", "dynamic"):
+        assert first[mode.capitalize()] == f"{k.loc[(first['K'], mode), 'mean']:.1f} (1 run)"
+    assert list(tabs["tab_speed"].columns) == ["Algorithm", "Cloudy", "Rainy", "Dynamic"]
     assert seed_study._spread([1.0, 2.0, 3.0], "{:.1f}") == "2.0 ± 1.0"
     with pytest.raises(ValueError, match="at least one preset"):
         claims._Runs([])

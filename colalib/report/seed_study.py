@@ -20,7 +20,7 @@ import pandas as pd
 
 from colalib.pipeline import results
 from colalib.report import claims as claims_mod
-from colalib.sim.weather import MODES
+from colalib.sim.weather import WEATHERS
 
 
 def study_presets(base: str) -> list[str]:
@@ -81,10 +81,10 @@ def seed_tables(presets: list[str]) -> dict[str, pd.DataFrame]:
     ks = [pd.read_csv(results.require(p, "05_k_tradeoff", "summary.csv")).set_index(["K", "mode"]) for p in presets]
     k_values = sorted({K for K, _ in ks[0].index})
     k_table = pd.DataFrame([{"K": K, **{m.capitalize(): _spread([t.loc[(K, m), "mean"] for t in ks], "{:.1f}")
-                                        for m in MODES}} for K in k_values])
+                                        for m in WEATHERS}} for K in k_values])
     sp = [pd.read_csv(results.require(p, "05_k_tradeoff", "cola_speed.csv")).set_index("mode") for p in presets]
     speed = pd.DataFrame([{"Algorithm": "COLA", **{m.capitalize(): _spread([t.loc[m, "mean"] for t in sp], "{:.2f}")
-                                                   for m in MODES}}])
+                                                   for m in WEATHERS}}])
     return {"tab_episodic": episodic, "tab_k_tradeoff": k_table, "tab_speed": speed}
 
 
