@@ -171,6 +171,34 @@ def test_snapshot_choice_takes_the_best_mean_validation_return_over_the_models_m
     assert best == 1 and calls[-1][0] == "cloudy"
 
 
+def test_a_run_killed_in_its_second_model_keeps_the_first(tmp_results, monkeypatch):
+    """train_models saves each model as soon as it is trained: a run that dies in the second of two trainings keeps
+    the first (loaded, not retrained, next time) and trains only the second."""
+    import torch
+
+    from colalib.learn.nets import Actor, Critic
+
+    torch.manual_seed(0)
+    init = (Actor(), Critic(), {"key": "warm"})
+    runs = [("theta_c", "aligned"), ("theta_r", "aligned")]
+    trained = []
+
+    def fake_job(preset, name, objective, actor, critic, init_key, progress):
+        if name == "theta_r" and not trained[1:]:
+            trained.append("killed")
+            raise KeyboardInterrupt  # the session ends in the second training
+        trained.append(name)
+        key = models._rl_plan(preset, name, objective, init_key)[1]
+        return actor, critic, {"key": key, "curve": []}
+
+    monkeypatch.setattr(models, "rl_job", fake_job)
+    with pytest.raises(KeyboardInterrupt):
+        models.train_models(TINY, runs, init, progress=False, backend="joblib")
+    assert (models.model_dir(TINY) / "theta_c.pt").exists() and not (models.model_dir(TINY) / "theta_r.pt").exists()
+    out = models.train_models(TINY, runs, init, progress=False, backend="joblib")
+    assert trained == ["theta_c", "killed", "theta_r"] and list(out) == ["theta_c", "theta_r"]
+
+
 def test_training_runs_as_ray_tasks_give_the_weights_of_running_them_here(tmp_results):
     """Two smoke trainings (theta_c and theta_r from one warm start) as tasks on a local Ray instance and one after
     the other in this process: the same model files' weights, bit for bit."""

@@ -324,10 +324,13 @@ def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic,
     todo = [(stem, name, obj) for stem, (name, obj, key) in plans.items()
             if load(model_dir(preset) / f"{stem}.pt", key) is None]
     states = (init[0].state_dict(), init[1].state_dict())
-    outs = run_jobs(rl_job, [(preset, name, obj, *states, init[2]["key"], progress and backend == "joblib")
-                             for _, name, obj in todo], backend, cpus_per_job=2)
-    for (stem, _, _), (actor_state, critic_state, info) in zip(todo, outs):
-        save(model_dir(preset) / f"{stem}.pt", info["key"], info, actor=actor_state, critic=critic_state)
+
+    def keep(i, out):  # each model is saved as soon as it is trained: a run killed later keeps it
+        actor_state, critic_state, info = out
+        save(model_dir(preset) / f"{todo[i][0]}.pt", info["key"], info, actor=actor_state, critic=critic_state)
+
+    run_jobs(rl_job, [(preset, name, obj, *states, init[2]["key"], progress and backend == "joblib")
+                      for _, name, obj in todo], backend, cpus_per_job=2, on_result=keep)
     return {stem: load_actor_critic(preset, stem) for stem in plans}
 
 
