@@ -329,8 +329,13 @@ def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic,
         actor_state, critic_state, info = out
         save(model_dir(preset) / f"{todo[i][0]}.pt", info["key"], info, actor=actor_state, critic=critic_state)
 
-    run_jobs(rl_job, [(preset, name, obj, *states, init[2]["key"], progress and backend == "joblib")
-                      for _, name, obj in todo], backend, cpus_per_job=2, on_result=keep)
+    jobs = [(preset, name, obj, *states, init[2]["key"], progress and backend == "joblib") for _, name, obj in todo]
+    if backend == "joblib":  # one after the other here, each saved before the next starts
+        for i, job in enumerate(jobs):
+            keep(i, rl_job(*job))
+    else:  # all in flight at once on the cluster
+        for i, out in enumerate(run_jobs(rl_job, jobs, backend, cpus_per_job=2)):
+            keep(i, out)
     return {stem: load_actor_critic(preset, stem) for stem in plans}
 
 

@@ -35,29 +35,18 @@ def ray_init(n_cpus: int) -> None:
                  log_to_driver=False, configure_logging=False)
 
 
-def run_jobs(fn, jobs: list[tuple], backend: str | None = None, cpus_per_job: int = 1, on_result=None) -> list:
+def run_jobs(fn, jobs: list[tuple], backend: str | None = None, cpus_per_job: int = 1) -> list:
     """``[fn(*job) for job in jobs]``, in order: one after the other in this process (``joblib``: each job, e.g. a
     training run, already uses this machine's cores), or as Ray tasks of ``cpus_per_job`` CPUs each, all in flight at
     once (``ray``; default when ``RAY_ADDRESS`` is set). ``fn`` must be a module-level function whose result
-    depends only on its arguments, so both give the same results. ``on_result(i, result)`` is called in this process
-    as soon as job ``i`` has finished (e.g. to save it before the next one runs, so a killed run keeps it)."""
+    depends only on its arguments, so both give the same results."""
     backend = backend or default_backend()
-    done = on_result or (lambda i, r: None)
     if backend == "joblib":
-        out = []
-        for i, job in enumerate(jobs):
-            out.append(fn(*job))
-            done(i, out[-1])
-        return out
+        return [fn(*job) for job in jobs]
     if backend != "ray":
         raise ValueError(f"unknown backend {backend!r}; use 'joblib' or 'ray'")
     import ray
 
     ray_init(max(cpus_per_job, 1))
     task = ray.remote(num_cpus=cpus_per_job)(fn)
-    refs = [task.remote(*job) for job in jobs]
-    index, pending = {ref: i for i, ref in enumerate(refs)}, list(refs)
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        done(index[ready[0]], ray.get(ready[0]))
-    return ray.get(refs)
+    return ray.get([task.remote(*job) for job in jobs])
