@@ -80,9 +80,9 @@ def test_key_follows_code_not_notebook_metadata(tmp_path):
 
 
 def test_a_stage_over_the_training_seeds_runs_them_first_and_tracks_them(tmp_path):
-    """A stage with ``seed_runs`` (stage 08) at a preset with a seed study: the runner first brings that stage of
-    each training-seed run up to date (in its own results folder), the stage's key holds theirs, and a seed run
-    whose result is broken makes it invalid and is rerun alone."""
+    """A stage with ``seed_runs`` (stage 08) at a preset with a seed study: the runner runs the preset's own stages,
+    then brings that stage of each training-seed run up to date (in its own results folder), then the stage; its key
+    holds theirs, and a seed run whose result is broken makes it invalid and is rerun alone."""
     from colalib.pipeline.stages import STUDY_SEEDS
 
     stages = {"s1": Stage("s1"), "agg": Stage("agg", ("s1",), seed_runs="s1")}
@@ -91,8 +91,11 @@ def test_a_stage_over_the_training_seeds_runs_them_first_and_tracks_them(tmp_pat
     seeds = [f"default-seed{k}" for k in STUDY_SEEDS["default"]]
     assert [p.preset.name for p in pipe.seed_pipelines("agg")] == seeds and pipe.seed_pipelines("s1") == []
     assert Pipeline("smoke", root=root, stages=stages).seed_pipelines("agg") == []
-    times = runner.run(pipe, log=lambda *_: None)
+    lines = []
+    times = runner.run(pipe, log=lines.append)
     assert set(times) == {"s1", "agg"} | {f"{s}/s1" for s in seeds}
+    started = [line.split()[1].rstrip(":") for line in lines if line.endswith("running")]
+    assert started == ["default/s1", *(f"{s}/s1" for s in seeds), "default/agg"]  # this preset's own stages first
     for s in seeds:  # the seed runs ran their s1 only, in their own folders
         assert (root / "results" / s / "s1" / "manifest.json").exists()
         assert not (root / "results" / s / "agg").exists()

@@ -3,7 +3,8 @@
 ``run --preset P [--jobs N]`` (what ``make figures`` calls, with N = 2) executes the planned stages
 (``colalib.pipeline.stages.Pipeline.plan``) with papermill, up to N at a time, each once its upstream stages are
 done, and skips a stage whose results are still valid. Executed copies go to ``results/<P>/notebooks/``. A planned
-stage that reads the training-seed runs (stage 08) first has each of them run the same way.
+stage that reads the training-seed runs (stage 08) runs after this preset's other stages and after each of those
+runs has been brought up to date the same way (whole pipelines of hours each when their results are not valid).
 
 Before a stage runs, its record and manifest are removed, so a stage killed half-way (SIGTERM, Ctrl-C) leaves no
 manifest: a later stage's ``results.require`` refuses its outputs and the next ``run`` repeats it. The runner
@@ -64,15 +65,24 @@ def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, l
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r} (e.g. `make figures JOBS=2`)")
     todo = pipe.plan(targets, force)
-    times: dict[str, float] = {}
-    for name in todo:  # stage 08 reads the training-seed runs: bring them up to date first, one after the other
-        for seed_pipe in pipe.seed_pipelines(name):
-            sub = run(seed_pipe, [pipe.stage(name).seed_runs], force, log, jobs)
-            times.update({f"{seed_pipe.preset.name}/{k}": v for k, v in sub.items()})
     if not todo:
         for name in targets or pipe.stages:
             log(f"[stages] {pipe.preset.name}/{name}: up to date")
-    pending, running, failure = list(todo), {}, None
+    # This preset's own stages first; then, for a stage that reads the training-seed runs (stage 08), those runs
+    # one after the other, and then that stage.
+    over_seeds = [n for n in todo if pipe.seed_pipelines(n)]
+    times = _run_stages(pipe, [n for n in todo if n not in over_seeds], jobs, log)
+    for name in over_seeds:
+        for seed_pipe in pipe.seed_pipelines(name):
+            sub = run(seed_pipe, [pipe.stage(name).seed_runs], force, log, jobs)
+            times.update({f"{seed_pipe.preset.name}/{k}": v for k, v in sub.items()})
+    times.update(_run_stages(pipe, over_seeds, jobs, log))
+    return times
+
+
+def _run_stages(pipe: Pipeline, todo: list[str], jobs: int, log) -> dict[str, float]:
+    """The scheduling loop of ``run`` over ``todo`` (an upstream stage not in ``todo`` counts as done)."""
+    pending, running, times, failure = list(todo), {}, {}, None
 
     def kill_all():
         for proc, _, _ in running.values():
