@@ -44,7 +44,7 @@ gate_seeds = models.validation_seeds(preset, preset.gate_episodes)
 # it visits. The gate compares student and teacher on the same validation seeds in each weather: the student's crash
 # rate within 5 points of the teacher's and its mean return at least 0.9x the teacher's, with sampled actions. The
 # warm start is the fitted student with its logits divided by the temperature chosen on the temperature seeds (its
-# sampled actions spread where the fit is unsure; `colalib.learn.dagger.sharpen`), disjoint from the gate's.
+# sampled actions spread where the fit is unsure; `colalib.learn.temperature.sharpen`), disjoint from the gate's.
 
 # %%
 # %%compute

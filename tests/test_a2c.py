@@ -106,6 +106,38 @@ def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
         VecEnv([EnvSpec("rainy", 30)], workers=0).labels()
 
 
+def test_vecenv_dithered_labels_are_keyed_by_seed_and_step_and_survive_a_replay():
+    """With ``teacher_dither`` a label is the dithering teacher's draw seeded by (episode seed, step): the same as a
+    single env's teacher seeded that way, and the same after ``replay`` rebuilds the env (a resumed run's labels)."""
+    from colalib.sim.drivers import LaneFollower
+
+    specs = [EnvSpec("cloudy", 40, n_npc=0, teacher_mps=11.0, teacher_dither=True),
+             EnvSpec("rainy", 40, n_npc=0, teacher_mps=11.0, teacher_dither=True)]
+    teacher = LaneFollower(11.0, cruise_gain=0.0, dither=True)
+    singles = [DynamicWeatherDriving(mode=s.mode, horizon=40, n_npc=0) for s in specs]
+    for env, seed in zip(singles, (5, 6)):
+        env.reset(seed=seed)
+    recorded = []
+    with VecEnv(specs, workers=0) as venv:
+        venv.reset({0: 5, 1: 6})
+        for _ in range(30):
+            labels, _ = venv.labels()
+            want = []
+            for env, seed in zip(singles, (5, 6)):
+                teacher.seed_dither((seed, env.t))
+                want.append(teacher.label(env)[0])
+            assert labels.tolist() == want
+            recorded.append(labels.tolist())
+            actions = [int(a) for a in labels]
+            venv.step(actions)
+            for env, a in zip(singles, actions):
+                env.step(a)
+        assert len({tuple(r) for r in recorded}) > 1  # the draws vary: Bear Forward and Accelerate Forward
+        history = [r[1] for r in recorded]
+        venv.replay({1: (6, history[:12])})
+        assert venv.labels()[0].tolist()[1] == recorded[12][1]
+
+
 def test_teacher_term_is_the_cross_entropy_on_the_selected_states_by_hand():
     from colalib.learn.a2c import teacher_term
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from colalib.learn import dagger
+from colalib.learn import dagger, temperature
 from colalib.learn.nets import Actor
 from colalib.pipeline.config import get_preset
 from colalib.sim.actions import N_ACTIONS
@@ -86,6 +86,24 @@ def test_teacher_round_labels_every_state_with_the_teachers_action():
             a = int(torch.multinomial(torch.softmax(student(torch.as_tensor(obs[None]).float() / 127.5 - 1)[0], 0),
                                       1, generator=gen))
         obs, *_ = env.step(a)
+
+
+def test_dithered_teacher_round_is_its_own_drive_and_mixes_the_throttle_levels():
+    """``teacher_dither``: the recorded teacher round (beta = 1) is the dithering teacher's own drive from the
+    episode seed (``run_episode`` seeds it by ``reset``), and its straight free-road labels mix Bear Forward and
+    Accelerate Forward (11 m/s: feed-forward 0.55); the same seed gives the same labels."""
+    from colalib.sim.actions import ACTION_NAMES
+    from colalib.sim.drivers import run_episode
+    from colalib.sim.env import make_env
+
+    cfg = dagger.DaggerConfig(teacher_mps=11.0, teacher_dither=True)
+    ep = dagger._episode(SMOKE, "cloudy", 5, 200, None, 1.0, 0.0, dagger.teacher(cfg))
+    ref = run_episode(make_env(SMOKE, "cloudy", horizon=200), dagger.teacher(cfg), 5)
+    assert ep["return"] == ref["reward"] and ep["length"] == ref["steps"]
+    names = [ACTION_NAMES[a] for a in ep["label"]]
+    assert "Accelerate Forward" in names and "Bear Forward" in names
+    again = dagger._episode(SMOKE, "cloudy", 5, 200, None, 1.0, 0.0, dagger.teacher(cfg))
+    np.testing.assert_array_equal(again["label"], ep["label"])
 
 
 def test_perturbed_segments_are_driven_by_the_reckless_driver_and_labelled_by_the_teacher():
@@ -273,13 +291,13 @@ def test_sharpen_divides_the_logits_by_the_temperature():
     with torch.no_grad():
         logits = actor(obs).double()
         for t in (1.0, 0.5, 2.0):
-            probs = torch.softmax(dagger.sharpen(actor, t)(obs).double(), 1)
+            probs = torch.softmax(temperature.sharpen(actor, t)(obs).double(), 1)
             ref = torch.exp(logits / t) / torch.exp(logits / t).sum(1, keepdim=True)
             torch.testing.assert_close(probs, ref, rtol=1e-5, atol=1e-7)
     assert torch.equal(_flat(actor), before)  # a copy: the fitted actor is unchanged
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="temperature must be a positive number"):
-            dagger.sharpen(actor, bad)
+            temperature.sharpen(actor, bad)
 
 
 def test_pick_temperature_takes_the_best_mean_over_weathers_and_the_larger_on_ties():
@@ -289,8 +307,8 @@ def test_pick_temperature_takes_the_best_mean_over_weathers_and_the_larger_on_ti
             {"temperature": 0.5, "mode": "rainy", "mean_reward": 40.0},  # mean 75: a crash in rain costs it
             {"temperature": 0.7, "mode": "cloudy", "mean_reward": 95.0},
             {"temperature": 0.7, "mode": "rainy", "mean_reward": 95.0}]
-    assert dagger.pick_temperature(rows) == 0.7
+    assert temperature.pick_temperature(rows) == 0.7
     tie = [{"temperature": t, "mode": "cloudy", "mean_reward": 1.0} for t in (0.4, 0.8, 0.6)]
-    assert dagger.pick_temperature(tie) == 0.8
+    assert temperature.pick_temperature(tie) == 0.8
     with pytest.raises(ValueError, match="at least one row"):
-        dagger.pick_temperature([])
+        temperature.pick_temperature([])

@@ -313,6 +313,29 @@ def test_feed_forward_cruise_settles_at_the_target_speed_in_every_weather():
         assert abs(env.ego.speed - 10.0) < 0.2, (mode, env.ego.speed)
 
 
+def test_dither_rounds_the_throttle_so_its_mean_is_the_command():
+    """``LaneFollower.dither``: a straight command between two throttle levels (0.55 between Bear Forward 0.5 and
+    Accelerate Forward 0.75) is the upper one with probability (0.55 - 0.5) / 0.25 = 0.2 and the lower one
+    otherwise; a command on a level, a brake and a command above the column's top level are never dithered; the
+    draws repeat with the seed; without dither the nearest action comes back."""
+    from colalib.sim.actions import ACTION_NAMES, nearest_action
+
+    names = {name: i for i, name in enumerate(ACTION_NAMES)}
+    driver = LaneFollower(11.0, cruise_gain=0.0, dither=True)
+    with pytest.raises(RuntimeError, match="reset"):
+        driver._discrete(0.55, 0.0)
+    driver.seed_dither(3)
+    draws = np.array([driver._discrete(0.55, 0.0) for _ in range(20_000)])
+    assert set(np.unique(draws)) == {names["Bear Forward"], names["Accelerate Forward"]}
+    share = float(np.mean(draws == names["Accelerate Forward"]))
+    assert abs(share - 0.2) < 4 * np.sqrt(0.2 * 0.8 / len(draws)), share
+    driver.seed_dither(3)
+    assert [driver._discrete(0.55, 0.0) for _ in range(50)] == draws[:50].tolist()
+    for throttle, steer in ((0.5, 0.0), (-0.3, 0.0), (-1.0, 0.4), (0.9, 0.5), (0.55, -0.5)):
+        assert all(driver._discrete(throttle, steer) == nearest_action(throttle, steer) for _ in range(200))
+    assert LaneFollower(11.0, cruise_gain=0.0)._discrete(0.55, 0.0) == names["Bear Forward"]
+
+
 def test_fast_neighbour_search_equals_highway_env():
     """LoopRoad.neighbour_vehicles vs the stock Road method on recorded traffic, for every car and every lane of
     its segment (10 IDM cars, so cars meet on shared and connected lanes). Both project the cars with the same lane

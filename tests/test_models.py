@@ -46,17 +46,17 @@ def test_a_current_warm_start_loads_without_the_student(tmp_results, monkeypatch
 def test_warm_start_is_the_student_at_the_chosen_temperature(tmp_results):
     import torch
 
-    from colalib.learn import dagger
+    from colalib.learn import temperature
 
     actor, _, info = models.train_warmstart(TINY, progress=False)
     student, _ = models.train_student(TINY, progress=False)
     assert info["temperature"] in TINY.warm_temperatures
     assert {(r["temperature"], r["mode"]) for r in info["temperature_rows"]} == \
         {(t, m) for t in TINY.warm_temperatures for m in ("cloudy", "rainy")}
-    assert info["temperature"] == dagger.pick_temperature(info["temperature_rows"])
+    assert info["temperature"] == temperature.pick_temperature(info["temperature_rows"])
     assert info["temperature_seeds"] == models.temperature_seeds(TINY)
     assert not set(info["temperature_seeds"]) & set(models.validation_seeds(TINY, TINY.gate_episodes))
-    want = models.rounded(dagger.sharpen(student, info["temperature"]).state_dict())
+    want = models.rounded(temperature.sharpen(student, info["temperature"]).state_dict())
     for k, v in actor.state_dict().items():
         torch.testing.assert_close(v, want[k], rtol=0, atol=0)
 

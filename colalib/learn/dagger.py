@@ -16,6 +16,28 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
   and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. The
   teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL.
+- **Throttle labels that leave RL something to explore** (``TEACHER_DITHER``, ``LaneFollower.dither``). With
+  nearest rounding, the 10 m/s teacher's free-road command (feed-forward throttle 0.5) is always Bear Forward, and
+  no label ever has a throttle above 0.5 on a free road, so the student gives the faster actions no mass: over a
+  validation episode (cloudy, the warm start of the second full default run) the sharpened warm start's mean
+  P(Forward) was 0.0016 and P(Accelerate Forward) below 1e-5 (the fit at T = 1: 0.0022 / 0.0008). RL from it cannot
+  discover driving faster, which is what theta_c must learn to reach its bar (0.9 x the fast scripted driver):
+  theta_c's validation return stayed at 92-97 (V 0.80-0.83) over 300k steps, and neither a tenth of the entropy
+  weight (0.001) nor a fifth of the KL weight (0.02) moved its speed in 150k-step probes (validation V 0.75-0.83;
+  the latter crashed in 15 % / 10 % of validation episodes at 50k / 100k steps); adding even 32 to the fast
+  actions' logits raised V only from 0.81 to 0.83. A dithered teacher rounds its throttle stochastically between
+  the two levels that bracket it, so the expected throttle is the command and, at an off-grid target speed, the
+  labels mix the levels in a proportion the student can learn (at 11 m/s: 0.2 Accelerate Forward on a straight).
+  Measured on 30 validation seeds (``validation_seeds(preset, 30)``), the dithered teacher (cruise gain 0):
+  11 m/s 100.7 / 101.0 at V 0.82 / 0.83, 12 m/s 105.2 / 105.7 at V 0.84 / 0.84, no crash (cloudy / rainy).
+  A default-preset probe with the 11 m/s dithered teacher (otherwise this module's defaults; 1441 s of DAgger,
+  139,115 labelled states; T = 0.6 chosen on the temperature seeds: 97.5 / 102.6, no crash) gave the faster
+  actions mass (P(Accelerate Forward) 0.048 on average over the same episode, 0.088 at T = 1), but RL from it
+  (``models``' settings, 300k steps, snapshots at 100k / 200k / 300k on 20 validation seeds) still fell short:
+  theta_c in cloudy 99.1 / 101.7 / 101.4 at V 0.82-0.84, no crash (the fast scripted driver: 124.8 on the same
+  seeds, so the bar there is 112.3); theta_r in rain got faster and crashed more, 15 / 20 / 25 % (return -14.0 /
+  -27.9 / -49.7). So the dither is an option (``TEACHER_DITHER = False``): exploration alone did not make RL
+  reach the specialists' bars in this budget.
 - **Standing cars in the data** (``hazard``, ``colalib.sim.hazards``). Every crash of the first full default run's
   student (4 of 30 rain gate episodes, 1 of 30 cloudy) was a rear-end collision with a standing or crawling car
   that the teacher braked for at 19-20 m and the student (greedy and sampled alike) at about 8 m; on the wet road
@@ -66,22 +88,8 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   camera image moves the lane markings, so the steering labels (a function of the lateral offset and heading the
   image shows) no longer match it; with ``augment = 4`` and ``perturb = 0.3`` the student drove at V 0.35 / 0.45
   instead of 0.73 / 0.68 (return ratio 0.26 / 0.33).
-- **A sharper policy than the fit** (``sharpen``, ``choose_temperature``): the fitted student's action distribution
-  matches the teacher's labels in each state only as well as two 84 x 84 frames tell the states apart, so where it
-  is unsure it spreads its mass, and sampling that spread (evaluation samples actions, as the paper's stochastic
-  policies act) drives slower than what it has learned: the d10 student of the list above returned 0.82 / 0.86 of
-  the teacher with sampled actions and 1.09 / 1.09 with greedy ones (30 gate seeds per weather, no crash either
-  way). The warm start is therefore the fitted actor with its logits divided by a temperature ``T <= 1`` (the output
-  layer scaled by 1 / T: the same network, pi_T(a|s) proportional to pi(a|s)^(1/T)), T chosen among
-  ``preset.warm_temperatures`` by the best mean return over cloudy and rainy on the temperature seeds
-  (``colalib.learn.models.temperature_seeds``, spawn key 14, disjoint from the gate's, the snapshots' and every
-  evaluation stream). Measured on the d10 student (a probe, 20 seeds per weather disjoint from the gate's; cloudy /
-  rainy, mean return at mean speed V): T = 1: 81.2 / 87.8 at V 0.75 / 0.78; T = 0.6: 96.4 / 101.2 at 0.83 / 0.85;
-  T = 0.4: 101.5 / 69.9 (two crashes in rain); T = 0.25: 101.9 / 104.3 at 0.85 / 0.86, no crash. On the 30 gate seeds
-  per weather the d10 student at T = 0.25 returned 107.7 / 108.1 against the teacher's 99.2 / 99.7 (1.09x, V 0.88 vs
-  0.82, no crash in 60 sampled and 60 greedy episodes): it passes the gate, which the fit (T = 1) did not (the
-  stage's ``warm_start_temperature.csv`` and ``warm_start_gate.csv`` have the numbers of the shipped run). T = 1
-  (the fit as it is) stays a candidate, so ``warm_temperatures = (1.0,)`` is the plain DAgger student.
+- **A sharper policy than the fit**: the warm start is the fitted student at a temperature chosen on validation
+  seeds (``colalib.learn.temperature``).
 
 ``colalib.report.competence.warm_start_gate`` gates the student against the teacher, seed by seed.
 """
@@ -107,6 +115,8 @@ the mode-agnostic teacher stays at 10 m/s and driving faster in cloudy weather i
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_GAP_RULE = "time_gap"
+TEACHER_DITHER = False
+"""Whether the teacher's throttle is stochastically rounded (``LaneFollower.dither``)."""
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 FOLLOW_WEIGHT = 1.0
 """Weight of a car-following state's cross-entropy (other states: 1; module docstring)."""
@@ -140,6 +150,8 @@ class DaggerConfig:
     teacher_cruise_gain: float = TEACHER_CRUISE_GAIN
     teacher_gap_rule: str = TEACHER_GAP_RULE
     """Stage 00's ``time_gap`` (default) or ``clear_distance`` (``LaneFollower.gap_rule``; module docstring)."""
+    teacher_dither: bool = TEACHER_DITHER
+    """The teacher's throttle stochastically rounded (``LaneFollower.dither``; module docstring)."""
     follow_weight: float = FOLLOW_WEIGHT
     """Weight of the states in which the car ahead limits the teacher's speed (module docstring)."""
     balance: float = 0.0
@@ -169,7 +181,7 @@ def teacher(cfg: DaggerConfig):
     from colalib.sim.drivers import LaneFollower
 
     return LaneFollower(target_speed=cfg.teacher_mps, cruise_gain=cfg.teacher_cruise_gain,
-                        gap_rule=cfg.teacher_gap_rule)
+                        gap_rule=cfg.teacher_gap_rule, dither=cfg.teacher_dither)
 
 
 def reckless(cfg: DaggerConfig):
@@ -195,6 +207,7 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(int(seed))
     obs, _ = env.reset(seed=seed)
+    driver.seed_dither(seed)
     if hazard is not None:
         hazard.reset(hazard_rng(seed))
     xs, labels, follow, total, done, info, perturbed = [], [], [], 0.0, False, {}, False
@@ -351,50 +364,3 @@ def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True) -> 
         record["rounds"].append({"round": r, "samples": int(len(data["label"])), "episodes": new["episodes"],
                                  "curve": curve})
     return student, record
-
-
-def sharpen(actor: Actor, temperature: float) -> Actor:
-    """A copy of ``actor`` whose logits are divided by ``temperature`` (its output layer scaled by 1 / T), so
-    pi_T(a|s) = softmax(logits(s) / T); T = 1 returns an unchanged copy, T < 1 sharpens, T > 1 flattens."""
-    if not np.isfinite(temperature) or temperature <= 0:
-        raise ValueError(f"temperature must be a positive number, got {temperature!r} (1.0 keeps the policy)")
-    out = copy.deepcopy(actor)
-    with torch.no_grad():
-        out.head.weight.div_(temperature)
-        out.head.bias.div_(temperature)
-    return out
-
-
-def pick_temperature(rows: list[dict]) -> float:
-    """The temperature with the best mean return over its rows (one per weather); ties: the larger temperature
-    (the smaller change to the fitted policy)."""
-    if not rows:
-        raise ValueError("pick_temperature needs at least one row (temperature, mode, mean_reward)")
-    scores: dict[float, list[float]] = {}
-    for r in rows:
-        scores.setdefault(float(r["temperature"]), []).append(float(r["mean_reward"]))
-    return max(scores, key=lambda t: (float(np.mean(scores[t])), t))
-
-
-def choose_temperature(preset, student: Actor, temperatures, seeds: list[int], n_jobs: int = 2,
-                       progress: bool = True) -> tuple[float, list[dict]]:
-    """Evaluate ``sharpen(student, T)`` for every T of ``temperatures`` on ``seeds`` in cloudy and rainy weather
-    (sampled actions, as evaluation acts) and pick one (``pick_temperature``). Returns (T, one row per temperature
-    and weather: episodes, mean return, crash rate, mean speed)."""
-    from colalib.learn.agents import PolicyAgent
-    from colalib.sim.rollout import evaluate
-    from colalib.sim.weather import MODES
-
-    temperatures = [float(t) for t in temperatures]
-    if not temperatures:
-        raise ValueError("choose_temperature needs at least one temperature, e.g. (1.0,)")
-    rows = []
-    for t in temperatures:
-        agent = PolicyAgent(sharpen(student, t))
-        for mode in MODES:
-            df, _ = evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, progress=progress,
-                             desc=f"warm-start temperature {t:g} {mode}")
-            rows.append({"temperature": t, "mode": mode, "episodes": len(seeds),
-                         "mean_reward": float(df["reward"].mean()), "crash_rate": float(df["collided"].mean()),
-                         "mean_speed": float(df["mean_speed"].mean())})
-    return pick_temperature(rows), rows

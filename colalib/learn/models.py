@@ -20,6 +20,16 @@ on validation seeds (``validation_seeds``, disjoint from every evaluation stream
 model (``choose_snapshot``), and the choice is recorded in the model's info. ``preset.trainer = "a3c"`` trains with
 the paper's asynchronous A3C (``colalib.learn.a3c``) from the same warm start instead (no snapshots).
 
+What RL adds to the warm start, measured (the specialists' bars are not met yet): in the third full default run
+(7602ef1) theta_c's six snapshots returned 92.5-97.0 on the validation seeds (V 0.80-0.83, the warm start's) and
+theta_r's flipped between 16-17 and 99-100 (one crash in 10 or none). Probes, default preset, 20 validation seeds
+(``validation_seeds(preset, 20)``; the fast scripted driver returns 124.8 there, 0.9x of it is 112.3), snapshots
+by env steps: entropy weight 0.001: 87.2 / 94.4 / 95.6 at 50k / 100k / 150k; KL weight 0.02: 32.2 / 51.5 / 98.2
+(15 / 10 / 0 % crashes); from the dithered warm start (``dagger.TEACHER_DITHER``; 100k / 200k / 300k): cloudy 99.1 /
+101.7 / 101.4, rain -14.0 / -27.9 / -49.7 (15 / 20 / 25 % crashes); the same with 64-step returns: cloudy 96.8 /
+32.9 / 11.3 (0 / 10 / 15 %), rain -19.8 / -15.9 / -18.5 (15 % each). In 300k steps the trainer does not move the
+warm start toward the bars; the runs drift, in rain toward faster driving that crashes more.
+
 A model file is reused only when its key (code of the modules it depends on, its configuration and its parents'
 keys) matches, so editing the code or the preset retrains exactly what changed. Model files store the weights in
 float16 (half the bytes, so a preset's models fit in git) and every use of a model reads its file, so every number
@@ -37,6 +47,7 @@ from pathlib import Path
 import torch
 
 from colalib.learn import a2c, a3c, dagger
+from colalib.learn import temperature as sharpening
 from colalib.learn.nets import Actor, Critic
 from colalib.pipeline import results
 from colalib.pipeline.fingerprint import code_hash
@@ -156,7 +167,7 @@ def a3c_config(preset, name: str) -> a3c.A3CConfig:
 
 
 def temperature_seeds(preset, n: int | None = None) -> list[int]:
-    """Seeds on which the warm start's temperature is chosen (``dagger.choose_temperature``): spawn key 14, disjoint
+    """Seeds on which the warm start's temperature is chosen (``sharpening.choose_temperature``): spawn key 14, disjoint
     from the gate's and the snapshots' (key 12) and from every evaluation stream."""
     from colalib.pipeline.seeding import spawn_seeds
 
@@ -198,24 +209,24 @@ def train_student(preset, progress: bool = True) -> tuple[Actor, dict]:
 
 def train_warmstart(preset, progress: bool = True) -> tuple[Actor, Critic, dict]:
     """The warm start: the DAgger student (``train_student``) sharpened by the temperature chosen on the temperature
-    seeds (``dagger.choose_temperature`` over ``preset.warm_temperatures``). The critic in the file is an untrained
+    seeds (``sharpening.choose_temperature`` over ``preset.warm_temperatures``). The critic in the file is an untrained
     one of the run's seed: each RL run fits its own critic first. Its info adds ``temperature`` and
     ``temperature_rows`` (every candidate's validation numbers) to the student's. A current ``warmstart.pt`` is
     used as it is: the student is neither loaded nor trained (``student_key``)."""
     seeds = temperature_seeds(preset)
-    key = make_key("warmstart", student_key(preset), code_hash(dagger.__name__), list(preset.warm_temperatures),
-                   seeds)
+    key = make_key("warmstart", student_key(preset), code_hash(dagger.__name__, sharpening.__name__),
+                   list(preset.warm_temperatures), seeds)
     path = model_dir(preset) / "warmstart.pt"
     if load(path, key) is None:
         student, sinfo = train_student(preset, progress)
         t0 = time.perf_counter()
-        temperature, rows = dagger.choose_temperature(preset, student, preset.warm_temperatures, seeds,
+        temperature, rows = sharpening.choose_temperature(preset, student, preset.warm_temperatures, seeds,
                                                       progress=progress)
         torch.manual_seed(preset.seed)
         info = {**sinfo, "key": key, "student_key": sinfo["key"], "temperature": temperature,
                 "temperature_rows": rows, "temperature_seeds": seeds,
                 "seconds_temperature": time.perf_counter() - t0}
-        save(path, key, info, actor=dagger.sharpen(student, temperature), critic=Critic())
+        save(path, key, info, actor=sharpening.sharpen(student, temperature), critic=Critic())
     return load_actor_critic(preset, "warmstart")
 
 

@@ -29,6 +29,10 @@ class EnvSpec:
     label of the current state ``VecEnv.labels`` returns."""
     teacher_cruise_gain: float = 0.0
     teacher_gap_rule: str = "time_gap"
+    teacher_dither: bool = False
+    """The teacher's throttle stochastically rounded (``LaneFollower.dither``), its draw in each state seeded by
+    (episode seed, step), so a label does not depend on which labels were asked for before it (a replayed env
+    gives the same ones)."""
 
 
 def _make(spec: EnvSpec):
@@ -51,16 +55,23 @@ class _Block:
 
         self.envs = [_make(s) for s in specs]
         self.teachers = [LaneFollower(s.teacher_mps, cruise_gain=s.teacher_cruise_gain,
-                                     gap_rule=s.teacher_gap_rule) if s.teacher_mps > 0
+                                     gap_rule=s.teacher_gap_rule, dither=s.teacher_dither) if s.teacher_mps > 0
                          else None for s in specs]
+        self.seeds = [0] * len(specs)
 
     def labels(self, _=None) -> list[tuple[int, bool]]:
         """The teacher's action in each env's current state and whether the car ahead limits its speed."""
         if any(t is None for t in self.teachers):
             raise ValueError("VecEnv.labels needs every EnvSpec to have teacher_mps > 0")
-        return [t.label(env) for t, env in zip(self.teachers, self.envs)]
+        out = []
+        for t, env, seed in zip(self.teachers, self.envs, self.seeds):
+            t.seed_dither((seed, env.t))
+            out.append(t.label(env))
+        return out
 
     def reset(self, items: list[tuple[int, int]]) -> list[np.ndarray]:
+        for i, seed in items:
+            self.seeds[i] = int(seed)
         return [self.envs[i].reset(seed=int(seed))[0] for i, seed in items]
 
     def step(self, actions: list[int]):
@@ -73,6 +84,7 @@ class _Block:
     def replay(self, items: list[tuple[int, int, list[int]]]) -> list[np.ndarray]:
         obs_out = []
         for i, seed, actions in items:
+            self.seeds[i] = int(seed)
             obs, _ = self.envs[i].reset(seed=int(seed))
             for a in actions:
                 obs, *_ = self.envs[i].step(int(a))

@@ -91,7 +91,7 @@ class Preset:
     oracle_replan: int
     """The oracle re-solves every this many steps (cost saving; 1 = every step)."""
     warm_temperatures: tuple[float, ...] = (1.0, 0.6, 0.4, 0.25)
-    """Candidate temperatures of the warm start's logits (``colalib.learn.dagger.sharpen``); stage 01 keeps the one
+    """Candidate temperatures of the warm start's logits (``colalib.learn.temperature.sharpen``); stage 01 keeps the one
     with the best mean return on the temperature seeds (1.0: the fitted DAgger student as it is)."""
     temperature_episodes: int = 20
     """Episodes per weather and candidate temperature (``models.temperature_seeds``)."""

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.road.lane import CircularLane
 
-from colalib.sim.actions import nearest_action
+from colalib.sim.actions import ACTIONS, nearest_action
 from colalib.sim.agent import BaseAgent
 from colalib.sim.env import DT, DynamicWeatherDriving
 from colalib.sim.track import TRAVEL_LANE
@@ -64,6 +64,12 @@ class LaneFollower(BaseAgent):
     needs only what a camera shows, the DAgger teacher's; ``colalib.learn.dagger``)."""
     clear_decel: float = 3.0
     """The deceleration (m/s^2) the ``clear_distance`` rule plans with (below the wet road's grip, 0.45 g)."""
+    dither: bool = False
+    """Round a non-negative throttle command stochastically between the two throttle levels of the action set
+    (at the nearest action's steer) that bracket it, so the *expected* throttle is the command: at 11 m/s the
+    feed-forward 0.55 on a straight is Bear Forward (0.5) 4 times in 5 and Accelerate Forward (0.75) once, where
+    nearest rounding always gives 0.5 and caps the cruise at 10 m/s. The draws come from a generator seeded
+    with the episode seed (``reset``). Brake commands are never dithered."""
 
     def __post_init__(self):
         if self.gap_rule not in GAP_RULES:
@@ -115,27 +121,54 @@ class LaneFollower(BaseAgent):
         return self._plan(env)[2]
 
     def action(self, env: DynamicWeatherDriving) -> int:
-        """The discrete action nearest to ``command(env)``."""
-        return nearest_action(*self.command(env))
+        """The discrete action for ``command(env)``: the nearest one (``dither``: stochastically rounded)."""
+        return self._discrete(*self.command(env))
 
     def label(self, env: DynamicWeatherDriving) -> tuple[int, bool]:
         """What a teacher labels a state with: ``(action(env), following(env))`` from one ``_plan``."""
         throttle, steer, following = self._plan(env)
-        return nearest_action(throttle, steer), following
+        return self._discrete(throttle, steer), following
+
+    def _discrete(self, throttle: float, steer: float) -> int:
+        a = nearest_action(throttle, steer)
+        if not self.dither or throttle < 0:
+            return a
+        column = np.flatnonzero((ACTIONS[:, 1] == ACTIONS[a, 1]) & (ACTIONS[:, 0] >= 0))
+        levels = ACTIONS[column, 0]
+        below, above = levels <= throttle, levels > throttle
+        if not below.any() or not above.any():
+            return a
+        lo, hi = column[below][np.argmax(levels[below])], column[above][np.argmin(levels[above])]
+        p_hi = (throttle - ACTIONS[lo, 0]) / (ACTIONS[hi, 0] - ACTIONS[lo, 0])
+        return int(hi if self._rng().random() < p_hi else lo)
+
+    def _rng(self) -> np.random.Generator:
+        if getattr(self, "_dither_rng", None) is None:
+            raise RuntimeError("a dithering LaneFollower draws from a generator seeded by reset(seed, env); call "
+                               "reset first (or seed_dither(seed))")
+        return self._dither_rng
+
+    def seed_dither(self, seed) -> None:
+        """Seed the dither's generator with an int or a tuple of ints (``reset`` does it with the episode seed)."""
+        seed = (seed,) if np.isscalar(seed) else tuple(seed)
+        self._dither_rng = np.random.default_rng([*(int(x) for x in seed), 0xD17])
 
     def reset(self, seed: int, env=None) -> None:
         if env is None:
             raise ValueError("a scripted driver reads the live env: reset(seed, env)")
         super().reset(seed, env)
         self.env = env
+        self.seed_dither(seed)
 
     def act(self, obs, info=None) -> int:
         return self.action(self.env)
 
 
 def run_episode(env, driver, seed: int, max_steps: int | None = None) -> dict:
-    """Drive one episode; returns total reward, steps, mean speed (paper units) and whether it crashed."""
+    """Drive one episode (the driver ``reset`` with the episode seed); returns total reward, steps, mean speed (paper
+    units) and whether it crashed."""
     obs, info = env.reset(seed=seed)
+    driver.reset(seed, env)
     total, steps, speeds = 0.0, 0, []
     terminated = False
     while not terminated and (max_steps is None or steps < max_steps):
