@@ -27,8 +27,10 @@ theta_r's flipped between 16-17 and 99-100 (one crash in 10 or none). Probes, de
 by env steps: entropy weight 0.001: 87.2 / 94.4 / 95.6 at 50k / 100k / 150k; KL weight 0.02: 32.2 / 51.5 / 98.2
 (15 / 10 / 0 % crashes); from the dithered warm start (``dagger.TEACHER_DITHER``; 100k / 200k / 300k): cloudy 99.1 /
 101.7 / 101.4, rain -14.0 / -27.9 / -49.7 (15 / 20 / 25 % crashes); the same with 64-step returns: cloudy 96.8 /
-32.9 / 11.3 (0 / 10 / 15 %), rain -19.8 / -15.9 / -18.5 (15 % each). In 300k steps the trainer does not move the
-warm start toward the bars; the runs drift, in rain toward faster driving that crashes more.
+32.9 / 11.3 (0 / 10 / 15 %), rain -19.8 / -15.9 / -18.5 (15 % each); from the dithered fit unsharpened (T = 1;
+50k / 100k / 150k): cloudy 52.9 / 50.0 / 67.0 (10 / 10 / 5 %), rain -37.0 / -61.7 / -10.8 (20 / 25 / 15 %). In 300k
+steps the trainer does not move the warm start toward the bars; the runs drift, in rain toward faster driving that
+crashes more.
 
 A model file is reused only when its key (code of the modules it depends on, its configuration and its parents'
 keys) matches, so editing the code or the preset retrains exactly what changed. Model files store the weights in
