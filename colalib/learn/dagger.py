@@ -207,7 +207,7 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(int(seed))
     obs, _ = env.reset(seed=seed)
-    driver.seed_dither(seed)
+    driver.reset(seed, env)  # seeds a dithering teacher's draws with the episode seed
     if hazard is not None:
         hazard.reset(hazard_rng(seed))
     xs, labels, follow, total, done, info, perturbed = [], [], [], 0.0, False, {}, False

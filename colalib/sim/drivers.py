@@ -11,7 +11,7 @@ agent of ``colalib.sim.agent`` it reads the env it was ``reset`` with.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from highway_env.road.lane import CircularLane
@@ -70,6 +70,7 @@ class LaneFollower(BaseAgent):
     feed-forward 0.55 on a straight is Bear Forward (0.5) 4 times in 5 and Accelerate Forward (0.75) once, where
     nearest rounding always gives 0.5 and caps the cruise at 10 m/s. The draws come from a generator seeded
     with the episode seed (``reset``). Brake commands are never dithered."""
+    _dither_rng: np.random.Generator | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.gap_rule not in GAP_RULES:
@@ -143,7 +144,7 @@ class LaneFollower(BaseAgent):
         return int(hi if self._rng().random() < p_hi else lo)
 
     def _rng(self) -> np.random.Generator:
-        if getattr(self, "_dither_rng", None) is None:
+        if self._dither_rng is None:
             raise RuntimeError("a dithering LaneFollower draws from a generator seeded by reset(seed, env); call "
                                "reset first (or seed_dither(seed))")
         return self._dither_rng
