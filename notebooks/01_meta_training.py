@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from colalib.learn import models, qmodels
+from colalib.learn import dz, models, qmodels
 from colalib.learn.agents import PolicyAgent
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import spawn_seeds
@@ -202,7 +202,7 @@ ablation_table.round(3)
 # %%
 # %%compute
 t0 = time.perf_counter()
-dz_root = models.record_dz(preset, trained["theta_meta"][0], trained["theta_meta"][2]["key"])
+dz_root = dz.record(preset, trained["theta_meta"][0], trained["theta_meta"][2]["key"])
 from colalib.learn.trajectories import DzStore
 
 store = DzStore(dz_root)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from colalib.learn.a2c import A2CConfig, losses, train
+from colalib.learn.a2c import A2CConfig, fit_camera_critic, losses, train
 from colalib.learn.actor_critic import n_step_returns
-from colalib.learn.nets import Actor, Critic
+from colalib.learn.nets import Actor, Critic, StateCritic
 from colalib.learn.objective import SCALE, training_reward
 from colalib.learn.vecenv import EnvSpec, VecEnv
 from colalib.sim.actions import ACTION_NAMES
@@ -76,7 +76,7 @@ def test_training_rewards_of_a_recorded_episode_equal_the_live_ones(objective):
 
 
 def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
-    from colalib.sim.drivers import LaneFollower
+    from colalib.sim.drivers import LaneFollower, privileged_state
 
     specs = [EnvSpec("dynamic", 30, teacher_mps=10.0), EnvSpec("rainy", 30, teacher_mps=10.0),
              EnvSpec("cloudy", 30, teacher_mps=10.0)]
@@ -93,6 +93,7 @@ def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
             labels, following = venv.labels()  # the privileged teacher's label of each current state
             assert labels.tolist() == [teacher.action(env) for env in singles]
             assert following.tolist() == [teacher.following(env) for env in singles]
+            np.testing.assert_array_equal(venv.states(), np.stack([privileged_state(env) for env in singles]))
             obs, rew, done, infos = venv.step(a)
             for i, env in enumerate(singles):
                 o, r, d, _, info = env.step(int(a[i]))
@@ -139,7 +140,7 @@ def test_vecenv_dithered_labels_are_keyed_by_seed_and_step_and_survive_a_replay(
 
 
 def test_teacher_term_is_the_cross_entropy_on_the_selected_states_by_hand():
-    from colalib.learn.a2c import teacher_term
+    from colalib.learn.kickstart import teacher_term
 
     logp = torch.log_softmax(torch.tensor([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]]), 1)
     labels, following = torch.tensor([0, 0, 2]), torch.tensor([True, False, True])
@@ -187,14 +188,18 @@ def test_kickstarting_term_is_zero_at_the_teacher_and_positive_away_from_it():
     assert same["kl"] == pytest.approx(0.0, abs=1e-7) and away["kl"] > 1e-4
 
 
-@pytest.mark.parametrize("mode, teacher", [("rainy", 0.0), ("meta", 0.0), ("maml", 0.5), ("cloudy", 0.5)])
-def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(mode, teacher, tmp_path):
-    """SB3-style determinism test for every trainer mode: the same config gives identical weights and curves with
-    the envs in this process or in two workers, and a run killed after 2 updates and resumed from its checkpoint
-    ends identical to the uninterrupted one."""
+@pytest.mark.parametrize("mode, teacher, critic_input", [("rainy", 0.0, "privileged"), ("meta", 0.0, "camera"),
+                                                         ("maml", 0.5, "camera"), ("cloudy", 0.5, "camera"),
+                                                         ("maml", 0.0, "privileged")])
+def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(mode, teacher, critic_input,
+                                                                               tmp_path):
+    """SB3-style determinism test for every trainer mode and both critics: the same config gives identical weights
+    and curves with the envs in this process or in two workers, and a run killed after 2 updates and resumed from its
+    checkpoint ends identical to the uninterrupted one."""
     cfg = A2CConfig(mode=mode, n_envs=4, workers=0, n_step=5, max_steps=4 * 5 * 5, horizon=12, kl_coef=0.1,
                     kl_anneal_steps=60, critic_warmup_steps=20, checkpoint_every=1, seed=3, snapshots=2,
-                    teacher_coef=teacher, teacher_states="all")  # a weather's code path is the same for all three
+                    teacher_coef=teacher, teacher_states="all",  # a weather's code path is the same for all three
+                    critic_input=critic_input)
     a0, c0, curve0, snaps0 = train(cfg, progress=False)
     a1, c1, curve1, _ = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
     assert torch.equal(_flat(a0), _flat(a1)) and torch.equal(_flat(c0), _flat(c1)) and curve0 == curve1
@@ -210,6 +215,7 @@ def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(
     assert all(torch.equal(a0.state_dict()[k], v) for k, v in snaps0[-1]["actor"].items())
     assert all(torch.equal(snaps0[0]["actor"][k], v) for k, v in snaps2[0]["actor"].items())
     assert not torch.equal(_flat(a0), _flat(Actor()))
+    assert isinstance(c0, StateCritic if critic_input == "privileged" else Critic)
 
 
 def test_critic_warmup_leaves_the_actor_unchanged():
@@ -223,10 +229,17 @@ def test_critic_warmup_leaves_the_actor_unchanged():
                                            ({"mode": "foggy"}, "unknown A2C mode 'foggy'"),
                                            ({"objective": "raw"}, "unknown objective 'raw'"),
                                            ({"n_step": 0}, "n_step must be >= 1"),
-                                           ({"mode": "maml", "n_step": 1}, "n_step must be >= 1 .>= 2 for maml")])
+                                           ({"mode": "maml", "n_step": 1}, "n_step must be >= 1 .>= 2 for maml"),
+                                           ({"critic_input": "lidar"}, "critic_input must be one of")])
 def test_bad_config_names_the_fix(kwargs, match):
     with pytest.raises(ValueError, match=match):
         A2CConfig(**kwargs)
+
+
+def test_a_critic_of_the_wrong_kind_names_the_fix():
+    cfg = A2CConfig(mode="cloudy", n_envs=2, workers=0, n_step=4, max_steps=8, horizon=10, critic_input="privileged")
+    with pytest.raises(ValueError, match="needs a StateCritic critic, init gave a Critic; pass a2c.make_critic"):
+        train(cfg, init=(Actor(), Critic()), progress=False)
 
 
 def test_maml_inner_loss_by_hand_and_adapt_is_one_sgd_step_on_it():
@@ -263,3 +276,16 @@ def test_maml_inner_loss_by_hand_and_adapt_is_one_sgd_step_on_it():
     directional = (loss_at(theta + eps * d) - loss_at(theta - eps * d)) / (2 * eps)
     assert float(step @ d) == pytest.approx(-0.1 * directional, rel=1e-4, abs=1e-10)
     assert torch.equal(torch.nn.utils.parameters_to_vector(actor.parameters()).detach(), theta)  # unchanged
+
+
+def test_fit_camera_critic_trains_a_camera_critic_and_leaves_the_actor_alone():
+    """After a privileged-critic run, ``fit_camera_critic`` gives a camera ``Critic`` fitted on the actor's returns
+    (its weights move) while the actor stays bit for bit what it was."""
+    cfg = A2CConfig(mode="rainy", n_envs=2, workers=0, n_step=4, max_steps=16, horizon=10, critic_input="privileged",
+                    kl_coef=0.1, teacher_coef=0.5)
+    actor, state_critic, *_ = train(cfg, progress=False)
+    before = copy.deepcopy(actor)
+    start = Critic()
+    camera = fit_camera_critic(cfg, actor, start, 16, progress=False)
+    assert isinstance(state_critic, StateCritic) and isinstance(camera, Critic)
+    assert torch.equal(_flat(actor), _flat(before)) and not torch.equal(_flat(camera), _flat(start))

@@ -428,3 +428,25 @@ def test_clear_distance_rule_allows_the_speed_of_a_stop_within_the_gap():
         LaneFollower(gap_rule="distance")
     with pytest.raises(ValueError, match="clear_decel"):
         LaneFollower(gap_rule="clear_distance", clear_decel=0.0)
+
+
+def test_privileged_state_by_hand_behind_a_standing_car_and_on_an_empty_road():
+    """The asymmetric critic's features (``privileged_state``) against hand-computed values: a car standing 20 m
+    ahead of an ego at 10 m/s in rain, and the same ego with no car within SENSING_M."""
+    from colalib.sim.drivers import PRIVILEGED_FEATURES, SENSING_M, STANDSTILL_M, privileged_state
+
+    env = _standing_car_ahead("rainy", 20.0)
+    env.ego.speed = 10.0
+    f = dict(zip(PRIVILEGED_FEATURES, privileged_state(env).tolist()))
+    assert len(privileged_state(env)) == len(PRIVILEGED_FEATURES)
+    assert f["speed"] == pytest.approx(1.0) and f["gap"] == pytest.approx(20.0 / SENSING_M)
+    assert f["front_speed"] == 0.0 and f["has_front"] == 1.0 and f["closing_speed"] == pytest.approx(1.0)
+    assert f["stop_margin"] == pytest.approx((10.0 - np.sqrt(2 * 3.0 * (20.0 - STANDSTILL_M))) / 10.0, rel=1e-5)
+    assert f["wetness"] == pytest.approx(1.0) and f["time"] == 0.0 and f["sliding"] == 0.0
+    assert [f["clouds"], f["rain"], f["puddles"]] == pytest.approx((weather.Z_RAINY / weather.Z_MAX).tolist())
+    env.step(ACTION_NAMES.index("Bear Forward"))
+    assert privileged_state(env)[PRIVILEGED_FEATURES.index("time")] == pytest.approx(1 / 400)
+    far = _standing_car_ahead("cloudy", SENSING_M + 5.0)
+    g = dict(zip(PRIVILEGED_FEATURES, privileged_state(far).tolist()))
+    assert (g["gap"], g["has_front"], g["closing_speed"], g["stop_margin"]) == (1.0, 0.0, 0.0, -3.0)
+    assert g["wetness"] == 0.0 and g["rain"] == 0.0

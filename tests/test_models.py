@@ -225,3 +225,22 @@ def test_training_runs_as_ray_tasks_give_the_weights_of_running_them_here(tmp_re
             for (k, v), w in zip(a.state_dict().items(), b.state_dict().values()):
                 assert torch.equal(v, w), (stem, k)
         assert here[stem][2]["curve"] == remote[stem][2]["curve"]
+
+
+def test_a_privileged_critic_run_ships_a_camera_critic(tmp_results, monkeypatch):
+    """With ``CRITIC_INPUT = "privileged"`` the RL run trains with the state critic and the model file holds a camera
+    critic fitted afterwards on the chosen snapshot (what COLA and Q-mix read); the setting is part of the key."""
+    import torch
+
+    from colalib.learn.nets import Actor, Critic
+
+    torch.manual_seed(0)
+    actor, critic = Actor(), Critic()
+    key_camera = models._rl_plan(TINY, "theta_r", "aligned", "warm")[1]
+    monkeypatch.setattr(models, "CRITIC_INPUT", "privileged")
+    assert models._rl_plan(TINY, "theta_r", "aligned", "warm")[1] != key_camera
+    actor_state, critic_state, info = models.rl_job(TINY, "theta_r", "aligned", actor.state_dict(),
+                                                    critic.state_dict(), "warm")
+    Critic().load_state_dict({k: v.float() for k, v in critic_state.items()})  # a camera critic's weights
+    assert info["config"]["critic_input"] == "privileged" and info["camera_critic_steps"] > 0
+    assert any(not torch.equal(v.float(), critic.state_dict()[k].half().float()) for k, v in critic_state.items())

@@ -26,7 +26,11 @@ mode's loss, so its gradient is the mean of the per-mode policy gradients
 ``theta_{k+1} = theta_k + alpha / |Z| sum_z grad J_z``; or ``maml``: first-order MAML on the same envs, whose inner
 step (``colalib.learn.maml.adapt``) is taken on the first half of each rollout and evaluated on the second.
 ``critic_warmup_steps`` first fits the critic alone on the warm-start policy's returns, so the first actor update
-does not follow critic error.
+does not follow critic error. ``critic_input = "privileged"`` gives the run an asymmetric critic (Pinto et al. 2018):
+V reads the simulator's state (``colalib.sim.drivers.privileged_state``: speed, gap and closing speed to the car
+ahead, the lane, the weather, the clock), not the camera, while the actor stays camera-only; the paper's critic sees
+the camera (``camera``, the default). Such a critic exists only in training: a camera critic for the final policy is
+fitted afterwards (``colalib.learn.models``).
 
 Deterministic: the parent draws every action and episode seed, so the same config gives the same weights to the
 bit on one machine whatever the process timing. A checkpoint holds tensors and plain numbers only (loaded with
@@ -37,17 +41,18 @@ resumed from its checkpoint ends identical to an uninterrupted one (both tested)
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import torch
-from torch import nn
 from torch.nn import functional as F
 
-from colalib.learn.actor_critic import n_step_returns
-from colalib.learn.nets import Actor, Critic, preprocess, sample_actions
+from colalib.learn.actor_critic import descend, learn_threads, n_step_returns
+from colalib.learn.kickstart import kickstart_kl, kl_weight, teacher_term
+from colalib.learn.nets import Actor, Critic, StateCritic, preprocess, sample_actions
 from colalib.learn.objective import OBJECTIVES, training_reward
 from colalib.learn.vecenv import EnvSpec, VecEnv
 from colalib.pipeline import results
@@ -57,6 +62,7 @@ from colalib.sim.weather import MODES, WEATHERS
 BATCHED = ("meta", "maml")
 """Modes whose envs are split evenly over the modes of Z."""
 A2C_MODES = (*WEATHERS, *BATCHED)
+CRITIC_INPUTS = ("camera", "privileged")
 
 
 @dataclass
@@ -90,6 +96,10 @@ class A2CConfig:
     """MAML's inner SGD step size (``colalib.learn.maml.adapt``), mode ``maml`` only."""
     teacher_coef: float = 0.0
     """Weight of the privileged teacher's cross-entropy on the visited states (module docstring); 0: off."""
+    critic_input: str = "camera"
+    """What the critic sees: ``camera`` (the paper's: the observation, as the actor) or ``privileged``: an asymmetric
+    critic (``nets.StateCritic`` on ``colalib.sim.drivers.privileged_state``: speed, the car ahead, the lane, the
+    weather, the clock) while the actor stays camera-only (module docstring)."""
     teacher_states: str = "following"
     """Where the teacher term applies: ``following`` (states in which the car ahead limits the teacher's speed) or
     ``all``."""
@@ -117,6 +127,8 @@ class A2CConfig:
             raise ValueError(f"n_step must be >= 1 (>= 2 for maml: its halves), got {self.n_step}")
         if self.learn_threads < 1:
             raise ValueError(f"learn_threads must be >= 1, got {self.learn_threads}")
+        if self.critic_input not in CRITIC_INPUTS:
+            raise ValueError(f"critic_input must be one of {CRITIC_INPUTS}, got {self.critic_input!r}")
         if self.teacher_states not in ("following", "all"):
             raise ValueError(f"teacher_states must be 'following' or 'all', got {self.teacher_states!r}")
 
@@ -126,38 +138,20 @@ class A2CConfig:
         return [self.mode] * self.n_envs
 
 
-def _kl_weight(cfg: A2CConfig, steps: int) -> float:
-    if cfg.kl_coef == 0 or cfg.kl_anneal_steps <= 0:
-        return float(cfg.kl_coef)
-    return float(cfg.kl_coef) * max(0.0, 1.0 - steps / cfg.kl_anneal_steps)
+def make_critic(cfg: A2CConfig) -> Critic | StateCritic:
+    """A fresh critic of the kind ``cfg.critic_input`` names."""
+    return StateCritic() if cfg.critic_input == "privileged" else Critic()
 
 
-def teacher_term(cfg: A2CConfig, logp_all: torch.Tensor, labels: torch.Tensor | None,
-                 following: torch.Tensor | None) -> torch.Tensor:
-    """Mean cross-entropy of the policy's log-probabilities to the privileged teacher's labels over the states
-    ``cfg.teacher_states`` selects (0 when there are none, or the term is off)."""
-    if cfg.teacher_coef == 0 or labels is None:
-        return torch.zeros(())
-    mask = following if cfg.teacher_states == "following" else torch.ones_like(following)
-    if not bool(mask.any()):
-        return torch.zeros(())
-    return -logp_all[mask].gather(1, labels[mask][:, None]).mean()
-
-
-def kickstart_kl(teacher: Actor, x: torch.Tensor, logp_all: torch.Tensor) -> torch.Tensor:
-    """mean KL(pi_0(.|s) || pi(.|s)) over the batch x, from the policy's log-probabilities ``logp_all`` on x."""
-    with torch.no_grad():
-        logq = torch.log_softmax(teacher(x), 1)
-    return (logq.exp() * (logq - logp_all)).sum(1).mean()
-
-
-def losses(cfg: A2CConfig, actor: Actor, critic: Critic, teacher: Actor | None, x: torch.Tensor,
+def losses(cfg: A2CConfig, actor: Actor, critic: Critic | StateCritic, teacher: Actor | None, x: torch.Tensor,
            actions: torch.Tensor, returns: torch.Tensor, groups: list[torch.Tensor], kl_weight: float,
-           labels: torch.Tensor | None = None, following: torch.Tensor | None = None):
+           labels: torch.Tensor | None = None, following: torch.Tensor | None = None,
+           critic_x: torch.Tensor | None = None):
     """Actor and critic losses of one batch (module docstring, step 4): the mean over ``groups`` (index tensors,
     one per mode) of each group's loss. x (B, 6, 84, 84) float; actions, returns (B,); labels and following (B,):
-    the privileged teacher's label of each state (``teacher_coef > 0`` only)."""
-    logits, values = actor(x), critic(x)
+    the privileged teacher's label of each state (``teacher_coef > 0`` only); critic_x: the critic's input when it
+    is not x (the privileged state, (B, features))."""
+    logits, values = actor(x), critic(x if critic_x is None else critic_x)
     logp_all = torch.log_softmax(logits, 1)
     logp = logp_all.gather(1, actions[:, None])[:, 0]
     entropy = -(logp_all.exp() * logp_all).sum(1)
@@ -182,11 +176,14 @@ def losses(cfg: A2CConfig, actor: Actor, critic: Critic, teacher: Actor | None, 
 class _Run:
     """The whole state of a run: nets, optimizers, sampling generator, counters, per-env episodes, curve."""
 
-    def __init__(self, cfg: A2CConfig, init: tuple[Actor, Critic] | None):
+    def __init__(self, cfg: A2CConfig, init: tuple[Actor, Critic | StateCritic | None] | None):
         torch.manual_seed(cfg.seed)
         self.cfg = cfg
         self.actor = copy.deepcopy(init[0]) if init else Actor()
-        self.critic = copy.deepcopy(init[1]) if init else Critic()
+        self.critic = copy.deepcopy(init[1]) if init and init[1] is not None else make_critic(cfg)
+        if type(self.critic) is not type(make_critic(cfg)):
+            raise ValueError(f"critic_input={cfg.critic_input!r} needs a {type(make_critic(cfg)).__name__} critic, "
+                             f"init gave a {type(self.critic).__name__}; pass a2c.make_critic(cfg)")
         self.teacher = copy.deepcopy(self.actor).eval() if cfg.kl_coef > 0 else None
         self.opt_a = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
         self.opt_c = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
@@ -226,12 +223,23 @@ def _checkpoint(run: _Run, path: Path | None) -> None:
 
 class TrainResult(NamedTuple):
     actor: Actor
-    critic: Critic
+    critic: Critic | StateCritic
     curve: list[dict]
     """One dict per finished episode: evaluation return, training return, length, mean speed, crash flag, mode and
     the env steps so far."""
     snapshots: list[dict]
     """``cfg.snapshots`` dicts: steps, updates, actor and critic state dicts."""
+
+
+def fit_camera_critic(cfg: A2CConfig, actor: Actor, critic: Critic, steps: int, checkpoint: Path | None = None,
+                      progress: bool = True) -> Critic:
+    """A camera critic for ``actor``: a copy of ``critic`` trained alone for ``steps`` env steps on ``actor``'s returns
+    (``cfg``'s envs and objective; every step a critic warm-up step, so the actor does not change; episode seeds of
+    its own). What a privileged-critic run gives the stages that need V(s) from the camera (COLA, Q-mix)."""
+    fit = dataclasses.replace(cfg, critic_input="camera", max_steps=int(steps), critic_warmup_steps=int(steps),
+                              snapshots=0, kl_coef=0.0, kl_anneal_steps=0, teacher_coef=0.0,
+                              seed=keyed_seed(cfg.seed, 10_001, 0))
+    return train(fit, checkpoint=checkpoint, init=(actor, critic), progress=progress).critic
 
 
 def _snapshot_due(run: _Run) -> bool:
@@ -240,12 +248,13 @@ def _snapshot_due(run: _Run) -> bool:
     return k <= cfg.snapshots and run.steps * cfg.snapshots >= k * cfg.max_steps
 
 
-def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple[Actor, Critic] | None = None,
-          progress: bool = True, stop_after_updates: int | None = None) -> TrainResult:
+def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple | None = None, progress: bool = True,
+          stop_after_updates: int | None = None) -> TrainResult:
     """Train and return the final (actor, critic), the learning curve and the snapshots (``TrainResult``).
 
-    ``init``: start from copies of (actor, critic). ``checkpoint``: resume from / save to this file (a checkpoint of
-    another configuration is not resumed). ``stop_after_updates`` ends this call early (a simulated kill in tests).
+    ``init``: copies of (actor, critic); critic None: a fresh one of ``cfg.critic_input``'s kind, seeded by
+    ``cfg.seed``. ``checkpoint``: resume from / save to this file (not another configuration's).
+    ``stop_after_updates`` ends this call early (a simulated kill in tests).
     """
     from tqdm import tqdm
 
@@ -296,42 +305,47 @@ def _update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tensor]
         return maml_update(run, venv, obs, groups, modes)
     buf, obs = _rollout(run, venv, obs, cfg.n_step, modes, lambda o: sample_actions(run.actor, o, run.gen))
     returns = _returns(run, buf, obs)
-    with _learn_threads(cfg):
+    with learn_threads(cfg.learn_threads):
         _gradient_step(run, buf, returns, groups)
     run.updates += 1
     return obs
 
 
-class _learn_threads:
-    """``cfg.learn_threads`` torch threads inside the block (the env workers wait meanwhile)."""
-
-    def __init__(self, cfg: A2CConfig):
-        self.n = cfg.learn_threads
-
-    def __enter__(self):
-        self.before = torch.get_num_threads()
-        torch.set_num_threads(self.n)
-
-    def __exit__(self, *exc):
-        torch.set_num_threads(self.before)
+def critic_batch(run: _Run, buf: dict, g: torch.Tensor | None = None) -> torch.Tensor:
+    """The critic's input for a rollout's samples, flattened step-major (all envs, or group g's): the preprocessed
+    observations, or the privileged states (``critic_input``)."""
+    privileged = run.cfg.critic_input == "privileged"
+    arr = buf["state" if privileged else "obs"]
+    flat = arr.reshape(-1, *arr.shape[2:]) if g is None else _flat(arr, g)
+    return torch.as_tensor(flat) if privileged else preprocess(flat)
 
 
 def _returns(run: _Run, buf: dict, obs: np.ndarray) -> np.ndarray:
-    """n-step returns of a rollout, bootstrapped from the critic at ``obs`` (the states after it)."""
+    """n-step returns of a rollout, bootstrapped from the critic at ``obs`` (the states after it; the privileged
+    critic reads the rollout's ``last_state`` instead)."""
     with torch.no_grad():
-        bootstrap = run.critic(preprocess(obs)).numpy()
+        after = torch.as_tensor(buf["last_state"]) if run.cfg.critic_input == "privileged" else preprocess(obs)
+        bootstrap = run.critic(after).numpy()
     return n_step_returns(buf["rew"], bootstrap, run.cfg.gamma, dones=buf["done"])
 
 
 def _rollout(run: _Run, venv: VecEnv, obs: np.ndarray, steps: int, modes: list[str], act) -> tuple[dict, np.ndarray]:
     """``steps`` lockstep steps with actions ``act(obs)``; records the curve's finished episodes and resets them.
-    Returns the buffers (obs, act, rew = training reward, done; each (steps, n, ...)) and the last observations."""
+    Returns the buffers (obs, act, rew = training reward, done; each (steps, n, ...); with the privileged critic
+    also state (steps, n, features) and last_state (n, features), the states after the rollout) and the last
+    observations."""
     cfg, n = run.cfg, run.cfg.n_envs
     buf = {"obs": np.zeros((steps, n, *obs.shape[1:]), np.uint8), "act": np.zeros((steps, n), np.int64),
            "rew": np.zeros((steps, n)), "done": np.zeros((steps, n))}
     if cfg.teacher_coef > 0:
         buf["label"], buf["following"] = np.zeros((steps, n), np.int64), np.zeros((steps, n), bool)
+    privileged = cfg.critic_input == "privileged"
     for k in range(steps):
+        if privileged:
+            state = venv.states()
+            if k == 0:
+                buf["state"] = np.zeros((steps, *state.shape), np.float32)
+            buf["state"][k] = state
         if cfg.teacher_coef > 0:
             buf["label"][k], buf["following"][k] = venv.labels()
         actions = act(obs)
@@ -360,6 +374,8 @@ def _rollout(run: _Run, venv: VecEnv, obs: np.ndarray, steps: int, modes: list[s
             for i in ended:
                 nxt[i] = fresh[i]
         obs = nxt
+    if privileged:
+        buf["last_state"] = venv.states()
     return buf, obs
 
 
@@ -377,17 +393,8 @@ def _gradient_step(run: _Run, buf: dict, returns: np.ndarray, groups: list[torch
     actor_loss, critic_loss, _ = losses(cfg, run.actor, run.critic, run.teacher, x,
                                         torch.as_tensor(buf["act"].reshape(-1)),
                                         torch.as_tensor(returns.reshape(-1), dtype=torch.float32), flat_groups,
-                                        _kl_weight(cfg, run.steps), labels.get("label"), labels.get("following"))
+                                        kl_weight(cfg, run.steps), labels.get("label"), labels.get("following"),
+                                        critic_batch(run, buf) if cfg.critic_input == "privileged" else None)
     descend(run.opt_c, run.critic, critic_loss, cfg.max_grad_norm)
     if run.steps > cfg.critic_warmup_steps:
         descend(run.opt_a, run.actor, actor_loss, cfg.max_grad_norm)
-
-
-def descend(opt: torch.optim.Optimizer, net: nn.Module, loss: torch.Tensor | None, max_grad_norm: float) -> None:
-    """One optimizer step of ``net`` on ``loss`` (None: on the gradients already in ``.grad``), its gradient norm
-    clipped to ``max_grad_norm``."""
-    if loss is not None:
-        opt.zero_grad()
-        loss.backward()
-    nn.utils.clip_grad_norm_(net.parameters(), max_grad_norm)
-    opt.step()

@@ -15,15 +15,13 @@ from torch.nn import functional as F
 from colalib.learn import maml
 from colalib.learn.a2c import (
     _flat,
-    _kl_weight,
-    _learn_threads,
     _returns,
     _rollout,
     _Run,
-    descend,
-    kickstart_kl,
-    teacher_term,
+    critic_batch,
 )
+from colalib.learn.actor_critic import descend, learn_threads
+from colalib.learn.kickstart import kickstart_kl, kl_weight, teacher_term
 from colalib.learn.nets import preprocess, sample_actions
 from colalib.learn.vecenv import VecEnv
 
@@ -37,11 +35,11 @@ def maml_update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Ten
     support, mid = _rollout(run, venv, obs, half, modes, lambda o: sample_actions(run.actor, o, run.gen))
     ret_s = _returns(run, support, mid)
     adapted = []
-    with _learn_threads(cfg):
+    with learn_threads(cfg.learn_threads):
         for g in groups:
             x = preprocess(_flat(support["obs"], g))
             with torch.no_grad():
-                adv = torch.as_tensor(_flat(ret_s, g), dtype=torch.float32) - run.critic(x)
+                adv = torch.as_tensor(_flat(ret_s, g), dtype=torch.float32) - run.critic(critic_batch(run, support, g))
             adapted.append(maml.adapt(run.actor, x, torch.as_tensor(_flat(support["act"], g)), adv,
                                       cfg.maml_alpha, cfg.entropy_coef, cfg.normalize_advantages))
 
@@ -54,20 +52,20 @@ def maml_update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Ten
 
     query, obs = _rollout(run, venv, mid, cfg.n_step - half, modes, act_adapted)
     ret_q = _returns(run, query, obs)
-    with _learn_threads(cfg):
+    with learn_threads(cfg.learn_threads):
         grads = [torch.zeros_like(p) for p in run.actor.parameters()]
         for j, g in enumerate(groups):
             x = preprocess(_flat(query["obs"], g))
             with torch.no_grad():
-                adv = torch.as_tensor(_flat(ret_q, g), dtype=torch.float32) - run.critic(x)
+                adv = torch.as_tensor(_flat(ret_q, g), dtype=torch.float32) - run.critic(critic_batch(run, query, g))
             loss = maml.inner_loss(adapted[j], x, torch.as_tensor(_flat(query["act"], g)), adv, cfg.entropy_coef,
                                    cfg.normalize_advantages) / len(groups)
             for acc, gp in zip(grads, torch.autograd.grad(loss, list(adapted[j].parameters()))):
                 acc += gp
-        both = {k: np.concatenate([support[k], query[k]]) for k in ("obs", "act")}
+        both = {k: np.concatenate([support[k], query[k]]) for k in ("obs", "act", "state") if k in support}
         returns = np.concatenate([ret_s, ret_q])
         flat_groups = [torch.cat([g + k * cfg.n_envs for k in range(cfg.n_step)]) for g in groups]
-        x = preprocess(both["obs"].reshape(-1, *both["obs"].shape[2:]))
+        x = critic_batch(run, both)
         ret = torch.as_tensor(returns.reshape(-1), dtype=torch.float32)
         critic_loss = sum(0.5 * F.mse_loss(run.critic(x[fg]), ret[fg]) for fg in flat_groups) / len(groups)
         descend(run.opt_c, run.critic, critic_loss, cfg.max_grad_norm)
@@ -75,7 +73,7 @@ def maml_update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Ten
             run.opt_a.zero_grad()
             for p, gp in zip(run.actor.parameters(), grads):
                 p.grad = gp
-            kl_w = _kl_weight(cfg, run.steps)
+            kl_w = kl_weight(cfg, run.steps)
             kick, teach = run.teacher is not None and kl_w > 0, cfg.teacher_coef > 0
             if kick or teach:  # both terms on theta, from one forward pass over the support states
                 xs = preprocess(support["obs"].reshape(-1, *support["obs"].shape[2:]))

@@ -8,7 +8,7 @@ Order and warm starts (each documented in the module that trains it):
 3. ``theta_c``, ``theta_r``  actor-critic in the stationary cloudy / rainy mode (the specialists of Fig. poor);
 4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy);
 5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a2c`` mode ``maml``);
-6. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.learn.trajectories``);
+6. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.learn.dz.record``);
 7. ``Q_c``, ``Q_r``  Q functions of theta_c / theta_r on their own rollouts (``colalib.learn.qlearning``, cached by
    ``colalib.learn.qmodels``).
 
@@ -79,6 +79,12 @@ GAMMA = 0.99
 """Discount of the RL runs (the paper's A3C value)."""
 TEACHER_COEF = 0.0
 """Weight of the privileged teacher's cross-entropy on car-following states during RL (``A2CConfig.teacher_coef``)."""
+CRITIC_INPUT = "camera"
+"""What the RL runs' critic sees (``A2CConfig.critic_input``): ``camera`` (the paper's) or ``privileged`` (an
+asymmetric critic on the simulator state; the model file then holds a camera critic fitted afterwards on the chosen
+snapshot's returns for ``CAMERA_CRITIC_FIT`` x ``preset.critic_warmup_steps`` env steps, ``a2c.fit_camera_critic``)."""
+CAMERA_CRITIC_FIT = 3
+"""Camera-critic fit after a privileged-critic run, in units of the preset's critic warm-up."""
 
 
 def make_key(*parts) -> str:
@@ -155,7 +161,7 @@ def a2c_config(preset, name: str) -> a2c.A2CConfig:
     steps = preset.meta_steps if RL_MODELS[name] in a2c.BATCHED else preset.rl_steps
     return a2c.A2CConfig(mode=RL_MODELS[name], max_steps=steps, n_envs=preset.a2c_envs, workers=preset.a2c_workers,
                          gamma=GAMMA, lr_actor=LR_ACTOR, lr_critic=LR_CRITIC, kl_coef=KL_COEF,
-                         teacher_coef=TEACHER_COEF,
+                         teacher_coef=TEACHER_COEF, critic_input=CRITIC_INPUT,
                          kl_anneal_steps=int(KL_ANNEAL * steps), critic_warmup_steps=preset.critic_warmup_steps,
                          horizon=preset.horizon, delta_t=preset.delta_t, n_npc=preset.n_npc,
                          seed=_rl_seed(preset, name), snapshots=preset.snapshots)
@@ -303,7 +309,8 @@ def rl_job(preset, name: str, objective: str, init_actor: dict, init_critic: dic
     ckpt = model_dir(preset) / f"{stem}.{key}.ckpt"  # never resumes another configuration's or parent's run
     info = {"key": key, "trainer": preset.trainer, "config": dataclasses.asdict(cfg)}
     if preset.trainer == "a2c":
-        run = a2c.train(cfg, checkpoint=ckpt, init=(actor, critic), progress=progress)
+        privileged = cfg.critic_input == "privileged"  # its critic starts fresh (seeded); the camera one waits
+        run = a2c.train(cfg, checkpoint=ckpt, init=(actor, None if privileged else critic), progress=progress)
         t_train = time.perf_counter() - t0
         snaps = [{**snap, "actor": rounded(snap["actor"]), "critic": rounded(snap["critic"])} for snap in run.snapshots]
         best, rows = choose_snapshot(preset, name, snaps, progress=progress)
@@ -311,6 +318,13 @@ def rl_job(preset, name: str, objective: str, init_actor: dict, init_critic: dic
                     validation=[{**r, "model": stem} for r in rows], validation_seeds=validation_seeds(preset),
                     seconds_train=t_train)
         actor_state, critic_state = snaps[best]["actor"], snaps[best]["critic"]
+        if privileged:
+            actor.load_state_dict(actor_state)
+            steps = CAMERA_CRITIC_FIT * preset.critic_warmup_steps
+            critic_state = a2c.fit_camera_critic(cfg, actor, critic, steps, ckpt.with_suffix(".camera.ckpt"),
+                                                 progress).state_dict()
+            ckpt.with_suffix(".camera.ckpt").unlink(missing_ok=True)
+            info.update(camera_critic_steps=steps)
     else:
         actor, critic, curve = a3c.train(cfg, checkpoint=ckpt, init=(actor, critic), progress=progress)
         info.update(curve=curve)
@@ -359,32 +373,3 @@ def train_rl(preset, name: str, init: tuple[Actor, Critic, dict], progress: bool
     ablation's run of the same model, seeds and budget, saved as ``<name>_<objective>.pt`` (synchronous trainer
     only)."""
     return train_models(preset, [(name, objective)], init, progress)[model_file(name, objective)]
-
-
-def record_dz(preset, actor: Actor, parent_key: str, objective: str = "aligned") -> Path:
-    """D_z: ``preset.dz_episodes`` trajectories of theta_meta (horizon H) under z_c and z_r, with the training
-    rewards of ``objective`` (theta_meta's, which its critic estimates)."""
-    from colalib.learn import objective as objectives
-    from colalib.learn.agents import PolicyAgent
-    from colalib.learn.trajectories import write_episode, write_index
-    from colalib.pipeline.seeding import spawn_seeds
-    from colalib.sim.rollout import evaluate
-    from colalib.sim.weather import MODES
-
-    root = model_dir(preset) / "D_z"
-    key = make_key("D_z", code_hash("colalib.learn.trajectories", "colalib.learn.agents", objectives.__name__),
-                   parent_key, preset.dz_episodes, preset.horizon, objective)
-    marker = root / "key.json"
-    if marker.exists() and json.loads(marker.read_text()).get("key") == key and (root / "index.json").exists():
-        return root
-    for old in root.glob("*/episode_*.npz"):
-        old.unlink()
-    for m, mode in enumerate(MODES):
-        seeds = spawn_seeds(preset.seed, preset.dz_episodes, 6, m)
-        _, trajs = evaluate(preset, mode, PolicyAgent(actor), seeds, keep_trajectories=True)
-        for i, tr in enumerate(trajs):
-            train = objectives.training_rewards(objective, tr["rewards"], tr["out_of_lane"], tr["terminal"])
-            write_episode(root, mode, i, tr["frames"], tr["actions"], tr["rewards"], tr["z"], train)
-    write_index(root)
-    results.write_json(marker, {"key": key})
-    return root

@@ -73,6 +73,25 @@ class Critic(_Net):
         return super().forward(obs).squeeze(-1)
 
 
+class StateCritic(nn.Module):
+    """V(s) from the simulator's privileged state instead of the camera (``colalib.sim.drivers.privileged_state``):
+    an MLP ``n_features -> hidden -> hidden -> 1`` with ReLUs. The asymmetric critic of ``colalib.learn.a2c``
+    (``critic_input = "privileged"``): it exists only at training time, since no policy reads the state."""
+
+    def __init__(self, n_features: int | None = None, hidden: int = 256):
+        super().__init__()
+        if n_features is None:
+            from colalib.sim.drivers import PRIVILEGED_FEATURES
+
+            n_features = len(PRIVILEGED_FEATURES)
+        self.net = nn.Sequential(nn.Linear(n_features, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                                 nn.Linear(hidden, 1))
+
+    def forward(self, state) -> torch.Tensor:
+        """state (B, n_features) float -> (B,)."""
+        return self.net(torch.as_tensor(state, dtype=torch.float32)).squeeze(-1)
+
+
 class QNetwork(_Net):
     """Q_z(s, a): 18 action values."""
 

@@ -69,6 +69,12 @@ class _Block:
             out.append(t.label(env))
         return out
 
+    def states(self, _=None) -> list[np.ndarray]:
+        """Each env's privileged simulator state (``colalib.sim.drivers.privileged_state``)."""
+        from colalib.sim.drivers import privileged_state
+
+        return [privileged_state(env) for env in self.envs]
+
     def reset(self, items: list[tuple[int, int]]) -> list[np.ndarray]:
         for i, seed in items:
             self.seeds[i] = int(seed)
@@ -189,6 +195,16 @@ class VecEnv:
             for i, r in zip(idx, rep):
                 flat[i] = r
         return np.array([f[0] for f in flat], np.int64), np.array([f[1] for f in flat], bool)
+
+    def states(self) -> np.ndarray:
+        """Every env's privileged simulator state in its current state: (N, len(PRIVILEGED_FEATURES)) float32, the
+        asymmetric critic's input (``colalib.sim.drivers.privileged_state``)."""
+        replies = self._call("states", [None] * len(self.local))
+        flat = [None] * self.n
+        for idx, rep in zip(self.local, replies):
+            for i, r in zip(idx, rep):
+                flat[i] = r
+        return np.stack(flat)
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
         """Step every env with its action. Returns obs (N, 6, 84, 84) uint8, rewards (N,), dones (N,), infos."""

@@ -41,6 +41,46 @@ def gap_ahead(env, lane, s: float) -> tuple[object | None, float]:
     return front, float(lane.local_coordinates(front.position)[0] - s - ego.LENGTH)
 
 
+PRIVILEGED_FEATURES = ("speed", "gap", "front_speed", "has_front", "closing_speed", "stop_margin", "lateral",
+                       "heading_error", "curvature", "wetness", "clouds", "rain", "puddles", "time", "out_share",
+                       "slow_share", "sliding")
+"""The simulator state an asymmetric critic sees (``privileged_state``), in order."""
+SENSING_M = 60.0
+"""Beyond this gap (m) the car ahead counts as absent in ``privileged_state``."""
+
+
+def privileged_state(env) -> np.ndarray:
+    """What the simulator knows and the camera shows only roughly, as float32 features of order 1
+    (``PRIVILEGED_FEATURES``): the ego's speed (/10 m/s); the gap to the car ahead in the travel lane (/SENSING_M, 1
+    when there is none within SENSING_M), its speed (/10), a flag, the closing speed (/10) and the stop margin (the
+    ego's speed minus the speed from which a stop at 3 m/s^2 ends 4 m behind it, /10, clipped to [-3, 3]); the lateral
+    offset (/lane width), heading error (rad) and curvature (x 10 /m) of the travel lane; the road's wetness and the
+    mode z_t (/ its upper clips); the share of the horizon gone, and of it spent out of lane and standing still (the
+    terminal terms' counters); whether the ego slides. The training-time critic of ``colalib.learn.a2c``
+    (``critic_input = "privileged"``) reads it; no policy does."""
+    from colalib.sim import weather
+    from colalib.sim.track import LANE_WIDTH
+
+    env = env.unwrapped
+    ego, track = env.ego, env.track
+    lane = track.lane(track.segment_of(ego.lane_index), TRAVEL_LANE)
+    s, lat = lane.local_coordinates(ego.position)
+    heading_err = (ego.heading - lane.heading_at(s) + np.pi) % (2 * np.pi) - np.pi
+    curvature = lane.direction / lane.radius if isinstance(lane, CircularLane) else 0.0
+    front, gap = gap_ahead(env, lane, s)
+    v = float(ego.speed)
+    seen = front is not None and gap < SENSING_M
+    vf = float(front.speed) if seen else 0.0
+    stop_speed = np.sqrt(2.0 * 3.0 * max(gap - STANDSTILL_M, 0.0)) if seen else np.inf
+    margin = float(np.clip((v - stop_speed) / 10.0, -3.0, 3.0)) if seen else -3.0
+    z = env.z_at(env.t) / weather.Z_MAX
+    h = float(env.horizon)
+    return np.array([v / 10.0, min(gap, SENSING_M) / SENSING_M if seen else 1.0, vf / 10.0, float(seen),
+                     (v - vf) / 10.0 if seen else 0.0, margin, lat / LANE_WIDTH, heading_err, 10.0 * curvature,
+                     weather.wetness(z * weather.Z_MAX), *z, env.t / h, env.n_out / h, env.n_slow / h,
+                     float(ego.sliding)], dtype=np.float32)
+
+
 @dataclass
 class LaneFollower(BaseAgent):
     """Follows the travel lane at ``target_speed`` m/s, keeping a time gap to the car ahead.
