@@ -188,10 +188,10 @@ def test_kickstarting_term_is_zero_at_the_teacher_and_positive_away_from_it():
     assert same["kl"] == pytest.approx(0.0, abs=1e-7) and away["kl"] > 1e-4
 
 
-@pytest.mark.parametrize("mode, teacher, critic_input", [("rainy", 0.0, "privileged"), ("meta", 0.0, "camera"),
-                                                         ("maml", 0.5, "camera"), ("cloudy", 0.5, "camera"),
-                                                         ("maml", 0.0, "privileged")])
-def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(mode, teacher, critic_input,
+@pytest.mark.parametrize("mode, teacher, critic_input, update", [
+    ("rainy", 0.0, "privileged", "a2c"), ("meta", 0.0, "camera", "a2c"), ("maml", 0.5, "camera", "a2c"),
+    ("cloudy", 0.5, "camera", "a2c"), ("maml", 0.0, "privileged", "a2c"), ("meta", 0.5, "privileged", "ppo")])
+def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(mode, teacher, critic_input, update,
                                                                                tmp_path):
     """SB3-style determinism test for every trainer mode and both critics: the same config gives identical weights
     and curves with the envs in this process or in two workers, and a run killed after 2 updates and resumed from its
@@ -199,7 +199,7 @@ def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(
     cfg = A2CConfig(mode=mode, n_envs=4, workers=0, n_step=5, max_steps=4 * 5 * 5, horizon=12, kl_coef=0.1,
                     kl_anneal_steps=60, critic_warmup_steps=20, checkpoint_every=1, seed=3, snapshots=2,
                     teacher_coef=teacher, teacher_states="all",  # a weather's code path is the same for all three
-                    critic_input=critic_input)
+                    critic_input=critic_input, update=update, ppo_minibatches=3)
     a0, c0, curve0, snaps0 = train(cfg, progress=False)
     a1, c1, curve1, _ = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
     assert torch.equal(_flat(a0), _flat(a1)) and torch.equal(_flat(c0), _flat(c1)) and curve0 == curve1
@@ -230,7 +230,10 @@ def test_critic_warmup_leaves_the_actor_unchanged():
                                            ({"objective": "raw"}, "unknown objective 'raw'"),
                                            ({"n_step": 0}, "n_step must be >= 1"),
                                            ({"mode": "maml", "n_step": 1}, "n_step must be >= 1 .>= 2 for maml"),
-                                           ({"critic_input": "lidar"}, "critic_input must be one of")])
+                                           ({"critic_input": "lidar"}, "critic_input must be one of"),
+                                           ({"update": "sgd"}, "update must be one of"),
+                                           ({"mode": "maml", "update": "ppo"}, "ppo not with mode maml"),
+                                           ({"update": "ppo", "ppo_minibatches": 0}, "ppo_minibatches must be")])
 def test_bad_config_names_the_fix(kwargs, match):
     with pytest.raises(ValueError, match=match):
         A2CConfig(**kwargs)
@@ -289,3 +292,43 @@ def test_fit_camera_critic_trains_a_camera_critic_and_leaves_the_actor_alone():
     camera = fit_camera_critic(cfg, actor, start, 16, progress=False)
     assert isinstance(state_critic, StateCritic) and isinstance(camera, Critic)
     assert torch.equal(_flat(actor), _flat(before)) and not torch.equal(_flat(camera), _flat(start))
+
+
+def test_gae_by_hand_and_its_two_limits():
+    """GAE on a 3-step segment of 2 envs (env 1's episode ends at step 1) against a hand computation; lam = 1 is
+    the n-step return minus V and lam = 0 the one-step TD error."""
+    from colalib.learn.actor_critic import gae_advantages
+
+    r = np.array([[1.0, 2.0], [0.5, 1.0], [2.0, 0.0]])
+    v = np.array([[0.3, 0.1], [0.2, 0.4], [0.6, 0.5]])
+    d = np.array([[0, 0], [0, 1], [0, 0]], float)
+    boot, g, lam = np.array([0.7, 0.9]), 0.9, 0.5
+    got = gae_advantages(r, v, boot, g, lam, d)
+    # env 0: no end. deltas, then A_t = delta_t + g lam A_{t+1}
+    d0 = [1.0 + g * 0.2 - 0.3, 0.5 + g * 0.6 - 0.2, 2.0 + g * 0.7 - 0.6]
+    a0_2 = d0[2]
+    a0_1 = d0[1] + g * lam * a0_2
+    a0_0 = d0[0] + g * lam * a0_1
+    # env 1: ends at step 1 (no bootstrap past it), a new episode at step 2
+    d1 = [2.0 + g * 0.4 - 0.1, 1.0 - 0.4, 0.0 + g * 0.9 - 0.5]
+    a1_2, a1_1 = d1[2], d1[1]
+    a1_0 = d1[0] + g * lam * a1_1
+    np.testing.assert_allclose(got, [[a0_0, a1_0], [a0_1, a1_1], [a0_2, a1_2]], rtol=1e-12)
+    np.testing.assert_allclose(gae_advantages(r, v, boot, g, 1.0, d), n_step_returns(r, boot, g, dones=d) - v,
+                               rtol=1e-12)
+    np.testing.assert_allclose(gae_advantages(r, v, boot, g, 0.0, d)[0], [d0[0], d1[0]], rtol=1e-12)
+
+
+def test_clipped_surrogate_and_mode_mean_by_hand():
+    from colalib.learn.a2c_ppo import clipped_surrogate, mode_mean
+
+    old = torch.log(torch.tensor([0.5, 0.5, 0.5, 0.5]))
+    new = torch.log(torch.tensor([0.6, 0.8, 0.2, 0.45]))  # rho 1.2, 1.6, 0.4, 0.9
+    adv = torch.tensor([1.0, 1.0, -2.0, -1.0])
+    got = clipped_surrogate(new, old, adv, 0.2)
+    # A > 0: min(rho, clip) A -> 1.2 and 1.2 (clipped); A < 0: min(rho A, clip(rho) A) -> 0.8 * -2 (clip binds), 0.9
+    expect = -torch.tensor([1.2 * 1.0, 1.2 * 1.0, 0.8 * -2.0, 0.9 * -1.0])
+    torch.testing.assert_close(got, expect, rtol=1e-6, atol=1e-6)
+    vals, mode = torch.tensor([1.0, 3.0, 10.0, 0.0]), torch.tensor([0, 0, 1, 1])
+    assert float(mode_mean(vals, mode, 2)) == pytest.approx((2.0 + 5.0) / 2)
+    assert float(mode_mean(vals[:2], mode[:2], 2)) == pytest.approx(2.0)  # a mode absent from the minibatch

@@ -30,7 +30,8 @@ does not follow critic error. ``critic_input = "privileged"`` gives the run an a
 V reads the simulator's state (``colalib.sim.drivers.privileged_state``: speed, gap and closing speed to the car
 ahead, the lane, the weather, the clock), not the camera, while the actor stays camera-only; the paper's critic sees
 the camera (``camera``, the default). Such a critic exists only in training: a camera critic for the final policy is
-fitted afterwards (``colalib.learn.models``).
+fitted afterwards (``colalib.learn.models``). ``update = "ppo"`` replaces steps 3-4 by PPO's clipped epochs over the
+rollout with GAE advantages (``colalib.learn.a2c_ppo``), a named option.
 
 Deterministic: the parent draws every action and episode seed, so the same config gives the same weights to the
 bit on one machine whatever the process timing. A checkpoint holds tensors and plain numbers only (loaded with
@@ -50,10 +51,11 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from colalib.learn.actor_critic import descend, learn_threads, n_step_returns
+from colalib.learn.a2c_rollout import critic_batch, returns_of, rollout
+from colalib.learn.actor_critic import descend, learn_threads
 from colalib.learn.kickstart import kickstart_kl, kl_weight, teacher_term
 from colalib.learn.nets import Actor, Critic, StateCritic, preprocess, sample_actions
-from colalib.learn.objective import OBJECTIVES, training_reward
+from colalib.learn.objective import OBJECTIVES
 from colalib.learn.vecenv import EnvSpec, VecEnv
 from colalib.pipeline import results
 from colalib.pipeline.seeding import keyed_seed
@@ -63,6 +65,7 @@ BATCHED = ("meta", "maml")
 """Modes whose envs are split evenly over the modes of Z."""
 A2C_MODES = (*WEATHERS, *BATCHED)
 CRITIC_INPUTS = ("camera", "privileged")
+UPDATES = ("a2c", "ppo")
 
 
 @dataclass
@@ -96,6 +99,13 @@ class A2CConfig:
     """MAML's inner SGD step size (``colalib.learn.maml.adapt``), mode ``maml`` only."""
     teacher_coef: float = 0.0
     """Weight of the privileged teacher's cross-entropy on the visited states (module docstring); 0: off."""
+    update: str = "a2c"
+    """The step after each rollout: ``a2c`` (one gradient step on the n-step advantages) or ``ppo``: PPO's clipped
+    surrogate over ``ppo_epochs`` passes of ``ppo_minibatches`` minibatches, GAE advantages (``a2c_ppo``)."""
+    ppo_epochs: int = 4
+    ppo_minibatches: int = 4
+    clip_range: float = 0.2
+    gae_lambda: float = 0.95
     critic_input: str = "camera"
     """What the critic sees: ``camera`` (the paper's: the observation, as the actor) or ``privileged``: an asymmetric
     critic (``nets.StateCritic`` on ``colalib.sim.drivers.privileged_state``: speed, the car ahead, the lane, the
@@ -127,6 +137,10 @@ class A2CConfig:
             raise ValueError(f"n_step must be >= 1 (>= 2 for maml: its halves), got {self.n_step}")
         if self.learn_threads < 1:
             raise ValueError(f"learn_threads must be >= 1, got {self.learn_threads}")
+        if self.update not in UPDATES or (self.update == "ppo" and self.mode == "maml"):
+            raise ValueError(f"update must be one of {UPDATES} (ppo not with mode maml), got {self.update!r}")
+        if self.update == "ppo" and not 1 <= self.ppo_minibatches <= self.n_step * self.n_envs:
+            raise ValueError(f"ppo_minibatches must be in 1..n_step x n_envs, got {self.ppo_minibatches}")
         if self.critic_input not in CRITIC_INPUTS:
             raise ValueError(f"critic_input must be one of {CRITIC_INPUTS}, got {self.critic_input!r}")
         if self.teacher_states not in ("following", "all"):
@@ -303,85 +317,16 @@ def _update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tensor]
         from colalib.learn.a2c_maml import maml_update  # it builds on this module's rollout
 
         return maml_update(run, venv, obs, groups, modes)
-    buf, obs = _rollout(run, venv, obs, cfg.n_step, modes, lambda o: sample_actions(run.actor, o, run.gen))
-    returns = _returns(run, buf, obs)
+    if cfg.update == "ppo":
+        from colalib.learn.a2c_ppo import ppo_update  # it builds on this module's rollout
+
+        return ppo_update(run, venv, obs, groups, modes)
+    buf, obs = rollout(run, venv, obs, cfg.n_step, modes, lambda o: sample_actions(run.actor, o, run.gen))
+    returns = returns_of(run, buf, obs)
     with learn_threads(cfg.learn_threads):
         _gradient_step(run, buf, returns, groups)
     run.updates += 1
     return obs
-
-
-def critic_batch(run: _Run, buf: dict, g: torch.Tensor | None = None) -> torch.Tensor:
-    """The critic's input for a rollout's samples, flattened step-major (all envs, or group g's): the preprocessed
-    observations, or the privileged states (``critic_input``)."""
-    privileged = run.cfg.critic_input == "privileged"
-    arr = buf["state" if privileged else "obs"]
-    flat = arr.reshape(-1, *arr.shape[2:]) if g is None else _flat(arr, g)
-    return torch.as_tensor(flat) if privileged else preprocess(flat)
-
-
-def _returns(run: _Run, buf: dict, obs: np.ndarray) -> np.ndarray:
-    """n-step returns of a rollout, bootstrapped from the critic at ``obs`` (the states after it; the privileged
-    critic reads the rollout's ``last_state`` instead)."""
-    with torch.no_grad():
-        after = torch.as_tensor(buf["last_state"]) if run.cfg.critic_input == "privileged" else preprocess(obs)
-        bootstrap = run.critic(after).numpy()
-    return n_step_returns(buf["rew"], bootstrap, run.cfg.gamma, dones=buf["done"])
-
-
-def _rollout(run: _Run, venv: VecEnv, obs: np.ndarray, steps: int, modes: list[str], act) -> tuple[dict, np.ndarray]:
-    """``steps`` lockstep steps with actions ``act(obs)``; records the curve's finished episodes and resets them.
-    Returns the buffers (obs, act, rew = training reward, done; each (steps, n, ...); with the privileged critic
-    also state (steps, n, features) and last_state (n, features), the states after the rollout) and the last
-    observations."""
-    cfg, n = run.cfg, run.cfg.n_envs
-    buf = {"obs": np.zeros((steps, n, *obs.shape[1:]), np.uint8), "act": np.zeros((steps, n), np.int64),
-           "rew": np.zeros((steps, n)), "done": np.zeros((steps, n))}
-    if cfg.teacher_coef > 0:
-        buf["label"], buf["following"] = np.zeros((steps, n), np.int64), np.zeros((steps, n), bool)
-    privileged = cfg.critic_input == "privileged"
-    for k in range(steps):
-        if privileged:
-            state = venv.states()
-            if k == 0:
-                buf["state"] = np.zeros((steps, *state.shape), np.float32)
-            buf["state"][k] = state
-        if cfg.teacher_coef > 0:
-            buf["label"][k], buf["following"][k] = venv.labels()
-        actions = act(obs)
-        nxt, rewards, dones, infos = venv.step(actions)
-        buf["obs"][k], buf["act"][k], buf["done"][k] = obs, actions, dones
-        for i in range(n):
-            r_eval = float(rewards[i])
-            r_train = training_reward(cfg.objective, r_eval, infos[i])
-            buf["rew"][k, i] = r_train
-            run.actions[i].append(int(actions[i]))
-            st = run.stats[i]
-            st[0] += r_eval
-            st[1] += r_train
-            st[2] += float(infos[i]["speed"])
-        run.steps += n
-        ended = [i for i in range(n) if dones[i]]
-        for i in ended:
-            st, length = run.stats[i], len(run.actions[i])
-            run.curve.append({"mode": modes[i], "env": i, "reward": float(st[0]), "train_return": float(st[1]),
-                              "length": length, "speed": float(st[2] / length),
-                              "collided": bool(infos[i]["collided"]), "steps": run.steps, "update": run.updates})
-            run.episode[i] += 1
-            run.actions[i], run.stats[i] = [], [0.0, 0.0, 0.0]
-        if ended:
-            fresh = venv.reset({i: keyed_seed(cfg.seed, i, run.episode[i]) for i in ended})
-            for i in ended:
-                nxt[i] = fresh[i]
-        obs = nxt
-    if privileged:
-        buf["last_state"] = venv.states()
-    return buf, obs
-
-
-def _flat(buf_x: np.ndarray, g: torch.Tensor) -> np.ndarray:
-    """Group ``g``'s envs of a (steps, n, ...) buffer, flattened step-major."""
-    return buf_x[:, g.numpy()].reshape(-1, *buf_x.shape[2:])
 
 
 def _gradient_step(run: _Run, buf: dict, returns: np.ndarray, groups: list[torch.Tensor]) -> None:

@@ -13,13 +13,9 @@ import torch
 from torch.nn import functional as F
 
 from colalib.learn import maml
-from colalib.learn.a2c import (
-    _flat,
-    _returns,
-    _rollout,
-    _Run,
-    critic_batch,
-)
+from colalib.learn.a2c import _Run
+from colalib.learn.a2c_rollout import critic_batch, returns_of, rollout
+from colalib.learn.a2c_rollout import flat_group as _flat
 from colalib.learn.actor_critic import descend, learn_threads
 from colalib.learn.kickstart import kickstart_kl, kl_weight, teacher_term
 from colalib.learn.nets import preprocess, sample_actions
@@ -32,8 +28,8 @@ def maml_update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Ten
     gradients at theta' to theta. The critic learns on both halves; kickstarting acts on theta."""
     cfg = run.cfg
     half = cfg.n_step // 2
-    support, mid = _rollout(run, venv, obs, half, modes, lambda o: sample_actions(run.actor, o, run.gen))
-    ret_s = _returns(run, support, mid)
+    support, mid = rollout(run, venv, obs, half, modes, lambda o: sample_actions(run.actor, o, run.gen))
+    ret_s = returns_of(run, support, mid)
     adapted = []
     with learn_threads(cfg.learn_threads):
         for g in groups:
@@ -50,8 +46,8 @@ def maml_update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Ten
                 out[i] = a
         return out
 
-    query, obs = _rollout(run, venv, mid, cfg.n_step - half, modes, act_adapted)
-    ret_q = _returns(run, query, obs)
+    query, obs = rollout(run, venv, mid, cfg.n_step - half, modes, act_adapted)
+    ret_q = returns_of(run, query, obs)
     with learn_threads(cfg.learn_threads):
         grads = [torch.zeros_like(p) for p in run.actor.parameters()]
         for j, g in enumerate(groups):

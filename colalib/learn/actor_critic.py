@@ -81,6 +81,24 @@ def n_step_returns(rewards, bootstrap, gamma: float, dones=None) -> np.ndarray:
     return out
 
 
+def gae_advantages(rewards, values, bootstrap, gamma: float, lam: float, dones=None) -> np.ndarray:
+    """Generalised advantage estimates (Schulman et al. 2016) of N envs side by side: rewards, values and dones
+    (n, N), bootstrap (N,) the value after the segment;
+    ``A_t = delta_t + gamma lam (1 - done_t) A_{t+1}``, ``delta_t = r_t + gamma (1 - done_t) V_{t+1} - V_t``,
+    ``V_n = bootstrap``. lam = 1 gives the n-step return minus V, lam = 0 the one-step TD error."""
+    rewards, values = np.asarray(rewards, np.float64), np.asarray(values, np.float64)
+    dones = np.zeros_like(rewards) if dones is None else np.asarray(dones, np.float64)
+    out = np.zeros_like(rewards)
+    acc = np.zeros_like(rewards[0])
+    nxt = np.asarray(bootstrap, np.float64)
+    for t in range(len(rewards) - 1, -1, -1):
+        live = 1.0 - dones[t]
+        acc = rewards[t] + gamma * live * nxt - values[t] + gamma * lam * live * acc
+        out[t] = acc
+        nxt = values[t]
+    return out
+
+
 def segment_losses(actor: Actor, critic: Critic, obs: torch.Tensor, actions: torch.Tensor, returns: torch.Tensor,
                    entropy_beta: float) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """Actor and critic losses of one segment. obs (n, 6, 84, 84) float, actions (n,), returns (n,)."""
