@@ -36,8 +36,10 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   (``models``' settings, 300k steps, snapshots at 100k / 200k / 300k on 20 validation seeds) still fell short:
   theta_c in cloudy 99.1 / 101.7 / 101.4 at V 0.82-0.84, no crash (the fast scripted driver: 124.8 on the same
   seeds, so the bar there is 112.3); theta_r in rain got faster and crashed more, 15 / 20 / 25 % (return -14.0 /
-  -27.9 / -49.7). So the dither is an option (``TEACHER_DITHER = False``): exploration alone did not make RL
-  reach the specialists' bars in this budget.
+  -27.9 / -49.7). The crashes were two scenes: the same two of the 20 seeds crashed every rain snapshot, and on 40
+  seeds of another stream (spawn key 99) the same runs' last snapshots returned 109.5 (cloudy) and 101.9 (rain, one
+  crash) against the warm start's 102.1 / 104.2 (``colalib.learn.models``), so the dither is on (``TEACHER_DITHER``)
+  with the 11 m/s teacher.
 - **Standing cars in the data** (``hazard``, ``colalib.sim.hazards``). Every crash of the first full default run's
   student (4 of 30 rain gate episodes, 1 of 30 cloudy) was a rear-end collision with a standing or crawling car
   that the teacher braked for at 19-20 m and the student (greedy and sampled alike) at about 8 m; on the wet road
@@ -107,16 +109,18 @@ from colalib.learn.nets import Actor, sample_action
 from colalib.sim.actions import N_ACTIONS
 from colalib.sim.hazards import Hazard, hazard_rng
 
-TEACHER_MPS = 10.0
+TEACHER_MPS = 11.0
 """The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14). A faster
 one is not safe in rain: at 13 m/s (its feed-forward throttle settles near 15 m/s) the teacher returned 123.9 in
 cloudy weather but crashed in 6 of 30 rain episodes (return 1.4; the 30 gate seeds, with the d10 settings), so
-the mode-agnostic teacher stays at 10 m/s and driving faster in cloudy weather is left to RL."""
+the mode-agnostic teacher drives 11 m/s (dithered, no crash in 30 validation episodes per weather; 10 m/s with
+nearest rounding before the dither) and driving faster in cloudy weather is left to RL."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_GAP_RULE = "time_gap"
-TEACHER_DITHER = False
-"""Whether the teacher's throttle is stochastically rounded (``LaneFollower.dither``)."""
+TEACHER_DITHER = True
+"""Whether the teacher's throttle is stochastically rounded (``LaneFollower.dither``; module docstring). On since
+the RL runs from the dithered warm start were measured on 40 more seeds (``colalib.learn.models``' docstring)."""
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 FOLLOW_WEIGHT = 1.0
 """Weight of a car-following state's cross-entropy (other states: 1; module docstring)."""

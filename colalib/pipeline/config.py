@@ -76,7 +76,10 @@ class Preset:
     snapshots: int
     """Snapshots kept per RL run; the model is the one with the best validation return."""
     val_episodes: int
-    """Validation episodes per weather for each snapshot choice (seeds disjoint from every evaluation stream)."""
+    """Validation episodes per weather for each snapshot choice (seeds disjoint from every evaluation stream). 30 at
+    default (was 10): crashes come from a few traffic scenes, not from every seed alike (two of the first 20
+    validation seeds crashed every probed RL rain snapshot, which crashed once or never on 40 other seeds;
+    ``colalib.learn.models``), so a choice on 10 seeds rests on one or two scenes."""
     eval_episodes: int
     """Evaluation episodes per (policy, weather) cell, on paired seeds."""
     dz_episodes: int
@@ -156,7 +159,7 @@ PRESETS: dict[str, Preset] = {
         belief_episodes=40,
         dagger_episodes=16, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
         a3c_workers=2, meta_steps=200_000, rl_steps=300_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
-        critic_warmup_steps=20_000, snapshots=6, val_episodes=10, eval_episodes=20, dz_episodes=8, q_iterations=8,
+        critic_warmup_steps=20_000, snapshots=6, val_episodes=30, eval_episodes=20, dz_episodes=8, q_iterations=8,
         cola_episodes=20, cola_val_episodes=8, oracle_rollouts=4, oracle_replan=5,
         all_params_episodes=2, all_params_horizon=30,
     ),
