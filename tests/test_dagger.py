@@ -78,6 +78,7 @@ def test_teacher_round_labels_every_state_with_the_teachers_action():
     env = make_env(SMOKE, "cloudy", horizon=25)
     teacher = dagger.teacher(dagger.DaggerConfig())
     obs, _ = env.reset(seed=6)
+    teacher.reset(6, env)  # as _episode resets its teacher (which seeds a dithering one's draws)
     gen = torch.Generator().manual_seed(6)
     for t in range(ep["length"]):
         np.testing.assert_array_equal(obs, ep["obs"][t])
@@ -136,6 +137,7 @@ def test_hazard_puts_a_standing_car_in_the_travel_lane_and_lets_it_go():
     teacher = dagger.teacher(dagger.DaggerConfig())
     env = make_env(preset, "rainy", horizon=400)
     env.reset(seed=0)
+    teacher.reset(0, env)
     hz = Hazard(1.0, 400, hold=40, ahead=(70.0, 70.0), first=10)
     hz.reset(np.random.default_rng(1))
     standing, released = False, False
