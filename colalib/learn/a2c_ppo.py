@@ -1,8 +1,9 @@
 """PPO's clipped update on the synchronous trainer (``colalib.learn.a2c`` with ``update = "ppo"``; Schulman et al.
 2017, in CleanRL's ``ppo_atari`` layout).
 
-A named option next to the A2C step, for a measured reason (``colalib.learn.models``' docstring): A2C takes one
-gradient step per rollout, so 300k env steps are a few thousand small steps. Per update:
+A named option next to the A2C step, off by default: built because A2C takes one gradient step per rollout (300k env
+steps are a few thousand small steps); measured in a theta_c probe, it drove slower than A2C and was no better on
+validation seeds (``colalib.learn.models``' docstring). Per update:
 
 1. one rollout of ``n_step`` steps of the ``n_envs`` envs acting with theta_old (``a2c_rollout.rollout``);
 2. log pi_old(a|s) and V_old(s) of every sample, GAE(``gae_lambda``) advantages bootstrapped from the critic and never

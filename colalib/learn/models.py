@@ -38,7 +38,11 @@ driver returns 129.2 in cloudy there, bar 116.3; the slow one 81.0 in rain, bar 
 114.7 (300k), no crash. So RL does improve the warm start (faster, V 0.85 -> 0.89-0.91) and the 20 validation seeds
 held the scenes it fails in; theta_r passes its bar on those 40 seeds and theta_c is at 0.85-0.87x of the fast
 driver. Over the 60 seeds the two critics differ within the noise (camera: 106.8 / 51.4 with 0 / 6 crashes;
-privileged: 103.9 / 72.5 with 1 / 3), so the paper's camera critic stays the default.
+privileged: 103.9 / 72.5 with 1 / 3), so the paper's camera critic stays the default. PPO's clipped update
+(``A2CConfig.update = "ppo"``, 64-step rollouts, 4 epochs of 4 minibatches, clip 0.2, GAE 0.95; privileged critic;
+cloudy; 3322 s of training for 300k steps beside another probe, 2.6x the A2C probe's): validation 5.3 / 35.8 / 84.3
+at 100k / 200k / 300k (15 / 5 / 10 % crashes), on the 40 other seeds 96.8 (100k) and 107.0 (300k), no crash: slower
+than A2C (V 0.82-0.88), so it stays an option.
 
 A model file is reused only when its key (code of the modules it depends on, its configuration and its parents'
 keys) matches, so editing the code or the preset retrains exactly what changed. Model files store the weights in
