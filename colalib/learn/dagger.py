@@ -36,9 +36,10 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   (``models``' settings, 300k steps, snapshots at 100k / 200k / 300k on 20 validation seeds) still fell short:
   theta_c in cloudy 99.1 / 101.7 / 101.4 at V 0.82-0.84, no crash (the fast scripted driver: 124.8 on the same
   seeds, so the bar there is 112.3); theta_r in rain got faster and crashed more, 15 / 20 / 25 % (return -14.0 /
-  -27.9 / -49.7). The crashes were two scenes: the same two of the 20 seeds crashed every rain snapshot, and on 40
-  seeds of another stream (spawn key 99) the same runs' last snapshots returned 109.5 (cloudy) and 101.9 (rain, one
-  crash) against the warm start's 102.1 / 104.2 (``colalib.learn.models``), so the dither is on (``TEACHER_DITHER``)
+  -27.9 / -49.7). The crashes were mostly two scenes, the same two of the 20 seeds in every rain snapshot (they crash
+  the warm start too), and on 40 seeds of another stream (spawn key 99) the same runs' last snapshots returned 109.5
+  (cloudy) and 101.9 (rain, one crash) against the warm start's 102.1 / 104.2 (``colalib.learn.models``), so the
+  dither is on (``TEACHER_DITHER``)
   with the 11 m/s teacher.
 - **Standing cars in the data** (``hazard``, ``colalib.sim.hazards``). Every crash of the first full default run's
   student (4 of 30 rain gate episodes, 1 of 30 cloudy) was a rear-end collision with a standing or crawling car

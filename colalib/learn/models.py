@@ -30,13 +30,15 @@ by env steps: entropy weight 0.001: 87.2 / 94.4 / 95.6 at 50k / 100k / 150k; KL 
 32.9 / 11.3 (0 / 10 / 15 %), rain -19.8 / -15.9 / -18.5 (15 % each); from the dithered fit unsharpened (T = 1;
 50k / 100k / 150k): cloudy 52.9 / 50.0 / 67.0 (10 / 10 / 5 %), rain -37.0 / -61.7 / -10.8 (20 / 25 / 15 %); with the
 asymmetric critic (``CRITIC_INPUT = "privileged"``): cloudy 57.7 / 101.2 / 87.0 (10 / 0 / 5 %), rain -28.7 / -73.9
-/ -11.8 (20 / 25 / 15 %). Those rain crashes are two scenes: the 6th and 17th of the 20 seeds crashed every rain
-snapshot above, and the warm start neither. On 40 seeds of an unused stream (``spawn_seeds(seed, 40, 99)``: the fast
-driver returns 129.2 in cloudy there, bar 116.3; the slow one 81.0 in rain, bar 72.9) the warm start returned 102.1
-/ 104.2 (cloudy / rain, no crash) and the dithered runs' snapshots, camera critic: cloudy 110.6 (200k), 109.5
+/ -11.8 (20 / 25 / 15 %). Those rain crashes are mostly two scenes: the 6th and 17th of the 20 seeds crashed every
+rain snapshot above, and they crash the warm start too (the gate of the fourth full run, same teacher and DAgger
+sizes: sampled, its student crashed on them and on the 20th of the 30 gate seeds), so RL inherits them. On 40 seeds
+of an unused stream (``spawn_seeds(seed, 40, 99)``: the fast driver returns 129.2 in cloudy there, bar 116.3; the
+slow one 81.0 in rain, bar 72.9) the warm start returned 102.1 / 104.2 (cloudy / rain, no crash) and the dithered
+runs' snapshots, camera critic: cloudy 110.6 (200k), 109.5
 (300k), rain 101.9 (300k, 1 crash, 113.8 without it); privileged critic: cloudy 112.3 (300k), rain 113.6 (100k),
 114.7 (300k), no crash. So RL does improve the warm start (faster, V 0.85 -> 0.89-0.91) and the 20 validation seeds
-held the scenes it fails in; theta_r passes its bar on those 40 seeds and theta_c is at 0.85-0.87x of the fast
+held scenes both fail in; theta_r passes its bar on those 40 seeds and theta_c is at 0.85-0.87x of the fast
 driver. Over the 60 seeds the two critics differ within the noise (camera: 106.8 / 51.4 with 0 / 6 crashes;
 privileged: 103.9 / 72.5 with 1 / 3), so the paper's camera critic stays the default. PPO's clipped update
 (``A2CConfig.update = "ppo"``, 64-step rollouts, 4 epochs of 4 minibatches, clip 0.2, GAE 0.95; privileged critic;
