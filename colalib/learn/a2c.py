@@ -152,9 +152,13 @@ class A2CConfig:
         return [self.mode] * self.n_envs
 
 
+CRITICS = {"camera": Critic, "privileged": StateCritic}
+"""The critic class of each ``A2CConfig.critic_input``."""
+
+
 def make_critic(cfg: A2CConfig) -> Critic | StateCritic:
     """A fresh critic of the kind ``cfg.critic_input`` names."""
-    return StateCritic() if cfg.critic_input == "privileged" else Critic()
+    return CRITICS[cfg.critic_input]()
 
 
 def losses(cfg: A2CConfig, actor: Actor, critic: Critic | StateCritic, teacher: Actor | None, x: torch.Tensor,
@@ -195,8 +199,9 @@ class _Run:
         self.cfg = cfg
         self.actor = copy.deepcopy(init[0]) if init else Actor()
         self.critic = copy.deepcopy(init[1]) if init and init[1] is not None else make_critic(cfg)
-        if type(self.critic) is not type(make_critic(cfg)):
-            raise ValueError(f"critic_input={cfg.critic_input!r} needs a {type(make_critic(cfg)).__name__} critic, "
+        kind = CRITICS[cfg.critic_input]
+        if type(self.critic) is not kind:
+            raise ValueError(f"critic_input={cfg.critic_input!r} needs a {kind.__name__} critic, "
                              f"init gave a {type(self.critic).__name__}; pass a2c.make_critic(cfg)")
         self.teacher = copy.deepcopy(self.actor).eval() if cfg.kl_coef > 0 else None
         self.opt_a = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)

@@ -26,7 +26,7 @@ import torch
 from torch.nn import functional as F
 
 from colalib.learn.a2c import _Run
-from colalib.learn.a2c_rollout import critic_batch, rollout
+from colalib.learn.a2c_rollout import bootstrap_values, critic_batch, rollout
 from colalib.learn.actor_critic import descend, gae_advantages, learn_threads
 from colalib.learn.kickstart import kickstart_kl, kl_weight, teacher_term
 from colalib.learn.nets import preprocess, sample_actions
@@ -57,10 +57,8 @@ def ppo_update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tens
         with torch.no_grad():
             old_logp = torch.log_softmax(run.actor(x), 1).gather(1, acts[:, None])[:, 0]
             values = run.critic(cx)
-            after = torch.as_tensor(buf["last_state"]) if cfg.critic_input == "privileged" else preprocess(obs)
-            bootstrap = run.critic(after).numpy()
-        adv = gae_advantages(buf["rew"], values.numpy().reshape(cfg.n_step, n), bootstrap, cfg.gamma,
-                             cfg.gae_lambda, buf["done"])
+        adv = gae_advantages(buf["rew"], values.numpy().reshape(cfg.n_step, n), bootstrap_values(run, buf, obs),
+                             cfg.gamma, cfg.gae_lambda, buf["done"])
         adv = torch.as_tensor(adv.reshape(-1), dtype=torch.float32)
         ret = adv + values
         env_mode = torch.zeros(n, dtype=torch.long)

@@ -14,6 +14,7 @@ from colalib.learn.nets import preprocess
 from colalib.learn.objective import training_reward
 from colalib.learn.vecenv import VecEnv
 from colalib.pipeline.seeding import keyed_seed
+from colalib.sim.drivers import PRIVILEGED_FEATURES
 
 if TYPE_CHECKING:
     from colalib.learn.a2c import _Run as Run
@@ -28,13 +29,17 @@ def critic_batch(run: Run, buf: dict, g: torch.Tensor | None = None) -> torch.Te
     return torch.as_tensor(flat) if privileged else preprocess(flat)
 
 
-def returns_of(run: Run, buf: dict, obs: np.ndarray) -> np.ndarray:
-    """n-step returns of a rollout, bootstrapped from the critic at ``obs`` (the states after it; the privileged
-    critic reads the rollout's ``last_state`` instead)."""
+def bootstrap_values(run: Run, buf: dict, obs: np.ndarray) -> np.ndarray:
+    """The critic's values (n,) of the states after a rollout: at ``obs``, or at the rollout's ``last_state`` for
+    the privileged critic."""
     with torch.no_grad():
         after = torch.as_tensor(buf["last_state"]) if run.cfg.critic_input == "privileged" else preprocess(obs)
-        bootstrap = run.critic(after).numpy()
-    return n_step_returns(buf["rew"], bootstrap, run.cfg.gamma, dones=buf["done"])
+        return run.critic(after).numpy()
+
+
+def returns_of(run: Run, buf: dict, obs: np.ndarray) -> np.ndarray:
+    """n-step returns of a rollout, bootstrapped from the critic after it (``bootstrap_values``)."""
+    return n_step_returns(buf["rew"], bootstrap_values(run, buf, obs), run.cfg.gamma, dones=buf["done"])
 
 
 def rollout(run: Run, venv: VecEnv, obs: np.ndarray, steps: int, modes: list[str], act) -> tuple[dict, np.ndarray]:
@@ -48,12 +53,11 @@ def rollout(run: Run, venv: VecEnv, obs: np.ndarray, steps: int, modes: list[str
     if cfg.teacher_coef > 0:
         buf["label"], buf["following"] = np.zeros((steps, n), np.int64), np.zeros((steps, n), bool)
     privileged = cfg.critic_input == "privileged"
+    if privileged:
+        buf["state"] = np.zeros((steps, n, len(PRIVILEGED_FEATURES)), np.float32)
     for k in range(steps):
         if privileged:
-            state = venv.states()
-            if k == 0:
-                buf["state"] = np.zeros((steps, *state.shape), np.float32)
-            buf["state"][k] = state
+            buf["state"][k] = venv.states()
         if cfg.teacher_coef > 0:
             buf["label"][k], buf["following"][k] = venv.labels()
         actions = act(obs)

@@ -187,35 +187,30 @@ class VecEnv:
                 out[self.local[b][j]] = obs
         return out
 
-    def labels(self) -> tuple[np.ndarray, np.ndarray]:
-        """The privileged teacher's label of every env's current state: actions (N,) int and following (N,) bool."""
-        replies = self._call("labels", [None] * len(self.local))
+    def _gather(self, cmd: str, per_block: list) -> list:
+        """``cmd`` on every block; the replies in env order (one per env, blocks' replies in their local order)."""
         flat = [None] * self.n
-        for idx, rep in zip(self.local, replies):
+        for idx, rep in zip(self.local, self._call(cmd, per_block)):
             for i, r in zip(idx, rep):
                 flat[i] = r
+        return flat
+
+    def labels(self) -> tuple[np.ndarray, np.ndarray]:
+        """The privileged teacher's label of every env's current state: actions (N,) int and following (N,) bool."""
+        flat = self._gather("labels", [None] * len(self.local))
         return np.array([f[0] for f in flat], np.int64), np.array([f[1] for f in flat], bool)
 
     def states(self) -> np.ndarray:
         """Every env's privileged simulator state in its current state: (N, len(PRIVILEGED_FEATURES)) float32, the
         asymmetric critic's input (``colalib.sim.drivers.privileged_state``)."""
-        replies = self._call("states", [None] * len(self.local))
-        flat = [None] * self.n
-        for idx, rep in zip(self.local, replies):
-            for i, r in zip(idx, rep):
-                flat[i] = r
-        return np.stack(flat)
+        return np.stack(self._gather("states", [None] * len(self.local)))
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
         """Step every env with its action. Returns obs (N, 6, 84, 84) uint8, rewards (N,), dones (N,), infos."""
         actions = [int(a) for a in actions]
         if len(actions) != self.n:
             raise ValueError(f"need {self.n} actions, got {len(actions)}")
-        replies = self._call("step", [[actions[i] for i in idx] for idx in self.local])
-        flat = [None] * self.n
-        for idx, rep in zip(self.local, replies):
-            for i, r in zip(idx, rep):
-                flat[i] = r
+        flat = self._gather("step", [[actions[i] for i in idx] for idx in self.local])
         return (np.stack([f[0] for f in flat]), np.array([f[1] for f in flat]), np.array([f[2] for f in flat]),
                 [f[3] for f in flat])
 

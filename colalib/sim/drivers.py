@@ -41,6 +41,18 @@ def gap_ahead(env, lane, s: float) -> tuple[object | None, float]:
     return front, float(lane.local_coordinates(front.position)[0] - s - ego.LENGTH)
 
 
+def lane_frame(env) -> tuple[object, float, float, float, float]:
+    """The ego in its segment's travel lane: ``(lane, s, lateral offset, heading error in rad, curvature in 1/m)``,
+    what both the scripted drivers and ``privileged_state`` read off the track."""
+    env = env.unwrapped
+    ego, track = env.ego, env.track
+    lane = track.lane(track.segment_of(ego.lane_index), TRAVEL_LANE)
+    s, lat = lane.local_coordinates(ego.position)
+    heading_err = (ego.heading - lane.heading_at(s) + np.pi) % (2 * np.pi) - np.pi
+    curvature = lane.direction / lane.radius if isinstance(lane, CircularLane) else 0.0
+    return lane, s, lat, heading_err, curvature
+
+
 PRIVILEGED_FEATURES = ("speed", "gap", "front_speed", "has_front", "closing_speed", "stop_margin", "lateral",
                        "heading_error", "curvature", "wetness", "clouds", "rain", "puddles", "time", "out_share",
                        "slow_share", "sliding")
@@ -62,11 +74,8 @@ def privileged_state(env) -> np.ndarray:
     from colalib.sim.track import LANE_WIDTH
 
     env = env.unwrapped
-    ego, track = env.ego, env.track
-    lane = track.lane(track.segment_of(ego.lane_index), TRAVEL_LANE)
-    s, lat = lane.local_coordinates(ego.position)
-    heading_err = (ego.heading - lane.heading_at(s) + np.pi) % (2 * np.pi) - np.pi
-    curvature = lane.direction / lane.radius if isinstance(lane, CircularLane) else 0.0
+    ego = env.ego
+    lane, s, lat, heading_err, curvature = lane_frame(env)
     front, gap = gap_ahead(env, lane, s)
     v = float(ego.speed)
     seen = front is not None and gap < SENSING_M
@@ -126,12 +135,8 @@ class LaneFollower(BaseAgent):
         """(throttle, steer, following): the command and whether the car ahead limits the speed, from one look at
         the lane and the traffic."""
         env = env.unwrapped
-        ego, track = env.ego, env.track
-        seg = track.segment_of(ego.lane_index)
-        lane = track.lane(seg, TRAVEL_LANE)
-        s, lat = lane.local_coordinates(ego.position)
-        heading_err = (ego.heading - lane.heading_at(s) + np.pi) % (2 * np.pi) - np.pi
-        curvature = lane.direction / lane.radius if isinstance(lane, CircularLane) else 0.0
+        ego = env.ego
+        lane, s, lat, heading_err, curvature = lane_frame(env)
         v = max(ego.speed, 1.0)
         yaw_rate = v * curvature - self.k_lat * lat - self.k_heading * heading_err
         # Small-angle kinematic bicycle: yaw_rate = v * delta / LENGTH.
