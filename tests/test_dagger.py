@@ -129,8 +129,9 @@ def test_hazard_puts_a_standing_car_in_the_travel_lane_and_lets_it_go():
     """rate = 1: at the drawn step a car stands in the travel lane the drawn distance ahead (the teacher stops
     behind it without a crash); once the ego has waited ``hold`` steps within ``near`` m it drives on; rate = 0
     records the same episode as no hazard; bad settings name the fix."""
+    from colalib.sim.drivers import gap_ahead
     from colalib.sim.env import make_env
-    from colalib.sim.hazards import Hazard, car_ahead
+    from colalib.sim.hazards import Hazard
     from colalib.sim.track import TRAVEL_LANE
 
     preset = get_preset("default")
@@ -151,7 +152,7 @@ def test_hazard_puts_a_standing_car_in_the_travel_lane_and_lets_it_go():
             assert abs((s_car - s_ego) % u.track.length - 70.0) < 1e-6
         if on and hz.since is not None:
             standing = True
-            front, gap = car_ahead(env)
+            front, gap = gap_ahead(env)
             assert front is hz.car and hz.car.speed < 0.1 and gap > 0
         if standing and not on:
             released = True

@@ -284,7 +284,7 @@ def test_following_is_when_the_car_ahead_lowers_the_speed_command():
     driver = LaneFollower(10.0)
     for n_npc, expect_some in ((0, False), (10, True)):
         env = DynamicWeatherDriving(mode="cloudy", horizon=300, n_npc=n_npc)
-        env.reset(seed=3)
+        env.reset(seed=1)  # a seed in which the car ahead slows the driver (64 of 300 steps)
         flags, done = [], False
         while not done:
             throttle, _ = driver.command(env)
@@ -360,6 +360,44 @@ def test_fast_neighbour_search_equals_highway_env():
     assert checked > 5000 and with_front > 1000
 
 
+def test_gap_ahead_is_the_distance_along_the_loop():
+    """drivers.gap_ahead on recorded traffic (10 IDM cars, the teacher driving) against an independent reference:
+    both cars' arc lengths along the loop's travel lanes (each projected onto its own segment's travel lane, plus
+    the travel-lane lengths of the segments before it), their difference modulo the loop's length, minus a car
+    length. Many steps have the car ahead on the next
+    segment, where the old projection onto the ego's own lane wrapped round an arc's circle (a car past the end came
+    out 100+ m behind, and the teacher braked for it): the test counts them, and that projection's error there."""
+    from colalib.sim.drivers import gap_ahead
+    from colalib.sim.track import TRAVEL_LANE
+
+    env = DynamicWeatherDriving(mode="cloudy", horizon=600, n_npc=10)
+    travel = [seg.lanes[TRAVEL_LANE] for seg in env.track.segments]
+    start = np.concatenate([[0.0], np.cumsum([lane.length for lane in travel])])  # along the travel lane
+
+    def along(vehicle):  # arc length along the travel lanes of the loop
+        k = env.track.segment_of(vehicle.lane_index)
+        return start[k] + travel[k].local_coordinates(vehicle.position)[0]
+
+    driver, checked, next_segment, wrapped = LaneFollower(), 0, 0, 0
+    for seed in range(2):
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            ego, track = env.ego, env.track
+            front, gap = gap_ahead(env)
+            if front is not None:
+                ref = (along(front) - along(ego)) % start[-1] - ego.LENGTH
+                assert abs(gap - ref) < 0.5, (seed, gap, ref)
+                checked += 1
+                if track.segment_of(front.lane_index) != track.segment_of(ego.lane_index):
+                    next_segment += 1
+                    lane = track.lane(track.segment_of(ego.lane_index), TRAVEL_LANE)
+                    old = lane.local_coordinates(front.position)[0] - lane.local_coordinates(ego.position)[0]
+                    wrapped += abs(old - ego.LENGTH - ref) > 5.0
+            _, _, done, _, _ = env.step(driver.action(env))
+    assert checked > 400 and next_segment > 50 and wrapped > 0, (checked, next_segment, wrapped)
+
+
 def test_track_is_a_closed_two_lane_loop_with_curves():
     track = get_track()
     kinds = {type(seg.lanes[0]).__name__ for seg in track.segments}
@@ -416,8 +454,8 @@ def test_clear_distance_rule_allows_the_speed_of_a_stop_within_the_gap():
         safe = 6.0 + 1.5 * 10.0
         for speed in (0.0, 6.0):
             car.speed = speed
-            assert clear._gap_speed(env, lane, s) == pytest.approx(np.sqrt(2 * 3.0 * (gap0 - STANDSTILL_M)))
-            assert timed._gap_speed(env, lane, s) == (np.inf if gap >= safe else pytest.approx(speed * gap / safe))
+            assert clear._gap_speed(env) == pytest.approx(np.sqrt(2 * 3.0 * (gap0 - STANDSTILL_M)))
+            assert timed._gap_speed(env) == (np.inf if gap >= safe else pytest.approx(speed * gap / safe))
     car.speed = 0.0
     for _ in range(300):
         _, _, done, _, info = env.step(clear.action(env))

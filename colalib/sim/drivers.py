@@ -30,19 +30,17 @@ STANDSTILL_M = 4.0
 GAP_RULES = ("time_gap", "clear_distance")
 
 
-def gap_ahead(env, lane, s: float) -> tuple[object | None, float]:
-    """The traffic car ahead of the ego in the travel lane and the gap to it in m (``lane``: the ego's segment's
-    travel lane, ``s``: the ego's position along it); ``(None, inf)`` when there is none."""
-    env = env.unwrapped
-    ego = env.ego
-    front, _ = env.road.neighbour_vehicles(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
-    if front is None:
-        return None, np.inf
-    return front, float(lane.local_coordinates(front.position)[0] - s - ego.LENGTH)
+def gap_ahead(env) -> tuple[object | None, float]:
+    """The traffic car ahead of the ego in its segment's travel lane or the lanes after it, and the gap to it in m
+    (bumper to bumper: the distance along the lanes, ``LoopRoad.front_gap``, minus a car length); ``(None, inf)``
+    when there is none."""
+    ego = env.unwrapped.ego
+    front, ahead = env.unwrapped.road.front_gap(ego, (ego.lane_index[0], ego.lane_index[1], TRAVEL_LANE))
+    return (None, np.inf) if front is None else (front, ahead - ego.LENGTH)
 
 
-def lane_frame(env) -> tuple[object, float, float, float, float]:
-    """The ego in its segment's travel lane: ``(lane, s, lateral offset, heading error in rad, curvature in 1/m)``,
+def lane_frame(env) -> tuple[float, float, float]:
+    """The ego in its segment's travel lane: ``(lateral offset in m, heading error in rad, curvature in 1/m)``,
     what both the scripted drivers and ``privileged_state`` read off the track."""
     env = env.unwrapped
     ego, track = env.ego, env.track
@@ -50,7 +48,7 @@ def lane_frame(env) -> tuple[object, float, float, float, float]:
     s, lat = lane.local_coordinates(ego.position)
     heading_err = (ego.heading - lane.heading_at(s) + np.pi) % (2 * np.pi) - np.pi
     curvature = lane.direction / lane.radius if isinstance(lane, CircularLane) else 0.0
-    return lane, s, lat, heading_err, curvature
+    return lat, heading_err, curvature
 
 
 PRIVILEGED_FEATURES = ("speed", "gap", "front_speed", "has_front", "closing_speed", "stop_margin", "lateral",
@@ -75,8 +73,8 @@ def privileged_state(env) -> np.ndarray:
 
     env = env.unwrapped
     ego = env.ego
-    lane, s, lat, heading_err, curvature = lane_frame(env)
-    front, gap = gap_ahead(env, lane, s)
+    lat, heading_err, curvature = lane_frame(env)
+    front, gap = gap_ahead(env)
     v = float(ego.speed)
     seen = front is not None and gap < SENSING_M
     vf = float(front.speed) if seen else 0.0
@@ -136,25 +134,25 @@ class LaneFollower(BaseAgent):
         the lane and the traffic."""
         env = env.unwrapped
         ego = env.ego
-        lane, s, lat, heading_err, curvature = lane_frame(env)
+        lat, heading_err, curvature = lane_frame(env)
         v = max(ego.speed, 1.0)
         yaw_rate = v * curvature - self.k_lat * lat - self.k_heading * heading_err
         # Small-angle kinematic bicycle: yaw_rate = v * delta / LENGTH.
         steer = float(np.clip(yaw_rate * ego.LENGTH / v / DELTA_MAX, -1.0, 1.0))
 
-        gap_speed = self._gap_speed(env, lane, s)
+        gap_speed = self._gap_speed(env)
         target = min(self.target_speed, gap_speed)
         following = gap_speed < self.target_speed
         gain = FOLLOW_GAIN if following else self.cruise_gain
         throttle = DRAG * target / A_MAX + gain * (target - ego.speed)
         return float(np.clip(throttle, -1.0, 1.0)), steer, bool(following)
 
-    def _gap_speed(self, env, lane, s: float) -> float:
+    def _gap_speed(self, env) -> float:
         """The speed the gap to the car ahead allows: ``time_gap``: inf when the gap is at least 6 m + time_gap x
         speed, else the car ahead's speed x gap / that distance; ``clear_distance``: the speed from which a stop at
         ``clear_decel`` ends ``STANDSTILL_M`` behind it (``gap_rule``)."""
         ego = env.ego
-        front, gap = gap_ahead(env, lane, s)
+        front, gap = gap_ahead(env)
         if front is None:
             return np.inf
         if self.gap_rule == "clear_distance":

@@ -20,14 +20,6 @@ from colalib.sim.drivers import gap_ahead
 from colalib.sim.track import TRAVEL_LANE
 
 
-def car_ahead(env) -> tuple[object | None, float]:
-    """The traffic car ahead of the ego in the travel lane and the gap to it (m; inf when there is none)."""
-    env = env.unwrapped
-    ego, track = env.ego, env.track
-    lane = track.lane(track.segment_of(ego.lane_index), TRAVEL_LANE)
-    return gap_ahead(env, lane, lane.local_coordinates(ego.position)[0])
-
-
 def _loop_distance(a: float, b: float, length: float) -> float:
     """|a - b| along a loop of ``length`` (the shorter way round)."""
     return abs((a - b + length / 2) % length - length / 2)
@@ -95,7 +87,7 @@ class Hazard:
         if self.car is None and not self._place(env):
             return False
         if self.since is None:
-            front, gap = car_ahead(env)
+            front, gap = gap_ahead(env)
             if front is self.car and gap <= self.near:
                 self.since = t
         if self.since is not None and t - self.since >= self.hold:

@@ -145,6 +145,23 @@ class LoopRoad(Road):
         lane_index = lane_index or vehicle.lane_index
         if not lane_index or not self.neighbour_vehicles_connected_lanes or not isinstance(self.network, LoopNetwork):
             return super().neighbour_vehicles(vehicle, lane_index)
+        v_front, _, v_rear, _, _ = self._neighbours(vehicle, lane_index)
+        return v_front, v_rear
+
+    def front_gap(self, vehicle, lane_index) -> tuple[object | None, float]:
+        """The car ahead of ``vehicle`` along ``lane_index`` and the lanes after it (``neighbour_vehicles``' front
+        car), and how far ahead its centre is along those lanes (m, centre to centre); ``(None, inf)`` when there
+        is none. The distance is the search's own: the front car's position on the lane it is found on plus that
+        lane's offset. Projecting a car on the next segment onto ``lane_index``'s lane instead (what
+        ``drivers.gap_ahead`` did until this method) is wrong past an arc's end, where the angle wraps round the
+        arc's circle: on one default rainy episode a car about 26 m ahead on the next segment came out 143 m
+        behind for 11 steps, and the teacher braked for it from 9.0 to 6.6 m/s."""
+        v_front, s_front, _, _, s = self._neighbours(vehicle, lane_index)
+        return (None, np.inf) if v_front is None else (v_front, float(s_front - s))
+
+    def _neighbours(self, vehicle, lane_index):
+        """(front car, its s, rear car, its s, the vehicle's s) along ``lane_index``, s in that lane's frame
+        continued over the searched lanes (``LoopNetwork.searched_lanes``)."""
         lane = self.network.get_lane(lane_index)
         s = lane.local_coordinates(vehicle.position)[0]
         s_front = s_rear = None
@@ -168,4 +185,4 @@ class LoopRoad(Road):
                     s_rear = s_v
                     v_rear = v
                 break
-        return v_front, v_rear
+        return v_front, s_front, v_rear, s_rear, s
