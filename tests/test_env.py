@@ -269,11 +269,74 @@ def test_traffic_cars_drive_as_highway_env_idm(monkeypatch):
                 states.append([(*v.position, v.heading, v.speed, v.crashed) for v in env.road.vehicles])
         return states
 
+    monkeypatch.setattr(TrafficVehicle, "GAP", "stock")  # the gap along the lanes is tested below
     ours = record()
     monkeypatch.setattr(TrafficVehicle, "act", IDMVehicle.act)
     monkeypatch.setattr(TrafficVehicle, "steering_control", IDMVehicle.steering_control)
     stock = record()
     assert len(ours) > 400 and ours == stock
+
+
+def test_idm_gap_along_the_lanes_equals_stock_on_one_lane_and_unfreezes_the_arc_ends(monkeypatch):
+    """TrafficVehicle.idm_acceleration is the stock IDM formula: given the stock distance it returns the stock
+    acceleration (every car, every step of recorded traffic). With ``GAP = "along_lanes"`` the distance is the
+    along-the-lanes one, so the two differ only where the car ahead is on another segment. On the default preset's
+    6th rainy gate episode (teacher driving) stock IDM freezes a car at an arc's end with no car within 30 m ahead
+    for 100+ steps; along the lanes no car stands still with an empty road ahead."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from colalib.learn import dagger, models
+    from colalib.pipeline.config import get_preset
+    from colalib.sim.env import make_env
+    from colalib.sim.vehicles import TrafficVehicle
+
+    env = DynamicWeatherDriving(mode="dynamic", horizon=300, n_npc=10)
+    env.reset(seed=0)
+    driver, compared, other_segment = LaneFollower(), 0, 0
+    done = False
+    while not done:
+        for v in env.road.vehicles:
+            if not isinstance(v, TrafficVehicle):
+                continue
+            front, _ = env.road.neighbour_vehicles(v, v.lane_index)
+            stock = IDMVehicle.acceleration(v, v, front)
+            ours = v.idm_acceleration(front, v.lane_distance_to(front) if front is not None else np.inf)
+            assert ours == pytest.approx(stock, rel=1e-12, abs=1e-12)
+            compared += front is not None
+            if front is not None:
+                _, along = env.road.front_gap(v, v.lane_index)
+                if env.track.segment_of(front.lane_index) != env.track.segment_of(v.lane_index):
+                    other_segment += 1
+                else:
+                    assert along == pytest.approx(v.lane_distance_to(front), abs=1e-9)
+        _, _, done, _, _ = env.step(driver.action(env))
+    assert compared > 1000 and other_segment > 50, (compared, other_segment)
+
+    preset = get_preset("default")
+    seed = models.validation_seeds(preset, preset.gate_episodes)[5]
+
+    def longest_freeze(gap):
+        monkeypatch.setattr(TrafficVehicle, "GAP", gap)
+        env = make_env(preset, "rainy", horizon=450)
+        teacher = dagger.teacher(models.dagger_config(preset))
+        obs, info = env.reset(seed=seed)
+        teacher.reset(seed, env)
+        u = env.unwrapped
+        still = {}
+        longest, done = 0, False
+        while not done:
+            for k, v in enumerate(u.road.vehicles):
+                if v is u.ego:
+                    continue
+                front, ahead = u.road.front_gap(v, v.lane_index)
+                empty = front is None or ahead > 30.0
+                still[k] = still.get(k, 0) + 1 if v.speed < 0.1 and empty else 0
+                longest = max(longest, still[k])
+            obs, _, done, _, info = env.step(teacher.act(obs, info))
+        return longest
+
+    assert longest_freeze("stock") > 50
+    assert longest_freeze("along_lanes") == 0
 
 
 def test_following_is_when_the_car_ahead_lowers_the_speed_command():
@@ -283,8 +346,8 @@ def test_following_is_when_the_car_ahead_lowers_the_speed_command():
 
     driver = LaneFollower(10.0)
     for n_npc, expect_some in ((0, False), (10, True)):
-        env = DynamicWeatherDriving(mode="cloudy", horizon=300, n_npc=n_npc)
-        env.reset(seed=1)  # a seed in which the car ahead slows the driver (64 of 300 steps)
+        env = DynamicWeatherDriving(mode="cloudy", horizon=1200, n_npc=n_npc)
+        env.reset(seed=1)  # a seed in which the driver catches up with cars that then slow it
         flags, done = [], False
         while not done:
             throttle, _ = driver.command(env)

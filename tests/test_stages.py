@@ -324,5 +324,13 @@ def test_the_shipped_models_are_what_the_downstream_notebooks_load():
     files = [f"results/default/{a}" for s in ("01_meta_training", "02_classifier") for a in STAGES[s].artifacts]
     ignored = subprocess.run(["git", "check-ignore", "--no-index", *files], cwd=ROOT, capture_output=True, text=True)
     assert ignored.stdout.split() == [], ignored.stdout
-    assert subprocess.run(["git", "check-ignore", "--no-index", "results/default/models/theta_c.pt"], cwd=ROOT,
-                          capture_output=True).returncode == 0  # the rest stays out
+    # Stage 01's intermediate models are let in too (a run interrupted between sessions resumes from them); its
+    # training checkpoints, other presets' models and anything else stay out.
+    cache = [f"results/default/models/{m}.pt" for m in ("dagger_student", "warmstart", "theta_c", "theta_r",
+                                                         "theta_c_clip", "theta_r_sign")]
+    ignored = subprocess.run(["git", "check-ignore", "--no-index", *cache], cwd=ROOT, capture_output=True, text=True)
+    assert ignored.stdout.split() == [], ignored.stdout
+    for out in ("results/default/models/theta_c.0123456789abcdef.ckpt", "results/default/models/other.pt",
+                "results/default-seed1/models/theta_meta.pt", "results/smoke/models/theta_meta.pt"):
+        assert subprocess.run(["git", "check-ignore", "--no-index", out], cwd=ROOT,
+                              capture_output=True).returncode == 0, out

@@ -95,6 +95,10 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   seeds (``colalib.learn.temperature``).
 
 ``colalib.report.competence.warm_start_gate`` gates the student against the teacher, seed by seed.
+
+Every number above was measured before ``ce3f88e`` fixed the gap to the car ahead (``drivers.gap_ahead``): until
+then a car past an arc's end came out behind the ego, and the teacher braked for it (a label no camera frame
+explains), so those teachers' returns and their students' labels differ from today's.
 """
 
 from __future__ import annotations
@@ -119,10 +123,10 @@ nearest rounding before the dither) and driving faster in cloudy weather is left
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_GAP_RULE = "time_gap"
+"""The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 TEACHER_DITHER = True
 """Whether the teacher's throttle is stochastically rounded (``LaneFollower.dither``; module docstring). On since
 the RL runs from the dithered warm start were measured on 40 more seeds (``colalib.learn.models``' docstring)."""
-"""The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 FOLLOW_WEIGHT = 1.0
 """Weight of a car-following state's cross-entropy (other states: 1; module docstring)."""
 PERTURB = 0.3

@@ -46,6 +46,11 @@ cloudy; 3322 s of training for 300k steps beside another probe, 2.6x the A2C pro
 at 100k / 200k / 300k (15 / 5 / 10 % crashes), on the 40 other seeds 96.8 (100k) and 107.0 (300k), no crash: slower
 than A2C (V 0.82-0.88), so it stays an option.
 
+Every number in the paragraph above was measured before ``ce3f88e``, whose fix of the gap to the car ahead
+(``colalib.sim.road.LoopRoad.front_gap``: a car past an arc's end came out behind the ego, and every scripted
+driver braked for it) changed the teacher's labels and raised the stage-00 drivers' returns on the evaluation seeds
+from 130.7 / 80.6 to 135.5 / 86.2 (fast in cloudy / slow), so the specialists' bars rose to 122.0 and 77.6.
+
 A model file is reused only when its key (code of the modules it depends on, its configuration and its parents'
 keys) matches, so editing the code or the preset retrains exactly what changed. Model files store the weights in
 float16 (half the bytes, so a preset's models fit in git) and every use of a model reads its file, so every number

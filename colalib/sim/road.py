@@ -156,6 +156,10 @@ class LoopRoad(Road):
         ``drivers.gap_ahead`` did until this method) is wrong past an arc's end, where the angle wraps round the
         arc's circle: on one default rainy episode a car about 26 m ahead on the next segment came out 143 m
         behind for 11 steps, and the teacher braked for it from 9.0 to 6.6 m/s."""
+        if not self.neighbour_vehicles_connected_lanes or not isinstance(self.network, LoopNetwork):
+            v_front, _ = super().neighbour_vehicles(vehicle, lane_index)
+            lane = self.network.get_lane(lane_index)
+            return (None, np.inf) if v_front is None else (v_front, float(vehicle.lane_distance_to(v_front, lane)))
         v_front, s_front, _, _, s = self._neighbours(vehicle, lane_index)
         return (None, np.inf) if v_front is None else (v_front, float(s_front - s))
 

@@ -57,12 +57,25 @@ def _clip(x, lo, hi):
 
 
 class TrafficVehicle(IDMVehicle):
-    """highway-env IDM car that never reverses (stock IDM lets speed go negative when it brakes to a stop).
+    """highway-env IDM car that never reverses (stock IDM lets speed go negative when it brakes to a stop) and
+    measures the gap to the car ahead along the lanes.
 
     ``act`` and ``steering_control`` are highway-env 1.12.1's (``IDMVehicle.act``, ``ControlledVehicle.
     steering_control``; no lane changes here) with scalar clips: the same numbers, tested against the stock
     methods on recorded traffic (``tests/test_env.py``); each car calls them every step.
+
+    The gap (``GAP = "along_lanes"``): IDM's distance to the car ahead is the neighbour search's own distance along
+    the lanes (``LoopRoad.front_gap``). Stock IDM (``GAP = "stock"``) takes ``lane_distance_to``, the projection onto
+    the car's current lane, also for a car ahead found on the next segments; past the end of an arc that projection
+    wraps round the arc's circle. Measured on a default rainy gate episode: a car 2 m before an arc's end, its
+    target lane already the next segment's, found the car ahead beyond it at a projected 6.6 m that *shrank* as that
+    car drove away, braked at IDM's limit and stood at 0 m/s with an empty road ahead for over 100 steps (until the
+    ego stopped behind it). In the three rain gate scenes the DAgger students crashed in most often, the teacher's
+    car ahead stood below 1 m/s for 101, 92 and 173 steps with the stock gap, for none along the lanes.
     """
+
+    GAP = "along_lanes"
+    """How IDM measures the gap to the car ahead: ``along_lanes`` (default) or ``stock`` (highway-env's)."""
 
     def steering_control(self, target_lane_index) -> float:
         target_lane = self.road.network.get_lane(target_lane_index)
@@ -86,15 +99,27 @@ class TrafficVehicle(IDMVehicle):
         self.follow_road()
         action["steering"] = _clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
                                    self.MAX_STEERING_ANGLE)
-        front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.lane_index)
-        action["acceleration"] = self.acceleration(ego_vehicle=self, front_vehicle=front_vehicle,
-                                                   rear_vehicle=rear_vehicle)
-        if self.lane_index != self.target_lane_index:
-            front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.target_lane_index)
-            action["acceleration"] = min(action["acceleration"], self.acceleration(
-                ego_vehicle=self, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle))
+        lanes = [self.lane_index] + ([self.target_lane_index] if self.lane_index != self.target_lane_index else [])
+        if self.GAP == "along_lanes":
+            action["acceleration"] = min(self.idm_acceleration(*self.road.front_gap(self, lane)) for lane in lanes)
+        else:
+            action["acceleration"] = min(self.acceleration(self, *self.road.neighbour_vehicles(self, lane))
+                                         for lane in lanes)
         action["acceleration"] = _clip(action["acceleration"], -self.ACC_MAX, self.ACC_MAX)
         Vehicle.act(self, action)
+
+    def idm_acceleration(self, front_vehicle, distance: float) -> float:
+        """highway-env's ``IDMVehicle.acceleration`` for this car, with the car ahead ``front_vehicle`` (or None)
+        ``distance`` m ahead, centre to centre, where the stock method takes ``lane_distance_to``."""
+        target_speed = self.target_speed
+        if self.lane and self.lane.speed_limit is not None:
+            target_speed = np.clip(target_speed, 0, self.lane.speed_limit)
+        acceleration = self.COMFORT_ACC_MAX * (
+            1 - np.power(max(self.speed, 0) / abs(utils.not_zero(target_speed)), self.DELTA))
+        if front_vehicle:
+            acceleration -= self.COMFORT_ACC_MAX * np.power(
+                self.desired_gap(self, front_vehicle) / utils.not_zero(distance), 2)
+        return acceleration
 
     def step(self, dt: float) -> None:
         super().step(dt)
