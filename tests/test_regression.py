@@ -110,3 +110,20 @@ def test_prepare_refuses_a_reference_whose_checked_cells_do_not_match(tmp_path, 
     shutil.copytree(ROOT / "results" / "smoke" / "notebooks", scratch / "results" / "smoke" / "notebooks")
     with pytest.raises(SystemExit, match="03_cola_vs_baselines.ipynb has 2 checked cells, the reference 0"):
         tool.prepare(scratch, ref, log=lambda *_: None)
+
+
+def test_record_drops_other_cpu_kinds_recorded_for_other_code(tmp_path):
+    """Recording for this CPU kind keeps another kind's entry only when it was recorded with the same smoke stage
+    keys (the same code); one recorded for other code, or before keys were recorded, goes."""
+    if not _smoke_ran():
+        pytest.skip("no valid smoke results")
+    tool = _tool()
+    keys = tool.stage_keys(ROOT)
+    assert set(keys) == set(STAGES)
+    ref = tmp_path / "smoke.json"
+    stale = {**keys, "03_cola_vs_baselines": "0" * 20}
+    ref.write_text(json.dumps({"same code": {"keys": keys}, "other code": {"keys": stale}, "no keys": {}}))
+    entry = tool.record(ROOT, ref)
+    kept = json.loads(ref.read_text())
+    assert entry["keys"] == keys
+    assert set(kept) == {"same code", tool.cpu_kind()}

@@ -4,8 +4,9 @@
     python tools/smoke_reference.py prepare   # what `make test` runs before nbval
 
 ``record`` writes ``tests/reference/smoke.json``: for this CPU kind (below), the sha256 of every smoke stage output
-(the manifests' ``outputs``; their ``timings`` hold wall times and are left out) and the text of every
-``# NBVAL_CHECK_OUTPUT`` cell of every executed smoke notebook. Record it only from a run of committed code, and
+(the manifests' ``outputs``; their ``timings`` hold wall times and are left out), the text of every
+``# NBVAL_CHECK_OUTPUT`` cell of every executed smoke notebook, and the smoke stages' input keys; it drops the
+entries of other CPU kinds recorded with other keys (other code), which would otherwise fail there. Record it only from a run of committed code, and
 commit it with the change that moved the numbers (say why in the commit).
 
 ``prepare`` writes ``results/smoke/nbval/NN_*.ipynb``: the notebooks the smoke run just executed (the current code,
@@ -61,6 +62,12 @@ def output_digests(root: Path) -> dict[str, str]:
     return dict(sorted(out.items()))
 
 
+def stage_keys(root: Path) -> dict[str, str]:
+    """The input key of every smoke stage that ran (its ``stage.json``): which code the outputs come from."""
+    return {f.parent.name: json.loads(f.read_text())["key"]
+            for f in sorted((root / "results" / "smoke").glob("*/stage.json"))}
+
+
 def load(path: Path = REFERENCE) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
@@ -72,9 +79,11 @@ def record(root: Path = ROOT, path: Path = REFERENCE) -> dict:
     sys.path.insert(0, str(root))
     from colalib.pipeline.results import git_commit
 
-    entry = {"commit": git_commit(), "outputs": output_digests(root),
+    entry = {"commit": git_commit(), "keys": stage_keys(root), "outputs": output_digests(root),
              "check_outputs": {p.stem: check_outputs(nbformat.read(p, as_version=4)) for p in notebooks}}
-    refs = load(path)
+    # Another CPU kind's entry recorded for other code cannot be known to hold for this code (the numbers may have
+    # moved with it): it goes, and that kind compares a run with itself until it records again.
+    refs = {kind: ref for kind, ref in load(path).items() if ref.get("keys") == entry["keys"]}
     refs[cpu_kind()] = entry
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(refs, indent=1, sort_keys=True) + "\n")
