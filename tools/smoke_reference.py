@@ -6,8 +6,8 @@
 ``record`` writes ``tests/reference/smoke.json``: for this CPU kind (below), the sha256 of every smoke stage output
 (the manifests' ``outputs``; their ``timings`` hold wall times and are left out), the text of every
 ``# NBVAL_CHECK_OUTPUT`` cell of every executed smoke notebook, and the smoke stages' input keys; it drops the
-entries of other CPU kinds recorded with other keys (other code), which would otherwise fail there. Record it only from a run of committed code, and
-commit it with the change that moved the numbers (say why in the commit).
+entries of other CPU kinds recorded with other keys (other code), which would otherwise fail there. Record it
+only from a run of committed code, and commit it with the change that moved the numbers (say why in the commit).
 
 ``prepare`` writes ``results/smoke/nbval/NN_*.ipynb``: the notebooks the smoke run just executed (the current code,
 with papermill's smoke parameters), their checked cells' outputs replaced by the recorded ones. nbval re-executes
