@@ -98,7 +98,11 @@ Design choices, each from what a throw-away prototype measured (see the policy i
 
 Every number above was measured before ``ce3f88e`` fixed the gap to the car ahead (``drivers.gap_ahead``): until
 then a car past an arc's end came out behind the ego, and the teacher braked for it (a label no camera frame
-explains), so those teachers' returns and their students' labels differ from today's.
+explains), so those teachers' returns and their students' labels differ from today's; and before ``0fc39dc``
+fixed traffic IDM's gap (``colalib.sim.vehicles.TrafficVehicle.GAP``), whose frozen cars at arcs' ends were the
+standing cars of the students' crashes. With both fixes and this module's defaults (default preset, 134,379
+labelled states, T = 1 chosen on the temperature seeds), the gate on 30 seeds per weather passed in both: student
+110.1 vs teacher 112.9 in cloudy, 112.3 vs 112.9 in rain, no crash, sampled or greedy (``warm_start_gate.csv``).
 """
 
 from __future__ import annotations
