@@ -74,6 +74,7 @@ bench: setup
 	$(PY) benchmarks/classifier_latency.py
 	$(PY) benchmarks/cola_step.py
 	$(PY) benchmarks/eval_scaling.py
+	$(PY) benchmarks/eval_lockstep.py
 	$(PY) benchmarks/train_throughput.py
 	$(PY) tools/update_readme.py
 

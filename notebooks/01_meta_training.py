@@ -24,6 +24,7 @@ from IPython.display import Markdown, display
 
 from colalib.learn import dz, models, qmodels
 from colalib.learn.agents import PolicyAgent
+from colalib.learn.lockstep import evaluate_policy
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import spawn_seeds
 from colalib.report import competence, plots, stats
@@ -108,6 +109,8 @@ pd.read_csv(out / "snapshot_validation.csv").round(3)
 
 # %%
 # %%compute
+# The RL policies' episodes run in lockstep (one batched forward per step, the same episodes as PolicyAgent's:
+# colalib.learn.lockstep), except the specialists' own-mode rollouts, whose trajectories are kept.
 agents = {name: PolicyAgent(trained[name][0]) for name in models.RL_MODELS}
 agents.update({"driver_14": LaneFollower(FAST_MPS), "driver_8": LaneFollower(SLOW_MPS),
                "random": RandomAgent(N_ACTIONS), "forward": ConstantAgent(ACTION_NAMES.index("Forward"))})
@@ -118,7 +121,10 @@ rows, rollouts = [], {}
 t0 = time.perf_counter()
 for name, mode in cells:
     keep = (name, mode) in (("theta_c", "cloudy"), ("theta_r", "rainy"))
-    df, trajs = evaluate(preset, mode, agents[name], seeds, keep_trajectories=keep, desc=f"{name} {mode}")
+    if name in models.RL_MODELS and not keep:
+        df, trajs = evaluate_policy(preset, mode, trained[name][0], seeds, desc=f"{name} {mode}"), None
+    else:
+        df, trajs = evaluate(preset, mode, agents[name], seeds, keep_trajectories=keep, desc=f"{name} {mode}")
     rows.append(df.assign(policy=name, mode=mode))
     if keep:
         rollouts[name] = trajs
@@ -178,7 +184,7 @@ for (name, objective), (actor, _, info) in zip(runs, ablated.values()):
     mode = models.RL_MODELS[name]
     ablation_info[models.model_file(name, objective)] = {"key": info["key"], "seconds": info["seconds"],
                                                          "snapshot_steps": info.get("snapshot_steps")}
-    df, _ = evaluate(preset, mode, PolicyAgent(actor), seeds, desc=f"{name} ({objective}) {mode}")
+    df = evaluate_policy(preset, mode, actor, seeds, desc=f"{name} ({objective}) {mode}")
     ablation.append(df.assign(policy=name, mode=mode, objective=objective))
 t_ablation = time.perf_counter() - t0
 results.write_csv(out / "objective_ablation_episodes.csv", pd.concat(ablation, ignore_index=True))

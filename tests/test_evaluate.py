@@ -116,3 +116,42 @@ def test_upstream_result_with_a_wrong_hash_is_not_trusted(tmp_path, monkeypatch)
     with pytest.raises(ValueError, match="does not match the sha256"):
         results.require("smoke", "03_cola_vs_baselines", "episodes.csv")
     assert json.loads((stage / "manifest.json").read_text())["outputs"]
+
+
+def _seeded_actor(seed: int):
+    import torch
+
+    from colalib.learn.nets import Actor
+
+    torch.manual_seed(seed)
+    return Actor().eval()
+
+
+def test_lockstep_evaluation_runs_the_episodes_of_the_one_at_a_time_agent():
+    """colalib.learn.lockstep (batched forwards, envs that take the next seed when their episode ends) against
+    rollout.evaluate with PolicyAgent / GreedyAgent (one forward per step): the same episodes table, whether the
+    seeds fill one batch, several per worker, or one process."""
+    from colalib.learn.agents import GreedyAgent, PolicyAgent
+    from colalib.learn.lockstep import evaluate_policy
+
+    seeds, actor = cola_seeds(SMOKE, 5), _seeded_actor(3)
+    kw = dict(horizon=30, progress=False)
+    ref, _ = evaluate(SMOKE, "dynamic", PolicyAgent(actor), seeds, **kw)
+    for n_jobs, batch in ((2, 16), (2, 2), (1, 2)):
+        got = evaluate_policy(SMOKE, "dynamic", actor, seeds, n_jobs=n_jobs, batch=batch, **kw)
+        pd.testing.assert_frame_equal(got, ref, check_dtype=False)
+    greedy, _ = evaluate(SMOKE, "rainy", GreedyAgent(actor), seeds[:3], **kw)
+    pd.testing.assert_frame_equal(evaluate_policy(SMOKE, "rainy", actor, seeds[:3], greedy=True, batch=2, **kw),
+                                  greedy, check_dtype=False)
+
+
+def test_lockstep_bad_input_names_the_value():
+    from colalib.learn.lockstep import evaluate_policy
+
+    actor = _seeded_actor(0)
+    with pytest.raises(ValueError, match="empty seed list"):
+        evaluate_policy(SMOKE, "dynamic", actor, [])
+    with pytest.raises(ValueError, match="batch=0"):
+        evaluate_policy(SMOKE, "dynamic", actor, [1], batch=0)
+    with pytest.raises(ValueError, match="unknown backend 'dask'"):
+        evaluate_policy(SMOKE, "dynamic", actor, [1], backend="dask")

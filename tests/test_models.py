@@ -144,18 +144,18 @@ def test_snapshot_choice_takes_the_best_mean_validation_return_over_the_models_m
     import pandas as pd
     import torch
 
+    from colalib.learn import lockstep
     from colalib.learn.nets import Actor
-    from colalib.sim import rollout
 
     calls = []
 
-    def fake_evaluate(preset, mode, agent, seeds, n_jobs=2, desc=None, **kw):
+    def fake_evaluate(preset, mode, actor, seeds, n_jobs=2, desc=None, **kw):
         calls.append((mode, list(seeds)))
-        score = float(agent.actor.head.bias[0].detach()) + (10.0 if mode == "rainy" else 0.0)
+        score = float(actor.head.bias[0].detach()) + (10.0 if mode == "rainy" else 0.0)
         return pd.DataFrame({"seed": seeds, "reward": [score] * len(seeds), "collided": [False] * len(seeds),
-                             "mean_speed": [0.5] * len(seeds)}), None
+                             "mean_speed": [0.5] * len(seeds)})
 
-    monkeypatch.setattr(rollout, "evaluate", fake_evaluate)
+    monkeypatch.setattr(lockstep, "evaluate_policy", fake_evaluate)
     snaps = []
     for steps, score in ((100, 1.0), (200, 3.0), (300, 3.0)):
         actor = Actor()

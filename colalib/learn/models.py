@@ -268,9 +268,9 @@ def model_modes(name: str) -> tuple[str, ...]:
 def choose_snapshot(preset, name: str, snapshots: list[dict], n_jobs: int = 2,
                     progress: bool = True) -> tuple[int, list[dict]]:
     """The snapshot with the best mean return over ``model_modes(name)`` on the validation seeds (sampled actions,
-    as evaluation acts). Returns (its index, one row per snapshot and mode: steps, mean return, crash rate)."""
-    from colalib.learn.agents import PolicyAgent
-    from colalib.sim.rollout import evaluate
+    as evaluation acts; episodes in lockstep, ``colalib.learn.lockstep``). Returns (its index, one row per snapshot
+    and mode: steps, mean return, crash rate)."""
+    from colalib.learn.lockstep import evaluate_policy
 
     seeds, rows, score = validation_seeds(preset), [], []
     for i, snap in enumerate(snapshots):
@@ -278,8 +278,8 @@ def choose_snapshot(preset, name: str, snapshots: list[dict], n_jobs: int = 2,
         actor.load_state_dict(snap["actor"])
         per_mode = []
         for mode in model_modes(name):
-            df, _ = evaluate(preset, mode, PolicyAgent(actor.eval()), seeds, n_jobs=n_jobs, progress=progress,
-                             desc=f"validate {name} {i + 1}/{len(snapshots)} {mode}")
+            df = evaluate_policy(preset, mode, actor.eval(), seeds, n_jobs=n_jobs, progress=progress,
+                                 desc=f"validate {name} {i + 1}/{len(snapshots)} {mode}")
             per_mode.append(float(df["reward"].mean()))
             rows.append({"model": name, "snapshot": i, "steps": snap["steps"], "mode": mode,
                          "episodes": len(seeds), "mean_reward": per_mode[-1],
