@@ -368,6 +368,14 @@ def block_scaling() -> str | None:
               "speed-up >= 1.8: " + "; ".join(f"{k} {'yes' if b[k]['speedup'] >= 1.8 else 'no'}"
                                               for k in SCALING_ROWS if k in b)
               + ". The spread between repeats is large on this machine (its speed drifts between runs)."]
+    ls = _load("results/benchmarks/eval_lockstep.json")
+    if ls is not None:
+        lines += ["", f"Camera policies in lockstep (`colalib.learn.lockstep`, `benchmarks/eval_lockstep.py`: "
+                  f"{ls['episodes']} episodes of at most {ls['horizon']} steps on {ls['workers']} workers, up to "
+                  f"{ls['batch']} envs per worker, one batched forward per step): {ls['lockstep_steps_per_s']} env "
+                  f"steps/s vs {ls['one_at_a_time_steps_per_s']} one episode at a time with `PolicyAgent` "
+                  f"(**{ls['ratio']}x**), the same episodes (checked on every round); commit "
+                  f"`{_commit(ls['provenance']['git_commit'])}`."]
     return "\n".join(lines)
 
 
