@@ -26,6 +26,7 @@ from colalib.learn import dz, models, qmodels
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.lockstep import evaluate_policy
 from colalib.pipeline import notebook, results
+from colalib.pipeline.config import SEED_SUFFIX
 from colalib.pipeline.seeding import spawn_seeds
 from colalib.report import competence, plots, stats
 from colalib.sim import ACTION_NAMES, N_ACTIONS, ConstantAgent, RandomAgent
@@ -37,6 +38,9 @@ stage = notebook.open_stage(PRESET, "01_meta_training", RECOMPUTE)
 preset, out, REUSE = stage.preset, stage.out, stage.reuse
 seeds = spawn_seeds(preset.seed, preset.eval_episodes, 7)
 gate_seeds = models.validation_seeds(preset, preset.gate_episodes)
+# The objective ablation (four more RL runs, ~25 min each at default) runs in the preset's own run; the seed study's
+# runs (PRESET-seed1, -seed2; stage 08) skip it: it explains the training objective, the study tests the claims.
+ABLATION = SEED_SUFFIX.match(preset.name) is None
 
 # %% [markdown]
 # ## Warm start: DAgger from the mode-agnostic privileged teacher, and its gate
@@ -169,17 +173,18 @@ display(Markdown("\n".join([title, *lines])))
 #
 # theta_c in cloudy and theta_r in rain trained again with the [-1, 1] clip of the env reward (what this artifact
 # trained with before) and with sign() (the paper's wording), from the same warm start with the same seeds, budget and
-# snapshot rule, evaluated on the same paired seeds as the aligned models above.
+# snapshot rule, evaluated on the same paired seeds as the aligned models above. (Not in the seed study's runs:
+# ``ABLATION``.)
 
 # %%
 # %%compute
 t0 = time.perf_counter()
+runs = [(name, objective) for objective in ("clip", "sign") for name in ("theta_c", "theta_r")] if ABLATION else []
 ablation, ablation_info = [episodes[episodes["policy"].isin(["theta_c", "theta_r"])
                                     & (episodes["mode"] == episodes["policy"].map({"theta_c": "cloudy",
                                                                                   "theta_r": "rainy"}))]
                            .assign(objective="aligned")], {}
-runs = [(name, objective) for objective in ("clip", "sign") for name in ("theta_c", "theta_r")]
-ablated = models.train_models(preset, runs, models.train_warmstart(preset))
+ablated = models.train_models(preset, runs, models.train_warmstart(preset)) if runs else {}
 for (name, objective), (actor, _, info) in zip(runs, ablated.values()):
     mode = models.RL_MODELS[name]
     ablation_info[models.model_file(name, objective)] = {"key": info["key"], "seconds": info["seconds"],
@@ -187,10 +192,12 @@ for (name, objective), (actor, _, info) in zip(runs, ablated.values()):
     df = evaluate_policy(preset, mode, actor, seeds, desc=f"{name} ({objective}) {mode}")
     ablation.append(df.assign(policy=name, mode=mode, objective=objective))
 t_ablation = time.perf_counter() - t0
-results.write_csv(out / "objective_ablation_episodes.csv", pd.concat(ablation, ignore_index=True))
+if ABLATION:
+    results.write_csv(out / "objective_ablation_episodes.csv", pd.concat(ablation, ignore_index=True))
 
 # %%
-abl = pd.read_csv(out / "objective_ablation_episodes.csv")
+abl = pd.read_csv(out / "objective_ablation_episodes.csv") if ABLATION else pd.DataFrame(
+    columns=["policy", "mode", "objective", "seed", "reward"])
 ref = abl[abl["objective"] == "aligned"].set_index(["policy", "seed"])["reward"]
 ablation_table = pd.DataFrame([
     {"policy": p, "mode": m, "objective": o, **stats.summarize(g["reward"]), "crash_rate": g["collided"].mean(),
@@ -199,7 +206,8 @@ ablation_table = pd.DataFrame([
          g.set_index("seed").loc[seeds, "reward"].to_numpy(), ref.loc[p].loc[seeds].to_numpy()).items()
         if k in ("mean", "ci_lo", "ci_hi")}}
     for (p, m, o), g in abl.groupby(["policy", "mode", "objective"], sort=False)])
-results.write_csv(out / "objective_ablation.csv", ablation_table)
+if ABLATION:
+    results.write_csv(out / "objective_ablation.csv", ablation_table)
 ablation_table.round(3)
 
 # %% [markdown]
@@ -238,7 +246,7 @@ outputs = [*fig_paths, out / "learning_curves.csv", out / "learning_curves.png",
            out / "warm_start_temperature.csv",
            out / "warm_start_gate.csv", out / "warm_start_gate_episodes.csv", out / "warm_start_standing_car.csv",
            out / "warm_start_standing_car_episodes.csv", out / "snapshot_validation.csv",
-           out / "objective_ablation_episodes.csv", out / "objective_ablation.csv"]
+           *([out / "objective_ablation_episodes.csv", out / "objective_ablation.csv"] if ABLATION else [])]
 stage.finish({
     "models": {n: {"key": i["key"], "trainer": i["trainer"], "episodes": len(i["curve"]), "seconds": i["seconds"],
                    "config": i["config"], "snapshot": i.get("snapshot"), "snapshot_steps": i.get("snapshot_steps")}
