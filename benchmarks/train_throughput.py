@@ -6,7 +6,9 @@ a gradient step every 10 steps each), in alternating rounds in the same process;
 is the measurement (goal of issue 13: >= 2.5). A rate is steady-state: each round times a short and a long run of a
 trainer and divides the extra steps by the extra seconds, so the fixed costs of a run (spawning the worker
 processes, imports, building the envs), which a training run of 10^5 steps never feels, cancel; the end-to-end
-rate of the long run is recorded beside it. Writes results/benchmarks/train_throughput.json.
+rate of the long run is recorded beside it. The same vector env stepped alone with random actions (no forward, no
+update) is timed the same way: the ceiling of any trainer on these envs and cores, and so of the ratio. Writes
+results/benchmarks/train_throughput.json.
 
     .venv/bin/python benchmarks/train_throughput.py [--steps 8192] [--short 2048] [--rounds 2]
 """
@@ -38,6 +40,30 @@ def a3c_seconds(steps: int, seed: int) -> float:
     return time.perf_counter() - t0
 
 
+def env_only_seconds(steps: int, seed: int) -> float:
+    """The A2C run's vector env alone (16 envs in 2 worker processes, stepped in lockstep with uniformly random
+    actions, episodes reset as the trainer resets them): the ceiling of any trainer on these envs and cores."""
+    import numpy as np
+
+    from colalib.learn.vecenv import EnvSpec, VecEnv
+    from colalib.pipeline.seeding import keyed_seed
+
+    cfg = a2c.A2CConfig(mode="dynamic", n_envs=16, workers=2, n_step=16, max_steps=steps, seed=seed)
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    with VecEnv([EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc) for m in cfg.env_modes()], cfg.workers) as venv:
+        episode = [0] * cfg.n_envs
+        venv.reset({i: keyed_seed(seed, i, 0) for i in range(cfg.n_envs)})
+        for _ in range(steps // cfg.n_envs):
+            _, _, dones, _ = venv.step(rng.integers(0, 18, cfg.n_envs))
+            ended = [i for i in range(cfg.n_envs) if dones[i]]
+            for i in ended:
+                episode[i] += 1
+            if ended:
+                venv.reset({i: keyed_seed(seed, i, episode[i]) for i in ended})
+    return time.perf_counter() - t0
+
+
 def steady_rate(seconds, short: int, long: int, seed: int) -> tuple[float, float]:
     """(steady-state steps/s from a short and a long run, end-to-end steps/s of the long run)."""
     t_short, t_long = seconds(short, seed), seconds(long, seed)
@@ -54,10 +80,10 @@ def main(argv=None) -> int:
         raise SystemExit(f"--short {args.short} must be > 0 and below --steps {args.steps}")
     torch.set_num_threads(1)
     a2c_seconds(512, 99)  # warm-up: page cache, imports
-    rates = {"a2c": [], "a3c": []}
-    end_to_end = {"a2c": [], "a3c": []}
+    rates = {"a2c": [], "a3c": [], "env_only": []}
+    end_to_end = {"a2c": [], "a3c": [], "env_only": []}
     for r in range(args.rounds):
-        for name, seconds in (("a2c", a2c_seconds), ("a3c", a3c_seconds)):
+        for name, seconds in (("a2c", a2c_seconds), ("a3c", a3c_seconds), ("env_only", env_only_seconds)):
             steady, whole = steady_rate(seconds, args.short, args.steps, r)
             rates[name].append(steady)
             end_to_end[name].append(whole)
@@ -65,7 +91,9 @@ def main(argv=None) -> int:
     whole = {k: statistics.median(v) for k, v in end_to_end.items()}
     results.write_benchmark("train_throughput", {
         "a2c_steps_per_s": round(med["a2c"], 1), "a3c_steps_per_s": round(med["a3c"], 1),
-        "ratio": round(med["a2c"] / med["a3c"], 2), "rounds": {k: [round(x, 1) for x in v] for k, v in rates.items()},
+        "ratio": round(med["a2c"] / med["a3c"], 2), "env_only_steps_per_s": round(med["env_only"], 1),
+        "env_only_ratio": round(med["env_only"] / med["a3c"], 2),
+        "rounds": {k: [round(x, 1) for x in v] for k, v in rates.items()},
         "end_to_end_steps_per_s": {k: round(v, 1) for k, v in whole.items()},
         "end_to_end_ratio": round(whole["a2c"] / whole["a3c"], 2),
         "steps_per_run": {"short": args.short, "long": args.steps},

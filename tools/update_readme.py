@@ -57,7 +57,10 @@ def _train_throughput_lines() -> list[str]:
             f"{t['end_to_end_steps_per_s']['a2c']} |",
             f"| asynchronous A3C (2 workers) | {t['a3c_steps_per_s']} | {t['end_to_end_steps_per_s']['a3c']} |",
             f"| ratio (issue 13's bar: >= 2.5; {'met' if t['ratio'] >= 2.5 else 'not met'}) | {t['ratio']} | "
-            f"{t['end_to_end_ratio']} |", "",
+            f"{t['end_to_end_ratio']} |",
+            *([f"| the vector env alone (16 envs, 2 workers, random actions: the ceiling of any trainer) | "
+               f"{t['env_only_steps_per_s']} ({t['env_only_ratio']}x A3C) | |"] if "env_only_steps_per_s" in t else []),
+            "",
             f"Measured at commit `{_commit(t['provenance']['git_commit'])}`."]
 
 
