@@ -88,7 +88,11 @@ run. Chosen on the snapshot-validation seeds (theta_c in cloudy from the d10 DAg
 steps, 5 snapshots on 10 validation seeds): at 0.5 the sharpened warm start did not move (validation return
 66.2 / 65.9 / 65.8 / 65.7 / 65.1, the same one crash in 10 at every snapshot), at 0.1 it did (65.4 / 63.9 / 65.2 /
 66.9 / 94.9, the last without a crash; training episodes reached V 0.91-0.97 in the last 30k steps). (From the
-unsharpened students of earlier probes, 0.5 was what kept RL from collapsing: ``KL_ANNEAL``.)"""
+unsharpened students of earlier probes, 0.5 was what kept RL from collapsing: ``KL_ANNEAL``.) Re-probed on the fixed env
+(0fc39dc; session 15, theta_c in cloudy from the shipped warm start, 140k of 300k steps, training episodes): with
+the term off and the trainer's default actor rate 2e-4, training episodes sped up from V 0.89-0.93 to V 0.99-1.02
+within 60k steps and crashed in 74 / 63 / 48 % of them per 30k steps (returns -419 / -302 / -144), where with 0.1 the
+same run's training episodes stayed at V 0.87-0.96, returns 107-125, no crash after 60k steps; so the term stays."""
 KL_ANNEAL = 0.0
 """0: constant. Chosen on validation seeds (theta_c in cloudy from the same warm start, 150k steps, 5 snapshots on 10
 validation seeds): annealed over 0.75 of the run, the runs collapsed once the term was gone (last snapshot -302,
