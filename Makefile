@@ -46,18 +46,21 @@ reproduce: setup
 status: setup
 	$(PY) -m colalib.pipeline status --preset $(PRESET)
 
-# The smoke stages, then the unit tests, then nbval: it re-executes each smoke notebook and compares its
-# NBVAL_CHECK_OUTPUT cells with the committed reference (tests/reference/smoke.json, tools/smoke_reference.py).
+# The smoke stages, then the unit tests and nbval in TEST_WORKERS pytest-xdist processes (each test file, and
+# each notebook, on one of them): nbval re-executes each smoke notebook loading the smoke run's results and
+# compares its NBVAL_CHECK_OUTPUT cells with the committed reference (tests/reference/smoke.json,
+# tools/smoke_reference.py), and the digest of results/smoke/ with the one before it ran.
+TEST_WORKERS ?= 2
 test: setup
 	@start=$$(date +%s); \
 	$(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) && \
 	$(PY) tools/smoke_reference.py prepare && \
-	$(PY) -m pytest tests $(SMOKE_NBS) $(NBVAL) && \
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile tests $(SMOKE_NBS) $(NBVAL) && \
 	mkdir -p results/benchmarks && \
 	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start ))}" > results/benchmarks/make_test.json
 
 unit: setup
-	$(PY) -m pytest tests
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile tests
 
 # JupyterLab refuses to run as root unless told; these machines run as root.
 lab: setup

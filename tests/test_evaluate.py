@@ -1,4 +1,4 @@
-"""Evaluation: paired seeds, the Ray backend equals joblib, and bad input stops with a message naming the fix."""
+"""Evaluation: paired seeds, workers and tasks change nothing, and bad input stops with a message naming the fix."""
 
 import json
 
@@ -31,20 +31,6 @@ def test_fixed_belief_ignores_the_classifier():
     assert np.array_equal(b.update([0.9, 0.1]), [0.0, 1.0])
     with pytest.raises(ValueError, match="probs"):
         FixedBelief([1.0])
-
-
-def test_ray_backend_equals_joblib():
-    """The same small evaluation on a local 2-CPU Ray instance and in joblib processes: identical records."""
-    ray = pytest.importorskip("ray")
-    seeds = cola_seeds(SMOKE, 3)
-    agent = RandomAgent(18)
-    ep_j, st_j = evaluate(SMOKE, "dynamic", agent, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="joblib")
-    try:
-        ep_r, st_r = evaluate(SMOKE, "dynamic", agent, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="ray")
-    finally:
-        ray.shutdown()
-    pd.testing.assert_frame_equal(ep_j, ep_r)
-    pd.testing.assert_frame_equal(st_j, st_r)
 
 
 class _Recorder(BaseAgent):

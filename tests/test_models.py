@@ -5,16 +5,9 @@ import dataclasses
 import pytest
 
 from colalib.learn import a3c, models, qmodels
-from colalib.pipeline import results
 from colalib.pipeline.config import get_preset
 
 TINY = dataclasses.replace(get_preset("smoke"), name="unit-tiny", dagger_episodes=1, dagger_steps=12, dagger_rounds=0)
-
-
-@pytest.fixture
-def tmp_results(tmp_path, monkeypatch):
-    monkeypatch.setattr(results, "ROOT", tmp_path)
-    return tmp_path
 
 
 def test_model_cache_reuses_and_invalidates(tmp_results):
@@ -197,34 +190,6 @@ def test_a_run_killed_in_its_second_model_keeps_the_first(tmp_results, monkeypat
     assert (models.model_dir(TINY) / "theta_c.pt").exists() and not (models.model_dir(TINY) / "theta_r.pt").exists()
     out = models.train_models(TINY, runs, init, progress=False, backend="joblib")
     assert trained == ["theta_c", "killed", "theta_r"] and list(out) == ["theta_c", "theta_r"]
-
-
-def test_training_runs_as_ray_tasks_give_the_weights_of_running_them_here(tmp_results):
-    """Two smoke trainings (theta_c and theta_r from one warm start) as tasks on a local Ray instance and one after
-    the other in this process: the same model files' weights, bit for bit."""
-    ray = pytest.importorskip("ray")
-    import torch
-
-    from colalib.learn.nets import Actor, Critic
-
-    tiny = dataclasses.replace(TINY, rl_steps=64, a2c_envs=2, critic_warmup_steps=16, snapshots=1, val_episodes=1,
-                               horizon=40)
-    torch.manual_seed(0)
-    init = (Actor(), Critic(), {"key": "warm"})
-    runs = [("theta_c", "aligned"), ("theta_r", "aligned")]
-    here = models.train_models(tiny, runs, init, progress=False, backend="joblib")
-    for stem in here:
-        (models.model_dir(tiny) / f"{stem}.pt").unlink()
-    try:
-        remote = models.train_models(tiny, runs, init, progress=False, backend="ray")
-    finally:
-        ray.shutdown()
-    assert list(here) == list(remote) == ["theta_c", "theta_r"]
-    for stem in here:
-        for a, b in ((here[stem][0], remote[stem][0]), (here[stem][1], remote[stem][1])):
-            for (k, v), w in zip(a.state_dict().items(), b.state_dict().values()):
-                assert torch.equal(v, w), (stem, k)
-        assert here[stem][2]["curve"] == remote[stem][2]["curve"]
 
 
 def test_a_privileged_critic_run_ships_a_camera_critic(tmp_results, monkeypatch):

@@ -127,3 +127,36 @@ def test_record_drops_other_cpu_kinds_recorded_for_other_code(tmp_path):
     kept = json.loads(ref.read_text())
     assert entry["keys"] == keys
     assert set(kept) == {"same code", tool.cpu_kind()}
+
+
+def test_prepared_notebooks_load_the_results_and_check_that_they_stay_untouched(tmp_path):
+    """nbval's notebooks load the smoke run's results (papermill's ``RECOMPUTE = True`` turned to ``False``) and end
+    with a checked cell printing ``results_digest``, whose expected text is the digest at ``prepare`` time; the digest
+    follows every results file but the model cache and nbval's own folder."""
+    if not _smoke_ran():
+        pytest.skip("no valid smoke results")
+    tool = _tool()
+    scratch = tmp_path / "repo"
+    smoke = scratch / "results" / "smoke"
+    shutil.copytree(ROOT / "results" / "smoke" / "notebooks", smoke / "notebooks")
+    (smoke / "03_cola_vs_baselines").mkdir()
+    (smoke / "03_cola_vs_baselines" / "summary.csv").write_text("method,mean\ncola,1.0\n")
+    written = tool.prepare(scratch, tmp_path / "no-reference.json", log=lambda *_: None)
+    assert len(written) == len(STAGES)
+    digest = tool.results_digest(smoke)
+    for path in written:
+        nb = nbformat.read(path, as_version=4)
+        injected = next(c for c in nb.cells if "injected-parameters" in c.metadata.get("tags", []))
+        assert "RECOMPUTE = False" in injected.source and "RECOMPUTE = True" not in injected.source
+        last = nb.cells[-1]
+        assert last.source.startswith("# NBVAL_CHECK_OUTPUT") and str(smoke) in last.source
+        assert last.outputs[0]["text"] == f"results/smoke digest {digest}\n"
+        namespace = {}  # the cell's code is the tool's function: run it here, as the kernel would
+        exec(last.source.split("\nprint(")[0], namespace)
+        assert namespace["results_digest"](smoke) == digest
+    for ignored in ("models/x.pt", "nbval/x.ipynb"):
+        (smoke / ignored).parent.mkdir(exist_ok=True)
+        (smoke / ignored).write_text("scratch")
+    assert tool.results_digest(smoke) == digest
+    (smoke / "03_cola_vs_baselines" / "summary.csv").write_text("method,mean\ncola,1.1\n")
+    assert tool.results_digest(smoke) != digest

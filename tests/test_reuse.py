@@ -1,10 +1,12 @@
 """JupyterLab exploration: a notebook whose stage results are valid loads them instead of recomputing.
 
-Each stage notebook is executed as a reader would run it (``RECOMPUTE`` left at ``None``): it must run top to
-bottom, say that it loads, write nothing, and print the same rounded metrics (its ``# NBVAL_CHECK_OUTPUT`` cell)
-as the run that made the results. For ``default`` these are the shipped results, in a clone with no model weights;
-a shipped stage that is stale for this code (listed in the README's status block, which ``tests/test_report.py``
-checks against ``make status``) is left out until the next full default run.
+Each shipped default stage notebook is executed as a reader would run it (``RECOMPUTE`` left at ``None``): it must
+run top to bottom, say that it loads, write nothing, and print the same rounded metrics (its
+``# NBVAL_CHECK_OUTPUT`` cell) as the run that made the results, in a clone with no model weights; a shipped stage
+that is stale for this code (listed in the README's status block, which ``tests/test_report.py`` checks against
+``make status``) is left out until the next full default run. At ``smoke`` the same holds through nbval: ``make
+test`` re-executes every smoke notebook loading the smoke run's results (``tools/smoke_reference.py prepare``),
+compares its checked cells with the reference and, in a last checked cell, the digest of ``results/smoke/``.
 """
 
 import hashlib
@@ -46,15 +48,10 @@ def _stderr_and_text(nb) -> str:
                    if o.output_type == "stream")
 
 
-@pytest.mark.parametrize("preset", ["smoke", "default"])
-def test_notebooks_load_valid_results_instead_of_recomputing(preset, tmp_path):
+def test_shipped_notebooks_load_valid_results_instead_of_recomputing(tmp_path):
+    preset = "default"
     pipe = Pipeline(preset)
-    if preset == "smoke" and not (pipe.stage_dir("07_report") / "stage.json").exists():
-        pytest.skip("no smoke results: `make test` runs the smoke pipeline before the tests")
     problems = {s: pipe.problems(s) for s in STAGES}
-    if preset == "smoke":  # `make test` has just made them with this code
-        assert not any(problems.values()), (
-            f"{preset} results are not valid for this code: {problems}; run `make figures PRESET={preset}`")
     valid = [s for s in STAGES if not problems[s]]
     if not valid:
         pytest.skip(f"every shipped {preset} stage is stale for this code (the README status block lists them)")

@@ -11,7 +11,12 @@ only from a run of committed code, and commit it with the change that moved the 
 
 ``prepare`` writes ``results/smoke/nbval/NN_*.ipynb``: the notebooks the smoke run just executed (the current code,
 with papermill's smoke parameters), their checked cells' outputs replaced by the recorded ones. nbval re-executes
-them and compares, so a metric that moved fails. ``tests/test_regression.py`` compares the outputs' sha256.
+them as a reader does in JupyterLab, loading the run's results (``RECOMPUTE = False``: a stage whose results are
+not valid for this code fails, naming the fix), and compares, so a metric that moved fails: the numbers the stage
+run computed, as the notebook shows them. A last checked cell (``results_digest``), appended here, shows that the
+loading run wrote nothing into ``results/smoke/``. The computation itself runs once, in the smoke run before the
+tests (``make test``), and ``tests/test_regression.py`` compares its outputs' sha256 with the reference's; a second
+computing run would only repeat it (determinism has its own tests).
 
 The CPU kind: numpy's and torch's float results differ in the last bit between CPUs (vector units), and a smoke
 training run amplifies that, so a reference holds for the CPU kind it was recorded on (model name, torch's CPU
@@ -22,6 +27,7 @@ current run's own outputs (nbval then checks that execution is repeatable) and s
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import sys
 from pathlib import Path
@@ -62,6 +68,37 @@ def output_digests(root: Path) -> dict[str, str]:
     return dict(sorted(out.items()))
 
 
+def results_digest(smoke_dir) -> str:
+    """sha256 (16 hex digits) over the path and bytes of every file under ``results/smoke/`` but the model cache and
+    nbval's own notebooks: what a notebook that loads the results must leave as it is."""
+    import hashlib
+    from pathlib import Path
+
+    smoke_dir, h = Path(smoke_dir), hashlib.sha256()
+    for path in sorted(smoke_dir.rglob("*")):
+        if path.is_file() and path.relative_to(smoke_dir).parts[0] not in ("models", "nbval"):
+            h.update(str(path.relative_to(smoke_dir)).encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _load_mode(nb, name: str) -> None:
+    """Set papermill's injected ``RECOMPUTE = True`` to ``False``: the notebook loads the smoke run's results."""
+    cell = next((c for c in nb.cells if "injected-parameters" in c.metadata.get("tags", [])), None)
+    if cell is None or "RECOMPUTE = True" not in cell.source:
+        raise SystemExit(f"{name} has no papermill cell injecting RECOMPUTE = True: run the smoke stages with "
+                         "`make figures PRESET=smoke` (the runner injects it) before `prepare`")
+    cell.source = cell.source.replace("RECOMPUTE = True", "RECOMPUTE = False")
+
+
+def _digest_cell(smoke_dir: Path, expected: str):
+    source = (f"{CHECK}\n# Appended by tools/smoke_reference.py prepare: loading the results wrote nothing into them.\n"
+              f"{inspect.getsource(results_digest)}\n\nprint('results/smoke digest', "
+              f"results_digest({str(smoke_dir)!r}))\n")
+    cell = nbformat.v4.new_code_cell(source, execution_count=1)  # nbval compares only cells that ran
+    cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=f"results/smoke digest {expected}\n")]
+    return cell
+
+
 def stage_keys(root: Path) -> dict[str, str]:
     """The input key of every smoke stage that ran (its ``stage.json``): which code the outputs come from."""
     return {f.parent.name: json.loads(f.read_text())["key"]
@@ -95,11 +132,13 @@ def prepare(root: Path = ROOT, path: Path = REFERENCE, log=print) -> list[Path]:
     if entry is None:
         log(f"[smoke_reference] no reference recorded for this CPU kind ({cpu_kind()[:60]}...): nbval compares "
             "the run with itself; `python tools/smoke_reference.py record` adds one")
-    out_dir = root / "results" / "smoke" / "nbval"
+    smoke_dir = root / "results" / "smoke"
+    out_dir = smoke_dir / "nbval"
     out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
+    digest, written = results_digest(smoke_dir), []
     for executed in _executed(root):
         nb = nbformat.read(executed, as_version=4)
+        _load_mode(nb, executed.name)
         if entry is not None:
             expected = entry["check_outputs"].get(executed.stem)
             cells = [c for c in nb.cells if c.cell_type == "code" and c.source.startswith(CHECK)]
@@ -109,6 +148,7 @@ def prepare(root: Path = ROOT, path: Path = REFERENCE, log=print) -> list[Path]:
                                  "new reference (`python tools/smoke_reference.py record`) with the change")
             for cell, text in zip(cells, expected):
                 cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=text)] if text else []
+        nb.cells.append(_digest_cell(smoke_dir, digest))
         target = out_dir / executed.name
         nbformat.write(nb, target)
         written.append(target)
