@@ -93,9 +93,8 @@ unsharpened students of earlier probes, 0.5 was what kept RL from collapsing: ``
 the term off and the trainer's default actor rate 2e-4, training episodes sped up from V 0.89-0.93 to V 0.99-1.02
 within 60k steps and crashed in 74 / 63 / 48 % of them per 30k steps (returns -419 / -302 / -144), where with 0.1 the
 same run's training episodes stayed at V 0.87-0.96, returns 107-125, no crash after 60k steps; so the term stays.
-Weaker, 0.03 (session 16, the same theta_c run, all 300k steps): validation 114.7 / 113.3 / 110.5 / 105.9 (one crash
-in 30) / 115.9 / 113.9 at V 0.89-0.91 over the six snapshots, against 110.5-114.1 at 0.1: the weight is not what
-holds theta_c near the warm start's speed in this budget, so 0.1 stays."""
+At 0.03 (same run, 300k steps): validation 114.7 / 113.3 / 110.5 / 105.9 (1 crash in 30) / 115.9 / 113.9, V 0.89-0.91,
+vs 110.5-114.1 at 0.1: the weight is not what holds theta_c at the warm start's speed; 0.1 stays."""
 KL_ANNEAL = 0.0
 """0: constant. Chosen on validation seeds (theta_c in cloudy from the same warm start, 150k steps, 5 snapshots on 10
 validation seeds): annealed over 0.75 of the run, the runs collapsed once the term was gone (last snapshot -302,
