@@ -51,16 +51,17 @@ status: setup
 # compares its NBVAL_CHECK_OUTPUT cells with the committed reference (tests/reference/smoke.json,
 # tools/smoke_reference.py), and the digest of results/smoke/ with the one before it ran.
 TEST_WORKERS ?= 2
+PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 test: setup
 	@start=$$(date +%s); \
 	$(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) && \
 	$(PY) tools/smoke_reference.py prepare && \
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile tests $(SMOKE_NBS) $(NBVAL) && \
+	$(PYTEST) tests $(SMOKE_NBS) $(NBVAL) && \
 	mkdir -p results/benchmarks && \
 	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start ))}" > results/benchmarks/make_test.json
 
 unit: setup
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile tests
+	$(PYTEST) tests
 
 # JupyterLab refuses to run as root unless told; these machines run as root.
 lab: setup

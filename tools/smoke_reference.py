@@ -71,7 +71,7 @@ def output_digests(root: Path) -> dict[str, str]:
 def results_digest(smoke_dir) -> str:
     """sha256 (16 hex digits) over the path and bytes of every file under ``results/smoke/`` but the model cache and
     nbval's own notebooks: what a notebook that loads the results must leave as it is."""
-    import hashlib
+    import hashlib  # imports inside: ``prepare`` copies this function's source into nbval's last cell
     from pathlib import Path
 
     smoke_dir, h = Path(smoke_dir), hashlib.sha256()
