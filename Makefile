@@ -22,10 +22,21 @@ export PYDEVD_DISABLE_FILE_VALIDATION := 1
 
 setup: $(STAMP)
 
+# The lock is installed by uv when the registry has it (parallel downloads and installs: a cold `make setup` took 80 s
+# against 133 s with pip, side by side on one machine; the two venvs' files are identical), else by pip; both install
+# exactly the pinned versions. uv does not read pip's configuration, so pip's find-links (where a machine keeps
+# local wheels, e.g. the CPU build of torch) is passed on. uv itself is a tool in the venv, not a locked package.
+UV_VERSION := 0.13.15
+FIND_LINKS ?= $(shell $(PYTHON) -m pip config get global.find-links 2>/dev/null || echo $$PIP_FIND_LINKS)
+PIP_INSTALL := $(PY) -m pip install --quiet --disable-pip-version-check
+
 $(STAMP): environment.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r environment.lock
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@if $(PIP_INSTALL) uv==$(UV_VERSION) 2>/dev/null && $(VENV)/bin/uv pip install --quiet --python $(PY) \
+	  --compile-bytecode $(if $(strip $(FIND_LINKS)),--find-links $(strip $(FIND_LINKS))) -r environment.lock; \
+	then echo "installed environment.lock with uv $(UV_VERSION)"; \
+	else echo "uv unavailable: installing environment.lock with pip"; $(PIP_INSTALL) -r environment.lock; fi
+	$(PIP_INSTALL) --no-deps --no-build-isolation -e .
 	$(PY) -m ipykernel install --sys-prefix --name colalib --display-name "Python (colalib)" >/dev/null
 	@touch $@
 

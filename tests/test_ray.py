@@ -2,7 +2,8 @@
 gives what the local processes give, for evaluation and for training.
 
 Both tests are in this one file so that ``pytest -n 2 --dist loadfile`` (``make test``) runs them on one worker,
-one Ray instance after the other.
+and they share one Ray instance (the backend starts it at its first use and reuses it; the fixture stops it after
+the last test), so that its ~10 s start is paid once.
 """
 
 import dataclasses
@@ -20,24 +21,27 @@ SMOKE = get_preset("smoke")
 TINY = dataclasses.replace(SMOKE, name="unit-tiny", dagger_episodes=1, dagger_steps=12, dagger_rounds=0)
 
 
-def test_ray_backend_equals_joblib():
-    """The same small evaluation on a local 2-CPU Ray instance and in joblib processes: identical records."""
+@pytest.fixture(scope="module")
+def ray():
     ray = pytest.importorskip("ray")
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_backend_equals_joblib(ray):
+    """The same small evaluation on a local 2-CPU Ray instance and in joblib processes: identical records."""
     seeds = cola_seeds(SMOKE, 3)
     agent = RandomAgent(18)
     ep_j, st_j = evaluate(SMOKE, "dynamic", agent, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="joblib")
-    try:
-        ep_r, st_r = evaluate(SMOKE, "dynamic", agent, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="ray")
-    finally:
-        ray.shutdown()
+    ep_r, st_r = evaluate(SMOKE, "dynamic", agent, seeds, n_jobs=2, horizon=25, keep_steps=True, backend="ray")
+    assert ray.is_initialized()
     pd.testing.assert_frame_equal(ep_j, ep_r)
     pd.testing.assert_frame_equal(st_j, st_r)
 
 
-def test_training_runs_as_ray_tasks_give_the_weights_of_running_them_here(tmp_results):
+def test_training_runs_as_ray_tasks_give_the_weights_of_running_them_here(ray, tmp_results):
     """Two smoke trainings (theta_c and theta_r from one warm start) as tasks on a local Ray instance and one after
     the other in this process: the same model files' weights, bit for bit."""
-    ray = pytest.importorskip("ray")
     import torch
 
     from colalib.learn.nets import Actor, Critic
@@ -50,10 +54,7 @@ def test_training_runs_as_ray_tasks_give_the_weights_of_running_them_here(tmp_re
     here = models.train_models(tiny, runs, init, progress=False, backend="joblib")
     for stem in here:
         (models.model_dir(tiny) / f"{stem}.pt").unlink()
-    try:
-        remote = models.train_models(tiny, runs, init, progress=False, backend="ray")
-    finally:
-        ray.shutdown()
+    remote = models.train_models(tiny, runs, init, progress=False, backend="ray")
     assert list(here) == list(remote) == ["theta_c", "theta_r"]
     for stem in here:
         for a, b in ((here[stem][0], remote[stem][0]), (here[stem][1], remote[stem][1])):
