@@ -14,13 +14,12 @@ import importlib.util
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import nbformat
 import pytest
 
-from colalib.pipeline import results
+from colalib.pipeline import results, runner
 from colalib.pipeline.stages import STAGES, Pipeline
 
 ROOT = results.ROOT
@@ -60,7 +59,7 @@ def test_shipped_notebooks_load_valid_results_instead_of_recomputing(tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg", "PYDEVD_DISABLE_FILE_VALIDATION": "1"}
     for stage in valid:
         out = tmp_path / f"{stage}.ipynb"
-        subprocess.run([sys.executable, "-m", "papermill", "--no-progress-bar", "-k", "python3", "--cwd", str(ROOT),
+        subprocess.run([*runner.PAPERMILL, "--no-progress-bar", "-k", "python3", "--cwd", str(ROOT),
                         str(ROOT / "notebooks" / f"{stage}.ipynb"), str(out), "-p", "PRESET", preset],
                        check=True, env=env, capture_output=True)
         ran = nbformat.read(out, as_version=4)

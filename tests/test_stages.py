@@ -210,7 +210,7 @@ def test_a_stage_with_bad_input_stops_with_the_fix(tmp_path, preset, message):
     paper_dir = results.ROOT / "results" / "paper"
     existed = paper_dir.exists()
     out = tmp_path / "out.ipynb"
-    proc = subprocess.run([sys.executable, "-m", "papermill", "--no-progress-bar", "-k", "python3",
+    proc = subprocess.run([*runner.PAPERMILL, "--no-progress-bar", "-k", "python3",
                            str(results.ROOT / "notebooks" / "05_k_tradeoff.ipynb"), str(out), "-p", "PRESET", preset],
                           capture_output=True, text=True, cwd=results.ROOT)
     if not existed and paper_dir.exists():  # the stage made its (empty) result folders before it stopped

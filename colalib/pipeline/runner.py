@@ -25,6 +25,14 @@ from pathlib import Path
 from colalib.pipeline import results
 from colalib.pipeline.stages import Pipeline
 
+# papermill's command line, started without the IRI-syntax checker that jsonschema imports on papermill's way to
+# nbformat: rfc3987_syntax compiles a Lark grammar at import, 1.7 s of papermill's 2.4 s import (python -X
+# importtime), so a one-cell notebook took 3.5 s through `python -m papermill` and 1.8 s through this. nbformat's
+# notebook schema uses no IRI format, so validation is unchanged; a name bound to None in sys.modules is Python's
+# documented way to make its import fail (jsonschema then leaves that one format unchecked).
+PAPERMILL = [sys.executable, "-c", "import sys; sys.modules['rfc3987_syntax'] = None; "
+             "from papermill.cli import papermill; papermill(prog_name='papermill')"]
+
 
 def _start(pipe: Pipeline, name: str, log=print) -> tuple[subprocess.Popen, Path, float]:
     """Launch one notebook with papermill in its own process group; its old record goes first."""
@@ -33,7 +41,7 @@ def _start(pipe: Pipeline, name: str, log=print) -> tuple[subprocess.Popen, Path
     out = pipe.executed(name)
     out.parent.mkdir(parents=True, exist_ok=True)
     part = out.with_name(f".{out.name}.part.ipynb")
-    cmd = [sys.executable, "-m", "papermill", "--no-progress-bar", str(pipe.notebook(name)), str(part),
+    cmd = [*PAPERMILL, "--no-progress-bar", str(pipe.notebook(name)), str(part),
            "-p", "PRESET", pipe.preset.name, "-p", "RECOMPUTE", "True", "-k", "python3", "--cwd", str(pipe.root)]
     log(f"[stages] {pipe.preset.name}/{name}: running")
     return subprocess.Popen(cmd, cwd=pipe.root, start_new_session=True), part, time.perf_counter()
