@@ -64,13 +64,17 @@ results.write_csv(out / "warm_start_rounds.csv", rounds)
 temperatures = pd.DataFrame(warm[2]["temperature_rows"])
 results.write_csv(out / "warm_start_temperature.csv",
                   temperatures.assign(chosen=temperatures["temperature"] == warm[2]["temperature"]))
-gate_episodes, gate = competence.warm_start_gate(preset, warm[0], gate_seeds, models.dagger_config(preset))
+# The gate's and the standing-car episodes are kept beside the models (keyed by the student's weights, the teacher,
+# the seeds and the code), so that this stage restarted in a later session does not drive them again.
+gate_episodes, gate = competence.warm_start_gate(preset, warm[0], gate_seeds, models.dagger_config(preset),
+                                                 cache_dir=models.model_dir(preset))
 results.write_csv(out / "warm_start_gate.csv", gate)
 results.write_csv(out / "warm_start_gate_episodes.csv", gate_episodes)
 # The event behind the students' crashes, made certain: one car stands ahead in each episode (a record, not a gate).
 standing_seeds = models.standing_car_seeds(preset)
 standing_episodes, standing = competence.standing_car_table(preset, warm[0], standing_seeds,
-                                                            models.dagger_config(preset), steps=preset.dagger_steps)
+                                                            models.dagger_config(preset), steps=preset.dagger_steps,
+                                                            cache_dir=models.model_dir(preset))
 results.write_csv(out / "warm_start_standing_car.csv", standing)
 results.write_csv(out / "warm_start_standing_car_episodes.csv", standing_episodes)
 t_gate = time.perf_counter() - t0

@@ -223,6 +223,36 @@ def test_gate_applies_its_rule_on_paired_seeds():
         assert r.difference == pytest.approx(r.student_return - r.teacher_return)
 
 
+def test_gate_episodes_are_kept_read_back_exactly_and_driven_again_for_another_student(tmp_path, monkeypatch):
+    """With a cache folder the gate's episodes are written once; the same call reads them back (the same frames to
+    the bit, no episode driven); a changed student weight or other seeds drive them again."""
+    import pandas as pd
+
+    from colalib.report import competence
+    from colalib.sim import rollout
+
+    torch.manual_seed(2)
+    student = Actor()
+    first = competence.warm_start_gate(SMOKE, student, [1, 2], n_jobs=1, cache_dir=tmp_path)
+    assert len(list((tmp_path / "evaluations").glob("gate.*.json"))) == 1
+    uncached = competence.warm_start_gate(SMOKE, student, [1, 2], n_jobs=1)
+
+    def drive(*args, **kwargs):
+        raise AssertionError("drove again")
+
+    monkeypatch.setattr(rollout, "evaluate", drive)
+    again = competence.warm_start_gate(SMOKE, student, [1, 2], n_jobs=1, cache_dir=tmp_path)
+    for a, b, c in zip(first, again, uncached):
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
+        pd.testing.assert_frame_equal(a, c, check_exact=True)
+    with pytest.raises(AssertionError, match="drove again"):
+        competence.warm_start_gate(SMOKE, student, [1, 3], n_jobs=1, cache_dir=tmp_path)
+    with torch.no_grad():
+        student.head.bias[0] += 1.0
+    with pytest.raises(AssertionError, match="drove again"):
+        competence.warm_start_gate(SMOKE, student, [1, 2], n_jobs=1, cache_dir=tmp_path)
+
+
 def test_hazard_agent_meets_a_standing_car_and_standing_car_table_pairs_seeds():
     """HazardAgent acts as the agent it wraps (same actions on the same observations) while a car stands ahead in
     every episode: the teacher meets it (it waits behind it) without a crash; the table's rows are the paired

@@ -14,6 +14,11 @@ seeds of stage 01, beside the privileged scripted drivers of stage 00 and the re
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
 import numpy as np
 
 from colalib.learn import dagger
@@ -28,19 +33,22 @@ def at_least(ret: float, ref: float, ratio: float) -> bool:
 
 
 def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagger.DaggerConfig | None = None,
-                    crash_margin: float = 0.05, return_ratio: float = 0.9, n_jobs: int = 2):
+                    crash_margin: float = 0.05, return_ratio: float = 0.9, n_jobs: int = 2, cache_dir=None):
     """The warm-start gate: the student (sampled actions, and greedy for the record) and the teacher on the same
     ``seeds`` in cloudy and in rainy weather (horizon H). Returns (episodes DataFrame, one row per weather with the
     crash rates, mean returns, the paired return difference student - teacher with its 95 % CI, and ``passed``:
-    crash rate within ``crash_margin`` of the teacher's and mean return >= ``return_ratio`` x the teacher's)."""
+    crash rate within ``crash_margin`` of the teacher's and mean return >= ``return_ratio`` x the teacher's).
+    With ``cache_dir`` the episodes are kept there (``_episodes``)."""
     import pandas as pd
 
     from colalib.learn.agents import GreedyAgent, PolicyAgent
     from colalib.sim.weather import MODES
 
-    agents = {"teacher": dagger.teacher(teacher_cfg or dagger.DaggerConfig()), "student": PolicyAgent(student),
+    teacher_cfg = teacher_cfg or dagger.DaggerConfig()
+    agents = {"teacher": dagger.teacher(teacher_cfg), "student": PolicyAgent(student),
               "student (greedy)": GreedyAgent(student)}
-    eps = _episodes(preset, agents, seeds, n_jobs, "gate")
+    eps = _episodes(preset, agents, seeds, n_jobs, "gate", cache_dir=cache_dir,
+                    key={"student": net_digest(student), "teacher": dataclasses.asdict(teacher_cfg)})
     rows = []
     for mode in MODES:
         by = {a: g.set_index("seed").loc[seeds] for a, g in eps[eps["mode"] == mode].groupby("agent")}
@@ -59,33 +67,69 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagge
     return eps, pd.DataFrame(rows)
 
 
-def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, horizon: int | None = None):
-    """Every agent on ``seeds`` in each mode of Z: one DataFrame with columns ``agent`` and ``mode`` added."""
+def net_digest(net) -> str:
+    """sha256 over a network's parameter names and bytes: what a policy is, for a cache key."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(net.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, horizon: int | None = None,
+              cache_dir=None, key: dict | None = None):
+    """Every agent on ``seeds`` in each mode of Z: one DataFrame with columns ``agent`` and ``mode`` added.
+
+    With ``cache_dir`` and ``key`` (what the agents are: the student's ``net_digest``, the teacher's config, the
+    hazard's timing), the episodes are written there as JSON (floats exact) under a hash of the key, this module's
+    code (``fingerprint.code_hash``: the simulator, agents and rollout it imports), the preset, ``desc``, the seeds and
+    the horizon, and a later call with the same inputs reads them back instead of driving them again (evaluation is
+    deterministic per seed, whatever ``n_jobs``). For stage 01 restarted in a later session: its gate and
+    standing-car episodes took ~12 min at default. A file that does not load is recomputed."""
     import pandas as pd
 
+    from colalib.pipeline import results
+    from colalib.pipeline.fingerprint import code_hash
     from colalib.sim.rollout import evaluate
     from colalib.sim.weather import MODES
 
-    return pd.concat([evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, horizon=horizon,
-                               desc=f"{desc} {name} {mode}")[0].assign(agent=name, mode=mode)
-                      for mode in MODES for name, agent in agents.items()], ignore_index=True)
+    path = None
+    if cache_dir is not None and key is not None:
+        parts = [code_hash(__name__), dataclasses.asdict(preset), desc, list(map(int, seeds)), horizon, key,
+                 list(agents)]
+        digest = hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        path = Path(cache_dir) / "evaluations" / f"{desc.replace(' ', '_')}.{digest}.json"
+        if path.exists():
+            try:
+                kept = json.loads(path.read_text())
+                return pd.DataFrame({c: kept["episodes"][c] for c in kept["columns"]})
+            except (OSError, ValueError, KeyError):
+                pass
+    eps = pd.concat([evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, horizon=horizon,
+                              desc=f"{desc} {name} {mode}")[0].assign(agent=name, mode=mode)
+                     for mode in MODES for name, agent in agents.items()], ignore_index=True)
+    if path is not None:
+        results.write_json(path, {"key": parts, "columns": list(eps.columns), "episodes": eps.to_dict("list")})
+    return eps
 
 
 def standing_car_table(preset, student: Actor, seeds: list[int], teacher_cfg: dagger.DaggerConfig | None = None,
-                       steps: int = 600, hold: int = 100, n_jobs: int = 2):
+                       steps: int = 600, hold: int = 100, n_jobs: int = 2, cache_dir=None):
     """Teacher and student (sampled actions) on ``seeds`` x the modes of Z, ``steps``-step episodes in each of
     which one car stands ahead until the ego has waited ``hold`` steps behind it (``HazardAgent``). Returns
     (episodes, one row per mode: crash rates, mean returns and speeds, and the paired return difference student -
-    teacher with its 95 % CI)."""
+    teacher with its 95 % CI). With ``cache_dir`` the episodes are kept there (``_episodes``)."""
     import pandas as pd
 
     from colalib.learn.agents import PolicyAgent
     from colalib.sim.hazards import HazardAgent
     from colalib.sim.weather import MODES
 
-    agents = {"teacher": HazardAgent(dagger.teacher(teacher_cfg or dagger.DaggerConfig()), steps, hold),
+    teacher_cfg = teacher_cfg or dagger.DaggerConfig()
+    agents = {"teacher": HazardAgent(dagger.teacher(teacher_cfg), steps, hold),
               "student": HazardAgent(PolicyAgent(student), steps, hold)}
-    eps = _episodes(preset, agents, seeds, n_jobs, "standing car", horizon=steps)
+    eps = _episodes(preset, agents, seeds, n_jobs, "standing car", horizon=steps, cache_dir=cache_dir,
+                    key={"student": net_digest(student), "teacher": dataclasses.asdict(teacher_cfg), "hold": hold})
     rows = []
     for mode in MODES:
         by = {a: g.set_index("seed").loc[seeds] for a, g in eps[eps["mode"] == mode].groupby("agent")}
