@@ -325,7 +325,7 @@ def test_the_shipped_models_are_what_the_downstream_notebooks_load():
     ignored = subprocess.run(["git", "check-ignore", "--no-index", *files], cwd=ROOT, capture_output=True, text=True)
     assert ignored.stdout.split() == [], ignored.stdout
     # Stage 01's intermediate models are let in too (a run interrupted between sessions resumes from them); its
-    # training checkpoints, other presets' models and anything else stay out.
+    # training checkpoints, its kept gate episodes, other presets' models and anything else stay out.
     # So are the seed study's runs (default-seed1, -seed2), each of which takes several sessions.
     cache = [f"results/{run}/models/{m}.pt" for run in ("default", "default-seed1", "default-seed2")
              for m in ("dagger_student", "warmstart", "theta_c", "theta_r", "theta_c_clip", "theta_r_sign")]
@@ -334,6 +334,7 @@ def test_the_shipped_models_are_what_the_downstream_notebooks_load():
     assert ignored.stdout.split() == [], ignored.stdout
     for out in ("results/default/models/theta_c.0123456789abcdef.ckpt", "results/default/models/other.pt",
                 "results/default-seed3/models/theta_meta.pt", "results/default-seed1/models/warmstart.ckpt",
-                "results/smoke/models/theta_meta.pt", "results/paper/models/theta_meta.pt"):
+                "results/smoke/models/theta_meta.pt", "results/paper/models/theta_meta.pt",
+                "results/default/models/evaluations/gate.0123456789abcdef.json"):
         assert subprocess.run(["git", "check-ignore", "--no-index", out], cwd=ROOT,
                               capture_output=True).returncode == 0, out
