@@ -22,9 +22,9 @@ export PYDEVD_DISABLE_FILE_VALIDATION := 1
 
 setup: $(STAMP)
 
-# The lock is installed by uv when the registry has it (parallel downloads and installs: a cold `make setup` took 80 s
-# against 133 s with pip, side by side on one machine; the two venvs' files are identical), else by pip; both install
-# exactly the pinned versions. uv does not read pip's configuration, so pip's find-links (where a machine keeps
+# The lock is installed by uv when the registry has it (parallel downloads and installs: 2.3x faster than pip from an
+# empty cache, the two venvs' files identical: benchmarks/setup_install.py), else by pip; both install exactly the
+# pinned versions. uv does not read pip's configuration, so pip's find-links (where a machine keeps
 # local wheels, e.g. the CPU build of torch) is passed on. uv itself is a tool in the venv, not a locked package.
 UV_VERSION := 0.13.15
 FIND_LINKS ?= $(shell $(PYTHON) -m pip config get global.find-links 2>/dev/null || echo $$PIP_FIND_LINKS)
@@ -91,6 +91,7 @@ bench: setup
 	$(PY) benchmarks/eval_scaling.py
 	$(PY) benchmarks/eval_lockstep.py
 	$(PY) benchmarks/train_throughput.py
+	$(PY) benchmarks/setup_install.py
 	$(PY) tools/update_readme.py
 
 # Regenerate environment.lock from requirements.in in a throw-away venv.
