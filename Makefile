@@ -33,7 +33,7 @@ PIP_INSTALL := $(PY) -m pip install --quiet --disable-pip-version-check
 $(STAMP): environment.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@if $(PIP_INSTALL) uv==$(UV_VERSION) 2>/dev/null && $(VENV)/bin/uv pip install --quiet --python $(PY) \
-	  --compile-bytecode $(if $(strip $(FIND_LINKS)),--find-links $(strip $(FIND_LINKS))) -r environment.lock; \
+	  --compile-bytecode $(addprefix --find-links ,$(FIND_LINKS)) -r environment.lock; \
 	then echo "installed environment.lock with uv $(UV_VERSION)"; \
 	else echo "uv unavailable: installing environment.lock with pip"; $(PIP_INSTALL) -r environment.lock; fi
 	$(PIP_INSTALL) --no-deps --no-build-isolation -e .
