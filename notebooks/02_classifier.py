@@ -161,7 +161,7 @@ display(Markdown(
 # ## A classifier that errs as often as the paper's (for the filter ablation)
 #
 # The classifier above is more accurate than the paper's 91.7 %, which leaves the Bayesian filter little to correct.
-# Stage 04 also runs the ablation with a weaker classifier: the same training on a share of the training episodes
+# Stage 04 also runs the ablation with a weaker classifier: the same training on a share of the training frames
 # (`preset.cls_weak_fractions`), the one whose **validation** accuracy is nearest 91.7 % kept
 # (`classifier.train_weak`); its test accuracy is reported here.
 

@@ -141,3 +141,7 @@ def test_lockstep_bad_input_names_the_value():
         evaluate_policy(SMOKE, "dynamic", actor, [1], batch=0)
     with pytest.raises(ValueError, match="unknown backend 'dask'"):
         evaluate_policy(SMOKE, "dynamic", actor, [1], backend="dask")
+    with pytest.raises(ValueError, match="n_jobs must be >= 1, got 0"):
+        evaluate_policy(SMOKE, "dynamic", actor, [1], n_jobs=0)
+    with pytest.raises(ValueError, match="unknown preset 'tiny'.*make figures PRESET=smoke"):
+        evaluate_policy("tiny", "dynamic", actor, [1])

@@ -2,6 +2,7 @@
 one fingerprint scheme, and thin notebooks whose jupytext pairs match them."""
 
 import ast
+import dataclasses
 import importlib
 import importlib.util
 import shutil
@@ -185,3 +186,60 @@ def test_code_text_ignores_docstrings_comments_and_layout_only():
     attr = 'X = 1\n"""X measured: 3.2."""\n\n\nclass D:\n    a: int = 2\n    """Field doc."""\n'
     assert fingerprint.code_text(attr) == fingerprint.code_text("X = 1\nclass D:\n    a: int = 2\n")
     assert fingerprint.code_text(attr) != fingerprint.code_text(attr.replace("a: int = 2", "a: int = 3"))
+
+
+def test_one_digest_for_plain_keys_and_one_for_networks():
+    """``fingerprint.digest`` is sha256 of the parts' sorted-key JSON (a hand-built reference); ``net_digest``
+    changes with any weight and with a parameter's name, and is ``update_with_net`` over a fresh sha256."""
+    import hashlib
+    import json
+
+    import torch
+
+    parts = ("theta_c", {"b": 1, "a": [1.5, "x"]}, [3, 4])
+    assert fingerprint.digest(*parts) == hashlib.sha256(
+        b'["theta_c", {"a": [1.5, "x"], "b": 1}, [3, 4]]').hexdigest()[:16]
+    assert fingerprint.digest(*parts, length=20) == hashlib.sha256(json.dumps(parts, sort_keys=True).encode()
+                                                                   ).hexdigest()[:20]
+    assert fingerprint.digest({"p": Path("a")}) == fingerprint.digest({"p": "a"})  # other objects by str
+    torch.manual_seed(0)
+    net = torch.nn.Linear(3, 2)
+    before = fingerprint.net_digest(net)
+    h = hashlib.sha256()
+    for name in ("bias", "weight"):
+        h.update(name.encode())
+        h.update(net.state_dict()[name].numpy().tobytes())
+    assert before == h.hexdigest()
+    with torch.no_grad():
+        net.weight[0, 0] += 1e-6
+    assert fingerprint.net_digest(net) != before
+    h1, h2 = hashlib.sha256(), hashlib.sha256()
+    fingerprint.update_with_net(h1, net, prefix="actor.")
+    fingerprint.update_with_net(h2, net, prefix="critic.")
+    assert h1.hexdigest() != h2.hexdigest()
+
+
+def test_no_model_reads_a_model_independent_field():
+    """``config.MODEL_INDEPENDENT_FIELDS`` are left out of model keys, so no module that a model key hashes (the
+    closure of the model-training modules without the preset module) may name one, as an attribute or as a string,
+    or read the whole preset."""
+    from colalib.learn import models
+    from colalib.pipeline import config
+
+    fields = {f.name for f in dataclasses.fields(config.Preset)}
+    assert config.MODEL_INDEPENDENT_FIELDS < fields
+    found = []
+    mods = fingerprint.closure(["colalib.learn.models", "colalib.learn.qmodels", "colalib.learn.dz"],
+                               exclude=models.MODEL_CODE_EXCLUDE)
+    assert "colalib.learn.a2c" in mods and "colalib.sim.env" in mods and "colalib.pipeline.config" not in mods
+    for m in mods:
+        for node in ast.walk(ast.parse(fingerprint.module_file(m).read_text())):
+            name = node.attr if isinstance(node, ast.Attribute) else (
+                node.value if isinstance(node, ast.Constant) and isinstance(node.value, str) else None)
+            if name in config.MODEL_INDEPENDENT_FIELDS:
+                found.append((m, name))
+            if isinstance(node, ast.Call) and ast.unparse(node.func).endswith(("asdict", "to_dict", "astuple")):
+                arg = node.args[0] if node.args else getattr(node.func, "value", None)
+                if isinstance(arg, ast.Name) and "preset" in arg.id and m != "colalib.pipeline.results":  # manifest
+                    found.append((m, ast.unparse(node)))
+    assert found == []

@@ -315,14 +315,12 @@ class FastCOLA(COLABase):
         step rule (``STEP_FIELDS``, applied online)."""
         import hashlib
 
-        from colalib.pipeline.fingerprint import code_hash
+        from colalib.pipeline.fingerprint import code_hash, update_with_net
 
         h = hashlib.sha256(code_hash(__name__).encode())
         nets = {"actor": self.meta, **({} if self.critic is None else {"critic": self.critic})}
         for net_name, net in nets.items():
-            for name, tensor in sorted(net.state_dict().items()):
-                h.update(f"{net_name}.{name}".encode())
-                h.update(tensor.detach().contiguous().numpy().tobytes())
+            update_with_net(h, net, prefix=f"{net_name}.")
         h.update((self.store.root / "index.json").read_bytes())
         key_file = self.store.root / "key.json"
         if key_file.exists():

@@ -350,22 +350,26 @@ PAPER_ACCURACY = 0.917
 
 
 def subset_train(data: dict, fraction: float, seed: int) -> dict:
-    """``data`` with only a ``fraction`` of its training episodes kept in the ``train`` split (the others' frames
-    are marked ``unused``); validation and test are unchanged. Episodes are drawn per mode, at least one each."""
+    """``data`` with only a ``fraction`` of its training frames kept in the ``train`` split (the others are marked
+    ``unused``), drawn uniformly without replacement within each mode, at least one frame per mode; validation and
+    test are unchanged. Frames, not episodes: with whole episodes the smallest subset is one episode per mode, and
+    at default that was already too much data to err as often as the paper's classifier (shares 0.05 and 0.1 of the
+    episodes: 1204 and 1505 frames, validation accuracy 95.1 % and 97.6 %, against the paper's 91.7 %)."""
     if not 0 < fraction <= 1:
         raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
-    split = data["split"].copy()
+    split = data["split"].astype("U16")  # wide enough for "unused" (a "<U5" copy would store "unuse")
     rng = np.random.default_rng(seed)
     for mode in np.unique(data["mode"]):
-        tr = (data["split"] == "train") & (data["mode"] == mode)
-        episodes = np.unique(data["seed"][tr])
-        keep = rng.choice(episodes, size=max(1, int(round(fraction * len(episodes)))), replace=False)
-        split[tr & ~np.isin(data["seed"], keep)] = "unused"
+        idx = np.flatnonzero((data["split"] == "train") & (data["mode"] == mode))
+        if len(idx) == 0:
+            continue
+        keep = rng.choice(idx, size=max(1, int(round(fraction * len(idx)))), replace=False)
+        split[np.setdiff1d(idx, keep)] = "unused"
     return {**data, "split": split}
 
 
 def train_weak(data: dict, cfg: TrainConfig, fractions, target: float = PAPER_ACCURACY, progress: bool = True):
-    """Classifiers trained on ``fractions`` of the training episodes (``subset_train``, the same ``cfg``); keeps the
+    """Classifiers trained on ``fractions`` of the training frames (``subset_train``, the same ``cfg``); keeps the
     one whose *validation* accuracy is nearest ``target`` (the paper's 91.7 %: a classifier that errs as often as
     the paper's, for the filter ablation). Returns (model, table with one row per fraction)."""
     import pandas as pd

@@ -16,7 +16,6 @@ from pathlib import Path
 from colalib.learn import models
 from colalib.learn.trajectories import DzStore
 from colalib.pipeline import results
-from colalib.pipeline.fingerprint import code_hash
 
 
 def store(preset, theta_meta: tuple | None = None, cache_episodes: int = 4) -> DzStore:
@@ -38,8 +37,8 @@ def record(preset, actor, parent_key: str, objective: str = "aligned") -> Path:
     from colalib.sim.weather import MODES
 
     root = models.model_dir(preset) / "D_z"
-    key = models.make_key("D_z", code_hash("colalib.learn.trajectories", "colalib.learn.agents", objectives.__name__),
-                          parent_key, preset.dz_episodes, preset.horizon, objective)
+    key = models.model_key(preset, "D_z", (__name__, "colalib.learn.trajectories", "colalib.learn.agents",
+                                           objectives.__name__), parent_key, objective)
     marker = root / "key.json"
     if marker.exists() and json.loads(marker.read_text()).get("key") == key and (root / "index.json").exists():
         return root

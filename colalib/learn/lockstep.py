@@ -26,7 +26,7 @@ import pandas as pd
 import torch
 
 from colalib.learn.nets import Actor, preprocess
-from colalib.pipeline.parallel import default_backend, ray_init
+from colalib.pipeline.parallel import ray_init, split_tasks
 
 BATCH = 16
 """Envs per worker process stepped in lockstep (the forward's batch)."""
@@ -44,6 +44,7 @@ def run_lockstep(preset, mode: str, state: dict, seeds: list[int], horizon: int 
     takes the next seed): one summary per seed, in the order of ``seeds`` (the columns of
     ``colalib.sim.rollout.run_episode``'s summary)."""
     from colalib.sim.env import make_env
+    from colalib.sim.rollout import episode_summary
 
     torch.set_num_threads(1)
     actor = Actor()
@@ -67,9 +68,7 @@ def run_lockstep(preset, mode: str, state: dict, seeds: list[int], horizon: int 
             ep["steps"] += 1
             ep["speed"] += info["speed"]
             if done:
-                done_eps[ep["seed"]] = {"seed": ep["seed"], "reward": ep["reward"], "steps": ep["steps"],
-                                        "mean_speed": ep["speed"] / max(ep["steps"], 1),
-                                        "collided": bool(info["collided"]), "n_out": int(info["n_out"])}
+                done_eps[ep["seed"]] = episode_summary(ep["seed"], ep["reward"], ep["steps"], ep["speed"], info)
                 if queue:
                     live[j] = _start(envs[j], queue.pop(0))
                 else:
@@ -87,21 +86,13 @@ def evaluate_policy(preset, mode: str, actor: Actor, seeds: list[int], n_jobs: i
     contiguous chunks of at most ``batch`` (processes: joblib here, Ray tasks with ``backend="ray"``)."""
     from tqdm import tqdm
 
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("evaluate_policy needs at least one seed (got an empty seed list)")
-    if int(n_jobs) < 1 or int(batch) < 1:
-        raise ValueError(f"n_jobs and batch must be >= 1, got n_jobs={n_jobs!r}, batch={batch!r}")
-    backend = backend or default_backend()
-    if backend not in ("joblib", "ray"):
-        raise ValueError(f"unknown backend {backend!r}; use 'joblib' or 'ray'")
-    if isinstance(preset, str):
-        from colalib.pipeline.config import get_preset
+    from colalib.sim.rollout import check_run
 
-        preset = get_preset(preset)
-    n_chunks = int(n_jobs) * math.ceil(len(seeds) / (int(n_jobs) * int(batch)))
-    size = math.ceil(len(seeds) / n_chunks)
-    chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
+    preset, seeds, backend = check_run(preset, seeds, n_jobs, backend, "evaluate_policy")
+    if int(batch) < 1:
+        raise ValueError(f"batch must be >= 1, got batch={batch!r}")
+    # As many chunks per worker as keep each within ``batch`` episodes.
+    chunks = split_tasks(seeds, n_jobs, math.ceil(len(seeds) / (int(n_jobs) * int(batch))))
     state = {k: v.detach().clone() for k, v in actor.state_dict().items()}
     jobs = [(preset, mode, state, c, horizon, greedy, batch) for c in chunks]
     parts = []

@@ -60,7 +60,6 @@ comes from the rounded weights; snapshots are rounded the same way before they a
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import time
 from pathlib import Path
@@ -71,7 +70,7 @@ from colalib.learn import a2c, a3c, dagger
 from colalib.learn import temperature as sharpening
 from colalib.learn.nets import Actor, Critic
 from colalib.pipeline import results
-from colalib.pipeline.fingerprint import code_hash
+from colalib.pipeline.fingerprint import code_hash, digest
 
 RL_MODELS = {"theta_meta": "meta", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "dynamic",
              "theta_maml": "maml"}
@@ -113,7 +112,19 @@ CAMERA_CRITIC_FIT = 3
 
 
 def make_key(*parts) -> str:
-    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    """A model's cache key (``fingerprint.digest``)."""
+    return digest(*parts)
+
+
+MODEL_CODE_EXCLUDE = ("colalib.pipeline.config",)
+"""Left out of a model key's code hash: the preset module (its sizes enter through ``Preset.model_fields``)."""
+
+
+def model_key(preset, name: str, code: tuple[str, ...], *parts) -> str:
+    """A model's cache key: its ``name``, the code of the modules ``code`` and everything they import (without the
+    preset module, ``MODEL_CODE_EXCLUDE``), the preset's ``model_fields`` and ``parts`` (its configuration, its
+    parents' keys, its seeds)."""
+    return make_key(name, code_hash(*code, exclude=MODEL_CODE_EXCLUDE), preset.model_fields(), *parts)
 
 
 def model_dir(preset) -> Path:
@@ -218,8 +229,7 @@ def standing_car_seeds(preset, n: int | None = None) -> list[int]:
 def student_key(preset) -> str:
     """The key of the fitted DAgger student: the code of ``dagger`` (and what it imports), its configuration, the
     horizon and the traffic. Computed without loading or training anything."""
-    return make_key("student", code_hash(dagger.__name__), dataclasses.asdict(dagger_config(preset)),
-                    preset.horizon, preset.n_npc)
+    return model_key(preset, "student", (dagger.__name__,), dataclasses.asdict(dagger_config(preset)))
 
 
 def train_student(preset, progress: bool = True) -> tuple[Actor, dict]:
@@ -247,8 +257,8 @@ def train_warmstart(preset, progress: bool = True) -> tuple[Actor, Critic, dict]
     ``temperature_rows`` (every candidate's validation numbers) to the student's. A current ``warmstart.pt`` is
     used as it is: the student is neither loaded nor trained (``student_key``)."""
     seeds = temperature_seeds(preset)
-    key = make_key("warmstart", student_key(preset), code_hash(dagger.__name__, sharpening.__name__),
-                   list(preset.warm_temperatures), seeds)
+    key = model_key(preset, "warmstart", (dagger.__name__, sharpening.__name__), student_key(preset),
+                    list(preset.warm_temperatures), seeds)
     path = model_dir(preset) / "warmstart.pt"
     if load(path, key) is None:
         student, sinfo = train_student(preset, progress)
@@ -315,8 +325,8 @@ def _rl_plan(preset, name: str, objective: str, init_key: str):
     cfg = (a2c_config if preset.trainer == "a2c" else a3c_config)(preset, name)
     if objective != "aligned":
         cfg = dataclasses.replace(cfg, objective=objective)
-    key = make_key(name, code_hash(module.__name__, __name__), dataclasses.asdict(cfg), init_key,
-                   validation_seeds(preset))
+    key = model_key(preset, name, (module.__name__, __name__), dataclasses.asdict(cfg), init_key,
+                    validation_seeds(preset))
     return cfg, key, model_file(name, objective)
 
 

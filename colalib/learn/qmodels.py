@@ -10,9 +10,8 @@ import time
 
 import torch
 
-from colalib.learn.models import load, make_key, model_dir, save
+from colalib.learn.models import load, model_dir, model_key, save
 from colalib.learn.nets import Critic, QNetwork
-from colalib.pipeline.fingerprint import code_hash
 
 
 def _q_config(preset):
@@ -22,8 +21,8 @@ def _q_config(preset):
 
 
 def _q_key(preset, name: str, trajectories: list[dict], parent_key: str) -> str:
-    return make_key(name, code_hash("colalib.learn.qlearning"), dataclasses.asdict(_q_config(preset)), parent_key,
-                    len(trajectories))
+    return model_key(preset, name, ("colalib.learn.qlearning", __name__), dataclasses.asdict(_q_config(preset)),
+                     parent_key, len(trajectories))
 
 
 def _fit_q_timed(trajectories, critic, cfg, progress):

@@ -98,8 +98,8 @@ class Preset:
     with the best mean return on the temperature seeds (1.0: the fitted DAgger student as it is)."""
     temperature_episodes: int = 20
     """Episodes per weather and candidate temperature (``models.temperature_seeds``)."""
-    cls_weak_fractions: tuple[float, ...] = (0.05, 0.1, 0.2)
-    """Shares of the training episodes the weaker classifiers see (stage 02 keeps the one whose validation accuracy
+    cls_weak_fractions: tuple[float, ...] = (0.005, 0.01, 0.02, 0.05)
+    """Shares of the training frames the weaker classifiers see (stage 02 keeps the one whose validation accuracy
     is nearest the paper's 91.7 %, for the filter ablation of stage 04)."""
     cola_val_episodes: int = 8
     """Dynamic-weather validation episodes per candidate step rule (stage 03's choice; seeds disjoint from the
@@ -137,6 +137,24 @@ class Preset:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def model_fields(self) -> dict:
+        """The fields a trained model can depend on: all but ``MODEL_INDEPENDENT_FIELDS``. Model keys hold these
+        values instead of this module's code, so changing a later stage's size reruns that stage (its key holds
+        every field) but retrains no model."""
+        return {k: v for k, v in self.to_dict().items() if k not in MODEL_INDEPENDENT_FIELDS}
+
+
+MODEL_INDEPENDENT_FIELDS = frozenset({
+    "fig_frames", "video_steps",  # stage 00's figures
+    "eval_episodes",  # stage 01's evaluation of the trained models (not their training or snapshot choice)
+    "cls_episodes_stationary", "cls_episodes_dynamic", "cls_steps", "cls_frame_every", "cls_epochs",
+    "cls_weak_fractions", "belief_episodes",  # stage 02
+    "cola_K", "cola_steps", "k_values", "oracle_rollouts", "oracle_replan", "all_params_episodes",
+    "all_params_horizon", "sens_maml_alpha",  # stages 03-06
+})
+"""Preset fields that no trained model (stage 01's files, ``colalib.learn.models``) reads: a test
+(``tests/test_layout.py``) checks that none of them is named in any module a model's key hashes."""
 
 
 PRESETS: dict[str, Preset] = {

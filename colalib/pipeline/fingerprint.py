@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -106,12 +107,34 @@ def code_text(source: str) -> str:
     return ast.dump(tree)
 
 
-def code_hash(*names: str, package: Path = PACKAGE) -> str:
-    """sha256 (16 hex digits) over the path and code (``code_text``) of every module in ``closure(names)``."""
+def code_hash(*names: str, package: Path = PACKAGE, exclude: Iterable[str] = ()) -> str:
+    """sha256 (16 hex digits) over the path and code (``code_text``) of every module in ``closure(names)``, without
+    the modules in ``exclude`` (left out and not followed)."""
     if not names:
         raise ValueError("code_hash needs at least one module name, e.g. code_hash('colalib.learn.a3c')")
     h = hashlib.sha256()
-    for path in files(names, package):
+    for path in files(names, package, exclude=exclude):
         h.update(str(path.relative_to(package)).encode() + b"\0")
         h.update(code_text(path.read_text()).encode() + b"\0")
     return h.hexdigest()[:16]
+
+
+def digest(*parts, length: int = 16) -> str:
+    """sha256 (``length`` hex digits) of ``parts`` as sorted-key JSON (other objects by ``str``): a cache key made
+    of plain data (code hashes, configs as dicts, seeds, parents' keys)."""
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:length]
+
+
+def update_with_net(h, net, prefix: str = "") -> None:
+    """Feed a network's parameter and buffer names (each after ``prefix``) and bytes, in name order, into the
+    sha256 ``h``: what the network computes, for a cache key."""
+    for name, tensor in sorted(net.state_dict().items()):
+        h.update(f"{prefix}{name}".encode())
+        h.update(tensor.detach().contiguous().numpy().tobytes())
+
+
+def net_digest(net) -> str:
+    """sha256 (all 64 hex digits) over a network's parameter names and bytes (``update_with_net``)."""
+    h = hashlib.sha256()
+    update_with_net(h, net)
+    return h.hexdigest()

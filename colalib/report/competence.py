@@ -15,7 +15,6 @@ seeds of stage 01, beside the privileged scripted drivers of stage 00 and the re
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import numpy as np
 
 from colalib.learn import dagger
 from colalib.learn.nets import Actor
+from colalib.pipeline.fingerprint import net_digest
 from colalib.report import stats
 
 
@@ -67,15 +67,6 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagge
     return eps, pd.DataFrame(rows)
 
 
-def net_digest(net) -> str:
-    """sha256 over a network's parameter names and bytes: what a policy is, for a cache key."""
-    h = hashlib.sha256()
-    for name, tensor in sorted(net.state_dict().items()):
-        h.update(name.encode())
-        h.update(tensor.detach().contiguous().numpy().tobytes())
-    return h.hexdigest()
-
-
 def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, horizon: int | None = None,
               cache_dir=None, key: dict | None = None):
     """Every agent on ``seeds`` in each mode of Z: one DataFrame with columns ``agent`` and ``mode`` added.
@@ -89,7 +80,7 @@ def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, ho
     import pandas as pd
 
     from colalib.pipeline import results
-    from colalib.pipeline.fingerprint import code_hash
+    from colalib.pipeline.fingerprint import code_hash, digest
     from colalib.sim.rollout import evaluate
     from colalib.sim.weather import MODES
 
@@ -97,8 +88,7 @@ def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, ho
     if cache_dir is not None and key is not None:
         parts = [code_hash(__name__), dataclasses.asdict(preset), desc, list(map(int, seeds)), horizon, key,
                  list(agents)]
-        digest = hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
-        path = Path(cache_dir) / "evaluations" / f"{desc.replace(' ', '_')}.{digest}.json"
+        path = Path(cache_dir) / "evaluations" / f"{desc.replace(' ', '_')}.{digest(*parts)}.json"
         if path.exists():
             try:
                 kept = json.loads(path.read_text())

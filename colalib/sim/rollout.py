@@ -34,6 +34,31 @@ TERMINAL_TERMS = ("f_smr", "f_cp", "f_dts", "collided", "out_of_lane")
 """The last step's info entries a trajectory keeps (the reward terms of the terminal step)."""
 
 
+def episode_summary(seed: int, reward: float, steps: int, speed_sum: float, info: dict) -> dict:
+    """An episode's row of the episodes table: its seed, return, length, mean speed (``speed_sum`` over the steps),
+    and from the last step's ``info`` whether it ended in a collision and how many steps were out of the lane."""
+    return {"seed": int(seed), "reward": reward, "steps": steps, "mean_speed": speed_sum / max(steps, 1),
+            "collided": bool(info["collided"]), "n_out": int(info["n_out"])}
+
+
+def check_run(preset, seeds, n_jobs, backend: str | None, caller: str):
+    """The checked arguments of a batch of episodes (``evaluate``, ``colalib.learn.lockstep.evaluate_policy``):
+    (the preset object, the seeds as ints, the backend). Bad input names the value and the fix."""
+    if len(seeds) == 0:
+        raise ValueError(f"{caller} needs at least one seed (got an empty seed list); pass e.g. "
+                         "colalib.pipeline.seeding.cola_seeds(preset)")
+    if int(n_jobs) < 1:
+        raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
+    backend = backend or default_backend()
+    if backend not in ("joblib", "ray"):
+        raise ValueError(f"unknown backend {backend!r}; use 'joblib' or 'ray'")
+    if isinstance(preset, str):
+        from colalib.pipeline.config import get_preset
+
+        preset = get_preset(preset)
+    return preset, [int(s) for s in seeds], backend
+
+
 def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps: bool = False,
                 timed: bool = False):
     """One episode from ``env.reset(seed)``. Returns (summary, trajectory or None, step records or None).
@@ -73,8 +98,7 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
             rewards.append(r)
             zs.append(info["z"])
             out.append(bool(info["out_of_lane"]))
-    summary = {"seed": seed, "reward": total, "steps": steps, "mean_speed": speed / max(steps, 1),
-               "collided": bool(info["collided"]), "n_out": int(info["n_out"])}
+    summary = episode_summary(seed, total, steps, speed, info)
     if timed:
         summary["seconds"] = time.perf_counter() - start
     traj = None
@@ -188,25 +212,13 @@ def evaluate(preset, mode: str, agent: Agent, seeds: list[int], n_jobs: int = 2,
     """
     from tqdm import tqdm
 
-    if len(seeds) == 0:
-        raise ValueError("evaluate needs at least one seed (got an empty seed list); pass e.g. "
-                         "colalib.pipeline.seeding.cola_seeds(preset)")
+    preset, seeds, backend = check_run(preset, seeds, n_jobs, backend, "evaluate")
     if not isinstance(agent, Agent):
         raise TypeError(f"evaluate needs an agent with reset, act, observe, warm_up and diagnostics, got "
                         f"{type(agent).__name__}; derive it from colalib.sim.agent.BaseAgent")
-    if int(n_jobs) < 1:
-        raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
     if tasks_per_worker is not None and int(tasks_per_worker) < 1:
         raise ValueError(f"tasks_per_worker must be >= 1, got {tasks_per_worker!r}")
-    backend = backend or default_backend()
     runners = {"joblib": _run_joblib, "ray": _run_ray}
-    if backend not in runners:
-        raise ValueError(f"unknown backend {backend!r}; use 'joblib' or 'ray'")
-    if isinstance(preset, str):
-        from colalib.pipeline.config import get_preset
-
-        preset = get_preset(preset)
-    seeds = [int(s) for s in seeds]
     chunks = split_tasks(seeds, n_jobs, tasks_per_worker)
     args = [(preset, mode, agent, c, keep_trajectories, horizon, keep_steps, timed) for c in chunks]
     name = desc or f"{type(agent).__name__} {mode}"
