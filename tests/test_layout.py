@@ -243,3 +243,7 @@ def test_no_model_reads_a_model_independent_field():
                 if isinstance(arg, ast.Name) and "preset" in arg.id and m != "colalib.pipeline.results":  # manifest
                     found.append((m, ast.unparse(node)))
     assert found == []
+    # The DAgger student's key holds only the env's fields (models.student_key): dagger reads nothing else.
+    tree = ast.parse(fingerprint.module_file("colalib.learn.dagger").read_text())
+    assert [ast.unparse(n) for n in ast.walk(tree) if isinstance(n, ast.Attribute)
+            and isinstance(n.value, ast.Name) and n.value.id == "preset"] == []

@@ -214,7 +214,7 @@ def test_a_privileged_critic_run_ships_a_camera_critic(tmp_results, monkeypatch)
 def test_model_keys_hold_the_model_fields_of_the_preset_and_not_its_module():
     """A later stage's size (a model-independent field) retrains nothing; any other field of the preset, and the
     code a model runs, retrains it; the preset module's code is not part of a model key."""
-    from colalib.pipeline import config
+    from colalib.pipeline import config, fingerprint
 
     keys = lambda p: (models.student_key(p), models._rl_plan(p, "theta_c", "aligned", "warm")[1],  # noqa: E731
                       qmodels._q_key(p, "Q_c", [{}] * 3, "parent"))
@@ -224,9 +224,11 @@ def test_model_keys_hold_the_model_fields_of_the_preset_and_not_its_module():
         other = (value + 1 if isinstance(value, int) else value + (value[0],) if isinstance(value, tuple) and value
                  else value + ((("fixed", 0.5),) if name == "cola_steps" else (1,)))
         assert keys(dataclasses.replace(TINY, **{name: other})) == base, name
-    for name, other in (("horizon", TINY.horizon + 1), ("seed", 1), ("n_npc", TINY.n_npc + 1),
-                        ("val_episodes", TINY.val_episodes + 1)):
+    for name, other in (("horizon", TINY.horizon + 1), ("seed", 1), ("n_npc", TINY.n_npc + 1)):
         assert all(a != b for a, b in zip(keys(dataclasses.replace(TINY, **{name: other})), base)), name
+    for name, other in (("val_episodes", TINY.val_episodes + 1), ("warm_temperatures", (0.5,))):
+        moved = [a != b for a, b in zip(keys(dataclasses.replace(TINY, **{name: other})), base)]
+        assert moved == [False, True, True], name  # the student reads the env's fields only
     assert "colalib.pipeline.config" in models.MODEL_CODE_EXCLUDE
     assert models.model_key(TINY, "x", ("colalib.learn.dagger",)) == models.make_key(
-        "x", models.code_hash("colalib.learn.dagger", exclude=models.MODEL_CODE_EXCLUDE), TINY.model_fields())
+        "x", fingerprint.code_hash("colalib.learn.dagger", exclude=models.MODEL_CODE_EXCLUDE), TINY.model_fields())

@@ -60,7 +60,6 @@ comes from the rounded weights; snapshots are rounded the same way before they a
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 
@@ -68,9 +67,9 @@ import torch
 
 from colalib.learn import a2c, a3c, dagger
 from colalib.learn import temperature as sharpening
+from colalib.learn.modelfile import MODEL_CODE_EXCLUDE, half, load, make_key, model_key, rounded, save  # noqa: F401
 from colalib.learn.nets import Actor, Critic
 from colalib.pipeline import results
-from colalib.pipeline.fingerprint import code_hash, digest
 
 RL_MODELS = {"theta_meta": "meta", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "dynamic",
              "theta_maml": "maml"}
@@ -111,55 +110,8 @@ CAMERA_CRITIC_FIT = 3
 """Camera-critic fit after a privileged-critic run, in units of the preset's critic warm-up."""
 
 
-def make_key(*parts) -> str:
-    """A model's cache key (``fingerprint.digest``)."""
-    return digest(*parts)
-
-
-MODEL_CODE_EXCLUDE = ("colalib.pipeline.config",)
-"""Left out of a model key's code hash: the preset module (its sizes enter through ``Preset.model_fields``)."""
-
-
-def model_key(preset, name: str, code: tuple[str, ...], *parts) -> str:
-    """A model's cache key: its ``name``, the code of the modules ``code`` and everything they import (without the
-    preset module, ``MODEL_CODE_EXCLUDE``), the preset's ``model_fields`` and ``parts`` (its configuration, its
-    parents' keys, its seeds)."""
-    return make_key(name, code_hash(*code, exclude=MODEL_CODE_EXCLUDE), preset.model_fields(), *parts)
-
-
 def model_dir(preset) -> Path:
     return results.results_dir(preset.name, "models")
-
-
-def half(state: dict) -> dict:
-    """A state dict with its floating tensors in float16 (what a model file stores)."""
-    return {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
-
-
-def rounded(state: dict) -> dict:
-    """A state dict rounded to float16 and back: the weights a model file gives back."""
-    return {k: v.half().float() if v.is_floating_point() else v for k, v in state.items()}
-
-
-def save(path: Path, key: str, info: dict, **nets) -> Path:
-    """Weights (float16) and a plain-data record (numbers, strings, lists, dicts: ``info`` goes through JSON), so
-    that ``load`` reads the file with ``weights_only=True``, never unpickling code."""
-    plain = json.loads(json.dumps(info, default=results._jsonable))
-    with results.atomic_path(path) as tmp:
-        torch.save({"key": key, "info": plain, **{k: half(v if isinstance(v, dict) else v.state_dict())
-                                                  for k, v in nets.items()}}, tmp)
-    return path
-
-
-def load(path: Path, key: str | None = None) -> dict | None:
-    """The saved payload, or None if missing or (with ``key``) stale."""
-    path = Path(path)
-    if not path.exists():
-        return None
-    state = torch.load(path, weights_only=True)
-    if key is not None and state.get("key") != key:
-        return None
-    return state
 
 
 def load_actor_critic(preset, name: str) -> tuple[Actor, Critic, dict]:
@@ -227,9 +179,13 @@ def standing_car_seeds(preset, n: int | None = None) -> list[int]:
 
 
 def student_key(preset) -> str:
-    """The key of the fitted DAgger student: the code of ``dagger`` (and what it imports), its configuration, the
-    horizon and the traffic. Computed without loading or training anything."""
-    return model_key(preset, "student", (dagger.__name__,), dataclasses.asdict(dagger_config(preset)))
+    """The key of the fitted DAgger student: the code of ``dagger`` (and what it imports), its configuration and the
+    env's preset fields (``dagger`` reads the preset only through ``make_env``; the temperature and later choices
+    are not in it). Computed without loading or training anything."""
+    from colalib.sim.env import PRESET_FIELDS
+
+    return model_key(preset, "student", (dagger.__name__,), dataclasses.asdict(dagger_config(preset)),
+                     fields=PRESET_FIELDS)
 
 
 def train_student(preset, progress: bool = True) -> tuple[Actor, dict]:

@@ -267,11 +267,15 @@ class DynamicWeatherDriving(gym.Env):
         return copy.deepcopy(self, memo)
 
 
+PRESET_FIELDS = ("horizon", "delta_t", "n_npc")
+"""The preset's fields that ``make_env`` reads (and, through it, every episode a preset's env runs)."""
+
+
 def make_env(preset, mode="dynamic", **kwargs) -> DynamicWeatherDriving:
     """The env at a preset's sizes (``preset``: a ``colalib.pipeline.config.Preset`` or its name)."""
     from colalib.pipeline.config import get_preset
 
     p = get_preset(preset) if isinstance(preset, str) else preset
-    cfg = {"horizon": p.horizon, "delta_t": p.delta_t, "n_npc": p.n_npc}
+    cfg = {name: getattr(p, name) for name in PRESET_FIELDS}
     cfg.update(kwargs)
     return DynamicWeatherDriving(mode=mode, **cfg)
