@@ -161,14 +161,14 @@ display(Markdown(
 # ## A classifier that errs as often as the paper's (for the filter ablation)
 #
 # The classifier above is more accurate than the paper's 91.7 %, which leaves the Bayesian filter little to correct.
-# Stage 04 also runs the ablation with a weaker classifier: the same training on a share of the training frames
-# (`preset.cls_weak_fractions`), the one whose **validation** accuracy is nearest 91.7 % kept
+# Stage 04 also runs the ablation with a weaker classifier: the same training on a subset of the training episodes
+# (`preset.cls_weak_subsets`), the one whose **validation** accuracy is nearest 91.7 % kept
 # (`classifier.train_weak`); its test accuracy is reported here.
 
 # %%
 # %%compute
 t0 = time.perf_counter()
-weak, weak_table = classifier.train_weak(data, cfg, preset.cls_weak_fractions)
+weak, weak_table = classifier.train_weak(data, cfg, preset.cls_weak_subsets)
 t_weak = time.perf_counter() - t0
 weak_path = classifier.save_model(weak, models / "classifier_weak.pt")
 weak_ev = classifier.evaluate(weak, data["frames"][te], data["label"][te])
@@ -248,7 +248,7 @@ outputs = [out / f for f in ("dataset_balance.csv", "dataset_examples.png", "tra
                              "weak_classifier.csv")]
 stage.finish({"train": vars(cfg), "filters": {"bayes_floor": 0.01, "switching_rate": 0.01, "switching_floor": 0.01},
              "test_accuracy": acc, "test_accuracy_ci_episodes": ep_ci, "frames": int(len(data["label"])),
-             "weak_test_accuracy": weak_acc, "weak_fractions": list(preset.cls_weak_fractions),
+             "weak_test_accuracy": weak_acc, "weak_subsets": list(preset.cls_weak_subsets),
              "seconds": {"data": t_data, "train": t_train, "weak": t_weak, "beliefs": t_belief},
              "model": str(model_path.name), "weak_model": str(weak_path.name)},
     [cfg.seed, *seeds], outputs)

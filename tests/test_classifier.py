@@ -95,19 +95,24 @@ def test_boundary_margin():
     assert classifier.boundary_margin(mid)[0] == pytest.approx(0.0)
 
 
-def test_weak_subset_keeps_a_share_of_each_modes_training_frames(tiny_data):
-    sub = classifier.subset_train(tiny_data, 0.25, seed=3)
-    tr, kept = tiny_data["split"] == "train", sub["split"] == "train"
-    for mode in np.unique(tiny_data["mode"]):
-        n = int((tr & (tiny_data["mode"] == mode)).sum())
-        assert int((kept & (tiny_data["mode"] == mode)).sum()) == (max(1, round(0.25 * n)) if n else 0)
-    assert not (kept & ~tr).any()  # only training frames are dropped ...
-    assert ((sub["split"] == "unused") == (tr & ~kept)).all()
-    for s in ("val", "test"):  # ... validation and test stay as they were
-        assert ((sub["split"] == s) == (tiny_data["split"] == s)).all()
-    assert (classifier.subset_train(tiny_data, 0.25, seed=3)["split"] == sub["split"]).all()
-    assert (classifier.subset_train(tiny_data, 0.25, seed=4)["split"] != sub["split"]).any()
-    tiny = classifier.subset_train(tiny_data, 1e-9, seed=3)["split"] == "train"
-    assert all((tiny & (tiny_data["mode"] == m)).sum() == 1 for m in np.unique(tiny_data["mode"][tr]))
-    with pytest.raises(ValueError, match="fraction must be in"):
-        classifier.subset_train(tiny_data, 0.0, seed=3)
+def test_weak_subsets_keep_whole_training_episodes(tiny_data):
+    tr = tiny_data["split"] == "train"
+    for subset, seed in (("stationary", 3), ("episodes=1", 3), ("episodes=1", 4)):
+        sub = classifier.subset_train(tiny_data, subset, seed=seed)
+        kept = sub["split"] == "train"
+        assert kept.any() and not (kept & ~tr).any()  # only training frames are dropped ...
+        assert ((sub["split"] == "unused") == (tr & ~kept)).all()
+        for s in ("val", "test"):  # ... validation and test stay as they were
+            assert ((sub["split"] == s) == (tiny_data["split"] == s)).all()
+        for seed_ in np.unique(tiny_data["seed"][tr]):  # whole episodes
+            ep = tiny_data["seed"] == seed_
+            assert kept[ep].all() or not kept[ep].any()
+        if subset == "stationary":
+            assert (kept == (tr & (tiny_data["mode"] != "dynamic"))).all()
+        else:
+            per_mode = {m: len(np.unique(tiny_data["seed"][kept & (tiny_data["mode"] == m)]))
+                        for m in np.unique(tiny_data["mode"][tr])}
+            assert set(per_mode.values()) == {1}, per_mode
+        assert (classifier.subset_train(tiny_data, subset, seed=seed)["split"] == sub["split"]).all()
+    with pytest.raises(ValueError, match="unknown training subset 'episodes=0'"):
+        classifier.subset_train(tiny_data, "episodes=0", seed=3)

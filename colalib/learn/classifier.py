@@ -349,39 +349,42 @@ PAPER_ACCURACY = 0.917
 """The paper's classifier test accuracy (91.7 %)."""
 
 
-def subset_train(data: dict, fraction: float, seed: int) -> dict:
-    """``data`` with only a ``fraction`` of its training frames kept in the ``train`` split (the others are marked
-    ``unused``), drawn uniformly without replacement within each mode, at least one frame per mode; validation and
-    test are unchanged. Frames, not episodes: with whole episodes the smallest subset is one episode per mode, and
-    at default that was already too much data to err as often as the paper's classifier (shares 0.05 and 0.1 of the
-    episodes: 1204 and 1505 frames, validation accuracy 95.1 % and 97.6 %, against the paper's 91.7 %)."""
-    if not 0 < fraction <= 1:
-        raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
+def subset_train(data: dict, subset: str, seed: int) -> dict:
+    """``data`` with only the training episodes of ``subset`` kept in the ``train`` split (the others' frames are
+    marked ``unused``); validation and test are unchanged. ``subset``: ``"stationary"`` (the cloudy and rainy
+    episodes, no dynamic weather: the classifier never sees a transition) or ``"episodes=N"`` (N episodes drawn per
+    mode). Whole episodes, not a share of frames: at default a share of the frames of every episode was all or
+    nothing (436 frames: validation accuracy 71.7 %, 523 frames: 97.2 %, 874: 97.2 %), where the paper's classifier
+    errs 8.3 % of the time; stationary episodes only gave 89.8 % and one episode per mode 89.2 %."""
     split = data["split"].astype("U16")  # wide enough for "unused" (a "<U5" copy would store "unuse")
+    train = data["split"] == "train"
     rng = np.random.default_rng(seed)
-    for mode in np.unique(data["mode"]):
-        idx = np.flatnonzero((data["split"] == "train") & (data["mode"] == mode))
-        if len(idx) == 0:
-            continue
-        keep = rng.choice(idx, size=max(1, int(round(fraction * len(idx)))), replace=False)
-        split[np.setdiff1d(idx, keep)] = "unused"
+    if subset == "stationary":
+        keep = train & (data["mode"] != "dynamic")
+    elif subset.startswith("episodes=") and subset[9:].isdigit() and int(subset[9:]) >= 1:
+        chosen = [rng.choice(eps, size=min(int(subset[9:]), len(eps)), replace=False)
+                  for eps in (np.unique(data["seed"][train & (data["mode"] == m)]) for m in np.unique(data["mode"]))
+                  if len(eps)]
+        keep = train & np.isin(data["seed"], np.concatenate(chosen))
+    else:
+        raise ValueError(f"unknown training subset {subset!r}; use 'stationary' or 'episodes=N' (N >= 1 per mode)")
+    split[train & ~keep] = "unused"
     return {**data, "split": split}
 
 
-def train_weak(data: dict, cfg: TrainConfig, fractions, target: float = PAPER_ACCURACY, progress: bool = True):
-    """Classifiers trained on ``fractions`` of the training frames (``subset_train``, the same ``cfg``); keeps the
-    one whose *validation* accuracy is nearest ``target`` (the paper's 91.7 %: a classifier that errs as often as
-    the paper's, for the filter ablation). Returns (model, table with one row per fraction)."""
+def train_weak(data: dict, cfg: TrainConfig, subsets, target: float = PAPER_ACCURACY, progress: bool = True):
+    """Classifiers trained on each training ``subsets`` (``subset_train``, the same ``cfg``); keeps the one whose
+    *validation* accuracy is nearest ``target`` (the paper's 91.7 %: a classifier that errs as often as the
+    paper's, for the filter ablation). Returns (model, table with one row per subset)."""
     import pandas as pd
 
     va = data["split"] == "val"
     rows, fitted = [], []
-    for i, fraction in enumerate(fractions):
-        sub = subset_train(data, fraction, cfg.seed + 1 + i)
+    for i, subset in enumerate(subsets):
+        sub = subset_train(data, subset, cfg.seed + 1 + i)
         model, _ = train(sub, cfg, progress=progress)
         acc = evaluate(model, data["frames"][va], data["label"][va])["accuracy"]
-        rows.append({"fraction": float(fraction), "train_frames": int((sub["split"] == "train").sum()),
-                     "val_accuracy": acc})
+        rows.append({"subset": subset, "train_frames": int((sub["split"] == "train").sum()), "val_accuracy": acc})
         fitted.append(model)
     table = pd.DataFrame(rows)
     best = int(np.abs(table["val_accuracy"].to_numpy() - target).argmin())

@@ -98,9 +98,9 @@ class Preset:
     with the best mean return on the temperature seeds (1.0: the fitted DAgger student as it is)."""
     temperature_episodes: int = 20
     """Episodes per weather and candidate temperature (``models.temperature_seeds``)."""
-    cls_weak_fractions: tuple[float, ...] = (0.005, 0.01, 0.02, 0.05)
-    """Shares of the training frames the weaker classifiers see (stage 02 keeps the one whose validation accuracy
-    is nearest the paper's 91.7 %, for the filter ablation of stage 04)."""
+    cls_weak_subsets: tuple[str, ...] = ("stationary", "episodes=1", "episodes=2")
+    """Training subsets of the weaker classifiers (``classifier.subset_train``); stage 02 keeps the one whose
+    validation accuracy is nearest the paper's 91.7 %, for the filter ablation of stage 04."""
     cola_val_episodes: int = 8
     """Dynamic-weather validation episodes per candidate step rule (stage 03's choice; seeds disjoint from the
     evaluation seeds, ``seeding.cola_validation_seeds``)."""
@@ -149,7 +149,7 @@ MODEL_INDEPENDENT_FIELDS = frozenset({
     "fig_frames", "video_steps",  # stage 00's figures
     "eval_episodes",  # stage 01's evaluation of the trained models (not their training or snapshot choice)
     "cls_episodes_stationary", "cls_episodes_dynamic", "cls_steps", "cls_frame_every", "cls_epochs",
-    "cls_weak_fractions", "belief_episodes",  # stage 02
+    "cls_weak_subsets", "belief_episodes",  # stage 02
     "cola_K", "cola_steps", "k_values", "oracle_rollouts", "oracle_replan", "all_params_episodes",
     "all_params_horizon", "sens_maml_alpha",  # stages 03-06
 })
@@ -162,7 +162,7 @@ PRESETS: dict[str, Preset] = {
         name="smoke", horizon=200, delta_t=1.0, n_npc=6,
         fig_frames=6, video_steps=40, check_episodes=4, check_horizon=600,
         cls_episodes_stationary=3, cls_episodes_dynamic=6, cls_steps=120, cls_frame_every=3, cls_epochs=1,
-        cls_weak_fractions=(0.5,), warm_temperatures=(1.0, 0.5), temperature_episodes=1,
+        cls_weak_subsets=("stationary",), warm_temperatures=(1.0, 0.5), temperature_episodes=1,
         belief_episodes=3,
         dagger_episodes=1, dagger_steps=40, dagger_rounds=1, dagger_max_epochs=1, gate_episodes=2,
         a3c_workers=1, meta_steps=416, rl_steps=416, rl_max_episodes=None, a2c_envs=2, a2c_workers=0,
