@@ -123,7 +123,13 @@ TEACHER_MPS = 11.0
 one is not safe in rain: at 13 m/s (its feed-forward throttle settles near 15 m/s) the teacher returned 123.9 in
 cloudy weather but crashed in 6 of 30 rain episodes (return 1.4; the 30 gate seeds, with the d10 settings), so
 the mode-agnostic teacher drives 11 m/s (dithered, no crash in 30 validation episodes per weather; 10 m/s with
-nearest rounding before the dither) and driving faster in cloudy weather is left to RL."""
+nearest rounding before the dither) and driving faster in cloudy weather is left to RL. Re-measured on the fixed
+env (``0fc39dc``; the teacher alone on the 30 snapshot-validation seeds, ``models.validation_seeds``, H = 1200):
+11 / 12 / 13 / 14 m/s returned 112.9 / 116.9 / 120.5 / 124.1 in cloudy weather (no crash) and 112.9 / 116.9 / 121.4 /
+64.1 in rain (0 / 0 / 0 / 3 crashes in 30), at mean V 0.91 / 0.92 / 0.93 / 0.94; stage 00's fast driver (14 m/s with
+the speed feedback, ``LaneFollower.cruise_gain`` 0.5) returned 135.8 in cloudy weather and -535.3 in rain (18
+crashes in 30). theta_c's bar on those seeds, 0.9 x 135.8 = 122.2, is above every teacher that is safe in rain: a
+student that matches its teacher does not reach it, and RL has to make up the difference (``models``)."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_GAP_RULE = "time_gap"
