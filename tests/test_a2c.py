@@ -200,15 +200,16 @@ def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(
                     kl_anneal_steps=60, critic_warmup_steps=20, checkpoint_every=1, seed=3, snapshots=2,
                     teacher_coef=teacher, teacher_states="all",  # a weather's code path is the same for all three
                     critic_input=critic_input, update=update, ppo_minibatches=3)
-    a0, c0, curve0, snaps0 = train(cfg, progress=False)
-    a1, c1, curve1, _ = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
+    a0, c0, curve0, snaps0, _ = train(cfg, progress=False)
+    a1, c1, curve1, *_ = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
     assert torch.equal(_flat(a0), _flat(a1)) and torch.equal(_flat(c0), _flat(c1)) and curve0 == curve1
     assert curve0 and {ep["mode"] for ep in curve0} == ({"cloudy", "rainy"} if mode in ("meta", "maml") else {mode})
     ckpt = tmp_path / "a2c.pt"
     train(cfg, checkpoint=ckpt, progress=False, stop_after_updates=2)
     state = torch.load(ckpt, weights_only=True)  # tensors and plain numbers only
-    assert state["updates"] == 2
-    a2, c2, curve2, snaps2 = train(cfg, checkpoint=ckpt, progress=False)
+    assert state["updates"] == 2 and state["seconds"] > 0
+    a2, c2, curve2, snaps2, seconds = train(cfg, checkpoint=ckpt, progress=False)
+    assert seconds > state["seconds"]  # the killed call's time is kept
     assert torch.equal(_flat(a0), _flat(a2)) and torch.equal(_flat(c0), _flat(c2)) and curve0 == curve2
     # snapshots at half the steps (kept across the resume) and at the end (= the final weights)
     assert [s["steps"] for s in snaps0] == [s["steps"] for s in snaps2] == [60, 100]

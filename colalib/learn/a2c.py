@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -214,13 +215,14 @@ class _Run:
         self.episode = [0] * n
         self.actions: list[list[int]] = [[] for _ in range(n)]
         self.stats = [[0.0, 0.0, 0.0] for _ in range(n)]  # evaluation return, training return, speed sum
+        self.seconds = 0.0  # wall time of the training up to the last checkpoint, over every resumed call
 
     def state_dict(self) -> dict:
         return {"cfg": asdict(self.cfg), "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
                 "teacher": None if self.teacher is None else self.teacher.state_dict(),
                 "opt_a": self.opt_a.state_dict(), "opt_c": self.opt_c.state_dict(), "gen": self.gen.get_state(),
                 "steps": self.steps, "updates": self.updates, "curve": self.curve, "episode": self.episode,
-                "actions": self.actions, "stats": self.stats, "snapshots": self.snapshots}
+                "actions": self.actions, "stats": self.stats, "snapshots": self.snapshots, "seconds": self.seconds}
 
     def load_state_dict(self, state: dict) -> None:
         self.actor.load_state_dict(state["actor"])
@@ -230,11 +232,14 @@ class _Run:
         self.opt_a.load_state_dict(state["opt_a"])
         self.opt_c.load_state_dict(state["opt_c"])
         self.gen.set_state(state["gen"])
-        for k in ("steps", "updates", "curve", "episode", "actions", "stats", "snapshots"):
+        for k in ("steps", "updates", "curve", "episode", "actions", "stats", "snapshots", "seconds"):
             setattr(self, k, state[k])
 
 
-def _checkpoint(run: _Run, path: Path | None) -> None:
+def _checkpoint(run: _Run, path: Path | None, since: tuple[float, float]) -> None:
+    """Save ``run``, its ``seconds`` brought up to now (``since``: its seconds at this call's start, and the
+    ``perf_counter`` then)."""
+    run.seconds = since[0] + time.perf_counter() - since[1]
     if path is not None:
         with results.atomic_path(path) as tmp:
             torch.save(run.state_dict(), tmp)
@@ -248,6 +253,8 @@ class TrainResult(NamedTuple):
     the env steps so far."""
     snapshots: list[dict]
     """``cfg.snapshots`` dicts: steps, updates, actor and critic state dicts."""
+    seconds: float
+    """Wall time of the training, summed over a killed run's calls (each counted up to its last checkpoint)."""
 
 
 def fit_camera_critic(cfg: A2CConfig, actor: Actor, critic: Critic, steps: int, checkpoint: Path | None = None,
@@ -285,6 +292,7 @@ def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple | None = N
             state = None
     if state is not None:
         run.load_state_dict(state)
+    since = (run.seconds, time.perf_counter())
     modes = cfg.env_modes()
     groups = [torch.as_tensor([i for i in range(cfg.n_envs) if modes[i] == m]) for m in dict.fromkeys(modes)]
     from colalib.learn.dagger import TEACHER_CRUISE_GAIN, TEACHER_DITHER, TEACHER_GAP_RULE, TEACHER_MPS
@@ -309,10 +317,10 @@ def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple | None = N
                                       "critic": copy.deepcopy(run.critic.state_dict())})
             bar.update(cfg.n_step * cfg.n_envs)
             if run.updates % cfg.checkpoint_every == 0:
-                _checkpoint(run, checkpoint)
+                _checkpoint(run, checkpoint, since)
     bar.close()
-    _checkpoint(run, checkpoint)
-    return TrainResult(run.actor.eval(), run.critic.eval(), run.curve, run.snapshots)
+    _checkpoint(run, checkpoint, since)
+    return TrainResult(run.actor.eval(), run.critic.eval(), run.curve, run.snapshots, run.seconds)
 
 
 def _update(run: _Run, venv: VecEnv, obs: np.ndarray, groups: list[torch.Tensor], modes: list[str]) -> np.ndarray:

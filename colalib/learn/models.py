@@ -302,7 +302,8 @@ def rl_job(preset, name: str, objective: str, init_actor: dict, init_critic: dic
     if preset.trainer == "a2c":
         privileged = cfg.critic_input == "privileged"  # its critic starts fresh (seeded); the camera one waits
         run = a2c.train(cfg, checkpoint=ckpt, init=(actor, None if privileged else critic), progress=progress)
-        t_train = time.perf_counter() - t0
+        t_train = run.seconds  # every session's share of a resumed run
+        t0 = time.perf_counter() - t_train  # so that "seconds" below counts them too
         snaps = [{**snap, "actor": rounded(snap["actor"]), "critic": rounded(snap["critic"])} for snap in run.snapshots]
         best, rows = choose_snapshot(preset, name, snaps, progress=progress)
         info.update(curve=run.curve, snapshot=best, snapshot_steps=snaps[best]["steps"],
