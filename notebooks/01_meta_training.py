@@ -230,17 +230,19 @@ size_mb = sum(p.stat().st_size for p in dz_root.glob("*/*.npz")) / 1e6
 print({m: (len(v), int(np.mean(v))) for m, v in dz_info.items()}, f"{size_mb:.1f} MB, {t_dz:.0f} s")
 
 # %% [markdown]
-# ## Q_c and Q_r: fitted Q iteration (max-over-actions targets) on the specialists' own rollouts
+# ## Q_c and Q_r: fitted Q iteration (max-over-actions targets, over the actions the specialist supports: BCQ) on
+# the specialists' own rollouts
 
 # %%
 # %%compute
 t0 = time.perf_counter()
 # Q_c and Q_r are independent fits: one process each.
-q_models = qmodels.fit_q_models(preset, {qname: (rollouts[pname], trained[pname][1], trained[pname][2]["key"])
+q_models = qmodels.fit_q_models(preset, {qname: (rollouts[pname], *trained[pname][:2], trained[pname][2]["key"])
                                         for qname, pname in (("Q_c", "theta_c"), ("Q_r", "theta_r"))})
 for qname, (_, info) in q_models.items():
     print(qname, "held-out TD error per iteration", [round(c["val_td_error"], 4) for c in info["curve"]],
           f"{info['seconds']:.0f} s")
+    print("   behaviour head (BCQ's supported actions):", {k: round(v, 3) for k, v in info["behaviour"].items()})
 t_q = time.perf_counter() - t0
 
 # %%

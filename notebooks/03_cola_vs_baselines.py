@@ -86,7 +86,7 @@ agents = {
     "meta": PolicyAgent(meta),
     "base": PolicyAgent(base),
     "MAML": MAMLAgent.from_info(maml, maml_critic, maml_info, K=preset.cola_K),
-    "Q-mix": QMixAgent(q_c, q_r, classifier, BayesFilter()),
+    "Q-mix": QMixAgent(q_c, q_r, classifier, BayesFilter(), threshold=qmodels.q_config(preset).support_threshold),
     "oracle": OracleAgent(ExactCOLA(meta, None, cfg, meta_critic), rollouts=preset.oracle_rollouts,
                           replan=preset.oracle_replan),
 }

@@ -83,16 +83,16 @@ def test_q_fits_in_two_processes_equal_one_after_the_other(tmp_results):
     import numpy as np
     import torch
 
-    from colalib.learn.nets import Critic
+    from colalib.learn.nets import Actor, Critic
 
     rng = np.random.default_rng(0)
-    critic = Critic()
+    actor, critic = Actor(), Critic()
     jobs = {}
     for name in ("Q_c", "Q_r"):
         trajs = [{"frames": rng.integers(0, 256, (T + 1, 3, 84, 84), dtype=np.uint8), "actions": rng.integers(0, 18, T),
                   "rewards": rng.normal(0.0, 0.5, T).astype(np.float32), "out_of_lane": rng.random(T) < 0.1,
                   "terminal": {"f_smr": 0.1, "f_cp": -100.0, "f_dts": 0.0, "collided": True}} for T in (30, 20)]
-        jobs[name] = (trajs, critic, f"parent-{name}")
+        jobs[name] = (trajs, actor, critic, f"parent-{name}")
     serial = qmodels.fit_q_models(TINY, jobs, n_jobs=1, progress=False)
     for name in jobs:
         (tmp_results / "results" / "unit-tiny" / "models" / f"{name}.pt").unlink()
@@ -101,6 +101,7 @@ def test_q_fits_in_two_processes_equal_one_after_the_other(tmp_results):
         for (k, a), b in zip(serial[name][0].state_dict().items(), parallel[name][0].state_dict().values()):
             torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)
         assert serial[name][1]["key"] == parallel[name][1]["key"] and parallel[name][1]["samples"] == 50
+        assert serial[name][1]["behaviour"] == parallel[name][1]["behaviour"]
     path = tmp_results / "results" / "unit-tiny" / "models" / "Q_c.pt"
     mtime = path.stat().st_mtime_ns
     qmodels.fit_q_models(TINY, jobs, n_jobs=2)  # both cached: loaded, not refitted

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from colalib.learn.qlearning import QConfig, fitted_q_iteration, n_step_targets_parts
+from colalib.learn.qlearning import (
+    QConfig,
+    constrained_max,
+    fit_behaviour_head,
+    fitted_q_iteration,
+    n_step_targets_parts,
+    supported,
+)
 from colalib.learn.trajectories import DzStore, write_episode, write_index
 from colalib.pipeline.config import get_preset
 from colalib.sim.agent import Agent, BaseAgent, ConstantAgent, RandomAgent
@@ -96,6 +103,83 @@ def test_fitted_q_iteration_finds_q_star_of_a_toy_mdp():
     np.testing.assert_allclose(got[:S - 1], q_star[:S - 1], atol=0.02)
     assert (got[:S - 1].argmax(1) == 2).all()  # right is optimal everywhere
     assert curve[-1]["val_td_error"] < curve[0]["val_td_error"]
+
+
+def _chain(S=5, gamma=0.9):
+    def step(s, a):
+        s2 = min(max(s + (a - 1), 0), S - 1)
+        return s2, (1.0 if s2 == S - 1 else -0.1), s2 == S - 1
+
+    q_star = np.zeros((S, 3))
+    for _ in range(200):
+        v = q_star.max(1)
+        q_star = np.array([[r + (0.0 if done else gamma * v[s2]) for s2, r, done in (step(s, a) for a in range(3))]
+                           for s in range(S)])
+    return step, q_star
+
+
+def test_supported_and_constrained_max_hand_computed():
+    probs = torch.tensor([[0.5, 0.1, 0.4], [0.2, 0.2, 0.6]])
+    np.testing.assert_array_equal(supported(probs, 0.3).numpy(), [[True, False, True], [True, True, True]])
+    np.testing.assert_array_equal(supported(probs, 0.0).numpy(), np.ones((2, 3), bool))
+    np.testing.assert_array_equal(supported(probs, 0.5).numpy(), [[True, False, True], [False, False, True]])
+    values = torch.tensor([[1.0, 9.0, 2.0], [3.0, 1.0, 0.0]])
+    np.testing.assert_allclose(constrained_max(values, supported(probs, 0.3)).numpy(), [2.0, 3.0])
+    np.testing.assert_allclose(constrained_max(values, None).numpy(), [9.0, 3.0])
+    with pytest.raises(ValueError, match="support_threshold=1.2"):
+        QConfig(support_threshold=1.2)
+
+
+def test_batch_constrained_targets_ignore_unsupported_actions():
+    """The chain of the Q* test with action 'left' never in the replay and its values initialised at 5 (an
+    extrapolation no data corrects): with the support mask, fitted Q iteration finds Q* on the supported actions;
+    with the max over every action (support_threshold = 0) the unsupported values leak into every target."""
+    S, gamma = 5, 0.9
+    step, q_star = _chain(S, gamma)
+    rows = [(s, a, *step(s, a)) for s in range(S - 1) for a in (1, 2) for _ in range(8)]
+    data = {"state": np.array([r[0] for r in rows]), "action": np.array([r[1] for r in rows]),
+            "ret": np.array([r[3] for r in rows]), "factor": np.array([0.0 if r[4] else gamma for r in rows]),
+            "boot": np.array([-1 if r[4] else r[2] for r in rows]), "val": np.arange(len(rows)) % 8 == 0}
+    eye = torch.eye(S)
+    got = {}
+    for constrained in (True, False):
+        torch.manual_seed(0)
+        q0 = torch.nn.Linear(S, 3, bias=False)
+        with torch.no_grad():
+            q0.weight.zero_()
+            q0.weight[0] = 5.0  # left: never in the replay
+        d = dict(data, support=np.tile([False, True, True], (S, 1))) if constrained else data
+        cfg = QConfig(iterations=100, patience=100, batch_size=32, lr=0.05, seed=0)
+        q, _ = fitted_q_iteration(q0, lambda idx: eye[torch.as_tensor(idx)], d, cfg, progress=False)
+        with torch.no_grad():
+            got[constrained] = q(eye).numpy()
+    np.testing.assert_allclose(got[True][:S - 1, 1:], q_star[:S - 1, 1:], atol=0.02)
+    assert (got[False][:S - 2, 2] > q_star[:S - 2, 2] + 2.0).all()  # the extrapolated 5 leaks through the max
+
+
+def test_behaviour_head_reproduces_the_supported_actions():
+    """``fit_behaviour_head`` on one-hot features: the head's held-out cross-entropy reaches the behaviour policy's
+    entropy and its supported actions match the behaviour policy's on every held-out state; the trunk's output
+    (here the features) is untouched."""
+
+    class Tiny(torch.nn.Module):
+        def __init__(self, S, A):
+            super().__init__()
+            self.eye, self.behaviour = torch.eye(S), torch.nn.Linear(S, A)
+
+        def features(self, idx):
+            return self.eye[torch.as_tensor(idx) % len(self.eye)]
+
+    S, A, n = 6, 4, 600
+    rng = np.random.default_rng(0)
+    table = rng.dirichlet(np.full(A, 0.5), S).astype(np.float32)
+    probs = table[np.arange(n) % S]
+    torch.manual_seed(0)
+    q = Tiny(S, A)
+    rec = fit_behaviour_head(q, lambda idx: idx, probs, np.arange(n) % 5 == 0,
+                             QConfig(behaviour_epochs=300, behaviour_lr=0.05, patience=300, support_threshold=0.3))
+    assert rec["val_ce"] < rec["entropy"] + 0.01
+    assert rec["support_agreement"] == 1.0
 
 
 def test_paired_seeds_are_identical_across_methods():

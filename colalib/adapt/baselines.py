@@ -10,7 +10,7 @@ step, as in Algorithm 2), and ``observe(reward)`` after the env's step. ``trace`
 - ``COLAAgent``: classifier -> belief -> ``colalib.adapt.cola`` step -> act.
 - ``MAMLAgent``: theta_MAML adapted at every step by its meta-training inner step (``colalib.learn.maml.adapt``) on
   the PAST K transitions it experienced, with critic advantages.
-- ``QMixAgent``: a_t = argmax_a sum_z b_t(z) Q_z(s_t, a).
+- ``QMixAgent``: a_t = argmax_a sum_z b_t(z) Q_z(s_t, a), over the actions the specialists support (BCQ).
 - ``OracleAgent``: eq. (CLO) solved with K-step futures rolled out from clones of the live env (true weather,
   true traffic) with the meta policy; the same linear/quadratic solve as COLA, on real instead of stored
   segments. Sample size ``rollouts`` futures per solve; to save cost it re-solves every ``replan`` steps and
@@ -31,6 +31,7 @@ from colalib.learn.actor_critic import n_step_returns
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.nets import Actor, preprocess, sample_action, sample_actions
 from colalib.learn.objective import training_reward
+from colalib.learn.qlearning import supported
 
 
 class COLAAgent(PolicyAgent):
@@ -56,23 +57,35 @@ class COLAAgent(PolicyAgent):
 
 
 class QMixAgent(PolicyAgent):
-    def __init__(self, q_c, q_r, classifier, belief):
+    """a_t = argmax_a sum_z b_t(z) Q_z(s_t, a) over the actions the specialists support: the argmax runs over
+    ``qlearning.supported(sum_z b_t(z) pi_z(.|s_t), threshold)``, pi_z from Q_z's behaviour head (the specialist
+    whose replay Q_z was fitted on), the same batch constraint as Q_z's targets (``colalib.learn.qlearning``, BCQ).
+    ``threshold = 0``: the argmax over every action (the unconstrained mixture)."""
+
+    def __init__(self, q_c, q_r, classifier, belief, threshold: float = 0.0):
+        if not 0.0 <= threshold < 1.0:
+            raise ValueError(f"threshold={threshold!r}: use a share in [0, 1) (0 = argmax over every action)")
         self.q = (q_c.eval(), q_r.eval())
-        self.classifier, self.belief = classifier, belief
+        self.classifier, self.belief, self.threshold = classifier, belief, float(threshold)
 
     def reset(self, seed: int, env=None) -> None:
         super().reset(seed, env)
         self.belief.reset()
 
-    def mixture(self, obs, b) -> torch.Tensor:
+    @torch.no_grad()
+    def mixture(self, obs, b) -> tuple[torch.Tensor, torch.Tensor]:
+        """(sum_z b(z) Q_z(s, .), the supported actions (bool)), from one trunk pass per Q network."""
         x = preprocess(obs)
-        with torch.no_grad():
-            return float(b[0]) * self.q[0](x)[0] + float(b[1]) * self.q[1](x)[0]
+        feats = [q.features(x) for q in self.q]
+        values = sum(float(w) * q.head(f)[0] for w, q, f in zip(b, self.q, feats))
+        probs = sum(float(w) * torch.softmax(q.behaviour(f)[0], 0) for w, q, f in zip(b, self.q, feats))
+        return values, supported(probs, self.threshold)
 
     def act(self, obs, info=None) -> int:
         b = self.belief.update(self.classifier.predict_proba(obs[3:]))
-        self.trace.append({"belief": float(b[1])})
-        return int(self.mixture(obs, b).argmax())
+        values, mask = self.mixture(obs, b)
+        self.trace.append({"belief": float(b[1]), "supported": int(mask.sum())})
+        return int(values.masked_fill(~mask, -torch.inf).argmax())
 
 
 class MAMLAgent(PolicyAgent):

@@ -13,6 +13,17 @@ of the episodes is held out; the iterations stop when the held-out TD error agai
 improved for ``patience`` iterations (or at ``iterations``), keeping the best iteration's weights. The trunk starts
 from theta_z's critic (same structure) and every action's head output from V_z.
 
+**The max runs over the actions the replay supports** (batch-constrained Q-learning for discrete actions,
+"BCQ", Fujimoto, Conti, Ghavamzadeh & Pineau 2019): at the bootstrap state s' only actions with
+``pi_z(a|s') / max_a' pi_z(a'|s') > support_threshold`` enter the max, pi_z the specialist that generated the
+replay (known exactly at the replay's states). Q-mix acts under the same rule (``QMixAgent``) at states outside the
+replay, with pi_z from Q_z's behaviour head, fitted on Q_z's trunk to pi_z's probabilities after the iterations
+(``fit_behaviour_head``; discrete BCQ's imitation head). A deviation from plain fitted Q iteration, measured: the
+first default run fitted Q_c / Q_r with the max over all 18 actions on the specialists' on-policy rollouts, and
+Q-mix then chose Emergency Brake on 88 % of its steps (crash rate 0.75; stage 03's ``action_histogram.csv`` and
+``summary.csv`` at commit ``8b504ea``): actions the specialists never take are never corrected by data, and the
+max picks their extrapolated values. ``support_threshold = 0`` is the plain algorithm (kept as an option).
+
 ``fitted_q_iteration`` is the algorithm on any Q network and observation function (a toy MDP with a known Q* tests
 it); ``fit_q`` applies it to camera rollouts.
 """
@@ -29,7 +40,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from colalib.learn.nets import Critic, QNetwork
+from colalib.learn.nets import Actor, Critic, QNetwork
 from colalib.sim.actions import N_ACTIONS
 
 
@@ -47,7 +58,34 @@ class QConfig:
     lr: float = 1e-4
     objective: str = "aligned"
     """The training rewards the Q values are of (the specialists' training objective)."""
+    behaviour_epochs: int = 20
+    """Most epochs of the behaviour head's fit (``fit_behaviour_head``)."""
+    behaviour_lr: float = 1e-3
+    support_threshold: float = 0.3
+    """BCQ's threshold (module docstring; Fujimoto et al. 2019 use 0.3): the max over actions at a bootstrap state,
+    and Q-mix's argmax, run over the actions whose behaviour probability is above this share of the most likely
+    action's. 0: every action (plain fitted Q iteration)."""
     seed: int = 0
+
+    def __post_init__(self):
+        if not 0.0 <= self.support_threshold < 1.0:
+            raise ValueError(f"support_threshold={self.support_threshold!r}: use a share in [0, 1) "
+                             "(0 = max over every action)")
+
+
+def supported(probs: torch.Tensor, threshold: float) -> torch.Tensor:
+    """The actions BCQ's max may take (module docstring): ``probs / probs.max(-1) > threshold``, a bool tensor of
+    ``probs``' shape (every action when ``threshold`` is 0; the most likely action always)."""
+    if threshold <= 0:
+        return torch.ones_like(probs, dtype=torch.bool)
+    return probs / probs.max(-1, keepdim=True).values > threshold
+
+
+def constrained_max(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """max over the last axis of ``values`` where ``mask`` (same shape, bool) holds; every action if None."""
+    if mask is None:
+        return values.max(-1).values
+    return values.masked_fill(~mask, -torch.inf).max(-1).values
 
 
 def _obs(frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -76,8 +114,10 @@ def fitted_q_iteration(q: nn.Module, obs_of: Callable[[np.ndarray], torch.Tensor
 
     ``data``: one entry per transition: ``state`` (index for ``obs_of``), ``action``, ``ret`` (discounted n-step
     reward sum), ``factor`` (gamma^n, 0 without bootstrap), ``boot`` (the bootstrap state's index, -1 without) and
-    ``val`` (held out). ``obs_of(indices)`` gives the network's input. Returns the best iteration's network and the
-    per-iteration curve (train loss, held-out TD error)."""
+    ``val`` (held out); optionally ``support``, a bool array (states, actions) indexed like ``obs_of``: the actions
+    the max at a bootstrap state may take (``supported``; absent: every action). ``obs_of(indices)`` gives the
+    network's input. Returns the best iteration's network and the per-iteration curve (train loss, held-out TD
+    error)."""
     from tqdm import tqdm
 
     q = copy.deepcopy(q).train()
@@ -89,7 +129,9 @@ def fitted_q_iteration(q: nn.Module, obs_of: Callable[[np.ndarray], torch.Tensor
         has = data["boot"][idx] >= 0
         if has.any():
             with torch.no_grad():
-                best = target(obs_of(data["boot"][idx][has])).max(1).values
+                at = data["boot"][idx][has]
+                mask = torch.as_tensor(data["support"][at]) if "support" in data else None
+                best = constrained_max(target(obs_of(at)), mask)
             y[torch.from_numpy(has)] += torch.as_tensor(data["factor"][idx][has], dtype=torch.float32) * best
         return y
 
@@ -125,9 +167,15 @@ def fitted_q_iteration(q: nn.Module, obs_of: Callable[[np.ndarray], torch.Tensor
     return q.eval(), curve
 
 
-def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool = True):
-    """Fit Q_z on rollouts (``colalib.sim.rollout`` trajectories: frames, actions, rewards, out_of_lane, terminal).
-    Returns (QNetwork, per-iteration curve)."""
+def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool = True, actor: Actor | None = None):
+    """Fit Q_z on rollouts (``colalib.sim.rollout`` trajectories: frames, actions, rewards, out_of_lane, terminal) of
+    the specialist ``actor``: its probabilities at the replay's states give the targets' supported actions (BCQ,
+    needed when ``cfg.support_threshold > 0``), and Q_z's behaviour head is fitted to them afterwards
+    (``fit_behaviour_head``), so Q-mix applies the same constraint at states outside the replay. Returns (QNetwork,
+    per-iteration curve, the behaviour head's fit record or None without ``actor``)."""
+    if cfg.support_threshold > 0 and actor is None:
+        raise ValueError(f"support_threshold={cfg.support_threshold}: pass the actor that generated the rollouts "
+                         "(its probabilities give the supported actions), or use support_threshold=0")
     from colalib.learn.objective import training_rewards
 
     torch.manual_seed(cfg.seed)
@@ -157,4 +205,64 @@ def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool
         return torch.from_numpy(np.stack([_obs(trajectories[e]["frames"], np.array([i - starts[e]]))[0]
                                           for e, i in zip(episode_of[idx], idx)]))
 
-    return fitted_q_iteration(q, obs_of, data, cfg, progress)
+    probs = behaviour_probs(actor, obs_of, int(starts[-1])) if actor is not None else None
+    if cfg.support_threshold > 0:
+        data["support"] = supported(torch.from_numpy(probs), cfg.support_threshold).numpy()
+    q, curve = fitted_q_iteration(q, obs_of, data, cfg, progress)
+    behaviour = fit_behaviour_head(q, obs_of, probs, data["val"], cfg) if probs is not None else None
+    return q, curve, behaviour
+
+
+@torch.no_grad()
+def behaviour_probs(actor: Actor, obs_of: Callable[[np.ndarray], torch.Tensor], n: int, batch: int = 256) -> np.ndarray:
+    """pi(.|s) of ``actor`` at the states ``0..n-1`` of ``obs_of``: (n, actions) float32."""
+    actor = actor.eval()
+    out = [torch.softmax(actor(obs_of(np.arange(b, min(b + batch, n)))), 1) for b in range(0, n, batch)]
+    return torch.cat(out).numpy() if out else np.zeros((0, N_ACTIONS), np.float32)
+
+
+def fit_behaviour_head(q: QNetwork, obs_of: Callable[[np.ndarray], torch.Tensor], probs: np.ndarray,
+                       val: np.ndarray, cfg: QConfig, batch: int = 256) -> dict:
+    """Fit ``q.behaviour`` (the trunk frozen: Q's values do not change) to the behaviour policy's probabilities
+    ``probs`` (states, actions) by soft cross-entropy, Adam, up to ``cfg.behaviour_epochs`` epochs, keeping the
+    epoch with the lowest cross-entropy on the held-out states ``val`` (stopping after ``cfg.patience`` epochs
+    without improvement). Returns a record: the held-out cross-entropy, the behaviour policy's own entropy there
+    (the floor), and the share of held-out states whose supported actions (``supported`` at
+    ``cfg.support_threshold``) the head reproduces exactly."""
+    n = len(probs)
+    with torch.no_grad():
+        feats = torch.cat([q.features(obs_of(np.arange(b, min(b + batch, n)))) for b in range(0, n, batch)])
+    target = torch.from_numpy(probs)
+    tr, va = np.flatnonzero(~val), np.flatnonzero(val)
+    if not len(va):
+        va = tr
+    head = q.behaviour
+    opt = torch.optim.Adam(head.parameters(), lr=cfg.behaviour_lr)
+
+    def ce(idx) -> torch.Tensor:
+        return -(target[idx] * torch.log_softmax(head(feats[idx]), 1)).sum(1).mean()
+
+    with torch.no_grad():
+        best, best_state, since = float(ce(va)), copy.deepcopy(head.state_dict()), 0
+    for epoch in range(cfg.behaviour_epochs):
+        order = tr[np.random.default_rng([cfg.seed, 2, epoch]).permutation(len(tr))]
+        for b in range(0, len(order), batch):
+            loss = ce(np.sort(order[b:b + batch]))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            held = float(ce(va))
+        if held < best - 1e-6:
+            best, best_state, since = held, copy.deepcopy(head.state_dict()), 0
+        else:
+            since += 1
+            if since >= cfg.patience:
+                break
+    head.load_state_dict(best_state)
+    with torch.no_grad():
+        got = supported(torch.softmax(head(feats[va]), 1), cfg.support_threshold)
+        want = supported(target[va], cfg.support_threshold)
+        floor = float(-(target[va] * torch.log(target[va].clamp_min(1e-12))).sum(1).mean())
+    return {"val_ce": best, "entropy": floor,
+            "support_agreement": float((got == want).all(1).float().mean())}
