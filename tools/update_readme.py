@@ -236,7 +236,10 @@ def block_policies() -> str | None:
         lines.append(f"| {r.policy} | {r.mode} | {r.objective} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
                      f"{vs} | {r.crash_rate:.2f} | {r.mean_speed:.2f} |")
     p = m["params"]
-    lines += ["", "| model | trainer | episodes | snapshot (env steps) | wall time |", "|---|---|---|---|---|",
+    lines += ["", "Wall times are those of the process that finished each model: an RL run resumed from its checkpoint "
+              "in a later session (stage 01 at default outlasts a session) counts only its last part, and the "
+              "runs shared the machine with other work; the warm start and Q_c / Q_r ran in one go.", "",
+              "| model | trainer | episodes | snapshot (env steps) | wall time |", "|---|---|---|---|---|",
               f"| warmstart (DAgger, {p['warmstart']['samples']} labelled states) | | | | "
               f"{p['warmstart']['seconds']:.0f} s |"]
     for name, info in p["models"].items():
