@@ -129,7 +129,12 @@ env (``0fc39dc``; the teacher alone on the 30 snapshot-validation seeds, ``model
 64.1 in rain (0 / 0 / 0 / 3 crashes in 30), at mean V 0.91 / 0.92 / 0.93 / 0.94; stage 00's fast driver (14 m/s with
 the speed feedback, ``LaneFollower.cruise_gain`` 0.5) returned 135.8 in cloudy weather and -535.3 in rain (18
 crashes in 30). theta_c's bar on those seeds, 0.9 x 135.8 = 122.2, is above every teacher that is safe in rain: a
-student that matches its teacher does not reach it, and RL has to make up the difference (``models``)."""
+student that matches its teacher does not reach it, and RL has to make up the difference (``models``). What makes
+the fast driver unsafe in rain is not its following distance: with the speed feedback (cruise gain 0.5) at 14 m/s
+and time gaps of 1.5 / 2.5 / 3.5 s (dithered) it returned 135.6 / 132.3 / 129.3 in cloudy weather and crashed in
+18 / 18 / 17 of 30 rain episodes, driving faster in rain (V 1.00-1.02) than in cloudy weather (0.95-0.97); on its
+feed-forward alone (gain 0) with a 2.5 s gap it returned 121.8 in cloudy weather and 85.5 in rain (2 crashes). A
+mode-agnostic teacher is either fast on the free road or safe in rain, so the separation has to come from RL."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_GAP_RULE = "time_gap"
