@@ -263,16 +263,28 @@ def block_cola() -> str | None:
     paired = pd.read_csv(ROOT / "results/default/03_cola_vs_baselines/paired_differences.csv")
     rule_path = ROOT / "results/default/03_cola_vs_baselines/regret_rule.csv"
     rule = pd.read_csv(rule_path).set_index("method") if rule_path.exists() else pd.DataFrame()
+    hist_path = ROOT / "results/default/03_cola_vs_baselines/action_histogram.csv"
+    top = (pd.read_csv(hist_path).sort_values("share", ascending=False).groupby("method").first()
+           if hist_path.exists() else pd.DataFrame())
     lines = ["| method | episodes | mean reward [95 % CI] | mean speed V | crash rate | "
-             "regret slope change [95 % CI] |",
-             "|---|---|---|---|---|---|"]
+             "regret slope change [95 % CI] | most frequent action (share of steps) |",
+             "|---|---|---|---|---|---|---|"]
     for r in s.itertuples():
         sc = (f"{rule.loc[r.method, 'mean']:+.4f} [{rule.loc[r.method, 'ci_lo']:+.4f}, "
               f"{rule.loc[r.method, 'ci_hi']:+.4f}]" if r.method in rule.index else "")
+        act = (f"{top.loc[r.method, 'action_name']} ({top.loc[r.method, 'share']:.2f})"
+               if r.method in top.index else "")
         lines.append(f"| {r.method} | {r.n} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | {r.mean_speed:.2f} | "
-                     f"{r.crash_rate:.2f} | {sc} |")
+                     f"{r.crash_rate:.2f} | {sc} | {act} |")
     lines += ["", "| paired difference | mean [95 % CI] |", "|---|---|"]
     lines += [f"| {r.comparison} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] |" for r in paired.itertuples()]
+    step_path = ROOT / "results/default/03_cola_vs_baselines/step_choice.csv"
+    if step_path.exists():
+        lines += ["", "COLA's step rule, chosen on validation seeds disjoint from the evaluation seeds "
+                  "(`step_choice.csv`):", "", "| step rule | episodes | mean reward | crash rate | chosen |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {r.label} | {r.episodes} | {r.mean_return:.1f} | {r.crash_rate:.2f} | "
+                  f"{'yes' if r.chosen else ''} |" for r in pd.read_csv(step_path).itertuples()]
     tab = _figure_md("tab_episodic.md") if _load("results/default/04_filter_ablation/manifest.json") else None
     if tab is not None:
         lines += ["", "Table episodic (`paper_figures/tab_episodic.md`):", "", tab]
