@@ -242,7 +242,7 @@ q_models = qmodels.fit_q_models(preset, {qname: (rollouts[pname], *trained[pname
 for qname, (_, info) in q_models.items():
     print(qname, "held-out TD error per iteration", [round(c["val_td_error"], 4) for c in info["curve"]],
           f"{info['seconds']:.0f} s")
-    print("   behaviour head (BCQ's supported actions):", {k: round(v, 3) for k, v in info["behaviour"].items()})
+    print("   BCQ's support:", info["support"])
 t_q = time.perf_counter() - t0
 
 # %%

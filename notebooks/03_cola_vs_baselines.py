@@ -47,7 +47,7 @@ theta_meta = models.load_actor_critic(preset, "theta_meta")
 meta, meta_critic, _ = theta_meta
 base, _, _ = models.load_actor_critic(preset, "theta_base")
 maml, maml_critic, maml_info = models.load_actor_critic(preset, "theta_maml")
-q_c, q_r = qmodels.load_q(preset, "Q_c"), qmodels.load_q(preset, "Q_r")
+(q_c, pi_c), (q_r, pi_r) = qmodels.load_q(preset, "Q_c"), qmodels.load_q(preset, "Q_r")
 classifier = load_model(mdir / "classifier.pt")
 store = dz.store(preset, theta_meta)  # recorded again from theta_meta when it is not here (colalib.learn.dz)
 t0 = time.perf_counter()
@@ -86,7 +86,8 @@ agents = {
     "meta": PolicyAgent(meta),
     "base": PolicyAgent(base),
     "MAML": MAMLAgent.from_info(maml, maml_critic, maml_info, K=preset.cola_K),
-    "Q-mix": QMixAgent(q_c, q_r, classifier, BayesFilter(), threshold=qmodels.q_config(preset).support_threshold),
+    "Q-mix": QMixAgent(q_c, q_r, classifier, BayesFilter(), behaviours=(pi_c, pi_r),
+                       threshold=qmodels.q_config(preset).support_threshold),
     "oracle": OracleAgent(ExactCOLA(meta, None, cfg, meta_critic), rollouts=preset.oracle_rollouts,
                           replan=preset.oracle_replan),
 }

@@ -38,29 +38,31 @@ def test_qmix_takes_the_argmax_of_the_mixture():
 
 
 def test_qmix_argmax_runs_over_the_supported_actions_only():
-    """With BCQ's threshold the argmax skips actions the belief-weighted behaviour heads give little probability:
+    """With BCQ's threshold the argmax skips actions the belief-weighted specialists give little probability:
     checked against a dense computation, with the unconstrained best action made unsupported."""
     torch.manual_seed(0)
-    q_c, q_r = QNetwork(), QNetwork()
+    q_c, q_r, pi_c, pi_r = QNetwork(), QNetwork(), Actor(), Actor()
     obs = _obs(1)[0]
     with torch.no_grad():
         x = torch.as_tensor(obs[None]).float() / 127.5 - 1
         mix = 0.7 * q_c(x)[0] + 0.3 * q_r(x)[0]
         top = int(mix.argmax())
-        for q in (q_c, q_r):  # the behaviour heads: uniform except the best action, made unlikely
-            q.behaviour.weight.zero_()
-            q.behaviour.bias.zero_()
-            q.behaviour.bias[top] = -5.0
-        probs = 0.7 * torch.softmax(q_c.behaviour_logits(x)[0], 0) + 0.3 * torch.softmax(q_r.behaviour_logits(x)[0], 0)
+        for pi in (pi_c, pi_r):  # uniform except the best action, made unlikely
+            pi.head.weight.zero_()
+            pi.head.bias.zero_()
+            pi.head.bias[top] = -5.0
+        probs = 0.7 * torch.softmax(pi_c(x)[0], 0) + 0.3 * torch.softmax(pi_r(x)[0], 0)
     allowed = (probs / probs.max() > 0.3).numpy()
     assert not allowed[top] and allowed.sum() == 17
     want = int(np.where(allowed, mix.numpy(), -np.inf).argmax())
-    agent = QMixAgent(q_c, q_r, FixedClassifier(0.3), VanillaBelief(), threshold=0.3)
+    agent = QMixAgent(q_c, q_r, FixedClassifier(0.3), VanillaBelief(), behaviours=(pi_c, pi_r), threshold=0.3)
     agent.reset(0)
     assert agent.act(obs) == want != top
     assert agent.trace[-1]["supported"] == 17
     with pytest.raises(ValueError, match="threshold=1.0"):
-        QMixAgent(q_c, q_r, FixedClassifier(0.3), VanillaBelief(), threshold=1.0)
+        QMixAgent(q_c, q_r, FixedClassifier(0.3), VanillaBelief(), behaviours=(pi_c, pi_r), threshold=1.0)
+    with pytest.raises(ValueError, match="pass behaviours"):
+        QMixAgent(q_c, q_r, FixedClassifier(0.3), VanillaBelief(), threshold=0.3)
 
 
 def test_maml_uses_only_past_transitions():

@@ -101,11 +101,15 @@ def test_q_fits_in_two_processes_equal_one_after_the_other(tmp_results):
         for (k, a), b in zip(serial[name][0].state_dict().items(), parallel[name][0].state_dict().values()):
             torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)
         assert serial[name][1]["key"] == parallel[name][1]["key"] and parallel[name][1]["samples"] == 50
-        assert serial[name][1]["behaviour"] == parallel[name][1]["behaviour"]
+        assert serial[name][1]["support"] == parallel[name][1]["support"]
+        assert 1 <= serial[name][1]["support"]["mean_supported_actions"] <= 18
     path = tmp_results / "results" / "unit-tiny" / "models" / "Q_c.pt"
     mtime = path.stat().st_mtime_ns
     qmodels.fit_q_models(TINY, jobs, n_jobs=2)  # both cached: loaded, not refitted
     assert path.stat().st_mtime_ns == mtime
+    q, pi = qmodels.load_q(TINY, "Q_c")  # Q and the behaviour policy of its replay (Q-mix's support)
+    for (k, a), b in zip(pi.state_dict().items(), models.rounded(actor.state_dict()).values()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)
     with pytest.raises(ValueError, match="n_jobs must be >= 1"):
         qmodels.fit_q_models(TINY, jobs, n_jobs=0)
 

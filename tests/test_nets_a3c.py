@@ -16,7 +16,7 @@ def test_shapes_and_parameter_counts():
     assert Critic()(obs).shape == (3,)
     assert QNetwork()(obs).shape == (3, 18)
     assert n_params(Actor()) == 1_683_122  # conv 12,320 + 18,496 + 36,928, fc 1,606,144, head 9,234
-    assert n_params(QNetwork()) == n_params(Actor()) + 513 * 18  # + the behaviour head
+    assert n_params(QNetwork()) == n_params(Actor())
     assert n_params(Critic()) == 1_683_122 - 17 * 513
 
 

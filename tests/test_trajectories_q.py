@@ -9,7 +9,6 @@ import torch
 from colalib.learn.qlearning import (
     QConfig,
     constrained_max,
-    fit_behaviour_head,
     fitted_q_iteration,
     n_step_targets_parts,
     supported,
@@ -155,31 +154,6 @@ def test_batch_constrained_targets_ignore_unsupported_actions():
             got[constrained] = q(eye).numpy()
     np.testing.assert_allclose(got[True][:S - 1, 1:], q_star[:S - 1, 1:], atol=0.02)
     assert (got[False][:S - 2, 2] > q_star[:S - 2, 2] + 2.0).all()  # the extrapolated 5 leaks through the max
-
-
-def test_behaviour_head_reproduces_the_supported_actions():
-    """``fit_behaviour_head`` on one-hot features: the head's held-out cross-entropy reaches the behaviour policy's
-    entropy and its supported actions match the behaviour policy's on every held-out state; the trunk's output
-    (here the features) is untouched."""
-
-    class Tiny(torch.nn.Module):
-        def __init__(self, S, A):
-            super().__init__()
-            self.eye, self.behaviour = torch.eye(S), torch.nn.Linear(S, A)
-
-        def features(self, idx):
-            return self.eye[torch.as_tensor(idx) % len(self.eye)]
-
-    S, A, n = 6, 4, 600
-    rng = np.random.default_rng(0)
-    table = rng.dirichlet(np.full(A, 0.5), S).astype(np.float32)
-    probs = table[np.arange(n) % S]
-    torch.manual_seed(0)
-    q = Tiny(S, A)
-    rec = fit_behaviour_head(q, lambda idx: idx, probs, np.arange(n) % 5 == 0,
-                             QConfig(behaviour_epochs=300, behaviour_lr=0.05, patience=300, support_threshold=0.3))
-    assert rec["val_ce"] < rec["entropy"] + 0.01
-    assert rec["support_agreement"] == 1.0
 
 
 def test_paired_seeds_are_identical_across_methods():

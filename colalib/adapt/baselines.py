@@ -32,6 +32,7 @@ from colalib.learn.agents import PolicyAgent
 from colalib.learn.nets import Actor, preprocess, sample_action, sample_actions
 from colalib.learn.objective import training_reward
 from colalib.learn.qlearning import supported
+from colalib.sim.actions import N_ACTIONS
 
 
 class COLAAgent(PolicyAgent):
@@ -57,15 +58,20 @@ class COLAAgent(PolicyAgent):
 
 
 class QMixAgent(PolicyAgent):
-    """a_t = argmax_a sum_z b_t(z) Q_z(s_t, a) over the actions the specialists support: the argmax runs over
-    ``qlearning.supported(sum_z b_t(z) pi_z(.|s_t), threshold)``, pi_z from Q_z's behaviour head (the specialist
-    whose replay Q_z was fitted on), the same batch constraint as Q_z's targets (``colalib.learn.qlearning``, BCQ).
-    ``threshold = 0``: the argmax over every action (the unconstrained mixture)."""
+    """a_t = argmax_a sum_z b_t(z) Q_z(s_t, a) over the actions the specialists support: with ``behaviours``
+    (pi_c, pi_r, the specialists whose replays Q_c and Q_r were fitted on) the argmax runs over
+    ``qlearning.supported(sum_z b_t(z) pi_z(.|s_t), threshold)``, the belief-weighted behaviour policy, the batch
+    constraint of Q_z's targets (``colalib.learn.qlearning``, BCQ). ``threshold = 0``: the argmax over every action
+    (the unconstrained mixture)."""
 
-    def __init__(self, q_c, q_r, classifier, belief, threshold: float = 0.0):
+    def __init__(self, q_c, q_r, classifier, belief, behaviours=None, threshold: float = 0.0):
         if not 0.0 <= threshold < 1.0:
             raise ValueError(f"threshold={threshold!r}: use a share in [0, 1) (0 = argmax over every action)")
+        if threshold > 0 and behaviours is None:
+            raise ValueError(f"threshold={threshold}: pass behaviours=(pi_c, pi_r) (qmodels.load_q gives them), "
+                             "or use threshold=0")
         self.q = (q_c.eval(), q_r.eval())
+        self.behaviours = (None if threshold <= 0 else tuple(copy.deepcopy(a).eval() for a in behaviours))
         self.classifier, self.belief, self.threshold = classifier, belief, float(threshold)
 
     def reset(self, seed: int, env=None) -> None:
@@ -73,17 +79,22 @@ class QMixAgent(PolicyAgent):
         self.belief.reset()
 
     @torch.no_grad()
-    def mixture(self, obs, b) -> tuple[torch.Tensor, torch.Tensor]:
-        """(sum_z b(z) Q_z(s, .), the supported actions (bool)), from one trunk pass per Q network."""
+    def mixture(self, obs, b) -> torch.Tensor:
         x = preprocess(obs)
-        feats = [q.features(x) for q in self.q]
-        values = sum(float(w) * q.head(f)[0] for w, q, f in zip(b, self.q, feats))
-        probs = sum(float(w) * torch.softmax(q.behaviour(f)[0], 0) for w, q, f in zip(b, self.q, feats))
-        return values, supported(probs, self.threshold)
+        return float(b[0]) * self.q[0](x)[0] + float(b[1]) * self.q[1](x)[0]
+
+    @torch.no_grad()
+    def support(self, obs, b) -> torch.Tensor:
+        """The actions the argmax may take (bool, 18): every one without a threshold."""
+        if self.behaviours is None:
+            return torch.ones(N_ACTIONS, dtype=torch.bool)
+        x = preprocess(obs)
+        probs = sum(float(w) * torch.softmax(a(x)[0], 0) for w, a in zip(b, self.behaviours))
+        return supported(probs, self.threshold)
 
     def act(self, obs, info=None) -> int:
         b = self.belief.update(self.classifier.predict_proba(obs[3:]))
-        values, mask = self.mixture(obs, b)
+        values, mask = self.mixture(obs, b), self.support(obs, b)
         self.trace.append({"belief": float(b[1]), "supported": int(mask.sum())})
         return int(values.masked_fill(~mask, -torch.inf).argmax())
 

@@ -93,22 +93,10 @@ class StateCritic(nn.Module):
 
 
 class QNetwork(_Net):
-    """Q_z(s, a): 18 action values (``forward``), and on the same trunk the logits of the behaviour policy that
-    generated Q_z's replay (``behaviour_logits``; a linear head, discrete BCQ's imitation head), which gives the
-    actions Q-mix's argmax may take (``colalib.learn.qlearning``)."""
+    """Q_z(s, a): 18 action values."""
 
     def __init__(self):
         super().__init__(N_ACTIONS)
-        self.behaviour = nn.Linear(512, N_ACTIONS)
-
-    def features(self, obs) -> torch.Tensor:
-        """The trunk's (B, 512) features of uint8 or preprocessed observations."""
-        x = obs if torch.is_tensor(obs) and obs.is_floating_point() else preprocess(obs)
-        return self.trunk(x)
-
-    def behaviour_logits(self, obs) -> torch.Tensor:
-        """(B, 18) logits of the replay's behaviour policy."""
-        return self.behaviour(self.features(obs))
 
 
 def n_params(module: nn.Module) -> int:

@@ -16,13 +16,13 @@ from theta_z's critic (same structure) and every action's head output from V_z.
 **The max runs over the actions the replay supports** (batch-constrained Q-learning for discrete actions,
 "BCQ", Fujimoto, Conti, Ghavamzadeh & Pineau 2019): at the bootstrap state s' only actions with
 ``pi_z(a|s') / max_a' pi_z(a'|s') > support_threshold`` enter the max, pi_z the specialist that generated the
-replay (known exactly at the replay's states). Q-mix acts under the same rule (``QMixAgent``) at states outside the
-replay, with pi_z from Q_z's behaviour head, fitted on Q_z's trunk to pi_z's probabilities after the iterations
-(``fit_behaviour_head``; discrete BCQ's imitation head). A deviation from plain fitted Q iteration, measured: the
-first default run fitted Q_c / Q_r with the max over all 18 actions on the specialists' on-policy rollouts, and
-Q-mix then chose Emergency Brake on 88 % of its steps (crash rate 0.75; stage 03's ``action_histogram.csv`` and
-``summary.csv`` at commit ``8b504ea``): actions the specialists never take are never corrected by data, and the
-max picks their extrapolated values. ``support_threshold = 0`` is the plain algorithm (kept as an option).
+replay. BCQ fits pi_z (an imitation head); here it is known exactly, so Q_z's model file carries it and Q-mix
+applies the same rule at every state it meets (``colalib.adapt.baselines.QMixAgent``). A deviation from plain
+fitted Q iteration, measured: the first default run fitted Q_c / Q_r with the max over all 18 actions on the
+specialists' on-policy rollouts, and Q-mix then chose Emergency Brake on 88 % of its steps (crash rate 0.75; stage
+03's ``action_histogram.csv`` and ``summary.csv`` at commit ``8b504ea``): actions the specialists never take are
+never corrected by data, and the max picks their extrapolated values. ``support_threshold = 0`` is the plain
+algorithm (kept as an option).
 
 ``fitted_q_iteration`` is the algorithm on any Q network and observation function (a toy MDP with a known Q* tests
 it); ``fit_q`` applies it to camera rollouts.
@@ -58,9 +58,6 @@ class QConfig:
     lr: float = 1e-4
     objective: str = "aligned"
     """The training rewards the Q values are of (the specialists' training objective)."""
-    behaviour_epochs: int = 20
-    """Most epochs of the behaviour head's fit (``fit_behaviour_head``)."""
-    behaviour_lr: float = 1e-3
     support_threshold: float = 0.3
     """BCQ's threshold (module docstring; Fujimoto et al. 2019 use 0.3): the max over actions at a bootstrap state,
     and Q-mix's argmax, run over the actions whose behaviour probability is above this share of the most likely
@@ -170,9 +167,8 @@ def fitted_q_iteration(q: nn.Module, obs_of: Callable[[np.ndarray], torch.Tensor
 def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool = True, actor: Actor | None = None):
     """Fit Q_z on rollouts (``colalib.sim.rollout`` trajectories: frames, actions, rewards, out_of_lane, terminal) of
     the specialist ``actor``: its probabilities at the replay's states give the targets' supported actions (BCQ,
-    needed when ``cfg.support_threshold > 0``), and Q_z's behaviour head is fitted to them afterwards
-    (``fit_behaviour_head``), so Q-mix applies the same constraint at states outside the replay. Returns (QNetwork,
-    per-iteration curve, the behaviour head's fit record or None without ``actor``)."""
+    needed when ``cfg.support_threshold > 0``). Returns (QNetwork, per-iteration curve, the support's statistics or
+    None when unconstrained)."""
     if cfg.support_threshold > 0 and actor is None:
         raise ValueError(f"support_threshold={cfg.support_threshold}: pass the actor that generated the rollouts "
                          "(its probabilities give the supported actions), or use support_threshold=0")
@@ -205,12 +201,14 @@ def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool
         return torch.from_numpy(np.stack([_obs(trajectories[e]["frames"], np.array([i - starts[e]]))[0]
                                           for e, i in zip(episode_of[idx], idx)]))
 
-    probs = behaviour_probs(actor, obs_of, int(starts[-1])) if actor is not None else None
+    stats = None
     if cfg.support_threshold > 0:
-        data["support"] = supported(torch.from_numpy(probs), cfg.support_threshold).numpy()
+        probs = torch.from_numpy(behaviour_probs(actor, obs_of, int(starts[-1])))
+        data["support"] = supported(probs, cfg.support_threshold).numpy()
+        stats = {"support_threshold": cfg.support_threshold, "states": int(starts[-1]),
+                 "mean_supported_actions": float(data["support"].sum(1).mean())}
     q, curve = fitted_q_iteration(q, obs_of, data, cfg, progress)
-    behaviour = fit_behaviour_head(q, obs_of, probs, data["val"], cfg) if probs is not None else None
-    return q, curve, behaviour
+    return q, curve, stats
 
 
 @torch.no_grad()
@@ -219,50 +217,3 @@ def behaviour_probs(actor: Actor, obs_of: Callable[[np.ndarray], torch.Tensor], 
     actor = actor.eval()
     out = [torch.softmax(actor(obs_of(np.arange(b, min(b + batch, n)))), 1) for b in range(0, n, batch)]
     return torch.cat(out).numpy() if out else np.zeros((0, N_ACTIONS), np.float32)
-
-
-def fit_behaviour_head(q: QNetwork, obs_of: Callable[[np.ndarray], torch.Tensor], probs: np.ndarray,
-                       val: np.ndarray, cfg: QConfig, batch: int = 256) -> dict:
-    """Fit ``q.behaviour`` (the trunk frozen: Q's values do not change) to the behaviour policy's probabilities
-    ``probs`` (states, actions) by soft cross-entropy, Adam, up to ``cfg.behaviour_epochs`` epochs, keeping the
-    epoch with the lowest cross-entropy on the held-out states ``val`` (stopping after ``cfg.patience`` epochs
-    without improvement). Returns a record: the held-out cross-entropy, the behaviour policy's own entropy there
-    (the floor), and the share of held-out states whose supported actions (``supported`` at
-    ``cfg.support_threshold``) the head reproduces exactly."""
-    n = len(probs)
-    with torch.no_grad():
-        feats = torch.cat([q.features(obs_of(np.arange(b, min(b + batch, n)))) for b in range(0, n, batch)])
-    target = torch.from_numpy(probs)
-    tr, va = np.flatnonzero(~val), np.flatnonzero(val)
-    if not len(va):
-        va = tr
-    head = q.behaviour
-    opt = torch.optim.Adam(head.parameters(), lr=cfg.behaviour_lr)
-
-    def ce(idx) -> torch.Tensor:
-        return -(target[idx] * torch.log_softmax(head(feats[idx]), 1)).sum(1).mean()
-
-    with torch.no_grad():
-        best, best_state, since = float(ce(va)), copy.deepcopy(head.state_dict()), 0
-    for epoch in range(cfg.behaviour_epochs):
-        order = tr[np.random.default_rng([cfg.seed, 2, epoch]).permutation(len(tr))]
-        for b in range(0, len(order), batch):
-            loss = ce(np.sort(order[b:b + batch]))
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-        with torch.no_grad():
-            held = float(ce(va))
-        if held < best - 1e-6:
-            best, best_state, since = held, copy.deepcopy(head.state_dict()), 0
-        else:
-            since += 1
-            if since >= cfg.patience:
-                break
-    head.load_state_dict(best_state)
-    with torch.no_grad():
-        got = supported(torch.softmax(head(feats[va]), 1), cfg.support_threshold)
-        want = supported(target[va], cfg.support_threshold)
-        floor = float(-(target[va] * torch.log(target[va].clamp_min(1e-12))).sum(1).mean())
-    return {"val_ce": best, "entropy": floor,
-            "support_agreement": float((got == want).all(1).float().mean())}

@@ -31,16 +31,16 @@ def _fit_q_timed(trajectories, actor, critic, cfg, progress):
 
     torch.set_num_threads(1)  # also in a worker process
     t0 = time.perf_counter()
-    q, curve, behaviour = fit_q(trajectories, critic, cfg, progress, actor=actor)
-    return q, curve, behaviour, time.perf_counter() - t0
+    q, curve, support = fit_q(trajectories, critic, cfg, progress, actor=actor)
+    return q, curve, support, time.perf_counter() - t0
 
 
 def fit_q_models(preset, jobs: dict, n_jobs: int = 2, progress: bool = True) -> dict:
     """Fit (or load) Q networks on specialists' rollouts: Q_c on theta_c's, Q_r on theta_r's.
 
     ``jobs``: name -> (trajectories, actor, critic, parent_key): the specialist's rollouts, the specialist (its
-    probabilities give BCQ's supported actions, ``colalib.learn.qlearning``), its critic (Q's initial trunk and
-    values) and its model key. The fits are independent and each runs on one core, so
+    probabilities give BCQ's supported actions, ``colalib.learn.qlearning``; stored in Q's file for Q-mix), its
+    critic (Q's initial trunk and values) and its model key. The fits are independent and each runs on one core, so
     up to ``n_jobs`` run at once, one process each (a fit seeds itself: the numbers are those of fitting them one
     after the other, tested). A fit whose model file matches its key is loaded instead.
     Returns name -> (QNetwork, info).
@@ -58,11 +58,11 @@ def fit_q_models(preset, jobs: dict, n_jobs: int = 2, progress: bool = True) -> 
     else:  # each worker gets its specialist's rollouts (joblib memory-maps the frame arrays)
         fitted = Parallel(n_jobs=min(int(n_jobs), len(todo)))(
             delayed(_fit_q_timed)(*jobs[name][:3], cfg, False) for name in todo)
-    for name, (q, curve, behaviour, seconds) in zip(todo, fitted):
-        info = {"key": keys[name], "curve": curve, "behaviour": behaviour, "seconds": seconds,
+    for name, (q, curve, support, seconds) in zip(todo, fitted):
+        info = {"key": keys[name], "curve": curve, "support": support, "seconds": seconds,
                 "samples": int(sum(len(t["actions"]) for t in jobs[name][0])),
                 "support_threshold": cfg.support_threshold}
-        save(paths[name], keys[name], info, q=q)
+        save(paths[name], keys[name], info, q=q, behaviour=jobs[name][1])  # pi_z: Q-mix's supported actions
     out = {}
     for name in jobs:
         state = load(paths[name])
@@ -78,11 +78,14 @@ def fit_q_model(preset, name: str, trajectories: list[dict], actor: Actor, criti
     return fit_q_models(preset, {name: (trajectories, actor, critic, parent_key)}, 1, progress)[name]
 
 
-def load_q(preset, name: str) -> QNetwork:
+def load_q(preset, name: str) -> tuple[QNetwork, Actor]:
+    """Q_z and the behaviour policy of its replay (the specialist pi_z, whose probabilities give the actions
+    Q-mix's argmax may take; ``colalib.learn.qlearning``)."""
     state = load(model_dir(preset) / f"{name}.pt")
-    if state is None:
-        raise FileNotFoundError(f"no {name} for preset {preset.name!r}; run `make figures PRESET={preset.name}` "
-                                "(stage 01_meta_training) first")
-    q = QNetwork()
+    if state is None or "behaviour" not in state:
+        raise FileNotFoundError(f"no {name} (with its behaviour policy) for preset {preset.name!r}; run "
+                                f"`make figures PRESET={preset.name}` (stage 01_meta_training) first")
+    q, actor = QNetwork(), Actor()
     q.load_state_dict(state["q"])
-    return q.eval()
+    actor.load_state_dict(state["behaviour"])
+    return q.eval(), actor.eval()
