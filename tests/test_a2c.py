@@ -107,6 +107,25 @@ def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
         VecEnv([EnvSpec("rainy", 30)], workers=0).labels()
 
 
+def test_vecenv_teacher_carries_the_one_sided_feedback():
+    from colalib.sim.drivers import LaneFollower
+
+    teacher, plain = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5), LaneFollower(13.0, cruise_gain=0.0)
+    env = DynamicWeatherDriving(mode="cloudy", horizon=40)
+    env.reset(seed=3)
+    differs = False
+    with VecEnv([EnvSpec("cloudy", 40, teacher_mps=13.0, teacher_up_gain=0.5)], workers=0) as venv:
+        venv.reset({0: 3})
+        for _ in range(20):
+            labels, _ = venv.labels()
+            assert labels.tolist() == [teacher.action(env)]
+            a = teacher.action(env)
+            differs |= a != plain.action(env)
+            venv.step([a])
+            env.step(a)
+    assert differs  # the feedback changed some label: the spec's up_gain reached the worker's teacher
+
+
 def test_vecenv_dithered_labels_are_keyed_by_seed_and_step_and_survive_a_replay():
     """With ``teacher_dither`` a label is the dithering teacher's draw seeded by (episode seed, step): the same as a
     single env's teacher seeded that way, and the same after ``replay`` rebuilds the env (a resumed run's labels)."""

@@ -376,6 +376,28 @@ def test_feed_forward_cruise_settles_at_the_target_speed_in_every_weather():
         assert abs(env.ego.speed - 10.0) < 0.2, (mode, env.ego.speed)
 
 
+def test_one_sided_feedback_adds_throttle_only_below_the_band_on_a_free_road():
+    """``LaneFollower.up_gain``: on a free road the throttle is the feed-forward plus up_gain x (target - band - v)
+    while slower than target - band, and the feed-forward alone above it (never less: no braking)."""
+    from colalib.sim.vehicles import A_MAX, DRAG
+
+    driver = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5, up_band=1.0, dither=True)
+    env = DynamicWeatherDriving(mode="cloudy", horizon=600, n_npc=0)
+    env.reset(seed=1)
+    driver.reset(1, env)
+    seen_below = seen_above = False
+    for _ in range(600):
+        v, ff = env.ego.speed, DRAG * 13.0 / A_MAX
+        want = min(ff + 0.5 * max(0.0, 12.0 - v), 1.0)
+        assert driver.command(env)[0] == pytest.approx(want, abs=1e-12)
+        seen_below |= v < 12.0
+        seen_above |= v > 12.0
+        env.step(driver.action(env))
+    assert seen_below and seen_above
+    with pytest.raises(ValueError, match="up_gain=-1"):
+        LaneFollower(13.0, up_gain=-1.0)
+
+
 def test_dither_rounds_the_throttle_so_its_mean_is_the_command():
     """``LaneFollower.dither``: a straight command between two throttle levels (0.55 between Bear Forward 0.5 and
     Accelerate Forward 0.75) is the upper one with probability (0.55 - 0.5) / 0.25 = 0.2 and the lower one

@@ -137,6 +137,10 @@ feed-forward alone (gain 0) with a 2.5 s gap it returned 121.8 in cloudy weather
 mode-agnostic teacher is either fast on the free road or safe in rain, so the separation has to come from RL."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
+TEACHER_UP_GAIN = 0.0
+"""The teacher's one-sided free-road speed feedback (``LaneFollower.up_gain``): 0, off. Measured alone on the 30
+validation seeds (up_gain 0.5, band 1 m/s): at 13 m/s cloudy 127.3, rain 49.7 (3 of 30 crashes); at 13.5 m/s
+130.0 / -19.3 (5 of 30); at 14 m/s 132.3 / -66.5 (7 of 30); up_gain 0.25 at 13.5 m/s 129.2 / 37.0 (4 of 30)."""
 TEACHER_GAP_RULE = "time_gap"
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 TEACHER_DITHER = True
@@ -172,6 +176,8 @@ class DaggerConfig:
     lr: float = 3e-4
     teacher_mps: float = TEACHER_MPS
     teacher_cruise_gain: float = TEACHER_CRUISE_GAIN
+    teacher_up_gain: float = TEACHER_UP_GAIN
+    """The teacher's one-sided free-road speed feedback (``LaneFollower.up_gain``; ``TEACHER_UP_GAIN``)."""
     teacher_gap_rule: str = TEACHER_GAP_RULE
     """Stage 00's ``time_gap`` (default) or ``clear_distance`` (``LaneFollower.gap_rule``; module docstring)."""
     teacher_dither: bool = TEACHER_DITHER
@@ -205,7 +211,7 @@ def teacher(cfg: DaggerConfig):
     from colalib.sim.drivers import LaneFollower
 
     return LaneFollower(target_speed=cfg.teacher_mps, cruise_gain=cfg.teacher_cruise_gain,
-                        gap_rule=cfg.teacher_gap_rule, dither=cfg.teacher_dither)
+                        gap_rule=cfg.teacher_gap_rule, dither=cfg.teacher_dither, up_gain=cfg.teacher_up_gain)
 
 
 def reckless(cfg: DaggerConfig):

@@ -33,6 +33,8 @@ class EnvSpec:
     """The teacher's throttle stochastically rounded (``LaneFollower.dither``), its draw in each state seeded by
     (episode seed, step), so a label does not depend on which labels were asked for before it (a replayed env
     gives the same ones)."""
+    teacher_up_gain: float = 0.0
+    """The teacher's one-sided free-road speed feedback (``LaneFollower.up_gain``)."""
 
 
 def _make(spec: EnvSpec):
@@ -55,7 +57,8 @@ class _Block:
 
         self.envs = [_make(s) for s in specs]
         self.teachers = [LaneFollower(s.teacher_mps, cruise_gain=s.teacher_cruise_gain,
-                                     gap_rule=s.teacher_gap_rule, dither=s.teacher_dither) if s.teacher_mps > 0
+                                     gap_rule=s.teacher_gap_rule, dither=s.teacher_dither,
+                                     up_gain=s.teacher_up_gain) if s.teacher_mps > 0
                          else None for s in specs]
         self.seeds = [0] * len(specs)
 

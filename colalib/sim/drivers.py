@@ -117,6 +117,13 @@ class LaneFollower(BaseAgent):
     feed-forward 0.55 on a straight is Bear Forward (0.5) 4 times in 5 and Accelerate Forward (0.75) once, where
     nearest rounding always gives 0.5 and caps the cruise at 10 m/s. The draws come from a generator seeded
     with the episode seed (``reset``). Brake commands are never dithered."""
+    up_gain: float = 0.0
+    """One-sided speed feedback on a free road: throttle per m/s added only while slower than ``target_speed -
+    up_band`` (after a slowdown behind a car it returns to the target faster than the feed-forward alone, and it
+    never brakes on a free road, so its free-road action is still the same at every speed near the target). 0: off
+    (stage 00's drivers and, unless ``colalib.learn.dagger.TEACHER_UP_GAIN`` says otherwise, the DAgger teacher)."""
+    up_band: float = 1.0
+    """m/s below the target speed where ``up_gain`` starts acting."""
     _dither_rng: np.random.Generator | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -124,6 +131,9 @@ class LaneFollower(BaseAgent):
             raise ValueError(f"gap_rule={self.gap_rule!r}: use one of {GAP_RULES}")
         if not self.clear_decel > 0:
             raise ValueError(f"clear_decel={self.clear_decel!r}: must be > 0 (m/s^2)")
+        if not (self.up_gain >= 0 and self.up_band >= 0):
+            raise ValueError(f"up_gain={self.up_gain!r}, up_band={self.up_band!r}: both must be >= 0 "
+                             "(throttle per m/s, and m/s below the target)")
 
     def command(self, env: DynamicWeatherDriving) -> tuple[float, float]:
         """The continuous [throttle/brake, steer] command in the env's current state."""
@@ -145,6 +155,8 @@ class LaneFollower(BaseAgent):
         following = gap_speed < self.target_speed
         gain = FOLLOW_GAIN if following else self.cruise_gain
         throttle = DRAG * target / A_MAX + gain * (target - ego.speed)
+        if not following and self.up_gain > 0:
+            throttle += self.up_gain * max(0.0, self.target_speed - self.up_band - ego.speed)
         return float(np.clip(throttle, -1.0, 1.0)), steer, bool(following)
 
     def _gap_speed(self, env) -> float:
