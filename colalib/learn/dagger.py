@@ -15,7 +15,9 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   expected throttle 0.09 where the teacher's labels averaged 0.61. The feed-forward throttle alone settles at the
   target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
   and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. The
-  teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL.
+  teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL. Since session 19 it also
+  speeds up after a slowdown (``TEACHER_UP_GAIN``, one-sided: throttle is added only when slower than the target by
+  more than 1 m/s, never taken away) at 13 m/s instead of 11 (why: ``TEACHER_MPS``).
 - **Throttle labels that leave RL something to explore** (``TEACHER_DITHER``, ``LaneFollower.dither``). With
   nearest rounding, the 10 m/s teacher's free-road command (feed-forward throttle 0.5) is always Bear Forward, and
   no label ever has a throttle above 0.5 on a free road, so the student gives the faster actions no mass: over a
@@ -100,9 +102,11 @@ Every number above was measured before ``ce3f88e`` fixed the gap to the car ahea
 then a car past an arc's end came out behind the ego, and the teacher braked for it (a label no camera frame
 explains), so those teachers' returns and their students' labels differ from today's; and before ``0fc39dc``
 fixed traffic IDM's gap (``colalib.sim.vehicles.TrafficVehicle.GAP``), whose frozen cars at arcs' ends were the
-standing cars of the students' crashes. With both fixes and this module's defaults (default preset, 134,379
-labelled states, T = 1 chosen on the temperature seeds), the gate on 30 seeds per weather passed in both: student
-110.1 vs teacher 112.9 in cloudy, 112.3 vs 112.9 in rain, no crash, sampled or greedy (``warm_start_gate.csv``).
+standing cars of the students' crashes. With both fixes and the 11 m/s feed-forward teacher (this module's
+default until session 19; default preset, 134,379 labelled states, T = 1 chosen on the temperature seeds), the gate
+on 30 seeds per weather passed in both: student 110.1 vs teacher 112.9 in cloudy, 112.3 vs 112.9 in rain, no crash,
+sampled or greedy (``warm_start_gate.csv`` at commit ``3f3875b``); with today's teacher it fails in rain
+(``TEACHER_MPS``).
 """
 
 from __future__ import annotations
@@ -118,29 +122,29 @@ from colalib.learn.nets import Actor, sample_action
 from colalib.sim.actions import N_ACTIONS
 from colalib.sim.hazards import Hazard, hazard_rng
 
-TEACHER_MPS = 11.0
-"""The teacher's target speed in m/s, the same in every weather (between stage 00's slow 8 and fast 14). A faster
-one is not safe in rain: at 13 m/s (its feed-forward throttle settles near 15 m/s) the teacher returned 123.9 in
-cloudy weather but crashed in 6 of 30 rain episodes (return 1.4; the 30 gate seeds, with the d10 settings), so
-the mode-agnostic teacher drives 11 m/s (dithered, no crash in 30 validation episodes per weather; 10 m/s with
-nearest rounding before the dither) and driving faster in cloudy weather is left to RL. Re-measured on the fixed
-env (``0fc39dc``; the teacher alone on the 30 snapshot-validation seeds, ``models.validation_seeds``, H = 1200):
-11 / 12 / 13 / 14 m/s returned 112.9 / 116.9 / 120.5 / 124.1 in cloudy weather (no crash) and 112.9 / 116.9 / 121.4 /
-64.1 in rain (0 / 0 / 0 / 3 crashes in 30), at mean V 0.91 / 0.92 / 0.93 / 0.94; stage 00's fast driver (14 m/s with
-the speed feedback, ``LaneFollower.cruise_gain`` 0.5) returned 135.8 in cloudy weather and -535.3 in rain (18
-crashes in 30). theta_c's bar on those seeds, 0.9 x 135.8 = 122.2, is above every teacher that is safe in rain: a
-student that matches its teacher does not reach it, and RL has to make up the difference (``models``). What makes
-the fast driver unsafe in rain is not its following distance: with the speed feedback (cruise gain 0.5) at 14 m/s
-and time gaps of 1.5 / 2.5 / 3.5 s (dithered) it returned 135.6 / 132.3 / 129.3 in cloudy weather and crashed in
-18 / 18 / 17 of 30 rain episodes, driving faster in rain (V 1.00-1.02) than in cloudy weather (0.95-0.97); on its
-feed-forward alone (gain 0) with a 2.5 s gap it returned 121.8 in cloudy weather and 85.5 in rain (2 crashes). A
-mode-agnostic teacher is either fast on the free road or safe in rain, so the separation has to come from RL."""
+TEACHER_MPS = 13.0
+"""The teacher's target speed in m/s, the same in every weather, with the one-sided feedback ``TEACHER_UP_GAIN``.
+Chosen by what its students reach on the 30 snapshot-validation seeds (``models.validation_seeds``, H = 1200,
+default preset; DAgger, gate and theta_c / theta_r with the models' settings; session 19's probe). The teacher
+alone (gain 0): 11 / 12 / 13 / 14 m/s returned 112.9 / 116.9 / 120.5 / 124.1 cloudy, 112.9 / 116.9 / 121.4 / 64.1
+rain (0 / 0 / 0 / 3 crashes in 30); stage 00's fast driver (14 m/s, ``cruise_gain`` 0.5) 135.8 / -535.3 (18
+crashes, at any time gap 1.5-3.5 s): a mode-agnostic teacher is fast on the free road or safe in rain, not both.
+**11 m/s (gain 0, the previous default):** the student matched it (gate 110.1 vs 112.9 cloudy, 112.3 vs 112.9 rain,
+no crash) and RL never moved its speed: theta_c's validation returns stayed 110-114, below its bar there (0.9 x
+135.8 = 122.2), and 126.3 vs 143.4 on the evaluation seeds (``competence.csv`` at ``3f3875b``); both specialists
+drove the same in both weathers. **13 m/s with the feedback (now):** DAgger 2225 s (contended), 132,209 states;
+gate cloudy: student 135.8 vs teacher 127.3, no crash (greedy 138.8); rain: -128.6 vs 49.7, 9 vs 3 crashes in 30
+(greedy 22): **the gate fails in rain**, the student driving faster than its teacher. theta_c's snapshots (50k to
+300k steps) 103.4 / 135.5 / **139.2** / 98.0 / 135.3 / 131.9 cloudy (crashes 1/0/0/1/0/0), theta_r's -5.5 / 107.8 /
+-57.8 / 35.9 / **115.1** / 82.1 rain (crashes 8/1/9/5/1/2): both kept snapshots clear their validation bars (theta_r's
+0.9 x driver_8's 86.3 = 77.7, <= 10 % crashes), and they differ by weather (theta_c 61.8 in rain with 4 crashes,
+theta_r 131.7 in cloudy weather): RL slows the student in rain, where the crash signal is strong."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
-TEACHER_UP_GAIN = 0.0
-"""The teacher's one-sided free-road speed feedback (``LaneFollower.up_gain``): 0, off. Measured alone on the 30
-validation seeds (up_gain 0.5, band 1 m/s): at 13 m/s cloudy 127.3, rain 49.7 (3 of 30 crashes); at 13.5 m/s
-130.0 / -19.3 (5 of 30); at 14 m/s 132.3 / -66.5 (7 of 30); up_gain 0.25 at 13.5 m/s 129.2 / 37.0 (4 of 30)."""
+TEACHER_UP_GAIN = 0.5
+"""One-sided free-road speed feedback (``LaneFollower.up_gain``, band 1 m/s). Alone on the 30 validation seeds (cloudy
+/ rain, rain crashes of 30): 13 m/s 127.3 / 49.7 (3); 13.5 m/s 130.0 / -19.3 (5), up_gain 0.25 129.2 / 37.0 (4);
+14 m/s 132.3 / -66.5 (7). Why 13 m/s with it: ``TEACHER_MPS``."""
 TEACHER_GAP_RULE = "time_gap"
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 TEACHER_DITHER = True
