@@ -175,6 +175,11 @@ def _train_processes(cfg, checkpoint, init, progress):
                         "plateau": plateau.state_dict(), "curve": curve, "steps": counter.value,
                         "elapsed": elapsed + time.perf_counter() - t0}, tmp)
 
+    def record(ep):
+        curve.append({**ep, "episode": len(curve) + 1, "steps": counter.value, "lr": plateau.lr,
+                      "wall_s": elapsed + time.perf_counter() - t0})
+        lr.value = plateau.observe(ep["reward"])
+
     try:
         while not stop.is_set() or not queue.empty():
             try:
@@ -182,9 +187,7 @@ def _train_processes(cfg, checkpoint, init, progress):
             except Exception:  # queue.Empty
                 ep = None
             if ep is not None:
-                curve.append({**ep, "episode": len(curve) + 1, "steps": counter.value, "lr": plateau.lr,
-                              "wall_s": elapsed + time.perf_counter() - t0})
-                lr.value = plateau.observe(ep["reward"])
+                record(ep)
             bar.update(counter.value - seen)
             seen = counter.value
             if checkpoint and time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
@@ -198,6 +201,14 @@ def _train_processes(cfg, checkpoint, init, progress):
             p.join(timeout=30)
             if p.is_alive():
                 p.terminate()
+        # A worker's last episodes can still be in its queue's feeder when it sets stop and the loop above sees an
+        # empty queue; a worker that exited has flushed them, so they are collected here (else the curve lost them
+        # on a loaded machine).
+        while True:
+            try:
+                record(queue.get(timeout=1.0))
+            except Exception:  # queue.Empty
+                break
         bar.close()
     if any(p.exitcode not in (0, None) for p in procs):
         raise RuntimeError(f"an A3C worker failed (exit codes {[p.exitcode for p in procs]})")
