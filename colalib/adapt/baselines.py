@@ -79,22 +79,22 @@ class QMixAgent(PolicyAgent):
         self.belief.reset()
 
     @torch.no_grad()
-    def mixture(self, obs, b) -> torch.Tensor:
-        x = preprocess(obs)
+    def mixture(self, x: torch.Tensor, b) -> torch.Tensor:
+        """sum_z b(z) Q_z(x, .) at one preprocessed observation ``x`` (1, C, H, W)."""
         return float(b[0]) * self.q[0](x)[0] + float(b[1]) * self.q[1](x)[0]
 
     @torch.no_grad()
-    def support(self, obs, b) -> torch.Tensor:
-        """The actions the argmax may take (bool, 18): every one without a threshold."""
+    def support(self, x: torch.Tensor, b) -> torch.Tensor:
+        """The actions the argmax may take at ``x`` (bool, 18): every one without a threshold."""
         if self.behaviours is None:
             return torch.ones(N_ACTIONS, dtype=torch.bool)
-        x = preprocess(obs)
         probs = sum(float(w) * torch.softmax(a(x)[0], 0) for w, a in zip(b, self.behaviours))
         return supported(probs, self.threshold)
 
     def act(self, obs, info=None) -> int:
         b = self.belief.update(self.classifier.predict_proba(obs[3:]))
-        values, mask = self.mixture(obs, b), self.support(obs, b)
+        x = preprocess(obs)  # once per step: Q_c, Q_r and the behaviours read the same tensor
+        values, mask = self.mixture(x, b), self.support(x, b)
         self.trace.append({"belief": float(b[1]), "supported": int(mask.sum())})
         return int(values.masked_fill(~mask, -torch.inf).argmax())
 

@@ -205,8 +205,7 @@ def fit_q(trajectories: list[dict], critic: Critic, cfg: QConfig, progress: bool
     if cfg.support_threshold > 0:
         probs = torch.from_numpy(behaviour_probs(actor, obs_of, int(starts[-1])))
         data["support"] = supported(probs, cfg.support_threshold).numpy()
-        stats = {"support_threshold": cfg.support_threshold, "states": int(starts[-1]),
-                 "mean_supported_actions": float(data["support"].sum(1).mean())}
+        stats = {"states": int(starts[-1]), "mean_supported_actions": float(data["support"].sum(1).mean())}
     q, curve = fitted_q_iteration(q, obs_of, data, cfg, progress)
     return q, curve, stats
 
