@@ -2,7 +2,9 @@
 
 A deviation from the paper (which trains A3C with 12 asynchronous workers), made for two measured reasons: with two
 asynchronous workers every run was a different draw (the claims table changed sign between runs), and a batched
-synchronous update is 1.7x the env steps per second on 2 cores (steady state, ``benchmarks/train_throughput.py``).
+synchronous update gives more env steps per second on 2 cores (steady state, ``benchmarks/train_throughput.py``:
+1.73x A3C at a00e639 on a loaded machine, 1.29x at 506119c on a free one; the steady-state rate is a difference of
+two timings and swings by 25 % between rounds).
 The asynchronous trainer stays available (``colalib.learn.a3c``).
 
 One update (CleanRL's ``ppo_atari`` layout without the clipped epochs; SB3's A2C):
