@@ -126,6 +126,25 @@ def test_vecenv_teacher_carries_the_one_sided_feedback():
     assert differs  # the feedback changed some label: the spec's up_gain reached the worker's teacher
 
 
+def test_vecenv_teacher_carries_the_curve_limit():
+    from colalib.sim.drivers import LaneFollower
+
+    teacher, plain = LaneFollower(13.0, cruise_gain=0.0, curve_accel=3.0), LaneFollower(13.0, cruise_gain=0.0)
+    env = DynamicWeatherDriving(mode="rainy", horizon=200, n_npc=0)
+    env.reset(seed=3)
+    differs = False
+    with VecEnv([EnvSpec("rainy", 200, n_npc=0, teacher_mps=13.0, teacher_curve_accel=3.0)], workers=0) as venv:
+        venv.reset({0: 3})
+        for _ in range(200):
+            labels, _ = venv.labels()
+            a = teacher.action(env)
+            assert labels.tolist() == [a]
+            differs |= a != plain.action(env)
+            venv.step([a])
+            env.step(a)
+    assert differs  # the limit changed some label: the spec's curve_accel reached the worker's teacher
+
+
 def test_vecenv_dithered_labels_are_keyed_by_seed_and_step_and_survive_a_replay():
     """With ``teacher_dither`` a label is the dithering teacher's draw seeded by (episode seed, step): the same as a
     single env's teacher seeded that way, and the same after ``replay`` rebuilds the env (a resumed run's labels)."""

@@ -398,6 +398,49 @@ def test_one_sided_feedback_adds_throttle_only_below_the_band_on_a_free_road():
         LaneFollower(13.0, up_gain=-1.0)
 
 
+def test_curve_limit_caps_the_speed_by_the_sharpest_arc_in_the_preview():
+    """``LaneFollower.curve_accel``: on a free road the target is min(target_speed, sqrt(curve_accel / kappa)), kappa
+    the largest travel-lane curvature within v^2 / (2 curve_brake) + 0.5 v ahead, reached with ``FOLLOW_GAIN``; on a
+    straight with no arc in the preview the command is the plain one; it keeps the car on the road in rain, where the
+    same driver without it slides off a wet arc."""
+    from highway_env.road.lane import CircularLane
+
+    from colalib.sim.drivers import FOLLOW_GAIN
+    from colalib.sim.track import TRAVEL_LANE
+    from colalib.sim.vehicles import A_MAX, DRAG, MU_WET
+
+    driver = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5, curve_accel=4.0, curve_brake=2.0)  # the teacher's
+    plain = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5)
+    env = DynamicWeatherDriving(mode="rainy", horizon=800, n_npc=0)
+    env.reset(seed=1)
+    driver.reset(1, env)
+    plain.reset(1, env)
+    track, limited, free = env.track, 0, 0
+    for _ in range(800):
+        v = env.ego.speed
+        s = track.travel_coordinates(env.ego.position, env.ego.lane_index)[0]
+        radii = [seg.lanes[TRAVEL_LANE].radius for seg in track.segments for shift in (0.0, track.length)
+                 if isinstance(seg.lanes[TRAVEL_LANE], CircularLane) and seg.s0 + seg.length + shift > s
+                 and seg.s0 + shift < s + v * v / 4.0 + 0.5 * v]
+        v_c = np.sqrt(4.0 * min(radii)) if radii else np.inf
+        if v_c < 13.0:
+            want = float(np.clip(DRAG * v_c / A_MAX + FOLLOW_GAIN * (v_c - v), -1.0, 1.0))
+            assert driver.command(env)[0] == pytest.approx(want, abs=1e-12)
+            limited += 1
+        else:
+            assert driver.command(env) == plain.command(env)
+            free += 1
+        assert not env.step(driver.action(env))[4]["collided"], env.t
+    assert limited > 50 and free > 20  # at 13 m/s the preview (48 m) spans most straights
+    assert 4.0 < MU_WET * 9.81
+    env.reset(seed=1)  # the same episode without the limit slides off a wet arc
+    plain = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5)
+    plain.reset(1, env)
+    assert any(env.step(plain.action(env))[4]["collided"] for _ in range(800))
+    with pytest.raises(ValueError, match="curve_accel=-1"):
+        LaneFollower(13.0, curve_accel=-1.0)
+
+
 def test_dither_rounds_the_throttle_so_its_mean_is_the_command():
     """``LaneFollower.dither``: a straight command between two throttle levels (0.55 between Bear Forward 0.5 and
     Accelerate Forward 0.75) is the upper one with probability (0.55 - 0.5) / 0.25 = 0.2 and the lower one

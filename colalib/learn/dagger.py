@@ -15,21 +15,19 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   expected throttle 0.09 where the teacher's labels averaged 0.61. The feed-forward throttle alone settles at the
   target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
   and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. The
-  teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL. Since session 19 it also
-  speeds up after a slowdown (``TEACHER_UP_GAIN``, one-sided: throttle is added only when slower than the target by
-  more than 1 m/s, never taken away) at 13 m/s instead of 11 (why: ``TEACHER_MPS``).
+  teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL. It drives at 13 m/s (not
+  11), speeds up after a slowdown (``TEACHER_UP_GAIN``) and slows for arcs below the wet grip (``TEACHER_CURVE_ACCEL``).
 - **Throttle labels that leave RL something to explore** (``TEACHER_DITHER``, ``LaneFollower.dither``). With
   nearest rounding, the 10 m/s teacher's free-road command (feed-forward throttle 0.5) is always Bear Forward, and
   no label ever has a throttle above 0.5 on a free road, so the student gives the faster actions no mass: over a
   validation episode (cloudy, the warm start of the second full default run) the sharpened warm start's mean
   P(Forward) was 0.0016 and P(Accelerate Forward) below 1e-5 (the fit at T = 1: 0.0022 / 0.0008). RL from it cannot
   discover driving faster, which is what theta_c must learn to reach its bar (0.9 x the fast scripted driver):
-  theta_c's validation return stayed at 92-97 (V 0.80-0.83) over 300k steps, and neither a tenth of the entropy
-  weight (0.001) nor a fifth of the KL weight (0.02) moved its speed in 150k-step probes (validation V 0.75-0.83;
-  the latter crashed in 15 % / 10 % of validation episodes at 50k / 100k steps); adding even 32 to the fast
-  actions' logits raised V only from 0.81 to 0.83. A dithered teacher rounds its throttle stochastically between
-  the two levels that bracket it, so the expected throttle is the command and, at an off-grid target speed, the
-  labels mix the levels in a proportion the student can learn (at 11 m/s: 0.2 Accelerate Forward on a straight).
+  theta_c's validation return stayed at 92-97 (V 0.80-0.83) over 300k steps; neither a tenth of the entropy
+  weight nor a fifth of the KL weight moved its speed in 150k-step probes (V 0.75-0.83). A dithered teacher rounds
+  its throttle stochastically between the two levels that bracket it, so the expected throttle is the command and,
+  at an off-grid target speed, the labels mix the levels in a proportion the student can learn (at 11 m/s: 0.2
+  Accelerate Forward on a straight).
   Measured on 30 validation seeds (``validation_seeds(preset, 30)``), the dithered teacher (cruise gain 0):
   11 m/s 100.7 / 101.0 at V 0.82 / 0.83, 12 m/s 105.2 / 105.7 at V 0.84 / 0.84, no crash (cloudy / rainy).
   A default-preset probe with the 11 m/s dithered teacher (otherwise this module's defaults; 1441 s of DAgger,
@@ -40,9 +38,8 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   seeds, so the bar there is 112.3); theta_r in rain got faster and crashed more, 15 / 20 / 25 % (return -14.0 /
   -27.9 / -49.7). The crashes were mostly two scenes, the same two of the 20 seeds in every rain snapshot (they crash
   the warm start too), and on 40 seeds of another stream (spawn key 99) the same runs' last snapshots returned 109.5
-  (cloudy) and 101.9 (rain, one crash) against the warm start's 102.1 / 104.2 (``colalib.learn.models``), so the
-  dither is on (``TEACHER_DITHER``)
-  with the 11 m/s teacher.
+  (cloudy) and 101.9 (rain, one crash) against the warm start's 102.1 / 104.2 (``colalib.learn.models``); the
+  dither is on (``TEACHER_DITHER``).
 - **Standing cars in the data** (``hazard``, ``colalib.sim.hazards``). Every crash of the first full default run's
   student (4 of 30 rain gate episodes, 1 of 30 cloudy) was a rear-end collision with a standing or crawling car
   that the teacher braked for at 19-20 m and the student (greedy and sampled alike) at about 8 m; on the wet road
@@ -82,21 +79,17 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   every state. The teacher keeps a 21 m gap, and a student that follows it never sees a car a few metres ahead:
   the first DAgger students drove into slower cars at throttle 0.5 with P(brake) ~ 0 at gaps of 2-5 m (every crash
   in replays of the gate's crashing seeds, three draws each, was such a rear-end collision). With
-  ``perturb = 0.3`` (same sizes, 30 gate seeds per weather) the sampled student's crash rate fell from 6.7 % /
-  3.3 % to 0 % / 3.3 % (cloudy / rainy) and its return ratio to the teacher rose from 0.40 / 0.47 to 0.77 / 0.59;
-  with ``perturb = 0.15`` it crashed in 10 % / 13 % (both with ``follow_weight = 1``). So ``PERTURB = 0.3``.
+  ``perturb = 0.3`` (30 gate seeds per weather) the sampled student's crash rate fell from 6.7 % / 3.3 % to 0 % /
+  3.3 % (cloudy / rainy), its return ratio rose from 0.40 / 0.47 to 0.77 / 0.59; ``perturb = 0.15``: 10 % / 13 %.
 - **Data per round**: each fit stops after its first epoch on the aggregate data (the held-out loss rises from the
   second), so the fits are data-limited; 16 instead of 8 episodes per weather per round (the default preset's
   ``dagger_episodes``) gave 0 % / 0 % crashes and a return ratio of 0.82 / 0.86 (cloudy / rainy; greedy 1.09 /
   1.09) instead of 0 % / 3.3 % and 0.81 / 0.61, for 1833 s of training instead of about 1000.
 - **No image augmentation by default** (``augment``, the random shift of DrQ, kept as an option): shifting the
   camera image moves the lane markings, so the steering labels (a function of the lateral offset and heading the
-  image shows) no longer match it; with ``augment = 4`` and ``perturb = 0.3`` the student drove at V 0.35 / 0.45
-  instead of 0.73 / 0.68 (return ratio 0.26 / 0.33).
+  image shows) no longer match it: with ``augment = 4`` the student drove at V 0.35 / 0.45 instead of 0.73 / 0.68.
 - **A sharper policy than the fit**: the warm start is the fitted student at a temperature chosen on validation
-  seeds (``colalib.learn.temperature``).
-
-``colalib.report.competence.warm_start_gate`` gates the student against the teacher, seed by seed.
+  seeds (``colalib.learn.temperature``). ``colalib.report.competence.warm_start_gate`` gates it seed by seed.
 
 Every number above was measured before ``ce3f88e`` fixed the gap to the car ahead (``drivers.gap_ahead``): until
 then a car past an arc's end came out behind the ego, and the teacher braked for it (a label no camera frame
@@ -105,9 +98,8 @@ fixed traffic IDM's gap (``colalib.sim.vehicles.TrafficVehicle.GAP``), whose fro
 standing cars of the students' crashes. With both fixes and the 11 m/s feed-forward teacher (this module's
 default until session 19; default preset, 134,379 labelled states, T = 1 chosen on the temperature seeds), the gate
 on 30 seeds per weather passed in both: student 110.1 vs teacher 112.9 in cloudy, 112.3 vs 112.9 in rain, no crash,
-sampled or greedy (``warm_start_gate.csv`` at commit ``3f3875b``); with today's teacher it fails in rain
-(``TEACHER_MPS``).
-"""
+sampled or greedy (``warm_start_gate.csv`` at commit ``3f3875b``); at 13 m/s without the curve limit it failed in
+rain (``TEACHER_MPS``)."""
 
 from __future__ import annotations
 
@@ -123,28 +115,33 @@ from colalib.sim.actions import N_ACTIONS
 from colalib.sim.hazards import Hazard, hazard_rng
 
 TEACHER_MPS = 13.0
-"""The teacher's target speed in m/s, the same in every weather, with the one-sided feedback ``TEACHER_UP_GAIN``.
-Chosen by what its students reach on the 30 snapshot-validation seeds (``models.validation_seeds``, H = 1200,
-default preset; DAgger, gate and theta_c / theta_r with the models' settings; session 19's probe). The teacher
-alone (gain 0): 11 / 12 / 13 / 14 m/s returned 112.9 / 116.9 / 120.5 / 124.1 cloudy, 112.9 / 116.9 / 121.4 / 64.1
-rain (0 / 0 / 0 / 3 crashes in 30); stage 00's fast driver (14 m/s, ``cruise_gain`` 0.5) 135.8 / -535.3 (18
-crashes, at any time gap 1.5-3.5 s): a mode-agnostic teacher is fast on the free road or safe in rain, not both.
-**11 m/s (gain 0, the previous default):** the student matched it (gate 110.1 vs 112.9 cloudy, 112.3 vs 112.9 rain,
-no crash) and RL never moved its speed: theta_c's validation returns stayed 110-114, below its bar there (0.9 x
-135.8 = 122.2), and 126.3 vs 143.4 on the evaluation seeds (``competence.csv`` at ``3f3875b``); both specialists
-drove the same in both weathers. **13 m/s with the feedback (now):** DAgger 2225 s (contended), 132,209 states;
-gate cloudy: student 135.8 vs teacher 127.3, no crash (greedy 138.8); rain: -128.6 vs 49.7, 9 vs 3 crashes in 30
-(greedy 22): **the gate fails in rain**, the student driving faster than its teacher. theta_c's snapshots (50k to
-300k steps) 103.4 / 135.5 / **139.2** / 98.0 / 135.3 / 131.9 cloudy (crashes 1/0/0/1/0/0), theta_r's -5.5 / 107.8 /
--57.8 / 35.9 / **115.1** / 82.1 rain (crashes 8/1/9/5/1/2): both kept snapshots clear their validation bars (theta_r's
-0.9 x driver_8's 86.3 = 77.7, <= 10 % crashes), and they differ by weather (theta_c 61.8 in rain with 4 crashes,
-theta_r 131.7 in cloudy weather): RL slows the student in rain, where the crash signal is strong."""
+"""The teacher's target speed in m/s, the same in every weather, with the one-sided feedback ``TEACHER_UP_GAIN`` and
+the curve limit ``TEACHER_CURVE_ACCEL``. Chosen by what its students reach on the 30 snapshot-validation seeds
+(``models.validation_seeds``, H = 1200, default preset). The teacher alone (gain 0): 11 / 12 / 13 / 14 m/s returned
+112.9 / 116.9 / 120.5 / 124.1 cloudy, 112.9 / 116.9 / 121.4 / 64.1 rain (0 / 0 / 0 / 3 crashes in 30), before the
+gap fixes; stage 00's fast driver (14 m/s) 135.8 / -535.3. **11 m/s (gain 0):** the student matched it (gate 110.1 vs
+112.9 cloudy, 112.3 vs 112.9 rain, no crash) and RL never moved its speed: theta_c's validation returns stayed
+110-114, below its bar there (0.9 x 135.8 = 122.2), 126.3 vs 143.4 on the evaluation seeds (``competence.csv`` at
+``3f3875b``); both specialists drove the same in both weathers. **13 m/s with the feedback, no curve limit (session
+19):** DAgger 2225 s, 132,209 states; gate cloudy student 135.8 vs teacher 127.3, no crash; rain -128.6 vs 49.7, 9 vs
+3 crashes in 30 (greedy 22): the gate failed in rain. theta_c's snapshots 103.4 / 135.5 / **139.2** / 98.0 / 135.3 /
+131.9 cloudy, theta_r's -5.5 / 107.8 / -57.8 / 35.9 / **115.1** / 82.1 rain (crashes 8/1/9/5/1/2 of 30): both
+cleared their validation bars, but theta_meta (Algorithm 1 from that student, session 20's retrain) crashed in 33 /
+60 / 47 / 43 / 57 / 77 % of the rain validation episodes at its six snapshots (none above 7 % in cloudy weather)."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_UP_GAIN = 0.5
-"""One-sided free-road speed feedback (``LaneFollower.up_gain``, band 1 m/s). Alone on the 30 validation seeds (cloudy
-/ rain, rain crashes of 30): 13 m/s 127.3 / 49.7 (3); 13.5 m/s 130.0 / -19.3 (5), up_gain 0.25 129.2 / 37.0 (4);
-14 m/s 132.3 / -66.5 (7). Why 13 m/s with it: ``TEACHER_MPS``."""
+"""One-sided free-road speed feedback (``LaneFollower.up_gain``, band 1 m/s). Alone on the 30 validation seeds, no
+curve limit (cloudy / rain, rain crashes of 30): 13 m/s 127.3 / 49.7 (3); 13.5 m/s 130.0 / -19.3 (5), up_gain 0.25
+129.2 / 37.0 (4); 14 m/s 132.3 / -66.5 (7)."""
+TEACHER_CURVE_ACCEL = 4.0
+"""The teacher's curve speed limit (``LaneFollower.curve_accel``, m/s^2; 0 = off), 0.9 of the wet grip. Why: all three
+rain crashes of the 13 m/s teacher without it (30 validation seeds) were slides on a wet arc (travel-lane radius 26 m:
+12.5 m/s needs 6.0 m/s^2 of the 4.4 the grip gives), the car drifting 1-3 m out of its lane into traffic; a longer
+time gap (2.0 / 2.5 s) left them (48.4 / 47.2, 3 crashes each). With the limit, alone on the same seeds: 3.0 / 3.5 /
+4.0 m/s^2 returned 104.7 / 112.0 / 117.8 cloudy and 104.7 / 112.0 / 117.7 rain, no crash in either (at 14 m/s with
+4.0: 117.8 cloudy: the arcs set the pace). theta_c's bar (0.9 x the fast driver, which takes the dry arcs at 14 m/s)
+is then above the teacher: RL has to learn that a dry arc can be taken faster, the skill that separates theta_c."""
 TEACHER_GAP_RULE = "time_gap"
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 TEACHER_DITHER = True
@@ -182,6 +179,8 @@ class DaggerConfig:
     teacher_cruise_gain: float = TEACHER_CRUISE_GAIN
     teacher_up_gain: float = TEACHER_UP_GAIN
     """The teacher's one-sided free-road speed feedback (``LaneFollower.up_gain``; ``TEACHER_UP_GAIN``)."""
+    teacher_curve_accel: float = TEACHER_CURVE_ACCEL
+    """The teacher's curve speed limit (``LaneFollower.curve_accel``; ``TEACHER_CURVE_ACCEL``)."""
     teacher_gap_rule: str = TEACHER_GAP_RULE
     """Stage 00's ``time_gap`` (default) or ``clear_distance`` (``LaneFollower.gap_rule``; module docstring)."""
     teacher_dither: bool = TEACHER_DITHER
@@ -215,7 +214,8 @@ def teacher(cfg: DaggerConfig):
     from colalib.sim.drivers import LaneFollower
 
     return LaneFollower(target_speed=cfg.teacher_mps, cruise_gain=cfg.teacher_cruise_gain,
-                        gap_rule=cfg.teacher_gap_rule, dither=cfg.teacher_dither, up_gain=cfg.teacher_up_gain)
+                        gap_rule=cfg.teacher_gap_rule, dither=cfg.teacher_dither, up_gain=cfg.teacher_up_gain,
+                        curve_accel=cfg.teacher_curve_accel)
 
 
 def reckless(cfg: DaggerConfig):

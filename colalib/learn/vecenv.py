@@ -35,6 +35,8 @@ class EnvSpec:
     gives the same ones)."""
     teacher_up_gain: float = 0.0
     """The teacher's one-sided free-road speed feedback (``LaneFollower.up_gain``)."""
+    teacher_curve_accel: float = 0.0
+    """The teacher's curve speed limit (``LaneFollower.curve_accel``)."""
 
 
 def _make(spec: EnvSpec):
@@ -58,7 +60,8 @@ class _Block:
         self.envs = [_make(s) for s in specs]
         self.teachers = [LaneFollower(s.teacher_mps, cruise_gain=s.teacher_cruise_gain,
                                      gap_rule=s.teacher_gap_rule, dither=s.teacher_dither,
-                                     up_gain=s.teacher_up_gain) if s.teacher_mps > 0
+                                     up_gain=s.teacher_up_gain, curve_accel=s.teacher_curve_accel)
+                         if s.teacher_mps > 0
                          else None for s in specs]
         self.seeds = [0] * len(specs)
 

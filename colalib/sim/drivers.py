@@ -124,6 +124,14 @@ class LaneFollower(BaseAgent):
     (stage 00's drivers and, unless ``colalib.learn.dagger.TEACHER_UP_GAIN`` says otherwise, the DAgger teacher)."""
     up_band: float = 1.0
     """m/s below the target speed where ``up_gain`` starts acting."""
+    curve_accel: float = 0.0
+    """A curve speed limit: never faster than ``sqrt(curve_accel x R)`` for an arc of radius R of the travel lane
+    within the preview distance (``v^2 / (2 curve_brake) + 0.5 s x v``), the limit treated like a car ahead's
+    (``FOLLOW_GAIN``). Below the wet road's grip (``MU_WET`` g = 4.4 m/s^2) it keeps the lateral acceleration on a
+    wet arc under the grip in every weather: the same rule whatever the weather, and one the camera shows (the road
+    bends ahead). 0: off (stage 00's drivers; ``colalib.learn.dagger.TEACHER_CURVE_ACCEL``)."""
+    curve_brake: float = 2.0
+    """The deceleration (m/s^2) the curve preview plans with."""
     _dither_rng: np.random.Generator | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -134,6 +142,9 @@ class LaneFollower(BaseAgent):
         if not (self.up_gain >= 0 and self.up_band >= 0):
             raise ValueError(f"up_gain={self.up_gain!r}, up_band={self.up_band!r}: both must be >= 0 "
                              "(throttle per m/s, and m/s below the target)")
+        if not (self.curve_accel >= 0 and self.curve_brake > 0):
+            raise ValueError(f"curve_accel={self.curve_accel!r}, curve_brake={self.curve_brake!r}: use curve_accel "
+                             ">= 0 (m/s^2, 0 = no curve limit) and curve_brake > 0 (m/s^2)")
 
     def command(self, env: DynamicWeatherDriving) -> tuple[float, float]:
         """The continuous [throttle/brake, steer] command in the env's current state."""
@@ -151,13 +162,23 @@ class LaneFollower(BaseAgent):
         steer = float(np.clip(yaw_rate * ego.LENGTH / v / DELTA_MAX, -1.0, 1.0))
 
         gap_speed = self._gap_speed(env)
-        target = min(self.target_speed, gap_speed)
+        target = min(self.target_speed, gap_speed, self._curve_speed(env))
         following = gap_speed < self.target_speed
-        gain = FOLLOW_GAIN if following else self.cruise_gain
+        limited = target < self.target_speed  # by the car ahead or by a curve
+        gain = FOLLOW_GAIN if limited else self.cruise_gain
         throttle = DRAG * target / A_MAX + gain * (target - ego.speed)
-        if not following and self.up_gain > 0:
+        if not limited and self.up_gain > 0:
             throttle += self.up_gain * max(0.0, self.target_speed - self.up_band - ego.speed)
         return float(np.clip(throttle, -1.0, 1.0)), steer, bool(following)
+
+    def _curve_speed(self, env) -> float:
+        """The speed the sharpest arc within the preview distance allows (``curve_accel``; inf when off or none)."""
+        if self.curve_accel <= 0:
+            return np.inf
+        ego, track = env.ego, env.track
+        s = track.travel_coordinates(ego.position, ego.lane_index)[0]
+        kappa = track.curvature_ahead(s, ego.speed ** 2 / (2.0 * self.curve_brake) + 0.5 * ego.speed)
+        return float(np.sqrt(self.curve_accel / kappa)) if kappa > 0 else np.inf
 
     def _gap_speed(self, env) -> float:
         """The speed the gap to the car ahead allows: ``time_gap``: inf when the gap is at least 6 m + time_gap x
