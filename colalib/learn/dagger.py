@@ -135,13 +135,13 @@ TEACHER_UP_GAIN = 0.5
 curve limit (cloudy / rain, rain crashes of 30): 13 m/s 127.3 / 49.7 (3); 13.5 m/s 130.0 / -19.3 (5), up_gain 0.25
 129.2 / 37.0 (4); 14 m/s 132.3 / -66.5 (7)."""
 TEACHER_CURVE_ACCEL = 4.0
-"""The teacher's curve speed limit (``LaneFollower.curve_accel``, m/s^2; 0 = off), 0.9 of the wet grip. Why: all three
-rain crashes of the 13 m/s teacher without it (30 validation seeds) were slides on a wet arc (travel-lane radius 26 m:
-12.5 m/s needs 6.0 m/s^2 of the 4.4 the grip gives), the car drifting 1-3 m out of its lane into traffic; a longer
-time gap (2.0 / 2.5 s) left them (48.4 / 47.2, 3 crashes each). With the limit, alone on the same seeds: 3.0 / 3.5 /
-4.0 m/s^2 returned 104.7 / 112.0 / 117.8 cloudy and 104.7 / 112.0 / 117.7 rain, no crash in either (at 14 m/s with
-4.0: 117.8 cloudy: the arcs set the pace). theta_c's bar (0.9 x the fast driver, which takes the dry arcs at 14 m/s)
-is then above the teacher: RL has to learn that a dry arc can be taken faster, the skill that separates theta_c."""
+"""The teacher's curve speed limit (``LaneFollower.curve_accel``, m/s^2; 0 = off), 0.9 of the wet grip. Why: all
+three rain crashes of the 13 m/s teacher without it (30 validation seeds) came as the car drifted 0.8-2.9 m out of
+its lane at 12.5-13 m/s (one on a wet arc of radius 26 m, where 12.5 m/s needs 6.0 m/s^2 of the 4.4 the grip gives;
+two ending on a straight); a longer time gap (2.0 / 2.5 s) left them (48.4 / 47.2, 3 crashes each). With the limit,
+alone on the same seeds: 3.0 / 3.5 / 4.0 m/s^2 returned 104.7 / 112.0 / 117.8 cloudy and 104.7 / 112.0 / 117.7
+rain, no crash in either (14 m/s with 4.0: 117.8 cloudy; the arcs set the pace). theta_c's bar (0.9 x the fast
+driver, which takes the dry arcs at 14 m/s) is above this teacher: RL must learn that a dry arc can be taken faster."""
 TEACHER_GAP_RULE = "time_gap"
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 TEACHER_DITHER = True
