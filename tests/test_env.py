@@ -398,11 +398,11 @@ def test_one_sided_feedback_adds_throttle_only_below_the_band_on_a_free_road():
         LaneFollower(13.0, up_gain=-1.0)
 
 
-def test_curve_limit_caps_the_speed_by_the_sharpest_arc_in_the_preview():
-    """``LaneFollower.curve_accel``: on a free road the target is min(target_speed, sqrt(curve_accel / kappa)), kappa
-    the largest travel-lane curvature within v^2 / (2 curve_brake) + 0.5 v ahead, reached with ``FOLLOW_GAIN``; on a
-    straight with no arc in the preview the command is the plain one; it keeps the car on the road in rain, where the
-    same driver without it slides off a wet arc."""
+def test_curve_limit_is_a_braking_profile_into_each_arc_ahead():
+    """``LaneFollower.curve_accel``: on a free road the target is min(target_speed, min over the arcs starting
+    within v^2 / (2 b) + 0.5 v ahead (or under the car) of sqrt(curve_accel R + 2 b max(d - 0.5 v, 0))), reached
+    with ``FOLLOW_GAIN``, computed here from the track's segments; with no arc in the preview the command is the
+    plain one; it keeps the car on the road in rain, where the same driver without it drifts off."""
     from highway_env.road.lane import CircularLane
 
     from colalib.sim.drivers import FOLLOW_GAIN
@@ -419,10 +419,11 @@ def test_curve_limit_caps_the_speed_by_the_sharpest_arc_in_the_preview():
     for _ in range(800):
         v = env.ego.speed
         s = track.travel_coordinates(env.ego.position, env.ego.lane_index)[0]
-        radii = [seg.lanes[TRAVEL_LANE].radius for seg in track.segments for shift in (0.0, track.length)
-                 if isinstance(seg.lanes[TRAVEL_LANE], CircularLane) and seg.s0 + seg.length + shift > s
-                 and seg.s0 + shift < s + v * v / 4.0 + 0.5 * v]
-        v_c = np.sqrt(4.0 * min(radii)) if radii else np.inf
+        allowed = [np.sqrt(4.0 * seg.lanes[TRAVEL_LANE].radius + 4.0 * max(seg.s0 + shift - s - 0.5 * v, 0.0))
+                   for seg in track.segments for shift in (0.0, track.length)
+                   if isinstance(seg.lanes[TRAVEL_LANE], CircularLane) and seg.s0 + seg.length + shift > s
+                   and seg.s0 + shift < s + v * v / 4.0 + 0.5 * v]
+        v_c = min(allowed, default=np.inf)
         if v_c < 13.0:
             want = float(np.clip(DRAG * v_c / A_MAX + FOLLOW_GAIN * (v_c - v), -1.0, 1.0))
             assert driver.command(env)[0] == pytest.approx(want, abs=1e-12)

@@ -98,8 +98,7 @@ fixed traffic IDM's gap (``colalib.sim.vehicles.TrafficVehicle.GAP``), whose fro
 standing cars of the students' crashes. With both fixes and the 11 m/s feed-forward teacher (this module's
 default until session 19; default preset, 134,379 labelled states, T = 1 chosen on the temperature seeds), the gate
 on 30 seeds per weather passed in both: student 110.1 vs teacher 112.9 in cloudy, 112.3 vs 112.9 in rain, no crash,
-sampled or greedy (``warm_start_gate.csv`` at commit ``3f3875b``); at 13 m/s without the curve limit it failed in
-rain (``TEACHER_MPS``)."""
+sampled or greedy (``warm_start_gate.csv`` at ``3f3875b``); at 13 m/s without a curve limit it failed in rain."""
 
 from __future__ import annotations
 
@@ -115,19 +114,17 @@ from colalib.sim.actions import N_ACTIONS
 from colalib.sim.hazards import Hazard, hazard_rng
 
 TEACHER_MPS = 13.0
-"""The teacher's target speed in m/s, the same in every weather, with the one-sided feedback ``TEACHER_UP_GAIN`` and
-the curve limit ``TEACHER_CURVE_ACCEL``. Chosen by what its students reach on the 30 snapshot-validation seeds
-(``models.validation_seeds``, H = 1200, default preset). The teacher alone (gain 0): 11 / 12 / 13 / 14 m/s returned
-112.9 / 116.9 / 120.5 / 124.1 cloudy, 112.9 / 116.9 / 121.4 / 64.1 rain (0 / 0 / 0 / 3 crashes in 30), before the
-gap fixes; stage 00's fast driver (14 m/s) 135.8 / -535.3. **11 m/s (gain 0):** the student matched it (gate 110.1 vs
-112.9 cloudy, 112.3 vs 112.9 rain, no crash) and RL never moved its speed: theta_c's validation returns stayed
-110-114, below its bar there (0.9 x 135.8 = 122.2), 126.3 vs 143.4 on the evaluation seeds (``competence.csv`` at
-``3f3875b``); both specialists drove the same in both weathers. **13 m/s with the feedback, no curve limit (session
-19):** DAgger 2225 s, 132,209 states; gate cloudy student 135.8 vs teacher 127.3, no crash; rain -128.6 vs 49.7, 9 vs
-3 crashes in 30 (greedy 22): the gate failed in rain. theta_c's snapshots 103.4 / 135.5 / **139.2** / 98.0 / 135.3 /
-131.9 cloudy, theta_r's -5.5 / 107.8 / -57.8 / 35.9 / **115.1** / 82.1 rain (crashes 8/1/9/5/1/2 of 30): both
-cleared their validation bars, but theta_meta (Algorithm 1 from that student, session 20's retrain) crashed in 33 /
-60 / 47 / 43 / 57 / 77 % of the rain validation episodes at its six snapshots (none above 7 % in cloudy weather)."""
+"""The teacher's target speed in m/s, the same in every weather, with the one-sided feedback ``TEACHER_UP_GAIN`` and the
+curve limit ``TEACHER_CURVE_ACCEL``. Chosen by what its students reach on the 30 snapshot-validation seeds
+(``models.validation_seeds``, H = 1200, default preset); stage 00's fast driver (14 m/s) 135.8 / -535.3. **11 m/s (gain
+0):** the student matched it (gate 110.1 vs 112.9 cloudy, 112.3 vs 112.9 rain, no crash) and RL never moved its speed:
+theta_c's validation returns stayed 110-114, below its bar there (0.9 x 135.8 = 122.2), 126.3 vs 143.4 on the evaluation
+seeds (``competence.csv`` at ``3f3875b``); both specialists drove the same in both weathers. **13 m/s with the feedback,
+no curve limit (session 19):** DAgger 2225 s, 132,209 states; gate cloudy student 135.8 vs teacher 127.3, no crash; rain
+-128.6 vs 49.7, 9 vs 3 crashes in 30 (greedy 22): the gate failed in rain. theta_c's snapshots 103.4 / 135.5 / **139.2**
+/ 98.0 / 135.3 / 131.9 cloudy, theta_r's -5.5 / 107.8 / -57.8 / 35.9 / **115.1** / 82.1 rain (crashes 8/1/9/5/1/2 of
+30): both cleared their bars there, but theta_meta from that student crashed in 33-77 % of the rain validation episodes
+at its six snapshots (session 20's first retrain), so the teacher now also slows for arcs (``TEACHER_CURVE_ACCEL``)."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_UP_GAIN = 0.5
@@ -135,13 +132,15 @@ TEACHER_UP_GAIN = 0.5
 curve limit (cloudy / rain, rain crashes of 30): 13 m/s 127.3 / 49.7 (3); 13.5 m/s 130.0 / -19.3 (5), up_gain 0.25
 129.2 / 37.0 (4); 14 m/s 132.3 / -66.5 (7)."""
 TEACHER_CURVE_ACCEL = 4.0
-"""The teacher's curve speed limit (``LaneFollower.curve_accel``, m/s^2; 0 = off), 0.9 of the wet grip. Why: all
-three rain crashes of the 13 m/s teacher without it (30 validation seeds) came as the car drifted 0.8-2.9 m out of
-its lane at 12.5-13 m/s (one on a wet arc of radius 26 m, where 12.5 m/s needs 6.0 m/s^2 of the 4.4 the grip gives;
-two ending on a straight); a longer time gap (2.0 / 2.5 s) left them (48.4 / 47.2, 3 crashes each). With the limit,
-alone on the same seeds: 3.0 / 3.5 / 4.0 m/s^2 returned 104.7 / 112.0 / 117.8 cloudy and 104.7 / 112.0 / 117.7
-rain, no crash in either (14 m/s with 4.0: 117.8 cloudy; the arcs set the pace). theta_c's bar (0.9 x the fast
-driver, which takes the dry arcs at 14 m/s) is above this teacher: RL must learn that a dry arc can be taken faster."""
+"""The teacher's curve limit (``LaneFollower.curve_accel``, m/s^2, 0.9 of the wet grip; 0 = off). Why: the 13 m/s
+teacher's three rain crashes without it (30 validation seeds) came as it drifted 0.8-2.9 m out of its lane at 12.5-13
+m/s (one on a wet arc of radius 26 m, where 12.5 m/s needs 6.0 m/s^2 of the 4.4 the grip gives); a longer time gap
+(2.0 / 2.5 s) left them (48.4 / 47.2 rain). Alone on the same seeds, a first form (the sharpest arc within the whole
+preview capped the speed at once) returned 104.7 / 112.0 / 117.8 at 3.0 / 3.5 / 4.0 m/s^2, the same in both weathers,
+no crash, but its student (session 20, default preset) braked for arcs it saw far ahead: gate (30 seeds) cloudy 90.7
+vs 117.8 (V 0.79 vs 0.92, greedy 57.0), rain 107.8 vs 117.7, no crash in either (the 13 m/s student without a limit
+crashed in 9 of 30 in rain). The braking profile (now) returned 122.0 / 121.8 at 4.0 m/s^2 (b = 3: 122.3 cloudy),
+no crash, and brakes only in the last metres before an arc, which the camera shows in fog too."""
 TEACHER_GAP_RULE = "time_gap"
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 TEACHER_DITHER = True

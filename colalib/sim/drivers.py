@@ -125,13 +125,14 @@ class LaneFollower(BaseAgent):
     up_band: float = 1.0
     """m/s below the target speed where ``up_gain`` starts acting."""
     curve_accel: float = 0.0
-    """A curve speed limit: never faster than ``sqrt(curve_accel x R)`` for an arc of radius R of the travel lane
-    within the preview distance (``v^2 / (2 curve_brake) + 0.5 s x v``), the limit treated like a car ahead's
-    (``FOLLOW_GAIN``). Below the wet road's grip (``MU_WET`` g = 4.4 m/s^2) it keeps the lateral acceleration on a
-    wet arc under the grip in every weather: the same rule whatever the weather, and one the camera shows (the road
-    bends ahead). 0: off (stage 00's drivers; ``colalib.learn.dagger.TEACHER_CURVE_ACCEL``)."""
+    """A curve speed limit, the speed profile of a brake at ``curve_brake`` into each arc ahead: never faster than
+    ``sqrt(curve_accel x R + 2 curve_brake x max(d - 0.5 s x v, 0))`` for an arc of travel-lane radius R starting d
+    metres ahead (d = 0 on it), over the arcs within ``v^2 / (2 curve_brake) + 0.5 s x v``; the limit is treated
+    like a car ahead's (``FOLLOW_GAIN``). Below the wet road's grip (``MU_WET`` g = 4.4 m/s^2) it keeps a wet arc's
+    lateral acceleration under the grip: the same rule in every weather, from what the camera shows (the road
+    bending ahead, and how far). 0: off (stage 00's drivers; ``colalib.learn.dagger.TEACHER_CURVE_ACCEL``)."""
     curve_brake: float = 2.0
-    """The deceleration (m/s^2) the curve preview plans with."""
+    """The deceleration (m/s^2) of the curve limit's braking profile."""
     _dither_rng: np.random.Generator | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -172,13 +173,15 @@ class LaneFollower(BaseAgent):
         return float(np.clip(throttle, -1.0, 1.0)), steer, bool(following)
 
     def _curve_speed(self, env) -> float:
-        """The speed the sharpest arc within the preview distance allows (``curve_accel``; inf when off or none)."""
+        """The speed the arcs ahead allow (``curve_accel``'s braking profile; inf when off or none in the preview)."""
         if self.curve_accel <= 0:
             return np.inf
         ego, track = env.ego, env.track
+        v, b = ego.speed, self.curve_brake
         s = track.travel_coordinates(ego.position, ego.lane_index)[0]
-        kappa = track.curvature_ahead(s, ego.speed ** 2 / (2.0 * self.curve_brake) + 0.5 * ego.speed)
-        return float(np.sqrt(self.curve_accel / kappa)) if kappa > 0 else np.inf
+        allowed = [np.sqrt(self.curve_accel * radius + 2.0 * b * max(d - 0.5 * v, 0.0))
+                   for d, radius in track.arcs_ahead(s, v * v / (2.0 * b) + 0.5 * v)]
+        return float(min(allowed, default=np.inf))
 
     def _gap_speed(self, env) -> float:
         """The speed the gap to the car ahead allows: ``time_gap``: inf when the gap is at least 6 m + time_gap x

@@ -151,6 +151,18 @@ class Track:
                 return lane.position(s, 0.0), float(lane.heading_at(s)), (seg.start_node, seg.end_node, lane_id)
         raise AssertionError("unreachable")
 
+    def arcs_ahead(self, s_loop: float, lookahead: float) -> list[tuple[float, float]]:
+        """(distance in m to its start, 0 when on it; travel-lane radius in m) of each arc that begins within
+        ``lookahead`` metres ahead of ``s_loop`` or contains it."""
+        out = []
+        for seg in self.segments:
+            lane = seg.lanes[TRAVEL_LANE]
+            for shift in (0.0, self.length):
+                a, b = seg.s0 + shift, seg.s0 + seg.length + shift
+                if b > s_loop and a < s_loop + lookahead and isinstance(lane, CircularLane):
+                    out.append((max(a - s_loop, 0.0), float(lane.radius)))
+        return out
+
     def curvature_ahead(self, s_loop: float, lookahead: float) -> float:
         """Largest |curvature| (1/m) of lane 0's centre line within ``lookahead`` metres ahead."""
         best = 0.0
