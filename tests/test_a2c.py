@@ -78,9 +78,9 @@ def test_training_rewards_of_a_recorded_episode_equal_the_live_ones(objective):
 def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
     from colalib.sim.drivers import LaneFollower, privileged_state
 
-    specs = [EnvSpec("dynamic", 30, teacher_mps=10.0), EnvSpec("rainy", 30, teacher_mps=10.0),
-             EnvSpec("cloudy", 30, teacher_mps=10.0)]
     teacher = LaneFollower(10.0, cruise_gain=0.0)
+    specs = [EnvSpec("dynamic", 30, teacher=teacher), EnvSpec("rainy", 30, teacher=teacher),
+             EnvSpec("cloudy", 30, teacher=teacher)]
     rng = np.random.default_rng(0)
     actions = rng.integers(18, size=(12, 3))
     singles = [DynamicWeatherDriving(mode=s.mode, horizon=30) for s in specs]
@@ -103,7 +103,7 @@ def test_vecenv_in_workers_equals_single_envs_and_replay_rebuilds_the_state():
         np.testing.assert_array_equal(rebuilt[1], obs[1])
     with pytest.raises(ValueError, match="need 3 actions"):
         VecEnv(specs, workers=0).step([0])
-    with pytest.raises(ValueError, match="teacher_mps > 0"):
+    with pytest.raises(ValueError, match="a teacher"):
         VecEnv([EnvSpec("rainy", 30)], workers=0).labels()
 
 
@@ -114,7 +114,7 @@ def test_vecenv_teacher_carries_the_one_sided_feedback():
     env = DynamicWeatherDriving(mode="cloudy", horizon=40)
     env.reset(seed=3)
     differs = False
-    with VecEnv([EnvSpec("cloudy", 40, teacher_mps=13.0, teacher_up_gain=0.5)], workers=0) as venv:
+    with VecEnv([EnvSpec("cloudy", 40, teacher=teacher)], workers=0) as venv:
         venv.reset({0: 3})
         for _ in range(20):
             labels, _ = venv.labels()
@@ -133,7 +133,7 @@ def test_vecenv_teacher_carries_the_curve_limit():
     env = DynamicWeatherDriving(mode="rainy", horizon=200, n_npc=0)
     env.reset(seed=3)
     differs = False
-    with VecEnv([EnvSpec("rainy", 200, n_npc=0, teacher_mps=13.0, teacher_curve_accel=3.0)], workers=0) as venv:
+    with VecEnv([EnvSpec("rainy", 200, n_npc=0, teacher=teacher)], workers=0) as venv:
         venv.reset({0: 3})
         for _ in range(200):
             labels, _ = venv.labels()
@@ -146,13 +146,13 @@ def test_vecenv_teacher_carries_the_curve_limit():
 
 
 def test_vecenv_dithered_labels_are_keyed_by_seed_and_step_and_survive_a_replay():
-    """With ``teacher_dither`` a label is the dithering teacher's draw seeded by (episode seed, step): the same as a
+    """With a dithering teacher a label is the dithering teacher's draw seeded by (episode seed, step): the same as a
     single env's teacher seeded that way, and the same after ``replay`` rebuilds the env (a resumed run's labels)."""
     from colalib.sim.drivers import LaneFollower
 
-    specs = [EnvSpec("cloudy", 40, n_npc=0, teacher_mps=11.0, teacher_dither=True),
-             EnvSpec("rainy", 40, n_npc=0, teacher_mps=11.0, teacher_dither=True)]
     teacher = LaneFollower(11.0, cruise_gain=0.0, dither=True)
+    # one instance in both specs: each env's worker holds its own copy (its own dither generator)
+    specs = [EnvSpec("cloudy", 40, n_npc=0, teacher=teacher), EnvSpec("rainy", 40, n_npc=0, teacher=teacher)]
     singles = [DynamicWeatherDriving(mode=s.mode, horizon=40, n_npc=0) for s in specs]
     for env, seed in zip(singles, (5, 6)):
         env.reset(seed=seed)

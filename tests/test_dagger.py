@@ -1,5 +1,7 @@
 """The DAgger warm start: teacher labels, loss weights, the stopping rule, determinism and the gate's rule."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -90,14 +92,14 @@ def test_teacher_round_labels_every_state_with_the_teachers_action():
 
 
 def test_dithered_teacher_round_is_its_own_drive_and_mixes_the_throttle_levels():
-    """``teacher_dither``: the recorded teacher round (beta = 1) is the dithering teacher's own drive from the
-    episode seed (``run_episode`` seeds it by ``reset``), and its straight free-road labels mix Bear Forward and
-    Accelerate Forward (11 m/s: feed-forward 0.55); the same seed gives the same labels."""
+    """The dithering teacher (``TEACHER_DITHER``) at 11 m/s: the recorded teacher round (beta = 1) is its own drive
+    from the episode seed (``run_episode`` seeds it by ``reset``), and its straight free-road labels mix Bear Forward
+    and Accelerate Forward (11 m/s: feed-forward 0.55); the same seed gives the same labels."""
     from colalib.sim.actions import ACTION_NAMES
     from colalib.sim.drivers import run_episode
     from colalib.sim.env import make_env
 
-    cfg = dagger.DaggerConfig(teacher_mps=11.0, teacher_dither=True)
+    cfg = dagger.DaggerConfig(teacher=dataclasses.replace(dagger.default_teacher(), target_speed=11.0))
     ep = dagger._episode(SMOKE, "cloudy", 5, 200, None, 1.0, 0.0, dagger.teacher(cfg))
     ref = run_episode(make_env(SMOKE, "cloudy", horizon=200), dagger.teacher(cfg), 5)
     assert ep["return"] == ref["reward"] and ep["length"] == ref["steps"]
@@ -105,6 +107,19 @@ def test_dithered_teacher_round_is_its_own_drive_and_mixes_the_throttle_levels()
     assert "Accelerate Forward" in names and "Bear Forward" in names
     again = dagger._episode(SMOKE, "cloudy", 5, 200, None, 1.0, 0.0, dagger.teacher(cfg))
     np.testing.assert_array_equal(again["label"], ep["label"])
+
+
+def test_the_teacher_is_the_teacher_constants_and_each_call_gives_a_fresh_copy():
+    t = dagger.DaggerConfig().teacher
+    assert (t.target_speed, t.cruise_gain, t.gap_rule, t.dither, t.up_gain, t.curve_accel) == (
+        dagger.TEACHER_MPS, dagger.TEACHER_CRUISE_GAIN, dagger.TEACHER_GAP_RULE, dagger.TEACHER_DITHER,
+        dagger.TEACHER_UP_GAIN, dagger.TEACHER_CURVE_ACCEL)
+    cfg = dagger.DaggerConfig()
+    first = dagger.teacher(cfg)
+    first.seed_dither(3)
+    second = dagger.teacher(cfg)
+    assert second == first and second is not first and second is not cfg.teacher
+    assert second._dither_rng is None and cfg.teacher._dither_rng is None  # seeding a copy leaves the rest alone
 
 
 def test_perturbed_segments_are_driven_by_the_reckless_driver_and_labelled_by_the_teacher():

@@ -297,18 +297,10 @@ def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple | None = N
     since = (run.seconds, time.perf_counter())
     modes = cfg.env_modes()
     groups = [torch.as_tensor([i for i in range(cfg.n_envs) if modes[i] == m]) for m in dict.fromkeys(modes)]
-    from colalib.learn.dagger import (
-        TEACHER_CRUISE_GAIN,
-        TEACHER_CURVE_ACCEL,
-        TEACHER_DITHER,
-        TEACHER_GAP_RULE,
-        TEACHER_MPS,
-        TEACHER_UP_GAIN,
-    )
+    from colalib.learn.dagger import default_teacher
 
-    teach = TEACHER_MPS if cfg.teacher_coef > 0 else 0.0
-    specs = [EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc, teach, TEACHER_CRUISE_GAIN, TEACHER_GAP_RULE,
-                     TEACHER_DITHER, TEACHER_UP_GAIN, TEACHER_CURVE_ACCEL) for m in modes]
+    teach = default_teacher() if cfg.teacher_coef > 0 else None
+    specs = [EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc, teach) for m in modes]
     bar = tqdm(total=cfg.max_steps, initial=run.steps, desc=f"a2c {cfg.mode}", disable=not progress, leave=False,
                mininterval=2.0)
     this_call = 0

@@ -103,7 +103,8 @@ sampled or greedy (``warm_start_gate.csv`` at ``3f3875b``); at 13 m/s without a 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -112,6 +113,9 @@ from torch.nn import functional as F
 from colalib.learn.nets import Actor, sample_action
 from colalib.sim.actions import N_ACTIONS
 from colalib.sim.hazards import Hazard, hazard_rng
+
+if TYPE_CHECKING:
+    from colalib.sim.drivers import LaneFollower
 
 TEACHER_MPS = 13.0
 """The teacher's target speed in m/s, the same in every weather, with the one-sided feedback ``TEACHER_UP_GAIN`` and the
@@ -155,6 +159,15 @@ HAZARD = 0.5
 docstring)."""
 
 
+def default_teacher() -> LaneFollower:
+    """The DAgger teacher, one for every weather: the lane follower with the ``TEACHER_*`` settings above (also the
+    teacher of the A2C trainer's cross-entropy term, ``colalib.learn.a2c``)."""
+    from colalib.sim.drivers import LaneFollower
+
+    return LaneFollower(TEACHER_MPS, cruise_gain=TEACHER_CRUISE_GAIN, gap_rule=TEACHER_GAP_RULE,
+                        dither=TEACHER_DITHER, up_gain=TEACHER_UP_GAIN, curve_accel=TEACHER_CURVE_ACCEL)
+
+
 @dataclass
 class DaggerConfig:
     episodes_per_mode: int = 8
@@ -174,16 +187,8 @@ class DaggerConfig:
     """Epochs without a better held-out loss before a fit stops (the setting every probe of the docstring used)."""
     batch_size: int = 128
     lr: float = 3e-4
-    teacher_mps: float = TEACHER_MPS
-    teacher_cruise_gain: float = TEACHER_CRUISE_GAIN
-    teacher_up_gain: float = TEACHER_UP_GAIN
-    """The teacher's one-sided free-road speed feedback (``LaneFollower.up_gain``; ``TEACHER_UP_GAIN``)."""
-    teacher_curve_accel: float = TEACHER_CURVE_ACCEL
-    """The teacher's curve speed limit (``LaneFollower.curve_accel``; ``TEACHER_CURVE_ACCEL``)."""
-    teacher_gap_rule: str = TEACHER_GAP_RULE
-    """Stage 00's ``time_gap`` (default) or ``clear_distance`` (``LaneFollower.gap_rule``; module docstring)."""
-    teacher_dither: bool = TEACHER_DITHER
-    """The teacher's throttle stochastically rounded (``LaneFollower.dither``; module docstring)."""
+    teacher: LaneFollower = field(default_factory=default_teacher)
+    """The privileged scripted teacher's settings (``default_teacher``: the ``TEACHER_*`` constants above)."""
     follow_weight: float = FOLLOW_WEIGHT
     """Weight of the states in which the car ahead limits the teacher's speed (module docstring)."""
     balance: float = 0.0
@@ -208,13 +213,9 @@ DATA_KEYS = ("obs", "label", "following", "val")
 """The arrays of a round's (and the aggregate) data, one entry per state."""
 
 
-def teacher(cfg: DaggerConfig):
-    """The privileged scripted teacher of ``cfg`` (a lane follower)."""
-    from colalib.sim.drivers import LaneFollower
-
-    return LaneFollower(target_speed=cfg.teacher_mps, cruise_gain=cfg.teacher_cruise_gain,
-                        gap_rule=cfg.teacher_gap_rule, dither=cfg.teacher_dither, up_gain=cfg.teacher_up_gain,
-                        curve_accel=cfg.teacher_curve_accel)
+def teacher(cfg: DaggerConfig) -> LaneFollower:
+    """A fresh instance of ``cfg``'s teacher (its dither generator unseeded)."""
+    return replace(cfg.teacher)
 
 
 def reckless(cfg: DaggerConfig):

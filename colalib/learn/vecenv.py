@@ -13,9 +13,13 @@ checkpoint resumes without pickling an env.
 from __future__ import annotations
 
 import multiprocessing as mp
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from colalib.sim.drivers import LaneFollower
 
 
 @dataclass(frozen=True)
@@ -24,19 +28,11 @@ class EnvSpec:
     horizon: int
     delta_t: float = 1.0
     n_npc: int = 6
-    teacher_mps: float = 0.0
-    """> 0: the env's worker also holds the privileged scripted teacher (``LaneFollower`` at this target speed), whose
-    label of the current state ``VecEnv.labels`` returns."""
-    teacher_cruise_gain: float = 0.0
-    teacher_gap_rule: str = "time_gap"
-    teacher_dither: bool = False
-    """The teacher's throttle stochastically rounded (``LaneFollower.dither``), its draw in each state seeded by
-    (episode seed, step), so a label does not depend on which labels were asked for before it (a replayed env
-    gives the same ones)."""
-    teacher_up_gain: float = 0.0
-    """The teacher's one-sided free-road speed feedback (``LaneFollower.up_gain``)."""
-    teacher_curve_accel: float = 0.0
-    """The teacher's curve speed limit (``LaneFollower.curve_accel``)."""
+    teacher: LaneFollower | None = None
+    """The privileged scripted teacher the env's worker also holds (a fresh copy per env), whose label of the current
+    state ``VecEnv.labels`` returns (``colalib.learn.dagger.default_teacher``). Its dithered throttle's draw in each
+    state is seeded by (episode seed, step), so a label does not depend on which labels were asked for before it (a
+    replayed env gives the same ones)."""
 
 
 def _make(spec: EnvSpec):
@@ -55,20 +51,14 @@ class _Block:
     """The envs of one worker, and the three operations on them."""
 
     def __init__(self, specs: list[EnvSpec]):
-        from colalib.sim.drivers import LaneFollower
-
         self.envs = [_make(s) for s in specs]
-        self.teachers = [LaneFollower(s.teacher_mps, cruise_gain=s.teacher_cruise_gain,
-                                     gap_rule=s.teacher_gap_rule, dither=s.teacher_dither,
-                                     up_gain=s.teacher_up_gain, curve_accel=s.teacher_curve_accel)
-                         if s.teacher_mps > 0
-                         else None for s in specs]
+        self.teachers = [None if s.teacher is None else replace(s.teacher) for s in specs]
         self.seeds = [0] * len(specs)
 
     def labels(self, _=None) -> list[tuple[int, bool]]:
         """The teacher's action in each env's current state and whether the car ahead limits its speed."""
         if any(t is None for t in self.teachers):
-            raise ValueError("VecEnv.labels needs every EnvSpec to have teacher_mps > 0")
+            raise ValueError("VecEnv.labels needs every EnvSpec to have a teacher")
         out = []
         for t, env, seed in zip(self.teachers, self.envs, self.seeds):
             t.seed_dither((seed, env.t))

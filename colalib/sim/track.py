@@ -163,16 +163,6 @@ class Track:
                     out.append((max(a - s_loop, 0.0), float(lane.radius)))
         return out
 
-    def curvature_ahead(self, s_loop: float, lookahead: float) -> float:
-        """Largest |curvature| (1/m) of lane 0's centre line within ``lookahead`` metres ahead."""
-        best = 0.0
-        for seg in self.segments:
-            for shift in (0.0, self.length):
-                a, b = seg.s0 + shift, seg.s0 + seg.length + shift
-                if b > s_loop and a < s_loop + lookahead and isinstance(seg.lanes[0], CircularLane):
-                    best = max(best, 1.0 / seg.lanes[TRAVEL_LANE].radius)
-        return best
-
     def map_to_world_bounds(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
         """World bounding box (lo, hi) of the road plus ``margin`` metres."""
         pts = np.array([lane.position(s, 0.0) for seg in self.segments for lane in seg.lanes
