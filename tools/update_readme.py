@@ -236,9 +236,14 @@ def block_policies() -> str | None:
         lines.append(f"| {r.policy} | {r.mode} | {r.objective} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
                      f"{vs} | {r.crash_rate:.2f} | {r.mean_speed:.2f} |")
     p = m["params"]
-    lines += ["", "Wall times are those of the process that finished each model: an RL run resumed from its checkpoint "
-              "in a later session (stage 01 at default outlasts a session) counts only its last part, and the "
-              "runs shared the machine with other work; the warm start and Q_c / Q_r ran in one go.", "",
+    carried = all("seconds_train" in info for info in p["models"].values())  # since 87647d8 the checkpoint has it
+    resumed = ("counts the training of every session (the checkpoint carries it) plus the snapshot validation of "
+               "the session that finished it" if carried else
+               "counts only its last part (these models come from code older than 87647d8, whose checkpoints did "
+               "not carry the wall time)")
+    lines += ["", "Wall times: an RL run resumed from its checkpoint in a later session (stage 01 at default outlasts "
+              f"a session) {resumed}; the runs shared the machine with other work. The warm start and Q_c / Q_r ran "
+              "in one go.", "",
               "| model | trainer | episodes | snapshot (env steps) | wall time |", "|---|---|---|---|---|",
               f"| warmstart (DAgger, {p['warmstart']['samples']} labelled states) | | | | "
               f"{p['warmstart']['seconds']:.0f} s |"]
