@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -236,7 +237,7 @@ def block_policies() -> str | None:
         lines.append(f"| {r.policy} | {r.mode} | {r.objective} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
                      f"{vs} | {r.crash_rate:.2f} | {r.mean_speed:.2f} |")
     p = m["params"]
-    carried = all("seconds_train" in info for info in p["models"].values())  # since 87647d8 the checkpoint has it
+    carried = _descends_from(m["git_commit"], "87647d8")  # since 87647d8 the checkpoint carries the wall time
     resumed = ("counts the training of every session (the checkpoint carries it) plus the snapshot validation of "
                "the session that finished it" if carried else
                "counts only its last part (these models come from code older than 87647d8, whose checkpoints did "
@@ -255,6 +256,14 @@ def block_policies() -> str | None:
     lines += ["", "Transfer checks (95 % bootstrap CIs, paired seeds): " + "; ".join(
         f"{k}: {'yes' if v else 'no'}" for k, v in p["transfer"].items()) + "."]
     return "\n".join(lines)
+
+
+def _descends_from(commit: str, ancestor: str) -> bool:
+    """Whether the code at ``commit`` (a manifest's ``git_commit``, maybe ``+dirty``) contains commit ``ancestor``;
+    False when git cannot tell (a shallow clone), so that the README never claims more than it knows."""
+    done = subprocess.run(["git", "merge-base", "--is-ancestor", ancestor, commit.split("+")[0]], cwd=ROOT,
+                          capture_output=True)
+    return done.returncode == 0
 
 
 def block_cola() -> str | None:
