@@ -159,6 +159,24 @@ def test_pooled_recomputations_equal_the_stages_own_numbers():
                                [m2["test_accuracy"], *m2["test_accuracy_ci_episodes"]], rtol=1e-9, atol=1e-12)
 
 
+def test_claims_quote_the_stages_own_paired_differences():
+    """One computation per number: the claims' CIs of stage 03's comparisons are the ones in its
+    paired_differences.csv (the same pairs resampled in the same order), on the smoke run and, while valid, the
+    shipped default run (20 seeds, whose order differs from the sorted one)."""
+    from colalib.pipeline import results
+    from colalib.pipeline.stages import Pipeline
+
+    _smoke_results()
+    presets = ["smoke"] + (["default"] if not Pipeline("default").problems("03_cola_vs_baselines") else [])
+    for preset in presets:
+        paired = pd.read_csv(results.require(preset, "03_cola_vs_baselines", "paired_differences.csv"))
+        table = claims.claims(preset).set_index("claim")["ours (95 % CI)"]
+        for claim, comparison in (("COLA improves on the policy it adapts (not a claim of the paper)", "COLA - meta"),
+                                  ("The oracle is an upper bound (a check of this artifact)", "oracle - meta")):
+            d = paired.set_index("comparison").loc[comparison]
+            assert table[claim] == f"{comparison} {d['mean']:+.1f} [{d['ci_lo']:+.1f}, {d['ci_hi']:+.1f}]", preset
+
+
 def test_pooled_runs_keep_their_episodes_apart_and_one_run_is_its_own_table():
     """Pooling a run with itself doubles its episodes under shifted seeds (none pair across runs); the seed study
     of one run shows that run's own verdicts and CIs, pooled and per seed, all agreeing; the seed tables' spread
@@ -235,7 +253,14 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
     assert "| theta_c | cloudy | 120.0, crashes 0.05: pass | not run yet | 90.5, crashes 0.05: below bar |" in body
     assert "--preset default-seed1`" in body and "--preset default-seed2`" not in body
     # the first screen: each claim's pooled verdict, agreement and per-seed verdicts, and the bars per seed
-    assert "No default training-seed study" in mod.block_headline()
+    assert "No default run is shipped yet" in mod.block_headline()
+    seed0 = tmp_path / "results" / "default" / "07_report"
+    seed0.mkdir(parents=True)
+    pd.DataFrame([{"claim": "COLA beats base", "paper": "p", "ours (95 % CI)": "+1 [+0.5, +2]", "test": "t",
+                   "verdict": "reproduced"}]).to_csv(seed0 / "claims.csv", index=False)
+    one = mod.block_headline()
+    assert "only training seed run so far" in one and "| COLA beats base | reproduced |" in one
+    assert "1 of 1 bars pass." in one and "One training seed so far" in mod.block_claims()
     study = tmp_path / "results" / "default" / "08_seed_study"
     study.mkdir(parents=True)
     pd.DataFrame([{"claim": "COLA beats base", "paper": "p", "seed 0": "reproduced: +1 [+0.5, +2]",

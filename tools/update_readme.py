@@ -310,18 +310,27 @@ def _figure_md(name: str) -> str | None:
     return path.read_text().strip() if path.exists() else None
 
 
+def _seed0_claims() -> Path:
+    return ROOT / "results/default/07_report/claims.csv"
+
+
 def block_claims() -> str | None:
+    """Stage 08's ``claims.md`` (every claim per training seed and pooled) once the seed study is shipped; until
+    then the root-seed-0 run's own table (its stage 07 ``claims.csv``), said to be one seed."""
+    import pandas as pd
+
+    from colalib.report.tables import to_markdown
+
     text = _figure_md("claims.md")
-    if text is None:
+    if (ROOT / "results/default/08_seed_study/manifest.json").exists() and text is not None:
+        return text[text.index("| claim"):]
+    if not _seed0_claims().exists():
         return None
-    table = text[text.index("| claim"):]
-    if not (ROOT / "results/default/01_meta_training/competence.csv").exists():
-        # colalib.report.claims judges a claim "untested" when its policies miss their bars in competence.csv; a
-        # run made before that table existed was never checked, so none of its verdicts stands.
-        table = ("**Every row below is untested**: these results were made before stage 01 wrote its competence "
-                 "table (`competence.csv`), so no policy under them was checked against its bar; the verdict column "
-                 "is what the code of that run said, not a result, until the default rerun.\n\n" + table)
-    return table
+    table = pd.read_csv(_seed0_claims())
+    return ("**One training seed so far**: the training-seed study (stage 08: root seeds 0, 1, 2, per seed and "
+            "pooled) is not shipped yet, so this is the root-seed-0 run's own table "
+            "(`results/default/07_report/claims.csv`, `colalib.report.claims`; 20 paired episodes per comparison, "
+            "95 % paired-bootstrap CIs, 10,000 resamples).\n\n" + to_markdown(table).strip())
 
 
 def block_k_tradeoff() -> str | None:
@@ -484,9 +493,7 @@ def block_headline() -> str:
 
     path = ROOT / "results/default/08_seed_study/claims_by_seed.csv"
     if not path.exists():
-        return ("No default training-seed study is shipped yet (`results/default/08_seed_study/` is made by the full "
-                "default run); the claims table below is from an older single run whose policies were never checked "
-                "against their competence bars, so none of its verdicts stands.")
+        return _headline_one_seed()
     table = pd.read_csv(path)
     seeds = [c for c in table.columns if c.startswith("seed ")]
     lines = ["What reproduced (`results/default/08_seed_study/claims_by_seed.csv`; `paper_figures/claims.md` has the "
@@ -505,6 +512,27 @@ def block_headline() -> str:
             cells.append(f"seed {seed}: not run")
     lines += ["", "Competence of the policies under the claims (`results/default*/01_meta_training/competence.csv`; "
               "the per-bar table is under Policies): " + "; ".join(cells) + "."]
+    return "\n".join(lines)
+
+
+def _headline_one_seed() -> str:
+    """The first screen before the seed study is shipped: the root-seed-0 run's verdicts (stage 07's
+    ``claims.csv``) beside its competence bars."""
+    import pandas as pd
+
+    if not _seed0_claims().exists():
+        return "No default run is shipped yet (`make figures` makes one)."
+    table = pd.read_csv(_seed0_claims())
+    lines = ["What reproduced at root seed 0, the only training seed run so far (`results/default/07_report/"
+             "claims.csv`; the CIs are in the claims table below; stage 08's three-seed study is not shipped yet):",
+             "", "| claim | verdict (seed 0) |", "|---|---|"]
+    lines += [f"| {r['claim']} | {_short(str(r['verdict']))} |" for _, r in table.iterrows()]
+    comp = ROOT / "results/default/01_meta_training/competence.csv"
+    if comp.exists():
+        c = pd.read_csv(comp)
+        lines += ["", f"Competence of the policies under these claims (`results/default/01_meta_training/"
+                      f"competence.csv`; the per-bar table is under Policies): {int(c['passed'].sum())} of {len(c)} "
+                      "bars pass."]
     return "\n".join(lines)
 
 

@@ -90,8 +90,11 @@ def _fmt(d: dict, unit: str = "") -> str:
 
 
 def _paired(frame: pd.DataFrame, key: str, value: str = "reward") -> dict:
-    """{group: values ordered by seed} for groups that share the same seeds."""
-    seeds = sorted(set.intersection(*(set(g["seed"]) for _, g in frame.groupby(key))))
+    """{group: values ordered by seed} for groups that share the same seeds, in the order the seeds first appear in
+    ``frame`` (the stage's own episode order), so that a bootstrap here resamples the same pairs as the stage's own
+    paired-difference table and gives the same CI: one computation per number."""
+    common = set.intersection(*(set(g["seed"]) for _, g in frame.groupby(key)))
+    seeds = [s for s in dict.fromkeys(frame["seed"]) if s in common]
     return {k: g.set_index("seed").loc[seeds, value].to_numpy() for k, g in frame.groupby(key)}
 
 
