@@ -326,11 +326,20 @@ def block_claims() -> str | None:
         return text[text.index("| claim"):]
     if not _seed0_claims().exists():
         return None
+    import inspect
+
+    from colalib.report import stats
+
     table = pd.read_csv(_seed0_claims())
+    summary = ROOT / "results/default/03_cola_vs_baselines/summary.csv"
+    n = pd.read_csv(summary)["n"] if summary.exists() else None
+    episodes = "" if n is None else \
+        f"stage 03 compares {n.min() if n.min() == n.max() else f'{n.min()}-{n.max()}'} paired episodes per method, "
+    n_boot = inspect.signature(stats.bootstrap_ci).parameters["n_boot"].default
     return ("**One training seed so far**: the training-seed study (stage 08: root seeds 0, 1, 2, per seed and "
             "pooled) is not shipped yet, so this is the root-seed-0 run's own table "
-            "(`results/default/07_report/claims.csv`, `colalib.report.claims`; 20 paired episodes per comparison, "
-            "95 % paired-bootstrap CIs, 10,000 resamples).\n\n" + to_markdown(table).strip())
+            f"(`results/default/07_report/claims.csv`, `colalib.report.claims`; {episodes}95 % paired-bootstrap CIs, "
+            f"{n_boot:,} resamples).\n\n" + to_markdown(table).strip())
 
 
 def block_k_tradeoff() -> str | None:
@@ -502,17 +511,21 @@ def block_headline() -> str:
     for _, r in table.iterrows():
         lines.append(f"| {r['claim']} | {r['pooled verdict']} | {r['agree']} | "
                      + " | ".join(_short(str(r[c]).split(": ")[0]) for c in seeds) + " |")
-    cells = []
-    for name, seed in SEED_RUNS:
-        comp = ROOT / "results" / name / "01_meta_training" / "competence.csv"
-        if comp.exists():
-            c = pd.read_csv(comp)
-            cells.append(f"seed {seed}: {int(c['passed'].sum())} of {len(c)} bars pass")
-        else:
-            cells.append(f"seed {seed}: not run")
+    cells = [f"seed {seed}: {_bars_passed(name) or 'not run'}" for name, seed in SEED_RUNS]
     lines += ["", "Competence of the policies under the claims (`results/default*/01_meta_training/competence.csv`; "
               "the per-bar table is under Policies): " + "; ".join(cells) + "."]
     return "\n".join(lines)
+
+
+def _bars_passed(name: str) -> str | None:
+    """"K of N bars pass" from a run's competence.csv (``results/<name>/01_meta_training/``), None when not run."""
+    import pandas as pd
+
+    comp = ROOT / "results" / name / "01_meta_training" / "competence.csv"
+    if not comp.exists():
+        return None
+    c = pd.read_csv(comp)
+    return f"{int(c['passed'].sum())} of {len(c)} bars pass"
 
 
 def _headline_one_seed() -> str:
@@ -527,12 +540,10 @@ def _headline_one_seed() -> str:
              "claims.csv`; the CIs are in the claims table below; stage 08's three-seed study is not shipped yet):",
              "", "| claim | verdict (seed 0) |", "|---|---|"]
     lines += [f"| {r['claim']} | {_short(str(r['verdict']))} |" for _, r in table.iterrows()]
-    comp = ROOT / "results/default/01_meta_training/competence.csv"
-    if comp.exists():
-        c = pd.read_csv(comp)
-        lines += ["", f"Competence of the policies under these claims (`results/default/01_meta_training/"
-                      f"competence.csv`; the per-bar table is under Policies): {int(c['passed'].sum())} of {len(c)} "
-                      "bars pass."]
+    bars = _bars_passed("default")
+    if bars:
+        lines += ["", "Competence of the policies under these claims (`results/default/01_meta_training/"
+                      f"competence.csv`; the per-bar table is under Policies): {bars}."]
     return "\n".join(lines)
 
 
