@@ -248,9 +248,14 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
         out = tmp_path / "results" / name / "01_meta_training"
         out.mkdir(parents=True)
         pd.DataFrame([{"policy": "theta_c", "mode": "cloudy", "mean_reward": reward, "crash_rate": 0.05,
-                       "passed": passed}]).to_csv(out / "competence.csv", index=False)
+                       "rule": "driver", "reference": "driver_14", "ratio": reward / 130.0, "passed": passed},
+                      {"policy": "theta_base", "mode": "dynamic", "mean_reward": reward, "crash_rate": 0.0,
+                       "rule": "references", "reference": "random", "ratio": float("nan"), "passed": True}]
+                     ).to_csv(out / "competence.csv", index=False)
     body = mod.block_seed_competence()
-    assert "| theta_c | cloudy | 120.0, crashes 0.05: pass | not run yet | 90.5, crashes 0.05: below bar |" in body
+    assert ("| theta_c | cloudy | 120.0 (0.92x driver_14), crashes 0.05: pass | not run yet | "
+            "90.5 (0.70x driver_14), crashes 0.05: below bar |") in body
+    assert "| theta_base | dynamic | 120.0, crashes 0.00: pass | not run yet | 90.5, crashes 0.00: pass |" in body
     assert "--preset default-seed1`" in body and "--preset default-seed2`" not in body
     # the first screen: each claim's pooled verdict, agreement and per-seed verdicts, and the bars per seed
     assert "No default run is shipped yet" in mod.block_headline()
@@ -260,7 +265,7 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
                    "verdict": "reproduced"}]).to_csv(seed0 / "claims.csv", index=False)
     one = mod.block_headline()
     assert "only training seed run so far" in one and "| COLA beats base | reproduced |" in one
-    assert "1 of 1 bars pass." in one and "One training seed so far" in mod.block_claims()
+    assert "2 of 2 bars pass." in one and "One training seed so far" in mod.block_claims()
     study = tmp_path / "results" / "default" / "08_seed_study"
     study.mkdir(parents=True)
     pd.DataFrame([{"claim": "COLA beats base", "paper": "p", "seed 0": "reproduced: +1 [+0.5, +2]",
@@ -269,7 +274,7 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
                  ).to_csv(study / "claims_by_seed.csv", index=False)
     head = mod.block_headline()
     assert "| COLA beats base | reproduced | 1 of 3 | reproduced | untested | inconclusive |" in head
-    assert "seed 0: 1 of 1 bars pass; seed 1: not run; seed 2: 0 of 1 bars pass." in head
+    assert "seed 0: 2 of 2 bars pass; seed 1: not run; seed 2: 1 of 2 bars pass." in head
 
 
 def test_claims_on_policies_below_their_bars_are_untested():

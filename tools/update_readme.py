@@ -474,10 +474,12 @@ def block_seed_competence() -> str | None:
     rows = {}
     for seed, comp in found.items():
         for r in comp.itertuples():
+            ratio = f" ({r.ratio:.2f}x {r.reference})" if r.rule == "driver" else ""
             rows.setdefault((r.policy, r.mode), {})[seed] = \
-                f"{r.mean_reward:.1f}, crashes {r.crash_rate:.2f}: {'pass' if r.passed else 'below bar'}"
+                f"{r.mean_reward:.1f}{ratio}, crashes {r.crash_rate:.2f}: {'pass' if r.passed else 'below bar'}"
     lines = ["Competence per training seed (the default preset at root seeds 0, 1, 2, each in its own results "
-             "folder; `results/default*/01_meta_training/competence.csv`; mean reward, crash rate, bar):", "",
+             "folder; `results/default*/01_meta_training/competence.csv`; mean reward (for the specialists: its "
+             "ratio to the best privileged scripted driver in that weather, bar >= 0.9x), crash rate, bar):", "",
              "| policy | weather | " + " | ".join(f"seed {seed}" for _, seed in SEED_RUNS) + " |",
              "|---|---|" + "---|" * len(SEED_RUNS)]
     for (policy, mode), cells in rows.items():
