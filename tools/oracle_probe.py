@@ -1,0 +1,134 @@
+"""Is the oracle an upper bound with more futures, more replanning or another step? A probe on validation seeds.
+
+    python tools/oracle_probe.py [--preset default] [--seeds 8] [--jobs 1] [--variants meta 4/5 16/5 4/1 4/5/tr=0.05]
+
+Stage 03's oracle (``colalib.adapt.baselines.OracleAgent``: eq. CLO solved on K-step futures rolled out from clones of
+the live env) runs with ``preset.oracle_rollouts`` futures per solve, re-solved every ``preset.oracle_replan`` steps,
+and COLA's chosen step rule (stage 03's ``step_choice.json``). This probe evaluates other settings of the same agent
+on the preset's trained theta_meta, in dynamic weather, on stage 03's validation seeds
+(``seeding.cola_validation_seeds``, disjoint from the paired evaluation seeds), paired with the unadapted theta_meta.
+
+A variant is ``meta`` (theta_meta, no adaptation) or ``R/P`` (R futures per solve, re-solve every P steps) with an
+optional step override ``R/P/tr=DELTA`` (trust region of KL DELTA) or ``R/P/fixed=ALPHA``. Each variant's episodes
+go to ``results/probes/oracle_<preset>_episodes.csv`` as soon as it finishes, and a rerun skips the variants already
+there (a stopped probe resumes). ``results/probes/oracle_<preset>.json`` holds the summary: per variant the mean
+return, crash rate, mean speed and wall seconds per episode, and the paired difference variant - meta with its 95 %
+bootstrap CI (``stats.paired_difference``, 10,000 resamples), with provenance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_VARIANTS = ("meta", "4/5", "16/5", "4/1", "4/5/tr=0.05", "4/5/tr=0.002")
+
+
+def parse_variant(text: str) -> tuple[int, int, str | None, float | None] | None:
+    """``meta`` -> None; ``R/P[/rule=size]`` -> (R, P, rule or None, size or None)."""
+    if text == "meta":
+        return None
+    parts = text.split("/")
+    try:
+        rollouts, replan = int(parts[0]), int(parts[1])
+        rule, size = (None, None)
+        if len(parts) == 3:
+            name, value = parts[2].split("=")
+            rule, size = {"tr": "trust_region", "fixed": "fixed"}[name], float(value)
+        elif len(parts) != 2:
+            raise ValueError
+    except (ValueError, KeyError, IndexError):
+        raise SystemExit(f"variant {text!r}: use meta, R/P (e.g. 16/5), R/P/tr=DELTA or R/P/fixed=ALPHA") from None
+    if rollouts < 1 or replan < 1:
+        raise SystemExit(f"variant {text!r}: R and P must be >= 1")
+    return rollouts, replan, rule, size
+
+
+def make_agent(variant: str, preset, meta, critic, base_cfg):
+    from colalib.adapt import selection
+    from colalib.adapt.baselines import OracleAgent
+    from colalib.adapt.cola import ExactCOLA
+    from colalib.learn.agents import PolicyAgent
+
+    parsed = parse_variant(variant)
+    if parsed is None:
+        return PolicyAgent(meta)
+    rollouts, replan, rule, size = parsed
+    cfg = base_cfg if rule is None else selection.candidate_config(base_cfg, rule, size)
+    return OracleAgent(ExactCOLA(meta, None, cfg, critic), rollouts=rollouts, replan=replan)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="default")
+    p.add_argument("--seeds", type=int, default=None, help="validation seeds (default: preset.cola_val_episodes)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes of each evaluation")
+    p.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS))
+    p.add_argument("--out", type=Path, default=ROOT / "results" / "probes")
+    args = p.parse_args(argv)
+    for v in args.variants:
+        parse_variant(v)
+    if "meta" not in args.variants:
+        args.variants = ["meta", *args.variants]
+
+    import pandas as pd
+    import torch
+
+    from colalib.adapt import selection
+    from colalib.learn import models
+    from colalib.pipeline import results
+    from colalib.pipeline.config import get_preset
+    from colalib.pipeline.seeding import cola_validation_seeds
+    from colalib.report import stats
+    from colalib.sim.rollout import evaluate
+
+    torch.set_num_threads(1)
+    preset = get_preset(args.preset)
+    seeds = cola_validation_seeds(preset, args.seeds)
+    meta, critic, _ = models.load_actor_critic(preset, "theta_meta")
+    base_cfg = selection.chosen_config(preset)
+    episodes_path = args.out / f"oracle_{preset.name}_episodes.csv"
+    done = pd.read_csv(episodes_path) if episodes_path.exists() else pd.DataFrame(columns=["variant", "seed"])
+    t_start = time.perf_counter()
+    for variant in args.variants:
+        have = done[done["variant"] == variant]
+        if set(have["seed"]) >= set(seeds):
+            print(f"{variant}: {len(seeds)} episodes already in {episodes_path.name}", flush=True)
+            continue
+        agent = make_agent(variant, preset, meta, critic, base_cfg)
+        t0 = time.perf_counter()
+        ep, _ = evaluate(preset, "dynamic", agent, seeds, n_jobs=args.jobs, desc=f"oracle probe {variant}")
+        ep = ep.assign(variant=variant, seconds_per_episode=(time.perf_counter() - t0) * args.jobs / len(seeds))
+        done = pd.concat([done[done["variant"] != variant], ep], ignore_index=True)
+        results.write_csv(episodes_path, done)
+        print(f"{variant}: return {ep['reward'].mean():.1f}, crashes {ep['collided'].mean():.2f}, "
+              f"V {ep['mean_speed'].mean():.3f}, {ep['seconds_per_episode'].iloc[0]:.0f} s per episode", flush=True)
+
+    done = pd.read_csv(episodes_path)  # the summary reads the file, so a resumed probe summarises the same numbers
+    by = {v: g.set_index("seed").loc[seeds] for v, g in done.groupby("variant") if v in args.variants}
+    rows = []
+    for v in args.variants:
+        g = by[v]
+        row = {"variant": v, "episodes": len(g), "mean_return": float(g["reward"].mean()),
+               "crash_rate": float(g["collided"].mean()), "mean_speed": float(g["mean_speed"].mean()),
+               "seconds_per_episode": float(g["seconds_per_episode"].iloc[0])}  # wall x processes / episodes
+        if v != "meta":
+            d = stats.paired_difference(g["reward"].to_numpy(), by["meta"]["reward"].to_numpy())
+            row.update({"minus_meta": d["mean"], "minus_meta_ci_lo": d["ci_lo"], "minus_meta_ci_hi": d["ci_hi"]})
+        rows.append(row)
+    summary = {"stage03_setting": f"{preset.oracle_rollouts}/{preset.oracle_replan}",
+               "step": base_cfg.label(), "validation_seeds": [int(s) for s in seeds], "variants": rows}
+    params = {**vars(args), "out": str(args.out)}
+    results.write_json(args.out / f"oracle_{preset.name}.json",
+                       {**summary, "provenance": results.provenance(preset, params, seeds,
+                                                                    time.perf_counter() - t_start)})
+    print(pd.DataFrame(rows).round(2).to_string(index=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    sys.exit(main())
