@@ -264,8 +264,19 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
     pd.DataFrame([{"claim": "COLA beats base", "paper": "p", "ours (95 % CI)": "+1 [+0.5, +2]", "test": "t",
                    "verdict": "reproduced"}]).to_csv(seed0 / "claims.csv", index=False)
     one = mod.block_headline()
-    assert "only training seed run so far" in one and "| COLA beats base | reproduced |" in one
-    assert "2 of 2 bars pass." in one and "One training seed so far" in mod.block_claims()
+    assert "| claim | seed 0 |" in one and "| COLA beats base | reproduced |" in one
+    assert "seed 0: 2 of 2 bars pass; seed 1: not run; seed 2: 1 of 2 bars pass." in one
+    assert "Seed 0 only" in mod.block_claims()
+    # a second seed run's claims add its column; a claim it lacks says so
+    seed2 = tmp_path / "results" / "default-seed2" / "07_report"
+    seed2.mkdir(parents=True)
+    pd.DataFrame([{"claim": "COLA beats base", "paper": "p", "ours (95 % CI)": "-1 [-2, +0.5]", "test": "t",
+                   "verdict": "untested (policies below bar: theta_c)"},
+                  {"claim": "K = 10 best", "paper": "p", "ours (95 % CI)": "+1 [-1, +2]", "test": "t",
+                   "verdict": "inconclusive"}]).to_csv(seed2 / "claims.csv", index=False)
+    two = mod.block_headline()
+    assert "| claim | seed 0 | seed 2 |" in two and "| COLA beats base | reproduced | untested |" in two
+    assert "| K = 10 best | not in this run | inconclusive |" in two
     study = tmp_path / "results" / "default" / "08_seed_study"
     study.mkdir(parents=True)
     pd.DataFrame([{"claim": "COLA beats base", "paper": "p", "seed 0": "reproduced: +1 [+0.5, +2]",

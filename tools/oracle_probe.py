@@ -47,7 +47,7 @@ def parse_variant(text: str) -> tuple[int, int, str | None, float | None] | None
     return rollouts, replan, rule, size
 
 
-def make_agent(variant: str, preset, meta, critic, base_cfg):
+def make_agent(variant: str, meta, critic, base_cfg):
     from colalib.adapt import selection
     from colalib.adapt.baselines import OracleAgent
     from colalib.adapt.cola import ExactCOLA
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         if set(have["seed"]) >= set(seeds):
             print(f"{variant}: {len(seeds)} episodes already in {episodes_path.name}", flush=True)
             continue
-        agent = make_agent(variant, preset, meta, critic, base_cfg)
+        agent = make_agent(variant, meta, critic, base_cfg)
         t0 = time.perf_counter()
         ep, _ = evaluate(preset, "dynamic", agent, seeds, n_jobs=args.jobs, desc=f"oracle probe {variant}")
         ep = ep.assign(variant=variant, seconds_per_episode=(time.perf_counter() - t0) * args.jobs / len(seeds))

@@ -310,8 +310,9 @@ def _figure_md(name: str) -> str | None:
     return path.read_text().strip() if path.exists() else None
 
 
-def _seed0_claims() -> Path:
-    return ROOT / "results/default/07_report/claims.csv"
+def _run_claims(name: str) -> Path:
+    """A training seed run's own claims table (its stage 07 ``claims.csv``)."""
+    return ROOT / "results" / name / "07_report" / "claims.csv"
 
 
 def block_claims() -> str | None:
@@ -324,19 +325,19 @@ def block_claims() -> str | None:
     text = _figure_md("claims.md")
     if (ROOT / "results/default/08_seed_study/manifest.json").exists() and text is not None:
         return text[text.index("| claim"):]
-    if not _seed0_claims().exists():
+    if not _run_claims("default").exists():
         return None
     import inspect
 
     from colalib.report import stats
 
-    table = pd.read_csv(_seed0_claims())
+    table = pd.read_csv(_run_claims("default"))
     summary = ROOT / "results/default/03_cola_vs_baselines/summary.csv"
     n = pd.read_csv(summary)["n"] if summary.exists() else None
     episodes = "" if n is None else \
         f"stage 03 compares {n.min() if n.min() == n.max() else f'{n.min()}-{n.max()}'} paired episodes per method, "
     n_boot = inspect.signature(stats.bootstrap_ci).parameters["n_boot"].default
-    return ("**One training seed so far**: the training-seed study (stage 08: root seeds 0, 1, 2, per seed and "
+    return ("**Seed 0 only**: the training-seed study (stage 08: root seeds 0, 1, 2, per seed and "
             "pooled) is not shipped yet, so this is the root-seed-0 run's own table "
             f"(`results/default/07_report/claims.csv`, `colalib.report.claims`; {episodes}95 % paired-bootstrap CIs, "
             f"{n_boot:,} resamples).\n\n" + to_markdown(table).strip())
@@ -504,7 +505,7 @@ def block_headline() -> str:
 
     path = ROOT / "results/default/08_seed_study/claims_by_seed.csv"
     if not path.exists():
-        return _headline_one_seed()
+        return _headline_before_study()
     table = pd.read_csv(path)
     seeds = [c for c in table.columns if c.startswith("seed ")]
     lines = ["What reproduced (`results/default/08_seed_study/claims_by_seed.csv`; `paper_figures/claims.md` has the "
@@ -513,10 +514,7 @@ def block_headline() -> str:
     for _, r in table.iterrows():
         lines.append(f"| {r['claim']} | {r['pooled verdict']} | {r['agree']} | "
                      + " | ".join(_short(str(r[c]).split(": ")[0]) for c in seeds) + " |")
-    cells = [f"seed {seed}: {_bars_passed(name) or 'not run'}" for name, seed in SEED_RUNS]
-    lines += ["", "Competence of the policies under the claims (`results/default*/01_meta_training/competence.csv`; "
-              "the per-bar table is under Policies): " + "; ".join(cells) + "."]
-    return "\n".join(lines)
+    return "\n".join(lines + ["", _competence_line()])
 
 
 def _bars_passed(name: str) -> str | None:
@@ -530,23 +528,30 @@ def _bars_passed(name: str) -> str | None:
     return f"{int(c['passed'].sum())} of {len(c)} bars pass"
 
 
-def _headline_one_seed() -> str:
-    """The first screen before the seed study is shipped: the root-seed-0 run's verdicts (stage 07's
-    ``claims.csv``) beside its competence bars."""
+def _competence_line() -> str:
+    """How many competence bars each training seed's policies pass, one line under either headline."""
+    cells = [f"seed {seed}: {_bars_passed(name) or 'not run'}" for name, seed in SEED_RUNS]
+    return ("Competence of the policies under the claims (`results/default*/01_meta_training/competence.csv`; the "
+            "per-bar table is under Policies): " + "; ".join(cells) + ".")
+
+
+def _headline_before_study() -> str:
+    """The first screen before the seed study is shipped: each training seed run's own verdicts (its stage 07
+    ``claims.csv``), one column per run shipped so far, and the competence bars of every seed."""
     import pandas as pd
 
-    if not _seed0_claims().exists():
+    runs = [(name, seed) for name, seed in SEED_RUNS if _run_claims(name).exists()]
+    if not runs:
         return "No default run is shipped yet (`make figures` makes one)."
-    table = pd.read_csv(_seed0_claims())
-    lines = ["What reproduced at root seed 0, the only training seed run so far (`results/default/07_report/"
-             "claims.csv`; the CIs are in the claims table below; stage 08's three-seed study is not shipped yet):",
-             "", "| claim | verdict (seed 0) |", "|---|---|"]
-    lines += [f"| {r['claim']} | {_short(str(r['verdict']))} |" for _, r in table.iterrows()]
-    bars = _bars_passed("default")
-    if bars:
-        lines += ["", "Competence of the policies under these claims (`results/default/01_meta_training/"
-                      f"competence.csv`; the per-bar table is under Policies): {bars}."]
-    return "\n".join(lines)
+    verdicts = {seed: pd.read_csv(_run_claims(name)).set_index("claim")["verdict"] for name, seed in runs}
+    claims = list(dict.fromkeys(c for v in verdicts.values() for c in v.index))
+    lines = ["What reproduced in each training seed run shipped so far (`results/default*/07_report/claims.csv`; "
+             "seed 0's CIs are in the claims table below; stage 08's three-seed study, with the pooled verdicts, is "
+             "not shipped yet):", "", "| claim | " + " | ".join(f"seed {seed}" for _, seed in runs) + " |",
+             "|---|" + "---|" * len(runs)]
+    lines += [f"| {c} | " + " | ".join(_short(str(v.get(c, "not in this run"))) for v in verdicts.values()) + " |"
+              for c in claims]
+    return "\n".join(lines + ["", _competence_line()])
 
 
 BLOCKS = {"headline": block_headline, "paper-cost": block_paper_cost, "claims": block_claims,
