@@ -50,3 +50,30 @@ def test_probe_pairs_each_variant_with_meta_on_validation_seeds_and_resumes(tmp_
     assert mod.main(["--preset", "smoke", "--seeds", "2", "--variants", "2/10", "--out", str(tmp_path)]) == 0
     again = json.loads((tmp_path / "oracle_smoke.json").read_text())
     assert again["variants"] == summary["variants"][:2]
+
+
+def test_summary_only_covers_the_finished_variants_and_names_the_rest(tmp_path, monkeypatch):
+    """A probe stopped part-way: ``--summary-only`` evaluates nothing, summarises the variants with every validation
+    seed, lists the others as not run, and needs meta's episodes to pair with."""
+    from colalib.pipeline.config import get_preset
+    from colalib.pipeline.seeding import cola_validation_seeds
+
+    mod = _probe()
+    monkeypatch.setattr("colalib.sim.rollout.evaluate", lambda *a, **k: pytest.fail("evaluated"))
+    with pytest.raises(SystemExit, match="no episodes yet"):
+        mod.main(["--preset", "smoke", "--seeds", "2", "--summary-only", "--out", str(tmp_path)])
+    seeds = cola_validation_seeds(get_preset("smoke"), 2)
+    rows = [{"variant": v, "seed": s, "reward": r, "steps": 10, "mean_speed": 0.5, "collided": False, "n_out": 0,
+             "seconds_per_episode": 2.0, "cpu_seconds_per_episode": 1.5}
+            for v, rs in (("meta", (1.0, 3.0)), ("4/5", (2.0, 6.0)), ("16/5", (9.0,))) for s, r in zip(seeds, rs)]
+    results.write_csv(tmp_path / "oracle_smoke_episodes.csv", pd.DataFrame(rows[2:]))  # no meta yet
+    with pytest.raises(SystemExit, match="theta_meta has not run"):
+        mod.main(["--preset", "smoke", "--seeds", "2", "--summary-only", "--out", str(tmp_path)])
+    results.write_csv(tmp_path / "oracle_smoke_episodes.csv", pd.DataFrame(rows))
+    assert mod.main(["--preset", "smoke", "--seeds", "2", "--summary-only", "--variants", "4/5", "16/5", "4/1",
+                     "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "oracle_smoke.json").read_text())
+    assert [r["variant"] for r in summary["variants"]] == ["meta", "4/5"]
+    assert summary["not_run"] == ["16/5", "4/1"]
+    four = summary["variants"][1]
+    assert four["minus_meta"] == pytest.approx(2.0) and four["cpu_seconds_per_episode"] == 1.5

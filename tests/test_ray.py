@@ -2,11 +2,12 @@
 gives what the local processes give, for evaluation and for training.
 
 Both tests are in this one file so that ``pytest -n 2 --dist loadfile`` (``make test``) runs them on one worker,
-and they share one Ray instance (the backend starts it at its first use and reuses it; the fixture stops it after
+and they share one Ray instance (the fixture starts it, the backend reuses it, the fixture stops it after
 the last test), so that its ~10 s start is paid once.
 """
 
 import dataclasses
+import os
 
 import pandas as pd
 import pytest
@@ -21,9 +22,24 @@ SMOKE = get_preset("smoke")
 TINY = dataclasses.replace(SMOKE, name="unit-tiny", dagger_episodes=1, dagger_steps=12, dagger_rounds=0)
 
 
+#: Ray gives a local node a fixed 30 s to register (``ray/_private/node.py``); beside a running pipeline on a 2-core
+#: machine that ran out once in CI ("The current node timed out during startup"). The fixture starts the instance
+#: the way ``parallel.ray_init`` does (which then reuses it) and tries again on that one error. The retry lives
+#: here, not in ``colalib``: every stage and model key hashes the code of the modules it imports.
+START_ATTEMPTS = 3
+
+
 @pytest.fixture(scope="module")
 def ray():
     ray = pytest.importorskip("ray")
+    for attempt in range(1, 0 if os.environ.get("RAY_ADDRESS") else START_ATTEMPTS + 1):  # a cluster: the backend's
+        try:
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            break
+        except Exception as err:  # Ray raises a bare Exception for this
+            ray.shutdown()
+            if "timed out during startup" not in str(err) or attempt == START_ATTEMPTS:
+                raise
     yield ray
     ray.shutdown()
 

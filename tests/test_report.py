@@ -300,3 +300,35 @@ def test_claims_on_policies_below_their_bars_are_untested():
     assert "key" not in judged
     assert claims.judge(rows, claims.below_bar(None))["verdict"].tolist() == rows["verdict"].tolist()
     assert set(claims.RESTS_ON) == set(claims.PAPER)
+
+
+def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, monkeypatch):
+    import importlib.util
+    import json
+
+    from colalib.pipeline import results
+
+    spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    assert mod.block_oracle_probe() is None
+    (tmp_path / "results" / "probes").mkdir(parents=True)
+    row = {"episodes": 8, "mean_return": 100.0, "crash_rate": 0.0, "mean_speed": 0.8, "seconds_per_episode": 40.0}
+    summary = {"stage03_setting": "4/5", "step": "fixed alpha=1", "validation_seeds": list(range(8)),
+               "variants": [{"variant": "meta", **row, "cpu_seconds_per_episode": 3.0},
+                            {"variant": "4/5/tr=0.05", **row, "mean_return": 103.5, "cpu_seconds_per_episode": 151.2,
+                             "minus_meta": 3.5, "minus_meta_ci_lo": -1.25, "minus_meta_ci_hi": 8.0},
+                            {"variant": "4/1", **row, "cpu_seconds_per_episode": float("nan"),
+                             "minus_meta": 0.0, "minus_meta_ci_lo": -1.0, "minus_meta_ci_hi": 1.0}],
+               "not_run": ["16/5"], "provenance": {"commit": "0123456789abcdef"}}
+    (tmp_path / "results" / "probes" / "oracle_default.json").write_text(json.dumps(summary))
+    body = mod.block_oracle_probe()
+    assert "probed on 8 of stage 03's validation seeds" in body and "commit 0123456789ab" in body
+    assert "stage 03 runs 4 futures, re-solved every 5 steps" in body
+    assert "| unadapted theta_meta | 8 | 100.0 | 0.00 | 3 |  |" in body
+    assert ("| 4 futures, re-solved every 5 steps, step trust region, KL 0.05 | 8 | 103.5 | 0.00 | 151 | "
+            "+3.5 [-1.2, +8.0] |") in body
+    assert ("| 4 futures, re-solved every 1 steps, step stage 03's (fixed alpha=1) | 8 | 100.0 | 0.00 | "
+            "(40 wall) |") in body
+    assert "Not run (the probe stopped first): 16 futures, re-solved every 5 steps" in body

@@ -305,6 +305,43 @@ def block_cola() -> str | None:
     return "\n".join(lines)
 
 
+def block_oracle_probe() -> str | None:
+    """The oracle's settings probed on stage 03's validation seeds (``tools/oracle_probe.py``, its summary json)."""
+    m = _load("results/probes/oracle_default.json")
+    if m is None:
+        return None
+
+    def setting(v: str) -> str:
+        if v == "meta":
+            return "unadapted theta_meta"
+        parts = v.split("/")
+        step = {"tr": "trust region, KL", "fixed": "fixed, alpha"}
+        rule = (f"{step[parts[2].split('=')[0]]} {parts[2].split('=')[1]}" if len(parts) == 3
+                else f"stage 03's ({m['step']})")
+        return f"{parts[0]} futures, re-solved every {parts[1]} steps, step {rule}"
+
+    def cost(r: dict) -> str:
+        cpu = r.get("cpu_seconds_per_episode")
+        return f"{cpu:.0f}" if cpu is not None and cpu == cpu else f"({r['seconds_per_episode']:.0f} wall)"
+
+    n = len(m["validation_seeds"])
+    lines = [f"The oracle's settings, probed on {n} of stage 03's validation seeds (disjoint from its evaluation "
+             f"seeds), each paired with unadapted theta_meta (`tools/oracle_probe.py`, "
+             f"`results/probes/oracle_default.json`, commit {_commit(m['provenance']['commit'])}); stage 03 runs "
+             f"{m['stage03_setting'].replace('/', ' futures, re-solved every ')} steps. CPU seconds are one "
+             "process's per H-step episode.", "",
+             "| oracle setting | episodes | mean return | crash rate | CPU s per episode | "
+             "setting - meta [95 % CI] |", "|---|---|---|---|---|---|"]
+    for r in m["variants"]:
+        diff = (f"{r['minus_meta']:+.1f} [{r['minus_meta_ci_lo']:+.1f}, {r['minus_meta_ci_hi']:+.1f}]"
+                if "minus_meta" in r else "")
+        lines.append(f"| {setting(r['variant'])} | {r['episodes']} | {r['mean_return']:.1f} | "
+                     f"{r['crash_rate']:.2f} | {cost(r)} | {diff} |")
+    if m.get("not_run"):
+        lines += ["", "Not run (the probe stopped first): " + "; ".join(setting(v) for v in m["not_run"]) + "."]
+    return "\n".join(lines)
+
+
 def _figure_md(name: str) -> str | None:
     path = ROOT / "paper_figures" / name
     return path.read_text().strip() if path.exists() else None
@@ -557,6 +594,7 @@ def _headline_before_study() -> str:
 BLOCKS = {"headline": block_headline, "paper-cost": block_paper_cost, "claims": block_claims,
           "k-tradeoff": block_k_tradeoff,
           "speed": block_speed, "scaling": block_scaling, "classifier": block_classifier, "cola": block_cola,
+          "oracle-probe": block_oracle_probe,
           "cola-step": block_cola_step, "policies": block_policies, "seed-competence": block_seed_competence,
           "bench": block_bench,
           "stage-times": block_stage_times, "mode-check": block_mode_check, "status": block_status}

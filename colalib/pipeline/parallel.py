@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import warnings
 
 
 def split_tasks(seeds: list, n_jobs: int, tasks_per_worker: int | None = None) -> list[list]:
@@ -26,37 +25,14 @@ def default_backend() -> str:
     return "ray" if os.environ.get("RAY_ADDRESS") else "joblib"
 
 
-#: How many times a local Ray instance is started before its startup error is raised. Ray gives its raylet a
-#: fixed 30 s to register (``ray/_private/node.py``); on a 2-core machine that is busy (a pipeline beside the
-#: test suite) that was seen to run out once, and a second start succeeded.
-RAY_LOCAL_START_ATTEMPTS = 3
-
-
 def ray_init(n_cpus: int) -> None:
-    """Connect to the cluster at ``RAY_ADDRESS``, or start a local instance with ``n_cpus`` CPUs (once).
-
-    A local instance whose node times out during startup is shut down and started again, up to
-    ``RAY_LOCAL_START_ATTEMPTS`` times; a cluster address is tried once (its failure is the cluster's to fix)."""
+    """Connect to the cluster at ``RAY_ADDRESS``, or start a local instance with ``n_cpus`` CPUs (once)."""
     import ray
 
-    if ray.is_initialized():
-        return
-    address = os.environ.get("RAY_ADDRESS")
-    kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
-    if address:
-        ray.init(address=address, **kwargs)
-        return
-    for attempt in range(1, RAY_LOCAL_START_ATTEMPTS + 1):
-        try:
-            ray.init(num_cpus=n_cpus, **kwargs)
-            return
-        except Exception as err:  # Ray raises a bare Exception for this
-            if "timed out during startup" not in str(err) or attempt == RAY_LOCAL_START_ATTEMPTS:
-                raise
-            warnings.warn(f"local Ray instance timed out during startup (attempt {attempt} of "
-                          f"{RAY_LOCAL_START_ATTEMPTS}, machine busy?); starting it again", RuntimeWarning,
-                          stacklevel=2)
-            ray.shutdown()
+    if not ray.is_initialized():
+        address = os.environ.get("RAY_ADDRESS")
+        ray.init(address=address, **({} if address else {"num_cpus": n_cpus}), include_dashboard=False,
+                 log_to_driver=False, configure_logging=False)
 
 
 def run_jobs(fn, jobs: list[tuple], backend: str | None = None, cpus_per_job: int = 1) -> list:
