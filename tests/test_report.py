@@ -332,3 +332,35 @@ def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, 
     assert ("| 4 futures, re-solved every 1 steps, step stage 03's (fixed alpha=1) | 8 | 100.0 | 0.00 | "
             "(40 wall) |") in body
     assert "Not run (the probe stopped first): 16 futures, re-solved every 5 steps" in body
+
+
+def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_is_older(tmp_path, monkeypatch):
+    import importlib.util
+    import json
+
+    from colalib.pipeline import results
+
+    spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    assert mod.block_stage_times() is None
+    for preset, stage, secs, commit in (("default", "01_meta_training", 100.4, "a" * 40),
+                                        ("default", "03_cola_vs_baselines", 50.0, "b" * 40 + "+dirty"),
+                                        ("default-seed2", "01_meta_training", 200.0, "c" * 40)):
+        out = tmp_path / "results" / preset / stage
+        out.mkdir(parents=True)
+        (out / "manifest.json").write_text(json.dumps({"git_commit": commit, "wall_time_s": secs - 5}))
+        (out / "stage.json").write_text(json.dumps({"seconds": secs}))
+    body = mod.block_stage_times()
+    assert "| stage | seed 0 | seed 1 | seed 2 |" in body
+    assert f"| 01_meta_training | 100 s (`{'a' * 12}`) | not run | 200 s (`{'c' * 12}`) |" in body
+    assert f"| 03_cola_vs_baselines | 50 s (`{'b' * 12}+dirty`) | not run | not run |" in body
+    assert "Stage 01 was resumed" not in body  # no model files to read
+    bench = tmp_path / "results" / "benchmarks"
+    bench.mkdir(parents=True)
+    cold = {"preset": "default", "commit": "d" * 40, "cpus": 2, "total_seconds": 600.0, "setup_seconds": 30.0}
+    (bench / "make_figures_cold.json").write_text(json.dumps(cold))
+    assert "not produced by one cold run; the last timed cold run, of earlier code" in mod.block_stage_times()
+    (bench / "make_figures_cold.json").write_text(json.dumps({**cold, "commit": "b" * 40}))
+    assert f"Cold `make figures PRESET=default` on a fresh clone of `{'b' * 12}`" in mod.block_stage_times()

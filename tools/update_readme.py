@@ -83,28 +83,68 @@ def block_cola_step() -> str | None:
     ])
 
 
+SEED_RUNS = (("default", 0), ("default-seed1", 1), ("default-seed2", 2))
+"""The training-seed study of stage 01: the default preset at root seeds 0, 1 and 2 (``config.get_preset``)."""
+
+
+def _stage01_compute(preset: str) -> str | None:
+    """Stage 01's training wall time as its model files record it, summed over resumed calls (a stage record
+    counts only the call that finished the stage): the warm start (behaviour cloning and DAgger), the RL models,
+    the objective ablation's models (seed 0 only), the Q functions; None while one is missing."""
+    from colalib.learn import modelfile
+
+    folder = ROOT / "results" / preset / "models"
+    rl = sorted(f.stem for f in folder.glob("theta_*.pt"))
+    ablation = [stem for stem in rl if stem.endswith(("_clip", "_sign"))]
+    parts = {"warm start": ["warmstart"], "RL models": [stem for stem in rl if stem not in ablation],
+             "objective ablation": ablation, "Q_c, Q_r": ["Q_c", "Q_r"]}
+    out = []
+    for label, stems in parts.items():
+        secs = [modelfile.load(folder / f"{stem}.pt")["info"].get("seconds") for stem in stems
+                if (folder / f"{stem}.pt").exists()]
+        if not stems:
+            continue
+        if len(secs) < len(stems) or None in secs:
+            return None
+        out.append(f"{label} {sum(secs):.0f} s")
+    return ", ".join(out)
+
+
 def block_stage_times() -> str | None:
-    rows = []
     t = _load("results/benchmarks/make_test.json")
     cold = _load("results/benchmarks/make_figures_cold.json")
-    for preset in ("default",):
+    runs, commits = {}, set()
+    for preset, seed in SEED_RUNS:
+        label = f"seed {seed}"
         for manifest in sorted((ROOT / "results" / preset).glob("*/manifest.json")):
             m = json.loads(manifest.read_text())
             record = _load(str((manifest.parent / "stage.json").relative_to(ROOT))) or {}
-            short = _commit(m["git_commit"])
             stage_s = f"{record['seconds']:.0f} s" if "seconds" in record else "(no stage record)"
-            rows.append(f"| {manifest.parent.name} | {preset} | {stage_s} | {m['wall_time_s']:.0f} s | `{short}` |")
-    if not rows:
+            runs.setdefault(manifest.parent.name, {})[label] = f"{stage_s} (`{_commit(m['git_commit'])}`)"
+            commits.add(m["git_commit"].removesuffix("+dirty"))
+    if not runs:
         return None
-    lines = ["| stage | preset | papermill run (kernel start to end) | notebook's own wall time | commit |",
-             "|---|---|---|---|---|", *rows]
+    labels = [f"seed {seed}" for _, seed in SEED_RUNS]
+    lines = ["Each stage's papermill run (kernel start to end, its `stage.json`) and the commit its manifest records, "
+             "per training-seed run:", "", "| stage | " + " | ".join(labels) + " |",
+             "|---|" + "---|" * len(labels)]
+    lines += [f"| {stage} | " + " | ".join(row.get(label, "not run") for label in labels) + " |"
+              for stage, row in sorted(runs.items())]
+    compute = [(f"seed {seed}", _stage01_compute(preset)) for preset, seed in SEED_RUNS]
+    compute = [f"{label}: {c}" for label, c in compute if c]
+    if compute:
+        lines += ["", "Stage 01 was resumed from its checkpoints across sessions, and its record counts the last call "
+                  "only; its models' files record their training wall time summed over calls (`info.seconds`): "
+                  + "; ".join(compute) + "."]
     if cold:
-        lines += ["", f"Cold `make figures PRESET={cold['preset']}` on a fresh clone of `{cold['commit'][:12]}` "
-                  f"(`tools/cold_figures.py`, {cold['cpus']} CPUs): **{cold['total_seconds'] / 60:.1f} min** in all, "
-                  f"of which setup (venv from `environment.lock`) {cold['setup_seconds']:.0f} s."]
+        run = (f"`make figures PRESET={cold['preset']}` on a fresh clone of `{cold['commit'][:12]}` "
+               f"(`tools/cold_figures.py`, {cold['cpus']} CPUs): **{cold['total_seconds'] / 60:.1f} min** in all, of "
+               f"which setup (venv from `environment.lock`) {cold['setup_seconds']:.0f} s.")
+        lines += ["", f"Cold {run}" if cold["commit"] in commits else
+                  "The shipped stages were not produced by one cold run; the last timed cold run, of earlier code "
+                  f"than theirs: {run}"]
         if cold.get("jobs", 1) > 1:
-            lines[-1] += (f" Stages ran up to {cold['jobs']} at a time (`JOBS={cold['jobs']}`), so the stage times "
-                          "above overlap and add up to more than the total.")
+            lines[-1] += f" Stages ran up to {cold['jobs']} at a time (`JOBS={cold['jobs']}`)."
         if "speed_probe_conv_per_s" in cold:
             probe = cold["speed_probe_conv_per_s"]
             lines[-1] += (f" Machine speed that day (`tools/cold_figures.py` PROBE, the actor's first convolution on "
@@ -497,8 +537,6 @@ def block_paper_cost() -> str | None:
     return "\n".join(lines)
 
 
-SEED_RUNS = (("default", 0), ("default-seed1", 1), ("default-seed2", 2))
-"""The training-seed study of stage 01: the default preset at root seeds 0, 1 and 2 (``config.get_preset``)."""
 
 
 def block_seed_competence() -> str | None:
