@@ -209,17 +209,25 @@ def test_pooled_runs_keep_their_episodes_apart_and_one_run_is_its_own_table():
         claims._Runs([])
 
 
-def test_readme_blocks_are_up_to_date_with_the_result_files():
-    """Every generated README block equals what tools/update_readme.py makes of the result files now (but
-    stage-times, which quotes the last `make test` wall time, rewritten at the end of every `make test`)."""
+def _update_readme():
+    """tools/update_readme.py as a module (it is a script, not part of colalib)."""
     import importlib.util
-    import re
 
     from colalib.pipeline import results
 
     spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod
+
+
+def test_readme_blocks_are_up_to_date_with_the_result_files():
+    """Every generated README block equals what tools/update_readme.py makes of the result files now (but
+    stage-times, which quotes the last `make test` wall time, rewritten at the end of every `make test`)."""
+    import re
+
+
+    mod = _update_readme()
     text = mod.README.read_text()
     for name, fn in mod.BLOCKS.items():
         body = fn()
@@ -233,15 +241,11 @@ def test_readme_blocks_are_up_to_date_with_the_result_files():
 def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monkeypatch):
     """The training-seed block reads each seed's competence.csv, shows every (policy, weather) row per seed, and
     names the command for a seed not run yet."""
-    import importlib.util
 
     import pandas as pd
 
-    from colalib.pipeline import results
 
-    spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _update_readme()
     monkeypatch.setattr(mod, "ROOT", tmp_path)
     assert mod.block_seed_competence() is None
     for name, reward, passed in (("default", 120.0, True), ("default-seed2", 90.5, False)):
@@ -303,14 +307,10 @@ def test_claims_on_policies_below_their_bars_are_untested():
 
 
 def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, monkeypatch):
-    import importlib.util
     import json
 
-    from colalib.pipeline import results
 
-    spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _update_readme()
     monkeypatch.setattr(mod, "ROOT", tmp_path)
     assert mod.block_oracle_probe() is None
     (tmp_path / "results" / "probes").mkdir(parents=True)
@@ -335,14 +335,10 @@ def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, 
 
 
 def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_is_older(tmp_path, monkeypatch):
-    import importlib.util
     import json
 
-    from colalib.pipeline import results
 
-    spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _update_readme()
     monkeypatch.setattr(mod, "ROOT", tmp_path)
     assert mod.block_stage_times() is None
     for preset, stage, secs, commit in (("default", "01_meta_training", 100.4, "a" * 40),
