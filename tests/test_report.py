@@ -261,6 +261,12 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
             "90.5 (0.70x driver_14), crashes 0.05: below bar |") in body
     assert "| theta_base | dynamic | 120.0, crashes 0.00: pass | not run yet | 90.5, crashes 0.00: pass |" in body
     assert "--preset default-seed1`" in body and "--preset default-seed2`" not in body
+    assert "warm start's gate" not in body  # no gate file yet
+    pd.DataFrame([{"mode": "rainy", "episodes": 30, "teacher_crash_rate": 0.0, "student_crash_rate": 1 / 30,
+                   "return_ratio": 0.7824, "passed": False}]).to_csv(
+        tmp_path / "results" / "default-seed2" / "01_meta_training" / "warm_start_gate.csv", index=False)
+    assert ("| rainy | not run yet | not run yet | 0.78x, crashes 0.03 vs 0.00 (30 seeds): below bar |"
+            in mod.block_seed_competence())
     # the first screen: each claim's pooled verdict, agreement and per-seed verdicts, and the bars per seed
     assert "No default run is shipped yet" in mod.block_headline()
     seed0 = tmp_path / "results" / "default" / "07_report"

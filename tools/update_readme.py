@@ -561,6 +561,22 @@ def block_seed_competence() -> str | None:
     for (policy, mode), cells in rows.items():
         lines.append(f"| {policy} | {mode} | " + " | ".join(cells.get(seed, "not run yet") for _, seed in SEED_RUNS)
                      + " |")
+    gates = {seed: ROOT / "results" / name / "01_meta_training" / "warm_start_gate.csv" for name, seed in SEED_RUNS}
+    gates = {seed: pd.read_csv(path) for seed, path in gates.items() if path.exists()}
+    if gates:
+        lines += ["", "The warm start's gate per training seed (`warm_start_gate.csv`: the DAgger student against the "
+                  "privileged teacher on the same validation seeds, sampled actions; bar: return >= 0.9x the "
+                  "teacher's, crash rate within 5 points):", "",
+                  "| weather | " + " | ".join(f"seed {seed}" for _, seed in SEED_RUNS) + " |",
+                  "|---|" + "---|" * len(SEED_RUNS)]
+        cells = {}
+        for seed, gate in gates.items():
+            for r in gate.itertuples():
+                cells.setdefault(r.mode, {})[seed] = (
+                    f"{r.return_ratio:.2f}x, crashes {r.student_crash_rate:.2f} vs {r.teacher_crash_rate:.2f} "
+                    f"({r.episodes} seeds): {'pass' if r.passed else 'below bar'}")
+        lines += [f"| {mode} | " + " | ".join(row.get(seed, "not run yet") for _, seed in SEED_RUNS) + " |"
+                  for mode, row in cells.items()]
     missing = [name for name, seed in SEED_RUNS if seed not in found]
     if missing:
         lines += ["", "Not run yet: " + ", ".join(f"`python -m colalib.pipeline run 01_meta_training --preset {m}`"
