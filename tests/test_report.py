@@ -327,17 +327,17 @@ def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, 
                              "minus_meta": 3.5, "minus_meta_ci_lo": -1.25, "minus_meta_ci_hi": 8.0},
                             {"variant": "4/1", **row, "cpu_seconds_per_episode": float("nan"),
                              "minus_meta": 0.0, "minus_meta_ci_lo": -1.0, "minus_meta_ci_hi": 1.0}],
-               "not_run": ["16/5"], "provenance": {"commit": "0123456789abcdef"}}
+               "not_run": ["16/5"], "provenance": {"git_commit": "0123456789abcdef"}}
     (tmp_path / "results" / "probes" / "oracle_default.json").write_text(json.dumps(summary))
     body = mod.block_oracle_probe()
-    assert "probed on 8 of stage 03's validation seeds" in body and "commit 0123456789ab" in body
+    assert "probed on 8 of stage 03's validation seeds" in body and "summarised at commit 0123456789ab" in body
     assert "stage 03 runs 4 futures, re-solved every 5 steps" in body
     assert "| unadapted theta_meta | 8 | 100.0 | 0.00 | 3 |  |" in body
     assert ("| 4 futures, re-solved every 5 steps, step trust region, KL 0.05 | 8 | 103.5 | 0.00 | 151 | "
             "+3.5 [-1.2, +8.0] |") in body
     assert ("| 4 futures, re-solved every 1 steps, step stage 03's (fixed alpha=1) | 8 | 100.0 | 0.00 | "
             "(40 wall) |") in body
-    assert "Not run (the probe stopped first): 16 futures, re-solved every 5 steps" in body
+    assert "Not run yet (the probe resumes from its episodes file): 16 futures, re-solved every 5 steps" in body
 
 
 def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_is_older(tmp_path, monkeypatch):

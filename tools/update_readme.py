@@ -367,7 +367,8 @@ def block_oracle_probe() -> str | None:
     n = len(m["validation_seeds"])
     lines = [f"The oracle's settings, probed on {n} of stage 03's validation seeds (disjoint from its evaluation "
              f"seeds), each paired with unadapted theta_meta (`tools/oracle_probe.py`, "
-             f"`results/probes/oracle_default.json`, commit {_commit(m['provenance']['commit'])}); stage 03 runs "
+             f"`results/probes/oracle_default.json`, summarised at commit "
+             f"{_commit(m['provenance']['git_commit'])}); stage 03 runs "
              f"{m['stage03_setting'].replace('/', ' futures, re-solved every ')} steps. CPU seconds are one "
              "process's per H-step episode.", "",
              "| oracle setting | episodes | mean return | crash rate | CPU s per episode | "
@@ -378,7 +379,8 @@ def block_oracle_probe() -> str | None:
         lines.append(f"| {setting(r['variant'])} | {r['episodes']} | {r['mean_return']:.1f} | "
                      f"{r['crash_rate']:.2f} | {cost(r)} | {diff} |")
     if m.get("not_run"):
-        lines += ["", "Not run (the probe stopped first): " + "; ".join(setting(v) for v in m["not_run"]) + "."]
+        lines += ["", "Not run yet (the probe resumes from its episodes file): "
+                  + "; ".join(setting(v) for v in m["not_run"]) + "."]
     return "\n".join(lines)
 
 
