@@ -29,17 +29,22 @@ TINY = dataclasses.replace(SMOKE, name="unit-tiny", dagger_episodes=1, dagger_st
 START_ATTEMPTS = 3
 
 
-@pytest.fixture(scope="module")
-def ray():
-    ray = pytest.importorskip("ray")
-    for attempt in range(1, 0 if os.environ.get("RAY_ADDRESS") else START_ATTEMPTS + 1):  # a cluster: the backend's
+def _start_local(ray) -> None:
+    for attempt in range(1, START_ATTEMPTS + 1):
         try:
             ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-            break
+            return
         except Exception as err:  # Ray raises a bare Exception for this
             ray.shutdown()
             if "timed out during startup" not in str(err) or attempt == START_ATTEMPTS:
                 raise
+
+
+@pytest.fixture(scope="module")
+def ray():
+    ray = pytest.importorskip("ray")
+    if not os.environ.get("RAY_ADDRESS"):  # a cluster is the backend's to connect to
+        _start_local(ray)
     yield ray
     ray.shutdown()
 

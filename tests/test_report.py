@@ -226,7 +226,6 @@ def test_readme_blocks_are_up_to_date_with_the_result_files():
     stage-times, which quotes the last `make test` wall time, rewritten at the end of every `make test`)."""
     import re
 
-
     mod = _update_readme()
     text = mod.README.read_text()
     for name, fn in mod.BLOCKS.items():
@@ -241,9 +240,7 @@ def test_readme_blocks_are_up_to_date_with_the_result_files():
 def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monkeypatch):
     """The training-seed block reads each seed's competence.csv, shows every (policy, weather) row per seed, and
     names the command for a seed not run yet."""
-
     import pandas as pd
-
 
     mod = _update_readme()
     monkeypatch.setattr(mod, "ROOT", tmp_path)
@@ -315,7 +312,6 @@ def test_claims_on_policies_below_their_bars_are_untested():
 def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, monkeypatch):
     import json
 
-
     mod = _update_readme()
     monkeypatch.setattr(mod, "ROOT", tmp_path)
     assert mod.block_oracle_probe() is None
@@ -342,7 +338,6 @@ def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, 
 
 def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_is_older(tmp_path, monkeypatch):
     import json
-
 
     mod = _update_readme()
     monkeypatch.setattr(mod, "ROOT", tmp_path)

@@ -93,16 +93,18 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     preset = get_preset(args.preset)
     seeds = cola_validation_seeds(preset, args.seeds)
-    meta, critic, _ = models.load_actor_critic(preset, "theta_meta")
     base_cfg = selection.chosen_config(preset)
     episodes_path = args.out / f"oracle_{preset.name}_episodes.csv"
     done = pd.read_csv(episodes_path) if episodes_path.exists() else pd.DataFrame(columns=["variant", "seed"])
     t_start = time.perf_counter()
+    meta = critic = None  # loaded when a variant is to be evaluated (never with --summary-only)
     for variant in [] if args.summary_only else args.variants:
         have = done[done["variant"] == variant]
         if set(have["seed"]) >= set(seeds):
             print(f"{variant}: {len(seeds)} episodes already in {episodes_path.name}", flush=True)
             continue
+        if meta is None:
+            meta, critic, _ = models.load_actor_critic(preset, "theta_meta")
         agent = make_agent(variant, meta, critic, base_cfg)
         t0, c0 = time.perf_counter(), time.process_time()
         ep, _ = evaluate(preset, "dynamic", agent, seeds, n_jobs=args.jobs, desc=f"oracle probe {variant}")
@@ -130,7 +132,8 @@ def main(argv=None) -> int:
         row = {"variant": v, "episodes": len(g), "mean_return": float(g["reward"].mean()),
                "crash_rate": float(g["collided"].mean()), "mean_speed": float(g["mean_speed"].mean()),
                "seconds_per_episode": float(g["seconds_per_episode"].iloc[0]),  # wall x processes / episodes
-               "cpu_seconds_per_episode": float(g.get("cpu_seconds_per_episode", pd.Series([float("nan")])).iloc[0])}
+               "cpu_seconds_per_episode": float(g["cpu_seconds_per_episode"].iloc[0])
+               if "cpu_seconds_per_episode" in g else float("nan")}  # absent in episodes of an older probe
         if v != "meta":
             d = stats.paired_difference(g["reward"].to_numpy(), by["meta"]["reward"].to_numpy())
             row.update({"minus_meta": d["mean"], "minus_meta_ci_lo": d["ci_lo"], "minus_meta_ci_hi": d["ci_hi"]})

@@ -87,6 +87,15 @@ SEED_RUNS = (("default", 0), ("default-seed1", 1), ("default-seed2", 2))
 """The training-seed study of stage 01: the default preset at root seeds 0, 1 and 2 (``config.get_preset``)."""
 
 
+def _seed_table(lead: list[str], rows: dict[tuple, dict[int, str]], missing: str) -> list[str]:
+    """A markdown table: the columns ``lead``, then one per training-seed run (``SEED_RUNS``); ``rows`` maps each
+    row's lead cells to its cells by root seed (``missing`` where a seed has none)."""
+    names = [*lead, *(f"seed {seed}" for _, seed in SEED_RUNS)]
+    return ["| " + " | ".join(names) + " |", "|" + "---|" * len(names),
+            *("| " + " | ".join([*key, *(cells.get(seed, missing) for _, seed in SEED_RUNS)]) + " |"
+              for key, cells in rows.items())]
+
+
 def _stage01_compute(preset: str) -> str | None:
     """Stage 01's training wall time as its model files record it, summed over resumed calls (a stage record
     counts only the call that finished the stage): the warm start (behaviour cloning and DAgger), the RL models,
@@ -99,12 +108,11 @@ def _stage01_compute(preset: str) -> str | None:
     parts = {"warm start": ["warmstart"], "RL models": [stem for stem in rl if stem not in ablation],
              "objective ablation": ablation, "Q_c, Q_r": ["Q_c", "Q_r"]}
     out = []
-    for label, stems in parts.items():
-        secs = [modelfile.load(folder / f"{stem}.pt")["info"].get("seconds") for stem in stems
-                if (folder / f"{stem}.pt").exists()]
-        if not stems:
-            continue
-        if len(secs) < len(stems) or None in secs:
+    for label, stems in ((label, stems) for label, stems in parts.items() if stems):
+        if not all((folder / f"{stem}.pt").exists() for stem in stems):
+            return None
+        secs = [modelfile.load(folder / f"{stem}.pt")["info"].get("seconds") for stem in stems]
+        if None in secs:
             return None
         out.append(f"{label} {sum(secs):.0f} s")
     return ", ".join(out)
@@ -115,21 +123,16 @@ def block_stage_times() -> str | None:
     cold = _load("results/benchmarks/make_figures_cold.json")
     runs, commits = {}, set()
     for preset, seed in SEED_RUNS:
-        label = f"seed {seed}"
         for manifest in sorted((ROOT / "results" / preset).glob("*/manifest.json")):
             m = json.loads(manifest.read_text())
             record = _load(str((manifest.parent / "stage.json").relative_to(ROOT))) or {}
             stage_s = f"{record['seconds']:.0f} s" if "seconds" in record else "(no stage record)"
-            runs.setdefault(manifest.parent.name, {})[label] = f"{stage_s} (`{_commit(m['git_commit'])}`)"
+            runs.setdefault((manifest.parent.name,), {})[seed] = f"{stage_s} (`{_commit(m['git_commit'])}`)"
             commits.add(m["git_commit"].removesuffix("+dirty"))
     if not runs:
         return None
-    labels = [f"seed {seed}" for _, seed in SEED_RUNS]
     lines = ["Each stage's papermill run (kernel start to end, its `stage.json`) and the commit its manifest records, "
-             "per training-seed run:", "", "| stage | " + " | ".join(labels) + " |",
-             "|---|" + "---|" * len(labels)]
-    lines += [f"| {stage} | " + " | ".join(row.get(label, "not run") for label in labels) + " |"
-              for stage, row in sorted(runs.items())]
+             "per training-seed run:", "", *_seed_table(["stage"], dict(sorted(runs.items())), "not run")]
     compute = [(f"seed {seed}", _stage01_compute(preset)) for preset, seed in SEED_RUNS]
     compute = [f"{label}: {c}" for label, c in compute if c]
     if compute:
@@ -351,14 +354,20 @@ def block_oracle_probe() -> str | None:
     if m is None:
         return None
 
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("oracle_probe", Path(__file__).with_name("oracle_probe.py"))
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+
     def setting(v: str) -> str:
-        if v == "meta":
+        parsed = probe.parse_variant(v)
+        if parsed is None:
             return "unadapted theta_meta"
-        parts = v.split("/")
-        step = {"tr": "trust region, KL", "fixed": "fixed, alpha"}
-        rule = (f"{step[parts[2].split('=')[0]]} {parts[2].split('=')[1]}" if len(parts) == 3
-                else f"stage 03's ({m['step']})")
-        return f"{parts[0]} futures, re-solved every {parts[1]} steps, step {rule}"
+        rollouts, replan, rule, size = parsed
+        step = (f"stage 03's ({m['step']})" if rule is None else
+                f"{'trust region, KL' if rule == 'trust_region' else 'fixed, alpha'} {size:g}")
+        return f"{rollouts} futures, re-solved every {replan} steps, step {step}"
 
     def cost(r: dict) -> str:
         cpu = r.get("cpu_seconds_per_episode")
@@ -539,8 +548,6 @@ def block_paper_cost() -> str | None:
     return "\n".join(lines)
 
 
-
-
 def block_seed_competence() -> str | None:
     """Stage 01's competence bars at each root seed of the study, side by side (each seed's ``competence.csv``)."""
     import pandas as pd
@@ -558,27 +565,20 @@ def block_seed_competence() -> str | None:
     lines = ["Competence per training seed (the default preset at root seeds 0, 1, 2, each in its own results "
              "folder; `results/default*/01_meta_training/competence.csv`; mean reward (for the specialists: its "
              "ratio to the best privileged scripted driver in that weather, bar >= 0.9x), crash rate, bar):", "",
-             "| policy | weather | " + " | ".join(f"seed {seed}" for _, seed in SEED_RUNS) + " |",
-             "|---|---|" + "---|" * len(SEED_RUNS)]
-    for (policy, mode), cells in rows.items():
-        lines.append(f"| {policy} | {mode} | " + " | ".join(cells.get(seed, "not run yet") for _, seed in SEED_RUNS)
-                     + " |")
+             *_seed_table(["policy", "weather"], rows, "not run yet")]
     gates = {seed: ROOT / "results" / name / "01_meta_training" / "warm_start_gate.csv" for name, seed in SEED_RUNS}
     gates = {seed: pd.read_csv(path) for seed, path in gates.items() if path.exists()}
     if gates:
         lines += ["", "The warm start's gate per training seed (`warm_start_gate.csv`: the DAgger student against the "
                   "privileged teacher on the same validation seeds, sampled actions; bar: return >= 0.9x the "
-                  "teacher's, crash rate within 5 points):", "",
-                  "| weather | " + " | ".join(f"seed {seed}" for _, seed in SEED_RUNS) + " |",
-                  "|---|" + "---|" * len(SEED_RUNS)]
+                  "teacher's, crash rate within 5 points):", ""]
         cells = {}
         for seed, gate in gates.items():
             for r in gate.itertuples():
-                cells.setdefault(r.mode, {})[seed] = (
+                cells.setdefault((r.mode,), {})[seed] = (
                     f"{r.return_ratio:.2f}x, crashes {r.student_crash_rate:.2f} vs {r.teacher_crash_rate:.2f} "
                     f"({r.episodes} seeds): {'pass' if r.passed else 'below bar'}")
-        lines += [f"| {mode} | " + " | ".join(row.get(seed, "not run yet") for _, seed in SEED_RUNS) + " |"
-                  for mode, row in cells.items()]
+        lines += _seed_table(["weather"], cells, "not run yet")
     missing = [name for name, seed in SEED_RUNS if seed not in found]
     if missing:
         lines += ["", "Not run yet: " + ", ".join(f"`python -m colalib.pipeline run 01_meta_training --preset {m}`"
