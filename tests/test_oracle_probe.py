@@ -1,6 +1,5 @@
 """tools/oracle_probe.py: the oracle settings probe on validation seeds (smoke models)."""
 
-import importlib.util
 import json
 
 import pandas as pd
@@ -9,15 +8,8 @@ import pytest
 from colalib.pipeline import results
 
 
-def _probe():
-    spec = importlib.util.spec_from_file_location("oracle_probe", results.ROOT / "tools" / "oracle_probe.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_variants_parse_and_bad_ones_name_the_fix():
-    mod = _probe()
+def test_variants_parse_and_bad_ones_name_the_fix(tool):
+    mod = tool("oracle_probe")
     assert mod.parse_variant("meta") is None
     assert mod.parse_variant("16/5") == (16, 5, None, None)
     assert mod.parse_variant("4/1/tr=0.05") == (4, 1, "trust_region", 0.05)
@@ -27,11 +19,11 @@ def test_variants_parse_and_bad_ones_name_the_fix():
             mod.parse_variant(bad)
 
 
-def test_probe_pairs_each_variant_with_meta_on_validation_seeds_and_resumes(tmp_path, monkeypatch):
+def test_probe_pairs_each_variant_with_meta_on_validation_seeds_and_resumes(tool, tmp_path, monkeypatch):
     from colalib.pipeline.config import get_preset
     from colalib.pipeline.seeding import cola_seeds, cola_validation_seeds
 
-    mod = _probe()
+    mod = tool("oracle_probe")
     assert mod.main(["--preset", "smoke", "--seeds", "2", "--variants", "2/10", "2/10/tr=0.05",
                      "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "oracle_smoke.json").read_text())
@@ -52,13 +44,13 @@ def test_probe_pairs_each_variant_with_meta_on_validation_seeds_and_resumes(tmp_
     assert again["variants"] == summary["variants"][:2]
 
 
-def test_summary_only_covers_the_finished_variants_and_names_the_rest(tmp_path, monkeypatch):
+def test_summary_only_covers_the_finished_variants_and_names_the_rest(tool, tmp_path, monkeypatch):
     """A probe stopped part-way: ``--summary-only`` evaluates nothing, summarises the variants with every validation
     seed, lists the others as not run, and needs meta's episodes to pair with."""
     from colalib.pipeline.config import get_preset
     from colalib.pipeline.seeding import cola_validation_seeds
 
-    mod = _probe()
+    mod = tool("oracle_probe")
     monkeypatch.setattr("colalib.sim.rollout.evaluate", lambda *a, **k: pytest.fail("evaluated"))
     with pytest.raises(SystemExit, match="no episodes yet"):
         mod.main(["--preset", "smoke", "--seeds", "2", "--summary-only", "--out", str(tmp_path)])

@@ -336,6 +336,57 @@ def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, 
     assert "Not run yet (the probe resumes from its episodes file): 16 futures, re-solved every 5 steps" in body
 
 
+def _probe_block(tmp_path, monkeypatch, block: str, file: str, summary: dict) -> str:
+    """update_readme's ``block`` rendered from a probe summary ``results/probes/<file>`` (absent first: None)."""
+    import json
+
+    mod = _update_readme()
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    assert getattr(mod, block)() is None
+    (tmp_path / "results" / "probes").mkdir(parents=True, exist_ok=True)
+    (tmp_path / "results" / "probes" / file).write_text(json.dumps(summary))
+    return getattr(mod, block)()
+
+
+def test_temperature_probe_block_gives_each_cell_with_its_paired_difference(tmp_path, monkeypatch):
+    cell = {"run": "default-seed1", "model": "theta_c", "episodes": 60, "crashes": 0, "crash_rate": 0.0,
+            "mean_speed": 0.9651}
+    summary = {"cells": [{**cell, "temperature": 1.0, "mean_return": 141.42},
+                         {**cell, "temperature": 0.5, "mean_return": 122.46, "crashes": 2, "minus_t1": -18.96,
+                          "minus_t1_ci_lo": -40.04, "minus_t1_ci_hi": -1.5}],
+               "seeds_per_cell": 60, "provenance": {"git_commit": "0123456789abcdef"}}
+    body = _probe_block(tmp_path, monkeypatch, "block_temperature_probe", "temperature.json", summary)
+    assert "summarised at commit 0123456789ab" in body and "60 episodes per cell" in body
+    assert "| 1 | theta_c | 1 | 141.4 | 0 of 60 | 0.965 |  |" in body
+    assert "| 1 | theta_c | 0.5 | 122.5 | 2 of 60 | 0.965 | -19.0 [-40.0, -1.5] |" in body
+
+
+def test_maml_probe_block_sets_the_training_step_beside_each_online_episode(tmp_path, monkeypatch):
+    step = {"batch": 64, "kl_mean": 0.05, "p_taken_adapted": 0.8, "p_taken_base": 0.8}
+    summary = {"alpha": 0.01, "K": 10,
+               "training": [{**step, "kl_median": 0.0022}, {**step, "kl_median": 0.0269}],
+               "online": [{"seed": 17, "return": 11.37, "steps": 1200, "collided": False, "kl_median": 7.424,
+                           "kl_mean": 8.7, "repeat_rate": 0.77, "p_repeat_adapted": 0.7764, "p_repeat_base": 0.2242}],
+               "provenance": {"git_commit": "0123456789abcdef"}}
+    body = _probe_block(tmp_path, monkeypatch, "block_maml_probe", "maml_step_default.json", summary)
+    assert "2 inner steps" in body and "support batch of 64 states" in body
+    assert "0.0022 to 0.0269 nats per state" in body and "last K = 10 steps" in body
+    assert "| 17 | 11.4 | no | 7.42 | 0.78 | 0.22 |" in body
+
+
+def test_throughput_lines_show_the_cpu_budget_and_its_ceilings_only_when_measured():
+    mod = _update_readme()
+    old = {"ratio": 1.29}
+    assert mod._cpu_budget_lines(old) == []
+    t = {**old, "cpu_ms_per_env_step": {"env_ms": 1.7, "rollout_forward_ms": 0.35, "update_ms": 2.6,
+                                        "actor_only_update_ms": 1.3},
+         "ceiling_steps_per_s": 430.1, "ceiling_ratio": 1.6, "ceiling_shared_trunk_steps_per_s": 597.0,
+         "ceiling_shared_trunk_ratio": 2.22}
+    lines = mod._cpu_budget_lines(t)
+    assert "| 1.7 | 0.35 | 2.6 | 1.3 |" in lines
+    assert any("430.1 steps/s = **1.6x** the A3C rate" in s and "597.0 steps/s = 2.22x" in s for s in lines)
+
+
 def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_is_older(tmp_path, monkeypatch):
     import json
 

@@ -61,8 +61,24 @@ def _train_throughput_lines() -> list[str]:
             f"{t['end_to_end_ratio']} |",
             *([f"| the vector env alone (16 envs, 2 workers, random actions: the ceiling of any trainer) | "
                f"{t['env_only_steps_per_s']} ({t['env_only_ratio']}x A3C) | |"] if "env_only_steps_per_s" in t else []),
+            *_cpu_budget_lines(t),
             "",
             f"Measured at commit `{_commit(t['provenance']['git_commit'])}`."]
+
+
+def _cpu_budget_lines(t: dict) -> list[str]:
+    """The benchmark's CPU budget per env step and the ceilings it implies (absent in older benchmark files)."""
+    b = t.get("cpu_ms_per_env_step")
+    if b is None:
+        return []
+    return ["", "Where a synchronous trainer's CPU goes (one thread, CPU ms per env step, `cpu_budget`) and the most "
+            "any such trainer could reach on 2 cores, both always busy with no communication (2 / the sum):", "",
+            "| env step | rollout forward (actor, batch 16) | A2C update (actor + critic, forward + backward, Adam) "
+            "| the same update of the actor alone |", "|---|---|---|---|",
+            f"| {b['env_ms']} | {b['rollout_forward_ms']} | {b['update_ms']} | {b['actor_only_update_ms']} |", "",
+            f"Ceiling with the paper's two networks: {t['ceiling_steps_per_s']} steps/s = "
+            f"**{t['ceiling_ratio']}x** the A3C rate above; with one shared trunk for actor and critic (a deviation "
+            f"not made): {t['ceiling_shared_trunk_steps_per_s']} steps/s = {t['ceiling_shared_trunk_ratio']}x."]
 
 
 def block_cola_step() -> str | None:
@@ -393,6 +409,47 @@ def block_oracle_probe() -> str | None:
     return "\n".join(lines)
 
 
+def block_temperature_probe() -> str | None:
+    """The trained RL models at sharpened temperatures on validation-stream seeds (``tools/temperature_probe.py``)."""
+    m = _load("results/probes/temperature.json")
+    if m is None:
+        return None
+    seeds = {name: seed for name, seed in SEED_RUNS}
+    lines = [f"The shipped RL models with their logits divided by a temperature T (`tools/temperature_probe.py`, "
+             f"`results/probes/temperature.json`, summarised at commit {_commit(m['provenance']['git_commit'])}): "
+             f"{m['seeds_per_cell']} episodes per cell in the model's own weather, sampled actions, on seeds of the "
+             "validation stream after those stage 01 chose on (disjoint from every evaluation stream), paired "
+             "with T = 1 (the model as trained).", "",
+             "| seed | model | T | mean return | crashes | mean speed | T - (T = 1) [95 % CI] |",
+             "|---|---|---|---|---|---|---|"]
+    for r in m["cells"]:
+        diff = (f"{r['minus_t1']:+.1f} [{r['minus_t1_ci_lo']:+.1f}, {r['minus_t1_ci_hi']:+.1f}]"
+                if "minus_t1" in r else "")
+        lines.append(f"| {seeds.get(r['run'], r['run'])} | {r['model']} | {r['temperature']:g} | "
+                     f"{r['mean_return']:.1f} | {r['crashes']} of {r['episodes']} | {r['mean_speed']:.3f} | {diff} |")
+    return "\n".join(lines)
+
+
+def block_maml_probe() -> str | None:
+    """The size of MAML's inner step in training and online (``tools/maml_probe.py``, its json)."""
+    m = _load("results/probes/maml_step_default.json")
+    if m is None:
+        return None
+    train, online = m["training"], m["online"]
+    kl = [r["kl_median"] for r in train]
+    lines = [f"MAML's inner step (alpha {m['alpha']:g}), measured by `tools/maml_probe.py` "
+             f"(`results/probes/maml_step_default.json`, commit {_commit(m['provenance']['git_commit'])}): in "
+             f"training, {len(train)} inner steps of the trainer from the shipped theta_MAML, each on its support "
+             f"batch of {train[0]['batch']} states, moved the policy by a median KL(adapted || theta_MAML) of "
+             f"{min(kl):.4f} to {max(kl):.4f} nats per state; online, on windows of the last K = {m['K']} steps of "
+             f"one episode (stage 03's validation seeds):", "",
+             "| episode seed | return | crashed | median KL at the current state (nats) | "
+             "P(repeat the previous action): adapted | theta_MAML |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r['seed']} | {r['return']:.1f} | {'yes' if r['collided'] else 'no'} | {r['kl_median']:.2f} | "
+              f"{r['p_repeat_adapted']:.2f} | {r['p_repeat_base']:.2f} |" for r in online]
+    return "\n".join(lines)
+
+
 def _figure_md(name: str) -> str | None:
     path = ROOT / "paper_figures" / name
     return path.read_text().strip() if path.exists() else None
@@ -650,7 +707,8 @@ def _headline_before_study() -> str:
 BLOCKS = {"headline": block_headline, "paper-cost": block_paper_cost, "claims": block_claims,
           "k-tradeoff": block_k_tradeoff,
           "speed": block_speed, "scaling": block_scaling, "classifier": block_classifier, "cola": block_cola,
-          "oracle-probe": block_oracle_probe,
+          "oracle-probe": block_oracle_probe, "temperature-probe": block_temperature_probe,
+          "maml-probe": block_maml_probe,
           "cola-step": block_cola_step, "policies": block_policies, "seed-competence": block_seed_competence,
           "bench": block_bench,
           "stage-times": block_stage_times, "mode-check": block_mode_check, "status": block_status}

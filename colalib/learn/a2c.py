@@ -3,8 +3,12 @@
 A deviation from the paper (which trains A3C with 12 asynchronous workers), made for two measured reasons: with two
 asynchronous workers every run was a different draw (the claims table changed sign between runs), and a batched
 synchronous update gives more env steps per second on 2 cores (steady state, ``benchmarks/train_throughput.py``:
-1.73x A3C at a00e639 on a loaded machine, 1.29x at 506119c on a free one; the steady-state rate is a difference of
-two timings and swings by 25 % between rounds).
+1.73x A3C at a00e639 on a loaded machine, 1.29x at 506119c on a free one, 1.16x at 72386c6 on a free but slower
+one; the steady-state rate is a difference of two timings and swings by 25 % between rounds). The same benchmark's
+CPU budget (one thread: env step 3.09 ms, rollout forward 0.56 ms, this update 2.65 ms per env step at 72386c6)
+bounds any synchronous trainer of these two networks on 2 cores at 1.41x A3C (1.61x with a shared trunk), and this
+one reaches 82 % of that bound, so overlapping the env with the learner or computing gradients in the env workers
+cannot reach the competent-policies issue's 2.5x.
 The asynchronous trainer stays available (``colalib.learn.a3c``).
 
 One update (CleanRL's ``ppo_atari`` layout without the clipped epochs; SB3's A2C):

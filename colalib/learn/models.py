@@ -101,7 +101,14 @@ the same (79.9 annealed, 78.7 constant)."""
 GAMMA = 0.99
 """Discount of the RL runs (the paper's A3C value)."""
 TEACHER_COEF = 0.0
-"""Weight of the privileged teacher's cross-entropy on car-following states during RL (``A2CConfig.teacher_coef``)."""
+"""Weight of the privileged teacher's cross-entropy on car-following states during RL (``A2CConfig.teacher_coef``).
+Probed once (``tools/teacher_ce_probe.py``, ``results/probes/teacher_ce_default-seed1_theta_c_0.5.json``): seed 1's
+theta_c, whose shipped model misses its bar by a rear-end crash, trained as here but with 0.5. No crash in any of its
+240 training episodes, its six snapshots' 180 validation episodes or 60 probe episodes (the shipped run: 3 of 60 on
+the same probe seeds, and crashes at three of its six snapshots), but slower (V 0.91 against 0.95), so its return on
+the probe seeds sits just above the bar's 0.9x of the 14 m/s driver. One model at one seed is not enough to change
+every model's training, which would retrain every RL model of every seed run: it stays 0 until a probe at more seeds
+and weights (0.2, 0.5) shows it keeps every specialist at its bar."""
 CRITIC_INPUT = "camera"
 """What the RL runs' critic sees (``A2CConfig.critic_input``): ``camera`` (the paper's) or ``privileged`` (an
 asymmetric critic on the simulator state; the model file then holds a camera critic fitted afterwards on the chosen
