@@ -54,8 +54,9 @@ def training_steps(preset, actor, critic, updates: int) -> list[dict]:
                         "p_taken_adapted": float(p_adapted.mean()), "p_taken_base": float(p_base.mean())})
         return out
 
-    cfg = dataclasses.replace(models.a2c_config(preset, "theta_maml"), max_steps=updates * 16 * preset.a2c_envs,
-                              snapshots=0, critic_warmup_steps=0, seed=TRAIN_SEED)
+    cfg = models.a2c_config(preset, "theta_maml")
+    cfg = dataclasses.replace(cfg, max_steps=updates * cfg.n_step * cfg.n_envs, snapshots=0, critic_warmup_steps=0,
+                              seed=TRAIN_SEED)
     maml.adapt = recorded  # the trainer calls maml.adapt through the module (colalib.learn.a2c_maml)
     try:
         a2c.train(cfg, init=(actor, critic), progress=False)

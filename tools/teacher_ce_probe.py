@@ -14,7 +14,8 @@ committed) lets a stopped probe resume, and a finished one re-summarise, without
 
 Writes ``results/probes/teacher_ce_<preset>_<model>_<coef>.json``: the snapshot validation rows, per policy the mean
 return, crashes and mean speed on the probe seeds, the paired differences probe model - shipped model and probe
-model - 0.9 x driver (the competence bar's margin) with 95 % bootstrap CIs (10,000 resamples), and provenance.
+model - 0.9 x driver (the competence bar's margin, ``competence.DRIVER_RATIO``) with 95 % bootstrap CIs (10,000
+resamples), and provenance.
 """
 
 from __future__ import annotations
@@ -26,8 +27,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-BAR = 0.9
-"""The specialists' competence bar: mean return >= 0.9 x the best privileged driver (issue 13)."""
 
 
 def main(argv=None) -> int:
@@ -47,7 +46,7 @@ def main(argv=None) -> int:
     import torch
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from temperature_probe import MODES, probe_seeds
+    from temperature_probe import probe_seeds
 
     from colalib.learn import a2c, models
     from colalib.learn.lockstep import evaluate_policy
@@ -55,11 +54,12 @@ def main(argv=None) -> int:
     from colalib.pipeline import results
     from colalib.pipeline.config import get_preset
     from colalib.report import stats
+    from colalib.report.competence import DRIVER_RATIO
     from colalib.sim.drivers import FAST_MPS, SLOW_MPS, LaneFollower
     from colalib.sim.rollout import evaluate
 
     torch.set_num_threads(1)
-    preset, mode = get_preset(args.preset), MODES[args.model]
+    preset, (mode,) = get_preset(args.preset), models.model_modes(args.model)
     stem = f"teacher_ce_{preset.name}_{args.model}_{args.coef:g}"
     ckpt = args.checkpoint or args.out / f"{stem}.ckpt"
     t0 = time.perf_counter()
@@ -85,12 +85,12 @@ def main(argv=None) -> int:
                             "mean_speed": float(df["mean_speed"].mean()), "episodes": len(df)}
                         for k, df in eps.items()},
            "probe_minus_shipped": stats.paired_difference(reward["probe"], reward["shipped"]),
-           "probe_minus_bar": stats.paired_difference(reward["probe"], BAR * reward["driver"]),
-           "shipped_minus_bar": stats.paired_difference(reward["shipped"], BAR * reward["driver"])}
+           "probe_minus_bar": stats.paired_difference(reward["probe"], DRIVER_RATIO * reward["driver"]),
+           "shipped_minus_bar": stats.paired_difference(reward["shipped"], DRIVER_RATIO * reward["driver"])}
     params = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
     results.write_json(args.out / f"{stem}.json",
                        {**out, "provenance": results.provenance(preset, params, seeds, time.perf_counter() - t0)})
-    print({k: v for k, v in out["policies"].items()}, flush=True)
+    print(out["policies"], flush=True)
     return 0
 
 

@@ -28,7 +28,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-MODES = {"theta_c": "cloudy", "theta_r": "rainy", "theta_base": "dynamic", "theta_maml": "dynamic"}
+PROBED = ("theta_base", "theta_c", "theta_maml", "theta_r")
+"""The RL models judged in one weather (``models.model_modes``), which this probe can sharpen and evaluate."""
 
 
 def probe_seeds(preset, n: int) -> list[int]:
@@ -41,7 +42,7 @@ def probe_seeds(preset, n: int) -> list[int]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", nargs="+", default=["default", "default-seed1", "default-seed2"])
-    p.add_argument("--models", nargs="+", default=["theta_c", "theta_r"], choices=sorted(MODES))
+    p.add_argument("--models", nargs="+", default=["theta_c", "theta_r"], choices=PROBED)
     p.add_argument("--temperatures", nargs="+", type=float, default=[1.0, 0.5, 0.25])
     p.add_argument("--seeds", type=int, default=60)
     p.add_argument("--jobs", type=int, default=2)
@@ -75,10 +76,10 @@ def main(argv=None) -> int:
         if set(have["seed"]) >= set(seeds):
             continue
         actor, _, _ = models.load_actor_critic(preset, model)
+        (mode,) = models.model_modes(model)
         t0 = time.perf_counter()
-        ep = evaluate_policy(preset, MODES[model], sharpen(actor, t), seeds, n_jobs=args.jobs,
-                             desc=f"{run} {model} T={t:g}")
-        ep = ep.assign(run=run, model=model, temperature=t, mode=MODES[model])
+        ep = evaluate_policy(preset, mode, sharpen(actor, t), seeds, n_jobs=args.jobs, desc=f"{run} {model} T={t:g}")
+        ep = ep.assign(run=run, model=model, temperature=t, mode=mode)
         keep = ~((done["run"] == run) & (done["model"] == model) & (done["temperature"] == t))
         done = pd.concat([done[keep], ep], ignore_index=True)
         results.write_csv(path, done)
