@@ -1,13 +1,23 @@
-"""Measure a cold `make figures` the way a researcher meets it: a fresh clone of HEAD, no venv, no models.
+"""Measure a cold `make figures` the way a researcher meets it: a fresh clone of HEAD, no venv, no stale models.
 
-    python3 tools/cold_figures.py [--preset default] [--adopt]
+    python3 tools/cold_figures.py [--preset default] [--workdir DIR] [--adopt] [--keep]
 
-Clones the repository's HEAD into a temporary folder, runs `make figures PRESET=<preset>` there (setup
-included), and writes ``results/benchmarks/make_figures_cold.json`` here: total wall seconds, setup seconds, each
-stage's seconds (from the clone's ``stage.json`` records), the commit and the machine, and the rate of a fixed
-single-thread workload before and after the run (``PROBE``: how fast the machine was that day). With ``--adopt`` it then
-copies the clone's results (``results/<preset>/`` without models, and for default also ``paper_figures/``) into
-this checkout, so the shipped results are exactly those of the measured run.
+Clones the repository's HEAD, runs `make setup` and `make figures PRESET=<preset>` there, and writes
+``results/benchmarks/make_figures_cold.json`` here: total wall seconds, setup seconds, each stage's seconds (from
+the clone's ``stage.json`` records) for the preset and every training-seed run its stage 08 pools, the commit, the
+machine, and the rate of a fixed single-thread workload before and after the run (``PROBE``: how fast the machine
+was that day).
+
+A default run that retrains stage 01 outlasts a session (hours at three training seeds). With ``--workdir DIR`` the
+clone lives in ``DIR/repo`` and the run's ledger in ``DIR/cold_run.json``; started again with the same DIR after
+the run was stopped (a session's end kills it), it continues in that clone where the pipeline left off (finished
+stages are valid and skipped, RL runs resume from their checkpoints), and the ledger adds up the wall time of every
+segment (written every ``LEDGER_EVERY`` seconds, so a killed segment loses at most that much). The ledger refuses a
+clone of another commit. Without ``--workdir`` the clone is a temporary folder, removed at the end unless ``--keep``.
+
+With ``--adopt`` it then copies the clone's results (``results/<preset>/`` and each training-seed run's folder,
+models included, training checkpoints not; for default and paper also ``paper_figures/``) into this checkout, so the
+shipped results are exactly those of the measured run (``.gitignore`` decides which model files git ships).
 """
 
 from __future__ import annotations
@@ -24,6 +34,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+LEDGER_EVERY = 30.0
+"""Seconds between two writes of the running segment's wall time to the ledger."""
 
 
 PROBE = """
@@ -48,55 +60,135 @@ def _speed_probe(python: Path, cwd: Path) -> float:
     return round(float(out.stdout.strip()), 1)
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", default="default")
-    p.add_argument("--adopt", action="store_true", help="copy the clone's results into this checkout")
-    p.add_argument("--keep", action="store_true", help="keep the clone (its path is printed)")
-    p.add_argument("--jobs", type=int, default=2, help="stages at a time (make figures JOBS=...)")
-    args = p.parse_args(argv)
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                            check=True).stdout.strip()
-    work = Path(tempfile.mkdtemp(prefix="cola-cold-"))
-    clone = work / "repo"
-    subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("VIRTUAL_ENV", "PYTHONPATH"))}
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def _git(cwd: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+
+
+def open_ledger(work: Path, commit: str, preset: str) -> dict:
+    """The ledger of the run in ``work`` (a new one for an empty folder). A ledger or clone of another commit or
+    preset raises, naming the fix."""
+    path = work / "cold_run.json"
+    if path.exists():
+        ledger = json.loads(path.read_text())
+        if (ledger["commit"], ledger["preset"]) != (commit, preset):
+            raise SystemExit(f"{work} holds a cold run of {ledger['commit'][:12]} at preset {ledger['preset']!r}, "
+                             f"not of HEAD {commit[:12]} at {preset!r}: pass a new --workdir, or delete {work}")
+        return ledger
+    if (work / "repo").exists():
+        raise SystemExit(f"{work / 'repo'} exists without a ledger: pass a new --workdir, or delete {work}")
+    return {"commit": commit, "preset": preset, "setup_seconds": None, "segments": [], "probe_before": None}
+
+
+def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path: Path) -> None:
+    """Run ``cmd`` (`make figures`) as a new segment of the ledger, writing its elapsed wall time every
+    ``LEDGER_EVERY`` seconds and when it ends. A failing command raises after its segment is recorded."""
+    segment = {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": 0.0, "finished": False}
+    ledger["segments"].append(segment)
     start = time.perf_counter()
-    subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
-    setup_s = time.perf_counter() - start
-    probe_before = _speed_probe(clone / ".venv" / "bin" / "python", clone)
-    start_figures = time.perf_counter()
-    subprocess.run(["make", "figures", f"PRESET={args.preset}", f"JOBS={args.jobs}"], cwd=clone, env=env,
-                   check=True)
-    total_s = setup_s + time.perf_counter() - start_figures  # the probe's seconds are not the researcher's
-    probe_after = _speed_probe(clone / ".venv" / "bin" / "python", clone)
-    stages = {}
-    for record in sorted((clone / "results" / args.preset).glob("*/stage.json")):
-        stages[record.parent.name] = round(json.loads(record.read_text())["seconds"], 1)
-    out = {"preset": args.preset, "commit": commit, "total_seconds": round(total_s, 1),
-           "setup_seconds": round(setup_s, 1), "stage_seconds": stages, "jobs": args.jobs, "cpus": os.cpu_count(),
-           "speed_probe_conv_per_s": {"before": probe_before, "after": probe_after},
-           "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    bench = ROOT / "results" / "benchmarks"
-    bench.mkdir(parents=True, exist_ok=True)
-    tmp = bench / ".make_figures_cold.json.tmp"
-    tmp.write_text(json.dumps(out, indent=2) + "\n")
-    os.replace(tmp, bench / "make_figures_cold.json")
-    print(json.dumps(out, indent=2))
-    if args.adopt:
-        src = clone / "results" / args.preset
-        dst = ROOT / "results" / args.preset
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env)
+    while True:
+        try:
+            rc = proc.wait(timeout=LEDGER_EVERY)
+        except subprocess.TimeoutExpired:
+            segment["seconds"] = round(time.perf_counter() - start, 1)
+            _write_json(ledger_path, ledger)
+            continue
+        segment["seconds"] = round(time.perf_counter() - start, 1)
+        segment["finished"] = rc == 0
+        _write_json(ledger_path, ledger)
+        if rc != 0:
+            raise subprocess.CalledProcessError(rc, cmd)
+        return
+
+
+def run_folders(python: Path, clone: Path, preset: str) -> list[str]:
+    """``results/`` folders the run writes: the preset's and its training-seed runs' (``STUDY_SEEDS``, read by the
+    clone's own Python: this script runs without the project's packages)."""
+    code = ("import json; from colalib.pipeline.stages import STUDY_SEEDS; "
+            f"print(json.dumps(list(STUDY_SEEDS.get({preset!r}, ()))))")
+    seeds = json.loads(subprocess.run([str(python), "-c", code], cwd=clone, capture_output=True, text=True,
+                                      check=True).stdout)
+    return [preset, *(f"{preset}-seed{s}" for s in seeds)]
+
+
+def stage_seconds(clone: Path, folder: str) -> dict[str, float]:
+    return {r.parent.name: round(json.loads(r.read_text())["seconds"], 1)
+            for r in sorted((clone / "results" / folder).glob("*/stage.json"))}
+
+
+def adopt(clone: Path, folders: list[str], preset: str) -> None:
+    """Copy the clone's result folders (models without training checkpoints) and, for default and paper, its
+    ``paper_figures/`` into this checkout."""
+    for folder in folders:
+        src, dst = clone / "results" / folder, ROOT / "results" / folder
+        if not src.exists():
+            continue
+        dst.mkdir(parents=True, exist_ok=True)
         for item in src.iterdir():
-            if item.name == "models":
-                continue
             target = dst / item.name
             if target.exists():
                 shutil.rmtree(target) if target.is_dir() else target.unlink()
-            shutil.copytree(item, target) if item.is_dir() else shutil.copy2(item, target)
-        if args.preset in ("default", "paper"):  # results.figure_dir: the others keep theirs in results/<preset>/
-            shutil.copytree(clone / "paper_figures", ROOT / "paper_figures", dirs_exist_ok=True)
-        print(f"adopted results/{args.preset}/ (and paper_figures/ for default and paper) from {clone}")
-    if args.keep:
+            if item.is_dir():
+                shutil.copytree(item, target, ignore=shutil.ignore_patterns("*.ckpt", ".*.tmp*"))
+            else:
+                shutil.copy2(item, target)
+    if preset in ("default", "paper"):  # results.figure_dir: the others keep theirs in results/<preset>/
+        shutil.copytree(clone / "paper_figures", ROOT / "paper_figures", dirs_exist_ok=True)
+    print(f"adopted results/{{{','.join(folders)}}}/ (and paper_figures/ for default and paper) from {clone}")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="default")
+    p.add_argument("--workdir", type=Path, default=None,
+                   help="keep the clone and the ledger here and resume a stopped run there")
+    p.add_argument("--adopt", action="store_true", help="copy the clone's results into this checkout")
+    p.add_argument("--keep", action="store_true", help="keep a temporary clone (its path is printed)")
+    p.add_argument("--jobs", type=int, default=2, help="stages at a time (make figures JOBS=...)")
+    args = p.parse_args(argv)
+    commit = _git(ROOT, "rev-parse", "HEAD")
+    work = args.workdir.resolve() if args.workdir else Path(tempfile.mkdtemp(prefix="cola-cold-"))
+    work.mkdir(parents=True, exist_ok=True)
+    clone, ledger_path = work / "repo", work / "cold_run.json"
+    ledger = open_ledger(work, commit, args.preset)
+    if not clone.exists():
+        subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
+        _write_json(ledger_path, ledger)
+    if _git(clone, "rev-parse", "HEAD") != commit:
+        raise SystemExit(f"{clone} is not at HEAD {commit[:12]}: pass a new --workdir, or delete {work}")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("VIRTUAL_ENV", "PYTHONPATH"))}
+    if ledger["setup_seconds"] is None:
+        start = time.perf_counter()
+        subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
+        ledger["setup_seconds"] = round(time.perf_counter() - start, 1)
+        _write_json(ledger_path, ledger)
+    python = clone / ".venv" / "bin" / "python"
+    if ledger["probe_before"] is None:
+        ledger["probe_before"] = _speed_probe(python, clone)
+        _write_json(ledger_path, ledger)
+    run_segment(["make", "figures", f"PRESET={args.preset}", f"JOBS={args.jobs}"], clone, env, ledger, ledger_path)
+    probe_after = _speed_probe(python, clone)  # the probes' seconds are not the researcher's
+    total_s = ledger["setup_seconds"] + sum(s["seconds"] for s in ledger["segments"])
+    folders = run_folders(python, clone, args.preset)
+    out = {"preset": args.preset, "commit": commit, "total_seconds": round(total_s, 1),
+           "setup_seconds": ledger["setup_seconds"], "stage_seconds": stage_seconds(clone, args.preset),
+           "seed_run_stage_seconds": {f: stage_seconds(clone, f) for f in folders[1:]},
+           "segments": ledger["segments"], "jobs": args.jobs, "cpus": os.cpu_count(),
+           "speed_probe_conv_per_s": {"before": ledger["probe_before"], "after": probe_after},
+           "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    bench = ROOT / "results" / "benchmarks"
+    bench.mkdir(parents=True, exist_ok=True)
+    _write_json(bench / "make_figures_cold.json", out)
+    print(json.dumps(out, indent=2))
+    if args.adopt:
+        adopt(clone, folders, args.preset)
+    if args.keep or args.workdir:
         print(f"clone kept at {clone}")
     else:
         shutil.rmtree(work, ignore_errors=True)

@@ -1,0 +1,65 @@
+"""tools/cold_figures.py: the ledger that lets a cold run outlast a session, and what --adopt copies."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def test_ledger_refuses_another_commit_or_preset(tool, tmp_path):
+    cold = tool("cold_figures")
+    ledger = cold.open_ledger(tmp_path, "a" * 40, "default")
+    assert ledger == {"commit": "a" * 40, "preset": "default", "setup_seconds": None, "segments": [],
+                      "probe_before": None}
+    (tmp_path / "cold_run.json").write_text(json.dumps(ledger))
+    assert cold.open_ledger(tmp_path, "a" * 40, "default") == ledger  # the same run: resumed
+    with pytest.raises(SystemExit, match="pass a new --workdir"):
+        cold.open_ledger(tmp_path, "b" * 40, "default")
+    with pytest.raises(SystemExit, match="at preset 'default'"):
+        cold.open_ledger(tmp_path, "a" * 40, "smoke")
+    fresh = tmp_path / "other"
+    (fresh / "repo").mkdir(parents=True)
+    with pytest.raises(SystemExit, match="without a ledger"):
+        cold.open_ledger(fresh, "a" * 40, "default")
+
+
+def test_segments_add_up_and_a_failing_one_is_recorded(tool, tmp_path, monkeypatch):
+    cold = tool("cold_figures")
+    monkeypatch.setattr(cold, "LEDGER_EVERY", 0.05)
+    path = tmp_path / "cold_run.json"
+    ledger = cold.open_ledger(tmp_path, "a" * 40, "default")
+    cold.run_segment([sys.executable, "-c", "import time; time.sleep(0.3)"], tmp_path, {}, ledger, path)
+    on_disk = json.loads(path.read_text())
+    assert on_disk["segments"][0]["finished"] is True and 0.3 <= on_disk["segments"][0]["seconds"] < 30
+    with pytest.raises(subprocess.CalledProcessError):
+        cold.run_segment([sys.executable, "-c", "raise SystemExit(3)"], tmp_path, {}, ledger, path)
+    on_disk = json.loads(path.read_text())
+    assert [s["finished"] for s in on_disk["segments"]] == [True, False]
+
+
+def test_adopt_copies_models_but_not_checkpoints(tool, tmp_path, monkeypatch):
+    cold = tool("cold_figures")
+    clone, here = tmp_path / "clone", tmp_path / "here"
+    for folder in ("default", "default-seed1"):
+        models = clone / "results" / folder / "models"
+        models.mkdir(parents=True)
+        (models / "theta_meta.pt").write_text(f"new {folder}")
+        (models / "theta_c.0123.ckpt").write_text("checkpoint")
+        (clone / "results" / folder / "01_meta_training").mkdir()
+        (clone / "results" / folder / "01_meta_training" / "competence.csv").write_text("new")
+    (clone / "paper_figures").mkdir()
+    (clone / "paper_figures" / "claims.md").write_text("new claims")
+    (here / "results" / "default" / "01_meta_training").mkdir(parents=True)
+    (here / "results" / "default" / "01_meta_training" / "stale.csv").write_text("old")
+    monkeypatch.setattr(cold, "ROOT", here)
+    cold.adopt(clone, ["default", "default-seed1", "default-seed2"], "default")
+    for folder in ("default", "default-seed1"):
+        assert (here / "results" / folder / "models" / "theta_meta.pt").read_text() == f"new {folder}"
+        assert not (here / "results" / folder / "models" / "theta_c.0123.ckpt").exists()
+        assert (here / "results" / folder / "01_meta_training" / "competence.csv").read_text() == "new"
+    assert not (here / "results" / "default" / "01_meta_training" / "stale.csv").exists()  # a stage is replaced
+    assert not (here / "results" / "default-seed2").exists()  # a folder the run did not write is left alone
+    assert (here / "paper_figures" / "claims.md").read_text() == "new claims"
