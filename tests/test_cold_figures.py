@@ -5,19 +5,20 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 
-def test_ledger_refuses_another_commit_or_preset(tool, tmp_path):
+def test_ledger_resumes_its_own_run_and_refuses_another_preset(tool, tmp_path):
     cold = tool("cold_figures")
     ledger = cold.open_ledger(tmp_path, "a" * 40, "default")
     assert ledger == {"commit": "a" * 40, "preset": "default", "setup_seconds": None, "segments": [],
                       "probe_before": None}
     (tmp_path / "cold_run.json").write_text(json.dumps(ledger))
     assert cold.open_ledger(tmp_path, "a" * 40, "default") == ledger  # the same run: resumed
-    with pytest.raises(SystemExit, match="pass a new --workdir"):
-        cold.open_ledger(tmp_path, "b" * 40, "default")
+    # A later commit gets the run's own ledger back (main resumes it only if no stage key changed: stage_keys).
+    assert cold.open_ledger(tmp_path, "b" * 40, "default")["commit"] == "a" * 40
     with pytest.raises(SystemExit, match="at preset 'default'"):
         cold.open_ledger(tmp_path, "a" * 40, "smoke")
     fresh = tmp_path / "other"
@@ -63,3 +64,13 @@ def test_adopt_copies_models_but_not_checkpoints(tool, tmp_path, monkeypatch):
     assert not (here / "results" / "default" / "01_meta_training" / "stale.csv").exists()  # a stage is replaced
     assert not (here / "results" / "default-seed2").exists()  # a folder the run did not write is left alone
     assert (here / "paper_figures" / "claims.md").read_text() == "new claims"
+
+
+def test_stage_keys_are_the_pipelines(tool):
+    cold = tool("cold_figures")
+    from colalib.pipeline.stages import STAGES, Pipeline
+
+    root = Path(cold.ROOT)
+    keys = cold.stage_keys(Path(sys.executable), root, "smoke")
+    pipe = Pipeline("smoke", root=root)
+    assert keys == {name: pipe.key(name) for name in STAGES}

@@ -12,8 +12,9 @@ A default run that retrains stage 01 outlasts a session (hours at three training
 clone lives in ``DIR/repo`` and the run's ledger in ``DIR/cold_run.json``; started again with the same DIR after
 the run was stopped (a session's end kills it), it continues in that clone where the pipeline left off (finished
 stages are valid and skipped, RL runs resume from their checkpoints), and the ledger adds up the wall time of every
-segment (written every ``LEDGER_EVERY`` seconds, so a killed segment loses at most that much). The ledger refuses a
-clone of another commit. Without ``--workdir`` the clone is a temporary folder, removed at the end unless ``--keep``.
+segment (written every ``LEDGER_EVERY`` seconds, so a killed segment loses at most that much). Commits made meanwhile
+are fine if they change no stage key (docs, tools, tests, docstrings: ``stage_keys``); otherwise it refuses.
+Without ``--workdir`` the clone is a temporary folder, removed at the end unless ``--keep``.
 
 With ``--adopt`` it then copies the clone's results (``results/<preset>/`` and each training-seed run's folder,
 models included, training checkpoints not; for default and paper also ``paper_figures/``) into this checkout, so the
@@ -71,18 +72,29 @@ def _git(cwd: Path, *args: str) -> str:
 
 
 def open_ledger(work: Path, commit: str, preset: str) -> dict:
-    """The ledger of the run in ``work`` (a new one for an empty folder). A ledger or clone of another commit or
-    preset raises, naming the fix."""
+    """The ledger of the run in ``work`` (a new one, of ``commit``, for an empty folder). A ledger of another preset,
+    or a clone without a ledger, raises, naming the fix; one of another commit is returned as it is (``main``
+    resumes it only if that commit's stages have the keys of this checkout's, ``stage_keys``)."""
     path = work / "cold_run.json"
     if path.exists():
         ledger = json.loads(path.read_text())
-        if (ledger["commit"], ledger["preset"]) != (commit, preset):
-            raise SystemExit(f"{work} holds a cold run of {ledger['commit'][:12]} at preset {ledger['preset']!r}, "
-                             f"not of HEAD {commit[:12]} at {preset!r}: pass a new --workdir, or delete {work}")
+        if ledger["preset"] != preset:
+            raise SystemExit(f"{work} holds a cold run at preset {ledger['preset']!r}, not {preset!r}: pass a new "
+                             f"--workdir, or delete {work}")
         return ledger
     if (work / "repo").exists():
         raise SystemExit(f"{work / 'repo'} exists without a ledger: pass a new --workdir, or delete {work}")
     return {"commit": commit, "preset": preset, "setup_seconds": None, "segments": [], "probe_before": None}
+
+
+def stage_keys(python: Path, root: Path, preset: str) -> dict[str, str]:
+    """Every stage's key (``colalib.pipeline.stages.Pipeline.key``: the code it runs, the preset, the upstream and
+    training-seed runs' keys) for the checkout at ``root``, computed by ``python`` (a venv with the project)."""
+    code = ("import json, sys; from pathlib import Path; from colalib.pipeline.stages import STAGES, Pipeline; "
+            "p = Pipeline(sys.argv[1], root=Path(sys.argv[2])); print(json.dumps({n: p.key(n) for n in STAGES}))")
+    out = subprocess.run([str(python), "-c", code, preset, str(root)], cwd=root, capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout)
 
 
 def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path: Path) -> None:
@@ -160,8 +172,8 @@ def main(argv=None) -> int:
     if not clone.exists():
         subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
         _write_json(ledger_path, ledger)
-    if _git(clone, "rev-parse", "HEAD") != commit:
-        raise SystemExit(f"{clone} is not at HEAD {commit[:12]}: pass a new --workdir, or delete {work}")
+    if _git(clone, "rev-parse", "HEAD") != ledger["commit"]:
+        raise SystemExit(f"{clone} is not at its ledger's commit {ledger['commit'][:12]}: delete {work}")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("VIRTUAL_ENV", "PYTHONPATH"))}
     if ledger["setup_seconds"] is None:
         start = time.perf_counter()
@@ -169,6 +181,9 @@ def main(argv=None) -> int:
         ledger["setup_seconds"] = round(time.perf_counter() - start, 1)
         _write_json(ledger_path, ledger)
     python = clone / ".venv" / "bin" / "python"
+    if ledger["commit"] != commit and stage_keys(python, clone, args.preset) != stage_keys(python, ROOT, args.preset):
+        raise SystemExit(f"{work} holds a cold run of {ledger['commit'][:12]}, and HEAD {commit[:12]} changed what "
+                         f"its stages compute: pass a new --workdir, or delete {work}")
     if ledger["probe_before"] is None:
         ledger["probe_before"] = _speed_probe(python, clone)
         _write_json(ledger_path, ledger)
@@ -176,7 +191,7 @@ def main(argv=None) -> int:
     probe_after = _speed_probe(python, clone)  # the probes' seconds are not the researcher's
     total_s = ledger["setup_seconds"] + sum(s["seconds"] for s in ledger["segments"])
     folders = run_folders(python, clone, args.preset)
-    out = {"preset": args.preset, "commit": commit, "total_seconds": round(total_s, 1),
+    out = {"preset": args.preset, "commit": ledger["commit"], "total_seconds": round(total_s, 1),
            "setup_seconds": ledger["setup_seconds"], "stage_seconds": stage_seconds(clone, args.preset),
            "seed_run_stage_seconds": {f: stage_seconds(clone, f) for f in folders[1:]},
            "segments": ledger["segments"], "jobs": args.jobs, "cpus": os.cpu_count(),
