@@ -74,3 +74,15 @@ def test_stage_keys_are_the_pipelines(tool):
     keys = cold.stage_keys(Path(sys.executable), root, "smoke")
     pipe = Pipeline("smoke", root=root)
     assert keys == {name: pipe.key(name) for name in STAGES}
+
+
+def test_stage_records_tell_which_stages_a_run_wrote(tool, tmp_path):
+    cold = tool("cold_figures")
+    for folder, stage in (("default", "00_environment"), ("default", "05_k_tradeoff"), ("default-seed1", "07_report")):
+        (tmp_path / "results" / folder / stage).mkdir(parents=True)
+        (tmp_path / "results" / folder / stage / "stage.json").write_text('{"seconds": 1}')
+    before = cold.stage_records(tmp_path, ["default", "default-seed1"])
+    assert sorted(before) == ["default-seed1/07_report", "default/00_environment", "default/05_k_tradeoff"]
+    (tmp_path / "results" / "default" / "05_k_tradeoff" / "stage.json").write_text('{"seconds": 2}')
+    after = cold.stage_records(tmp_path, ["default", "default-seed1"])
+    assert sorted(k for k in after if after[k] != before.get(k)) == ["default/05_k_tradeoff"]

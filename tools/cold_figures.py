@@ -3,10 +3,11 @@
     python3 tools/cold_figures.py [--preset default] [--workdir DIR] [--adopt] [--keep]
 
 Clones the repository's HEAD, runs `make setup` and `make figures PRESET=<preset>` there, and writes
-``results/benchmarks/make_figures_cold.json`` here: total wall seconds, setup seconds, each stage's seconds (from
-the clone's ``stage.json`` records) for the preset and every training-seed run its stage 08 pools, the commit, the
-machine, and the rate of a fixed single-thread workload before and after the run (``PROBE``: how fast the machine
-was that day).
+``results/benchmarks/make_figures_cold.json`` here (``--record``: another name, e.g. ``make_figures_noop.json``
+for the run of a clone whose shipped results are valid, which should run nothing): total wall seconds, setup
+seconds, each stage's seconds (from the clone's ``stage.json`` records) for the preset and every training-seed run
+its stage 08 pools, which stages the last segment ran, the commit, the machine, and the rate of a fixed
+single-thread workload before and after the run (``PROBE``: how fast the machine was that day).
 
 A default run that retrains stage 01 outlasts a session (hours at three training seeds). With ``--workdir DIR`` the
 clone lives in ``DIR/repo`` and the run's ledger in ``DIR/cold_run.json``; started again with the same DIR after
@@ -134,6 +135,13 @@ def stage_seconds(clone: Path, folder: str) -> dict[str, float]:
             for r in sorted((clone / "results" / folder).glob("*/stage.json"))}
 
 
+def stage_records(clone: Path, folders: list[str]) -> dict[str, str]:
+    """The text of every stage record (``stage.json``) under the folders, by ``<folder>/<stage>``: the records that
+    differ after the run are the stages it ran."""
+    return {f"{folder}/{r.parent.name}": r.read_text()
+            for folder in folders for r in sorted((clone / "results" / folder).glob("*/stage.json"))}
+
+
 def adopt(clone: Path, folders: list[str], preset: str) -> None:
     """Copy the clone's result folders (models without training checkpoints) and, for default and paper, its
     ``paper_figures/`` into this checkout."""
@@ -163,6 +171,9 @@ def main(argv=None) -> int:
     p.add_argument("--adopt", action="store_true", help="copy the clone's results into this checkout")
     p.add_argument("--keep", action="store_true", help="keep a temporary clone (its path is printed)")
     p.add_argument("--jobs", type=int, default=2, help="stages at a time (make figures JOBS=...)")
+    p.add_argument("--record", default="make_figures_cold.json",
+                   help="file under results/benchmarks/ to write (make_figures_noop.json: the run of a clone whose "
+                        "shipped results are valid, which should run nothing)")
     args = p.parse_args(argv)
     commit = _git(ROOT, "rev-parse", "HEAD")
     work = args.workdir.resolve() if args.workdir else Path(tempfile.mkdtemp(prefix="cola-cold-"))
@@ -187,19 +198,22 @@ def main(argv=None) -> int:
     if ledger["probe_before"] is None:
         ledger["probe_before"] = _speed_probe(python, clone)
         _write_json(ledger_path, ledger)
+    folders = run_folders(python, clone, args.preset)
+    before = stage_records(clone, folders)
     run_segment(["make", "figures", f"PRESET={args.preset}", f"JOBS={args.jobs}"], clone, env, ledger, ledger_path)
     probe_after = _speed_probe(python, clone)  # the probes' seconds are not the researcher's
     total_s = ledger["setup_seconds"] + sum(s["seconds"] for s in ledger["segments"])
-    folders = run_folders(python, clone, args.preset)
+    after = stage_records(clone, folders)
     out = {"preset": args.preset, "commit": ledger["commit"], "total_seconds": round(total_s, 1),
            "setup_seconds": ledger["setup_seconds"], "stage_seconds": stage_seconds(clone, args.preset),
            "seed_run_stage_seconds": {f: stage_seconds(clone, f) for f in folders[1:]},
+           "stages_run_last_segment": sorted(k for k in after if after[k] != before.get(k)),
            "segments": ledger["segments"], "jobs": args.jobs, "cpus": os.cpu_count(),
            "speed_probe_conv_per_s": {"before": ledger["probe_before"], "after": probe_after},
            "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     bench = ROOT / "results" / "benchmarks"
     bench.mkdir(parents=True, exist_ok=True)
-    _write_json(bench / "make_figures_cold.json", out)
+    _write_json(bench / args.record, out)
     print(json.dumps(out, indent=2))
     if args.adopt:
         adopt(clone, folders, args.preset)

@@ -168,6 +168,13 @@ def block_stage_times() -> str | None:
             probe = cold["speed_probe_conv_per_s"]
             lines[-1] += (f" Machine speed that day (`tools/cold_figures.py` PROBE, the actor's first convolution on "
                           f"a batch of 32, one thread): {probe['before']:.1f}/s before, {probe['after']:.1f}/s after.")
+    noop = _load("results/benchmarks/make_figures_noop.json")
+    if noop:
+        ran = noop["stages_run_last_segment"]
+        lines += ["", f"`make figures PRESET={noop['preset']}` on a fresh clone of `{noop['commit'][:12]}` whose "
+                  f"shipped results were valid (`tools/cold_figures.py --record make_figures_noop.json`): "
+                  f"**{noop['total_seconds']:.0f} s** including setup ({noop['setup_seconds']:.0f} s)"
+                  + (f"; it ran {', '.join(ran)}." if ran else ", running no stage.")]
     if t:
         lines += ["", f"`make test` (smoke stages + unit tests + nbval, after setup): {t['make_test_seconds']} s."]
     return "\n".join(lines)
