@@ -106,9 +106,11 @@ Probed once (``tools/teacher_ce_probe.py``, ``results/probes/teacher_ce_default-
 theta_c, whose shipped model misses its bar by a rear-end crash, trained as here but with 0.5. No crash in any of its
 240 training episodes, its six snapshots' 180 validation episodes or 60 probe episodes (the shipped run: 3 of 60 on
 the same probe seeds, and crashes at three of its six snapshots), but slower (V 0.91 against 0.95), so its return on
-the probe seeds sits just above the bar's 0.9x of the 14 m/s driver. One model at one seed is not enough to change
-every model's training, which would retrain every RL model of every seed run: it stays 0 until a probe at more seeds
-and weights (0.2, 0.5) shows it keeps every specialist at its bar."""
+the probe seeds sits just above the bar's 0.9x of the 14 m/s driver. Seed 0's theta_c, the same probe
+(``teacher_ce_default_theta_c_0.5.json``): no crash in 60 (nor the shipped model), but slower at every snapshot (V
+0.81-0.91 on the validation seeds against the shipped run's 0.93-0.96) and on the probe seeds 129.0 against the
+shipped 141.4 (-12.4 [-17.7, -6.9]) and the driver's 147.2: 0.88x, below the bar (margin -3.5 [-9.2, +1.6]). The
+car-following term trades speed for safety, and at 0.5 costs seed 0's theta_c its bar: it stays 0."""
 CRITIC_INPUT = "camera"
 """What the RL runs' critic sees (``A2CConfig.critic_input``): ``camera`` (the paper's) or ``privileged`` (an
 asymmetric critic on the simulator state; the model file then holds a camera critic fitted afterwards on the chosen
