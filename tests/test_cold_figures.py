@@ -86,3 +86,5 @@ def test_stage_records_tell_which_stages_a_run_wrote(tool, tmp_path):
     (tmp_path / "results" / "default" / "05_k_tradeoff" / "stage.json").write_text('{"seconds": 2}')
     after = cold.stage_records(tmp_path, ["default", "default-seed1"])
     assert sorted(k for k in after if after[k] != before.get(k)) == ["default/05_k_tradeoff"]
+    assert cold.stage_seconds(after, "default") == {"00_environment": 1, "05_k_tradeoff": 2}
+    assert cold.stage_seconds(after, "default-seed1") == {"07_report": 1}

@@ -130,16 +130,17 @@ def run_folders(python: Path, clone: Path, preset: str) -> list[str]:
     return [preset, *(f"{preset}-seed{s}" for s in seeds)]
 
 
-def stage_seconds(clone: Path, folder: str) -> dict[str, float]:
-    return {r.parent.name: round(json.loads(r.read_text())["seconds"], 1)
-            for r in sorted((clone / "results" / folder).glob("*/stage.json"))}
-
-
 def stage_records(clone: Path, folders: list[str]) -> dict[str, str]:
     """The text of every stage record (``stage.json``) under the folders, by ``<folder>/<stage>``: the records that
     differ after the run are the stages it ran."""
     return {f"{folder}/{r.parent.name}": r.read_text()
             for folder in folders for r in sorted((clone / "results" / folder).glob("*/stage.json"))}
+
+
+def stage_seconds(records: dict[str, str], folder: str) -> dict[str, float]:
+    """Each stage's wall seconds in one result folder, from ``stage_records``."""
+    return {key.split("/", 1)[1]: round(json.loads(text)["seconds"], 1)
+            for key, text in records.items() if key.split("/", 1)[0] == folder}
 
 
 def adopt(clone: Path, folders: list[str], preset: str) -> None:
@@ -205,8 +206,8 @@ def main(argv=None) -> int:
     total_s = ledger["setup_seconds"] + sum(s["seconds"] for s in ledger["segments"])
     after = stage_records(clone, folders)
     out = {"preset": args.preset, "commit": ledger["commit"], "total_seconds": round(total_s, 1),
-           "setup_seconds": ledger["setup_seconds"], "stage_seconds": stage_seconds(clone, args.preset),
-           "seed_run_stage_seconds": {f: stage_seconds(clone, f) for f in folders[1:]},
+           "setup_seconds": ledger["setup_seconds"], "stage_seconds": stage_seconds(after, args.preset),
+           "seed_run_stage_seconds": {f: stage_seconds(after, f) for f in folders[1:]},
            "stages_run_last_segment": sorted(k for k in after if after[k] != before.get(k)),
            "segments": ledger["segments"], "jobs": args.jobs, "cpus": os.cpu_count(),
            "speed_probe_conv_per_s": {"before": ledger["probe_before"], "after": probe_after},
