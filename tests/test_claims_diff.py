@@ -2,43 +2,45 @@
 
 from __future__ import annotations
 
-
-def _claim(name, pooled, agree, seeds, ci):
-    return {"claim": name, "paper": "p", **{f"seed {k}": v for k, v in seeds.items()},
-            "pooled (95 % CI)": ci, "pooled verdict": pooled, "agree": agree}
+UNTESTED = "untested (policies below bar: theta_c)"  # a verdict whose reason holds a colon of its own
 
 
-def test_verdict_of_a_seed_cell(tool):
-    diff = tool("claims_diff")
-    assert diff.verdict("inconclusive: cloudy: a - b +2.1 [-5.0, +8.3]") == "inconclusive"
-    assert diff.verdict("not reproduced: COLA - Q-mix -6.2 [-100.9, +75.6]") == "not reproduced"
-    # The untested reason holds a colon of its own.
-    untested = "untested (policies below bar: theta_c)"
-    assert diff.verdict(f"{untested}: x +1 [0, 2]") == untested
+def _pooled(name, verdict, agree, ci):
+    return {"claim": name, "paper": "p", "pooled (95 % CI)": ci, "pooled verdict": verdict, "agree": agree}
+
+
+def _run(**verdicts):
+    return [{"claim": name, "verdict": v} for name, v in verdicts.items()]
 
 
 def test_claims_table_marks_changes_additions_and_removals(tool):
     diff = tool("claims_diff")
-    before = [_claim("A", "untested (policies below bar: theta_c)", "1 of 2",
-                     {0: "inconclusive: +1 [-1, +3]", 1: "untested (policies below bar: theta_c): +2 [-1, +5]"},
-                     "+1.5 [-0.5, +3.5]"),
-              _claim("Gone", "reproduced", "2 of 2", {0: "reproduced: +1 [+0.5, +2]", 1: "reproduced: +1 [+0.1, +2]"},
-                     "+1 [+0.4, +1.8]")]
-    after = [_claim("A", "reproduced", "2 of 2", {0: "reproduced: +2 [+1, +3]", 1: "reproduced: +2 [+0.5, +4]"},
-                    "+2 [+1, +3]"),
-             _claim("New", "inconclusive", "1 of 2", {0: "inconclusive: 0 [-1, +1]", 1: "reproduced: +1 [+0.2, +2]"},
-                    "+0.5 [-0.3, +1.3]")]
-    rows = diff.claims_table(before, after).splitlines()
-    assert rows[0] == "| claim | pooled verdict | agree | seed 0 | seed 1 | pooled CI |"
-    assert rows[2] == ("| A | untested (policies below bar: theta_c) → reproduced | 1 of 2 → 2 of 2 | inconclusive → "
-                       "reproduced | untested (policies below bar: theta_c) → reproduced | +1.5 [-0.5, +3.5] → "
-                       "+2 [+1, +3] |")
+    pooled = ([_pooled("A", UNTESTED, "1 of 2", "+1.5 [-0.5, +3.5]"), _pooled("Gone", "reproduced", "2 of 2", "+1")],
+              [_pooled("A", "reproduced", "2 of 2", "+2 [+1, +3]"),
+               _pooled("New", "inconclusive", "1 of 2", "+0.5 [-0.3, +1.3]")])
+    runs = {"default": (_run(A="inconclusive", Gone="reproduced"), _run(A="reproduced", New="inconclusive")),
+            "default-seed1": (_run(A=UNTESTED, Gone="reproduced"), _run(A="reproduced", New="reproduced"))}
+    rows = diff.claims_table(pooled, runs).splitlines()
+    assert rows[0] == "| claim | pooled verdict | agree | default | default-seed1 | pooled CI |"
+    assert rows[2] == (f"| A | {UNTESTED} → reproduced | 1 of 2 → 2 of 2 | inconclusive → reproduced | {UNTESTED} → "
+                       "reproduced | +1.5 [-0.5, +3.5] → +2 [+1, +3] |")
     assert rows[3] == ("| New (added) | - → inconclusive | - → 1 of 2 | - → inconclusive | - → reproduced | - → "
                        "+0.5 [-0.3, +1.3] |")
-    assert rows[4].startswith("| Gone (removed) | reproduced → - | 2 of 2 → - |")
+    assert rows[4].startswith("| Gone (removed) | reproduced → - | 2 of 2 → - | reproduced → - |")
     # An unchanged claim shows each cell once.
-    same = diff.claims_table(after[:1], after[:1]).splitlines()[2]
-    assert same == "| A | reproduced | 2 of 2 | reproduced | reproduced | +2 [+1, +3] |"
+    same = diff.claims_table((pooled[1][:1], pooled[1][:1]), {"default": (runs["default"][1],) * 2}).splitlines()[2]
+    assert same == "| A | reproduced | 2 of 2 | reproduced | +2 [+1, +3] |"
+
+
+def test_report_reads_the_pooled_and_every_runs_files(tool, monkeypatch):
+    diff = tool("claims_diff")
+    # The shipped run against itself (the tree read at HEAD too, whatever the checkout holds): no cell changed.
+    monkeypatch.setattr(diff, "in_tree", lambda rel: diff.at_commit("HEAD", rel))
+    title, *body = diff.report("HEAD", "default").splitlines()
+    assert title.startswith("## Claims: `HEAD`") and not any("→" in line for line in body)
+    text = "\n".join(body)
+    assert "| claim | pooled verdict | agree | default | default-seed1 | default-seed2 | pooled CI |" in text
+    assert "| default-seed1 | theta_c | cloudy |" in text
 
 
 def test_competence_table(tool):

@@ -6,8 +6,8 @@ Reads the shipped files at commit ``REF`` (``git show REF:<path>``; default ``HE
 working tree (a run just adopted, e.g. by ``tools/cold_figures.py --adopt``), and prints markdown:
 
 - for every claim of stage 08's ``claims_by_seed.csv``: the pooled verdict before and after, how many seeds agree,
-  each seed's verdict, and the pooled CI (``before → after`` where a cell changed; claims only in one of the two
-  files are listed as added or removed);
+  each training-seed run's verdict (the ``verdict`` column of its stage 07 ``claims.csv``), and the pooled CI
+  (``before → after`` where a cell changed; claims only in one of the two files are listed as added or removed);
 - for every policy of each training-seed run's stage 01 ``competence.csv``: passed before and after, the return
   ratio to its reference and the crash rate.
 
@@ -26,6 +26,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CLAIMS = "results/{preset}/08_seed_study/claims_by_seed.csv"
+RUN_CLAIMS = "results/{run}/07_report/claims.csv"
 COMPETENCE = "results/{run}/01_meta_training/competence.csv"
 
 
@@ -44,12 +45,13 @@ def in_tree(rel: str) -> str | None:
     return path.read_text() if path.exists() else None
 
 
-def verdict(cell: str) -> str:
-    """The verdict of a seed cell of ``claims_by_seed.csv`` (``"<verdict>: <CI text>"``; an untested verdict
-    carries its reason in parentheses, which may hold a colon)."""
-    if cell.startswith("untested ("):
-        return cell[:cell.index(")") + 1]
-    return cell.split(": ", 1)[0]
+def before_after(ref: str, rel: str) -> tuple[list[dict], list[dict]]:
+    """A CSV result file's rows at commit ``ref`` and in the working tree."""
+    return read_rows(at_commit(ref, rel)), read_rows(in_tree(rel))
+
+
+def _policy(row: dict) -> tuple[str, str]:
+    return row["policy"], row["mode"]
 
 
 def _change(a: str | None, b: str | None) -> str:
@@ -62,19 +64,19 @@ def _ratio(cell: str) -> str:
     return f"{float(cell):.2f}" if cell else "-"
 
 
-def claims_table(before: list[dict], after: list[dict]) -> str:
-    """Markdown: one row per claim of either file, in the after file's order, then the removed ones."""
-    old = {r["claim"]: r for r in before}
-    new = {r["claim"]: r for r in after}
-    seeds = [k for k in (after[0] if after else before[0] if before else {}) if k.startswith("seed ")]
-    lines = ["| claim | pooled verdict | agree | " + " | ".join(seeds) + " | pooled CI |",
-             "|---" * (4 + len(seeds)) + "|"]
+def claims_table(pooled: tuple[list[dict], list[dict]], runs: dict[str, tuple[list[dict], list[dict]]]) -> str:
+    """Markdown: one row per claim of either pooled file (``claims_by_seed.csv`` before, after), in the after file's
+    order, then the removed ones; a column per run with the verdict of its own ``claims.csv`` (before, after)."""
+    old, new = ({r["claim"]: r for r in rows} for rows in pooled)
+    verdicts = {run: tuple({r["claim"]: r["verdict"] for r in rows} for rows in pair) for run, pair in runs.items()}
+    lines = ["| claim | pooled verdict | agree | " + " | ".join(runs) + " | pooled CI |",
+             "|---" * (4 + len(runs)) + "|"]
     for name in list(new) + [n for n in old if n not in new]:
         a, b = old.get(name), new.get(name)
         label = name + (" (added)" if a is None else " (removed)" if b is None else "")
         cells = [label, _change(a and a["pooled verdict"], b and b["pooled verdict"]),
                  _change(a and a["agree"], b and b["agree"])]
-        cells += [_change(a and verdict(a[s]), b and verdict(b[s])) for s in seeds]
+        cells += [_change(v_old.get(name), v_new.get(name)) for v_old, v_new in verdicts.values()]
         cells.append(_change(a and a["pooled (95 % CI)"], b and b["pooled (95 % CI)"]))
         lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
     return "\n".join(lines)
@@ -84,8 +86,7 @@ def competence_table(runs: dict[str, tuple[list[dict], list[dict]]]) -> str:
     """Markdown: one row per (run, policy, mode) of either file."""
     lines = ["| run | policy | mode | passed | ratio | crash rate | reference |", "|---|---|---|---|---|---|---|"]
     for run, (before, after) in runs.items():
-        key = lambda r: (r["policy"], r["mode"])  # noqa: E731
-        old, new = {key(r): r for r in before}, {key(r): r for r in after}
+        old, new = {_policy(r): r for r in before}, {_policy(r): r for r in after}
         for k in list(new) + [k for k in old if k not in new]:
             a, b = old.get(k), new.get(k)
             lines.append("| " + " | ".join([
@@ -98,14 +99,15 @@ def competence_table(runs: dict[str, tuple[list[dict], list[dict]]]) -> str:
 
 def report(ref: str, preset: str) -> str:
     rel = CLAIMS.format(preset=preset)
-    before, after = read_rows(at_commit(ref, rel)), read_rows(in_tree(rel))
-    if not after:
+    pooled = before_after(ref, rel)
+    if not pooled[1]:
         raise SystemExit(f"no {rel} in the working tree: run `make figures PRESET={preset}` (or adopt a run) first")
     from colalib.report.seed_study import study_presets
 
-    comp = {run: (read_rows(at_commit(ref, COMPETENCE.format(run=run))), read_rows(in_tree(COMPETENCE.format(run=run))))
-            for run in study_presets(preset)}
-    return (f"## Claims: `{ref}` → working tree ({rel})\n\n{claims_table(before, after)}\n\n"
+    runs = study_presets(preset)
+    verdicts = {run: before_after(ref, RUN_CLAIMS.format(run=run)) for run in runs}
+    comp = {run: before_after(ref, COMPETENCE.format(run=run)) for run in runs}
+    return (f"## Claims: `{ref}` → working tree ({rel})\n\n{claims_table(pooled, verdicts)}\n\n"
             f"## Competence (stage 01, each run)\n\n{competence_table(comp)}\n")
 
 
