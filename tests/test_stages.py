@@ -79,6 +79,46 @@ def test_key_follows_code_not_notebook_metadata(tmp_path):
     assert Pipeline("smoke", root=root, stages=FAKE_STAGES).key("s1") != k1
 
 
+def test_keys_in_one_process_follow_every_edit_of_a_module_through_the_caches(tmp_path):
+    """The key caches (stages._CLOSURES, stages._DIGESTS) are keyed by file contents: a module edited in place
+    between two keys of one process changes the key (code) or not (docstring), a new import brings its module into
+    the inputs, and every cached key equals the one computed with empty caches."""
+    from colalib.pipeline import stages
+
+    root = _fake_repo(tmp_path)
+    (root / "colalib" / "__init__.py").write_text("")
+    (root / "colalib" / "a.py").write_text('"""A."""\nX = 1\n')
+    (root / "colalib" / "b.py").write_text("Y = 2\n")
+    nb = nbformat.read(root / "notebooks" / "s1.ipynb", as_version=4)
+    nb.cells[1].source = "import colalib.a\n" + nb.cells[1].source
+    nbformat.write(nb, root / "notebooks" / "s1.ipynb")
+
+    def key_and_inputs():
+        pipe = _pipe(root)
+        got = (pipe.key("s1"), sorted(pipe.inputs("s1")))
+        stages._CLOSURES.clear()
+        stages._DIGESTS.clear()
+        pipe = _pipe(root)
+        assert (pipe.key("s1"), sorted(pipe.inputs("s1"))) == got  # the caches change nothing
+        return got
+
+    k0, inputs0 = key_and_inputs()
+    assert "colalib/a.py" in inputs0 and "colalib/b.py" not in inputs0
+    key_and_inputs()  # fill the caches again
+    (root / "colalib" / "a.py").write_text('"""A, documented again."""\nX = 1\n')
+    assert key_and_inputs()[0] == k0
+    (root / "colalib" / "a.py").write_text('"""A."""\nX = 3\n')
+    k1, _ = key_and_inputs()
+    assert k1 != k0
+    (root / "colalib" / "a.py").write_text('"""A."""\nimport colalib.b\nX = 1\n')
+    k2, inputs2 = key_and_inputs()
+    assert "colalib/b.py" in inputs2 and k2 not in (k0, k1)
+    (root / "colalib" / "b.py").write_text("Y = 5\n")
+    assert key_and_inputs()[0] not in (k0, k1, k2)
+    (root / "colalib" / "a.py").write_text('"""A."""\nX = 1\n')
+    assert key_and_inputs() == (k0, inputs0)
+
+
 def test_a_stage_over_the_training_seeds_runs_them_first_and_tracks_them(tmp_path):
     """A stage with ``seed_runs`` (stage 08) at a preset with a seed study: the runner runs the preset's own stages,
     then brings that stage of each training-seed run up to date (in its own results folder), then the stage; its key

@@ -75,10 +75,45 @@ NOT_INPUTS = ("colalib.pipeline.stages", "colalib.pipeline.runner", "colalib.pip
 a stage runs (and a notebook asks them whether to load shipped results), never what a stage computes."""
 
 
+_CLOSURES: dict[tuple, list[str]] = {}
+_DIGESTS: dict[tuple[str, str], str] = {}
+"""Content-addressed caches of the two slow parts of a key (parsing every module, twice): keyed by the sha256 of
+the raw bytes they read, so an edited file is never served from the cache. Without them one ``problems`` of stage
+08 parses the package once per stage of each of the three runs (about 25 s of `make status`)."""
+
+
+def _package_digest(package: Path) -> str:
+    h = hashlib.sha256()
+    for f in sorted(package.rglob("*.py")):
+        h.update(str(f.relative_to(package)).encode() + b"\0" + hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()
+
+
 def modules_used(notebook: Path, package: Path | None = None) -> list[str]:
     """Every ``colalib`` module the notebook's code reaches through imports (``fingerprint.closure``), sorted."""
-    return fingerprint.closure([], package or results.ROOT / "colalib", sources=_code_cells(notebook),
-                               exclude=NOT_INPUTS)
+    package = package or results.ROOT / "colalib"
+    cells = _code_cells(notebook)
+    cache_key = (str(package), _package_digest(package), tuple(cells))
+    if cache_key not in _CLOSURES:
+        _CLOSURES[cache_key] = fingerprint.closure([], package, sources=cells, exclude=NOT_INPUTS)
+    return list(_CLOSURES[cache_key])
+
+
+def file_digest(f: Path) -> str:
+    """sha256 of what an input file contributes to a key: a notebook by its code cells only (opening it in
+    JupyterLab must not invalidate a stage), a module by its code without docstrings (``fingerprint.code_text``,
+    as every model key), any other file by its bytes."""
+    raw = f.read_bytes()
+    cache_key = (f.suffix, hashlib.sha256(raw).hexdigest())
+    if cache_key not in _DIGESTS:
+        if f.suffix == ".ipynb":
+            data = "\n".join(_code_cells(f)).encode()
+        elif f.suffix == ".py":
+            data = fingerprint.code_text(f.read_text()).encode()
+        else:
+            data = raw
+        _DIGESTS[cache_key] = hashlib.sha256(data).hexdigest()
+    return _DIGESTS[cache_key]
 
 
 class Pipeline:
@@ -121,21 +156,8 @@ class Pipeline:
         files = [self.notebook(name)] + [fingerprint.module_file(m, package)
                                          for m in modules_used(self.notebook(name), package)]
         files.append(self.root / "environment.lock")
-        out = {}
-        for f in files:
-            if f.exists():
-                rel = str(f.relative_to(self.root))
-                # The notebook counts by its code only: opening it in JupyterLab must not invalidate a stage; a
-                # module by its code without docstrings (fingerprint.code_text), as every model key.
-                if f.suffix == ".ipynb":
-                    data = "\n".join(_code_cells(f)).encode()
-                elif f.suffix == ".py":
-                    data = fingerprint.code_text(f.read_text()).encode()
-                else:
-                    data = f.read_bytes()
-                out[rel] = hashlib.sha256(data).hexdigest()
-        self._inputs[name] = out
-        return out
+        self._inputs[name] = {str(f.relative_to(self.root)): file_digest(f) for f in files if f.exists()}
+        return self._inputs[name]
 
     def key(self, name: str) -> str:
         if name not in self._keys:
