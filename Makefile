@@ -18,7 +18,7 @@ export MKL_NUM_THREADS := 1
 export MPLBACKEND := Agg
 export PYDEVD_DISABLE_FILE_VALIDATION := 1
 
-.PHONY: setup test unit figures reproduce status lab lint bench lock reference clean distclean
+.PHONY: setup test unit figures reproduce status plan lab lint bench lock reference clean distclean
 
 setup: $(STAMP)
 
@@ -56,6 +56,10 @@ reproduce: setup
 
 status: setup
 	$(PY) -m colalib.pipeline status --preset $(PRESET)
+
+# What `make figures` would run, in its order, as <run>/<stage> (training-seed runs included); runs nothing.
+plan: setup
+	$(PY) -m colalib.pipeline plan --preset $(PRESET)
 
 # The smoke stages, then the unit tests and nbval in TEST_WORKERS pytest-xdist processes (each test file, and
 # each notebook, on one of them): nbval re-executes each smoke notebook loading the smoke run's results and

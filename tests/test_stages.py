@@ -131,6 +131,10 @@ def test_a_stage_over_the_training_seeds_runs_them_first_and_tracks_them(tmp_pat
     seeds = [f"default-seed{k}" for k in STUDY_SEEDS["default"]]
     assert [p.preset.name for p in pipe.seed_pipelines("agg")] == seeds and pipe.seed_pipelines("s1") == []
     assert Pipeline("smoke", root=root, stages=stages).seed_pipelines("agg") == []
+    def batches(pipe):
+        return [(p.preset.name, names) for p, names in runner.schedule(pipe)]
+
+    assert batches(pipe) == [("default", ["s1"]), *((s, ["s1"]) for s in seeds), ("default", ["agg"])]
     lines = []
     times = runner.run(pipe, log=lines.append)
     assert set(times) == {"s1", "agg"} | {f"{s}/s1" for s in seeds}
@@ -143,6 +147,7 @@ def test_a_stage_over_the_training_seeds_runs_them_first_and_tracks_them(tmp_pat
     assert pipe.plan() == []
     (root / "results" / seeds[1] / "s1" / "a.csv").write_text("x\n")  # a seed run's result broken
     assert any(seeds[1] in p for p in pipe.problems("agg")) and pipe.plan() == ["agg"]
+    assert batches(pipe) == [(seeds[1], ["s1"]), ("default", ["agg"])]  # what `plan` prints
     assert set(runner.run(pipe, log=lambda *_: None)) == {"agg", f"{seeds[1]}/s1"}
     nb = nbformat.read(root / "notebooks" / "s1.ipynb", as_version=4)
     key = Pipeline("default", root=root, stages=stages).key("agg")

@@ -5,6 +5,8 @@
 done, and skips a stage whose results are still valid. Executed copies go to ``results/<P>/notebooks/``. A planned
 stage that reads the training-seed runs (stage 08) runs after this preset's other stages and after each of those
 runs has been brought up to date the same way (whole pipelines of hours each when their results are not valid).
+``plan`` prints that order (``schedule``) as ``<run>/<stage>`` lines without running anything; ``status`` says
+why each stage of the preset is valid or not.
 
 Before a stage runs, its record and manifest are removed, so a stage killed half-way (SIGTERM, Ctrl-C) leaves no
 manifest: a later stage's ``results.require`` refuses its outputs and the next ``run`` repeats it. The runner
@@ -61,30 +63,42 @@ def _finish(pipe: Pipeline, name: str, rc: int, part: Path, start: float, log=pr
     return seconds
 
 
+def schedule(pipe: Pipeline, targets: list[str] | None = None,
+             force: bool = False) -> list[tuple[Pipeline, list[str]]]:
+    """What ``run`` runs, in its order, as (pipeline, stages) batches: this preset's own planned stages first; then,
+    for a stage that reads the training-seed runs (stage 08), the plan of each of those runs for the stage it reads,
+    one run after the other; then that stage. Empty when everything is valid (``plan`` prints it)."""
+    todo = pipe.plan(targets, force)
+    over_seeds = [n for n in todo if pipe.seed_pipelines(n)]
+    batches = [(pipe, [n for n in todo if n not in over_seeds])]
+    for name in over_seeds:
+        for seed_pipe in pipe.seed_pipelines(name):
+            batches += schedule(seed_pipe, [pipe.stage(name).seed_runs], force)
+    batches.append((pipe, over_seeds))
+    return [(p, names) for p, names in batches if names]
+
+
 def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, log=print,
         jobs: int = 1) -> dict[str, float]:
-    """Run the planned stages, up to ``jobs`` at a time, each once all its planned upstream stages are done.
+    """Run the ``schedule``d stages, batch by batch; in a batch up to ``jobs`` at a time, each once all its planned
+    upstream stages are done.
 
     Stages whose upstreams are done start in pipeline order. Two at a time fills the core that one stage
     leaves idle in its single-process phases (fitting Q, training the classifier, COLA's precompute). A
     failed stage lets the running ones finish and then raises; SIGTERM takes every running stage down.
-    Returns wall seconds per stage (with jobs > 1 they overlap, so their sum exceeds the total).
+    Returns wall seconds per stage (a training-seed run's as ``<its preset>/<stage>``; with jobs > 1 they overlap,
+    so their sum exceeds the total).
     """
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r} (e.g. `make figures JOBS=2`)")
-    todo = pipe.plan(targets, force)
-    if not todo:
+    batches = schedule(pipe, targets, force)
+    if not batches:
         for name in targets or pipe.stages:
             log(f"[stages] {pipe.preset.name}/{name}: up to date")
-    # This preset's own stages first; then, for a stage that reads the training-seed runs (stage 08), those runs
-    # one after the other, and then that stage.
-    over_seeds = [n for n in todo if pipe.seed_pipelines(n)]
-    times = _run_stages(pipe, [n for n in todo if n not in over_seeds], jobs, log)
-    for name in over_seeds:
-        for seed_pipe in pipe.seed_pipelines(name):
-            sub = run(seed_pipe, [pipe.stage(name).seed_runs], force, log, jobs)
-            times.update({f"{seed_pipe.preset.name}/{k}": v for k, v in sub.items()})
-    times.update(_run_stages(pipe, over_seeds, jobs, log))
+    times: dict[str, float] = {}
+    for batch_pipe, names in batches:
+        prefix = "" if batch_pipe is pipe else f"{batch_pipe.preset.name}/"
+        times.update({prefix + k: v for k, v in _run_stages(batch_pipe, names, jobs, log).items()})
     return times
 
 
@@ -149,7 +163,8 @@ def main(argv=None) -> int:
             print(f"{row['stage']:24s} {state}{extra}")
         return 0
     if args.command == "plan":
-        print("\n".join(pipe.plan(args.stages)) or "nothing to run")
+        print("\n".join(f"{p.preset.name}/{n}" for p, names in schedule(pipe, args.stages) for n in names)
+              or "nothing to run")
         return 0
     if args.command == "reproduce":  # from scratch: trained models too
         shutil.rmtree(pipe.root / "results" / pipe.preset.name / "models", ignore_errors=True)
