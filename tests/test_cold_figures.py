@@ -88,3 +88,50 @@ def test_stage_records_tell_which_stages_a_run_wrote(tool, tmp_path):
     assert sorted(k for k in after if after[k] != before.get(k)) == ["default/05_k_tradeoff"]
     assert cold.stage_seconds(after, "default") == {"00_environment": 1, "05_k_tradeoff": 2}
     assert cold.stage_seconds(after, "default-seed1") == {"07_report": 1}
+
+
+def test_edit_adds_one_code_cell_that_changes_the_stage_key_once(tool, tmp_path):
+    """--edit's notebook edit: a valid notebook with one more code cell, so its stage reruns; applied twice (a run
+    resumed), it is there once."""
+    import nbformat
+
+    from colalib.pipeline import results
+    from colalib.pipeline.stages import Pipeline, Stage
+
+    cold = tool("cold_figures")
+    root = tmp_path / "repo"
+    (root / "notebooks").mkdir(parents=True)
+    (root / "colalib").mkdir()
+    nb_path = root / "notebooks" / "05_k_tradeoff.ipynb"
+    nb_path.write_bytes((results.ROOT / "notebooks" / "05_k_tradeoff.ipynb").read_bytes())
+    stages = {"05_k_tradeoff": Stage("05_k_tradeoff")}
+    key = Pipeline("smoke", root=root, stages=stages).key("05_k_tradeoff")
+    cells = len(nbformat.read(nb_path, as_version=4).cells)
+    assert cold.edit_notebook(nb_path) is True
+    nb = nbformat.read(nb_path, as_version=4)
+    nbformat.validate(nb)
+    assert len(nb.cells) == cells + 1 and nb.cells[-1].source == cold.EDIT_CELL
+    assert Pipeline("smoke", root=root, stages=stages).key("05_k_tradeoff") != key
+    text = nb_path.read_text()
+    assert cold.edit_notebook(nb_path) is False and nb_path.read_text() == text
+
+
+def test_edit_refuses_adopt_and_names_the_notebooks(tool):
+    cold = tool("cold_figures")
+    with pytest.raises(SystemExit, match="never adopted"):
+        cold.main(["--edit", "05_k_tradeoff", "--adopt"])
+    with pytest.raises(SystemExit, match=r"no notebooks/05_k\.ipynb; choose from \[.*'05_k_tradeoff'"):
+        cold.main(["--edit", "05_k"])
+
+
+def test_stages_run_counts_every_segment_of_the_run(tool, tmp_path):
+    """stages_run compares the records after the run with those the ledger kept at its first segment, so a stage
+    run in an earlier segment counts; a ledger from before they were kept gives None."""
+    import hashlib
+
+    cold = tool("cold_figures")
+    before = {"default/05_k_tradeoff": "a", "default/01_meta_training": "m"}
+    ledger = {"records_before": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in before.items()}}
+    after = {"default/05_k_tradeoff": "b", "default/01_meta_training": "m", "default-seed1/07_report": "new"}
+    assert cold._stages_run(ledger, after) == ["default-seed1/07_report", "default/05_k_tradeoff"]
+    assert cold._stages_run({}, after) is None

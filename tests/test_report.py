@@ -412,3 +412,17 @@ def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_
     assert "not produced by one cold run; the last timed cold run, of earlier code" in mod.block_stage_times()
     (bench / "make_figures_cold.json").write_text(json.dumps({**cold, "commit": "b" * 40}))
     assert f"Cold `make figures PRESET=default` on a fresh clone of `{'b' * 12}`" in mod.block_stage_times()
+    noop = {**cold, "total_seconds": 91.5, "setup_seconds": 77.6, "stages_run_last_segment": []}
+    (bench / "make_figures_noop.json").write_text(json.dumps(noop))
+    assert ("valid (`tools/cold_figures.py --record make_figures_noop.json`): **92 s** including setup (78 s), "
+            "running no stage.") in mod.block_stage_times()
+    ran = ["default-seed1/05_k_tradeoff", "default/05_k_tradeoff", "default/07_report"]
+    edit = {**cold, "total_seconds": 1800.0, "edit": "05_k_tradeoff", "stages_run": ran,
+            "planned": ["default/05_k_tradeoff", "default/07_report", "default-seed1/05_k_tradeoff"]}
+    (bench / "make_figures_edit_05_k_tradeoff.json").write_text(json.dumps(edit))
+    line = ("After an edit of `notebooks/05_k_tradeoff.ipynb` (`tools/cold_figures.py --edit 05_k_tradeoff`: one more "
+            f"code cell, computing nothing), `make figures PRESET=default` on a fresh clone of `{'d' * 12}` ran "
+            f"{', '.join(ran)} (**30.0 min** including setup); `make plan` had listed ")
+    assert line + "the same." in mod.block_stage_times()
+    (bench / "make_figures_edit_05_k_tradeoff.json").write_text(json.dumps({**edit, "planned": ran[:1]}))
+    assert line + "default-seed1/05_k_tradeoff." in mod.block_stage_times()

@@ -17,6 +17,11 @@ segment (written every ``LEDGER_EVERY`` seconds, so a killed segment loses at mo
 are fine if they change no stage key (docs, tools, tests, docstrings: ``stage_keys``); otherwise it refuses.
 Without ``--workdir`` the clone is a temporary folder, removed at the end unless ``--keep``.
 
+With ``--edit NAME`` (a stage notebook, e.g. ``05_k_tradeoff``) it first adds a code cell that computes nothing
+to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what ``make plan`` then says would run,
+and after the run which stages it ran (``stages_run``, over all segments): the check that an edit of one notebook
+reruns that stage and its dependants only, never stage 01. An edited clone's results are never adopted.
+
 With ``--adopt`` it then copies the clone's results (``results/<preset>/`` and each training-seed run's folder,
 models included, training checkpoints not; for default and paper also ``paper_figures/``) into this checkout, so the
 shipped results are exactly those of the measured run (``.gitignore`` decides which model files git ships).
@@ -25,6 +30,7 @@ shipped results are exactly those of the measured run (``.gitignore`` decides wh
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
@@ -88,6 +94,26 @@ def open_ledger(work: Path, commit: str, preset: str) -> dict:
     return {"commit": commit, "preset": preset, "setup_seconds": None, "segments": [], "probe_before": None}
 
 
+EDIT_CELL = "# tools/cold_figures.py --edit: a code edit that changes no result\n_cold_figures_edit = None"
+"""The code cell ``edit_notebook`` appends: it changes the notebook's code (so its stage key) and nothing it
+computes."""
+
+
+def edit_notebook(path: Path) -> bool:
+    """Append ``EDIT_CELL`` to the notebook at ``path`` unless it is there already; True when it was added."""
+    nb = json.loads(path.read_text())
+    if any(c["cell_type"] == "code" and "".join(c["source"]) == EDIT_CELL for c in nb["cells"]):
+        return False
+    cell = {"cell_type": "code", "execution_count": None, "metadata": {}, "outputs": [], "source": EDIT_CELL}
+    if nb.get("nbformat_minor", 0) >= 5 and nb["nbformat"] == 4:
+        cell["id"] = "cold-figures-edit"
+    nb["cells"].append(cell)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(nb, indent=1) + "\n")
+    os.replace(tmp, path)
+    return True
+
+
 def stage_keys(python: Path, root: Path, preset: str) -> dict[str, str]:
     """Every stage's key (``colalib.pipeline.stages.Pipeline.key``: the code it runs, the preset, the upstream and
     training-seed runs' keys) for the checkout at ``root``, computed by ``python`` (a venv with the project)."""
@@ -143,6 +169,14 @@ def stage_seconds(records: dict[str, str], folder: str) -> dict[str, float]:
             for key, text in records.items() if key.split("/", 1)[0] == folder}
 
 
+def _stages_run(ledger: dict, after: dict[str, str]) -> list[str] | None:
+    """Stages whose records changed since the run's first segment (None for a ledger from before they were kept)."""
+    before = ledger.get("records_before")
+    if before is None:
+        return None
+    return sorted(k for k, v in after.items() if hashlib.sha256(v.encode()).hexdigest() != before.get(k))
+
+
 def adopt(clone: Path, folders: list[str], preset: str) -> None:
     """Copy the clone's result folders (models without training checkpoints) and, for default and paper, its
     ``paper_figures/`` into this checkout."""
@@ -172,10 +206,22 @@ def main(argv=None) -> int:
     p.add_argument("--adopt", action="store_true", help="copy the clone's results into this checkout")
     p.add_argument("--keep", action="store_true", help="keep a temporary clone (its path is printed)")
     p.add_argument("--jobs", type=int, default=2, help="stages at a time (make figures JOBS=...)")
-    p.add_argument("--record", default="make_figures_cold.json",
-                   help="file under results/benchmarks/ to write (make_figures_noop.json: the run of a clone whose "
-                        "shipped results are valid, which should run nothing)")
+    p.add_argument("--edit", metavar="NAME", default=None,
+                   help="edit notebooks/NAME.ipynb in the clone first (a code cell that computes nothing) and record "
+                        "which stages reran; never with --adopt")
+    p.add_argument("--record", default=None,
+                   help="file under results/benchmarks/ to write (default make_figures_cold.json, with --edit NAME "
+                        "make_figures_edit_NAME.json; make_figures_noop.json: the run of a clone whose shipped results "
+                        "are valid, which should run nothing)")
     args = p.parse_args(argv)
+    if args.record is None:
+        args.record = f"make_figures_edit_{args.edit}.json" if args.edit else "make_figures_cold.json"
+    if args.edit is not None:
+        if args.adopt:
+            raise SystemExit("--edit makes results of an edited notebook: they are never adopted; drop --adopt")
+        if not (ROOT / "notebooks" / f"{args.edit}.ipynb").is_file():
+            stems = sorted(f.stem for f in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+            raise SystemExit(f"--edit {args.edit!r}: no notebooks/{args.edit}.ipynb; choose from {stems}")
     commit = _git(ROOT, "rev-parse", "HEAD")
     work = args.workdir.resolve() if args.workdir else Path(tempfile.mkdtemp(prefix="cola-cold-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -200,6 +246,19 @@ def main(argv=None) -> int:
         ledger["probe_before"] = _speed_probe(python, clone)
         _write_json(ledger_path, ledger)
     folders = run_folders(python, clone, args.preset)
+    if ledger.get("edit") != args.edit and ledger["segments"]:
+        raise SystemExit(f"{work} holds a run with --edit {ledger.get('edit')!r}, not {args.edit!r}: pass a new "
+                         f"--workdir, or delete {work}")
+    if not ledger["segments"]:  # the run's first segment: what it starts from
+        ledger["edit"] = args.edit
+        if args.edit is not None:
+            edit_notebook(clone / "notebooks" / f"{args.edit}.ipynb")
+        ledger["records_before"] = {k: hashlib.sha256(v.encode()).hexdigest()
+                                    for k, v in stage_records(clone, folders).items()}
+        ledger["planned"] = subprocess.run([str(python), "-m", "colalib.pipeline", "plan", "--preset", args.preset],
+                                           cwd=clone, env=env, capture_output=True, text=True,
+                                           check=True).stdout.split()
+        _write_json(ledger_path, ledger)
     before = stage_records(clone, folders)
     run_segment(["make", "figures", f"PRESET={args.preset}", f"JOBS={args.jobs}"], clone, env, ledger, ledger_path)
     probe_after = _speed_probe(python, clone)  # the probes' seconds are not the researcher's
@@ -209,6 +268,7 @@ def main(argv=None) -> int:
            "setup_seconds": ledger["setup_seconds"], "stage_seconds": stage_seconds(after, args.preset),
            "seed_run_stage_seconds": {f: stage_seconds(after, f) for f in folders[1:]},
            "stages_run_last_segment": sorted(k for k in after if after[k] != before.get(k)),
+           "edit": ledger.get("edit"), "planned": ledger.get("planned"), "stages_run": _stages_run(ledger, after),
            "segments": ledger["segments"], "jobs": args.jobs, "cpus": os.cpu_count(),
            "speed_probe_conv_per_s": {"before": ledger["probe_before"], "after": probe_after},
            "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}

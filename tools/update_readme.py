@@ -175,6 +175,15 @@ def block_stage_times() -> str | None:
                   f"shipped results were valid (`tools/cold_figures.py --record make_figures_noop.json`): "
                   f"**{noop['total_seconds']:.0f} s** including setup ({noop['setup_seconds']:.0f} s)"
                   + (f"; it ran {', '.join(ran)}." if ran else ", running no stage.")]
+    for path in sorted((ROOT / "results" / "benchmarks").glob("make_figures_edit_*.json")):
+        edit = json.loads(path.read_text())
+        ran = edit["stages_run"]
+        lines += ["", f"After an edit of `notebooks/{edit['edit']}.ipynb` (`tools/cold_figures.py --edit "
+                  f"{edit['edit']}`: one more code cell, computing nothing), `make figures PRESET={edit['preset']}` "
+                  f"on a fresh clone of `{edit['commit'][:12]}` ran {', '.join(ran) if ran else 'no stage'} "
+                  f"(**{edit['total_seconds'] / 60:.1f} min** including setup); `make plan` had listed "
+                  + ("the same." if sorted(edit["planned"]) == ran else
+                     ", ".join(edit["planned"]) + ".")]
     if t:
         lines += ["", f"`make test` (smoke stages + unit tests + nbval, after setup): {t['make_test_seconds']} s."]
     return "\n".join(lines)
