@@ -97,6 +97,7 @@ bench: setup
 	$(PY) benchmarks/eval_lockstep.py
 	$(PY) benchmarks/train_throughput.py
 	$(PY) benchmarks/setup_install.py
+	$(PY) benchmarks/stage_keys.py
 	$(PY) tools/update_readme.py
 
 # Regenerate environment.lock from requirements.in in a throw-away venv.

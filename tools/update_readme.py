@@ -44,7 +44,18 @@ def block_bench() -> str | None:
         "",
         f"Measured by `make bench` at commit `{_commit(b['provenance']['git_commit'])}`.",
         *_train_throughput_lines(),
+        *_stage_keys_lines(),
     ])
+
+
+def _stage_keys_lines() -> list[str]:
+    k = _load("results/benchmarks/stage_keys.json")
+    if k is None:
+        return []
+    return ["", f"Deciding what `make figures PRESET={k['preset']}` runs (`benchmarks/stage_keys.py`: every stage's "
+            f"key and checks over {len(k['runs'])} runs, as a fresh process does it; {k['stages_to_run']} stages to "
+            f"run): {k['cached_s']} s, against {k['uncached_s']} s with the key caches disabled, "
+            f"{k['speedup']}x (median of {k['reps']}; commit `{_commit(k['provenance']['git_commit'])}`)."]
 
 
 def _train_throughput_lines() -> list[str]:
