@@ -188,6 +188,18 @@ def test_code_text_ignores_docstrings_comments_and_layout_only():
     assert fingerprint.code_text(attr) != fingerprint.code_text(attr.replace("a: int = 2", "a: int = 3"))
 
 
+def test_code_text_memo_is_the_plain_function():
+    """The test process's memoized code_text (tests/conftest.py) gives the plain function's text for every module of
+    the package, serves a repeated text from its memo, and a changed text afresh."""
+    memo = fingerprint.code_text
+    assert memo.plain is not memo
+    for f in sorted(fingerprint.PACKAGE.rglob("*.py")):
+        source = f.read_text()
+        assert memo(source) == memo.plain(source), f
+        assert memo(source) is memo(source)
+    assert memo("X = 1\n") != memo("X = 2\n") == memo.plain("X = 2\n")
+
+
 def test_one_digest_for_plain_keys_and_one_for_networks():
     """``fingerprint.digest`` is sha256 of the parts' sorted-key JSON (a hand-built reference); ``net_digest``
     changes with any weight and with a parameter's name, and is ``update_with_net`` over a fresh sha256."""
