@@ -35,6 +35,7 @@ def test_segments_add_up_and_a_failing_one_is_recorded(tool, tmp_path, monkeypat
     cold.run_segment([sys.executable, "-c", "import time; time.sleep(0.3)"], tmp_path, {}, ledger, path)
     on_disk = json.loads(path.read_text())
     assert on_disk["segments"][0]["finished"] is True and 0.3 <= on_disk["segments"][0]["seconds"] < 30
+    assert 0 <= on_disk["segments"][0]["load_avg_1min_mean"] < 1000  # sampled at the ledger writes
     with pytest.raises(subprocess.CalledProcessError):
         cold.run_segment([sys.executable, "-c", "raise SystemExit(3)"], tmp_path, {}, ledger, path)
     on_disk = json.loads(path.read_text())

@@ -412,6 +412,11 @@ def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_
     assert "not produced by one cold run; the last timed cold run, of earlier code" in mod.block_stage_times()
     (bench / "make_figures_cold.json").write_text(json.dumps({**cold, "commit": "b" * 40}))
     assert f"Cold `make figures PRESET=default` on a fresh clone of `{'b' * 12}`" in mod.block_stage_times()
+    segments = [{"seconds": 100.0, "load_avg_1min_mean": None}, {"seconds": 300.0, "load_avg_1min_mean": 2.0},
+                {"seconds": 100.0, "load_avg_1min_mean": 3.0}]
+    (bench / "make_figures_cold.json").write_text(json.dumps({**cold, "segments": segments}))
+    assert ("Mean 1-minute load average while it ran: 2.25 on 2 CPUs (over 2 of its 3 segments; the others predate "
+            "the measurement).") in mod.block_stage_times()
     noop = {**cold, "total_seconds": 91.5, "setup_seconds": 77.6, "stages_run_last_segment": []}
     (bench / "make_figures_noop.json").write_text(json.dumps(noop))
     assert ("valid (`tools/cold_figures.py --record make_figures_noop.json`): **92 s** including setup (78 s), "

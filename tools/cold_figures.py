@@ -126,16 +126,21 @@ def stage_keys(python: Path, root: Path, preset: str) -> dict[str, str]:
 
 def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path: Path) -> None:
     """Run ``cmd`` (`make figures`) as a new segment of the ledger, writing its elapsed wall time every
-    ``LEDGER_EVERY`` seconds and when it ends. A failing command raises after its segment is recorded."""
-    segment = {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": 0.0, "finished": False}
+    ``LEDGER_EVERY`` seconds and when it ends, with the mean of the 1-minute load average sampled at those writes
+    (above the run's own share, e.g. > ``cpus`` + 0.5, other work shared the machine and the segment's seconds are
+    not a clean measurement). A failing command raises after its segment is recorded."""
+    segment = {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": 0.0, "finished": False,
+               "load_avg_1min_mean": None}
     ledger["segments"].append(segment)
-    start = time.perf_counter()
+    start, loads = time.perf_counter(), []
     proc = subprocess.Popen(cmd, cwd=cwd, env=env)
     while True:
         try:
             rc = proc.wait(timeout=LEDGER_EVERY)
         except subprocess.TimeoutExpired:
             segment["seconds"] = round(time.perf_counter() - start, 1)
+            loads.append(os.getloadavg()[0])
+            segment["load_avg_1min_mean"] = round(sum(loads) / len(loads), 2)
             _write_json(ledger_path, ledger)
             continue
         segment["seconds"] = round(time.perf_counter() - start, 1)

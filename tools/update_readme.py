@@ -175,6 +175,12 @@ def block_stage_times() -> str | None:
                   f"than theirs: {run}"]
         if cold.get("jobs", 1) > 1:
             lines[-1] += f" Stages ran up to {cold['jobs']} at a time (`JOBS={cold['jobs']}`)."
+        loads = [(seg["seconds"], seg["load_avg_1min_mean"]) for seg in cold.get("segments", [])
+                 if seg.get("load_avg_1min_mean") is not None]
+        if loads:
+            mean = sum(s * v for s, v in loads) / max(sum(s for s, _ in loads), 1e-9)
+            lines[-1] += (f" Mean 1-minute load average while it ran: {mean:.2f} on {cold['cpus']} CPUs (over "
+                          f"{len(loads)} of its {len(cold['segments'])} segments; the others predate the measurement).")
         if "speed_probe_conv_per_s" in cold:
             probe = cold["speed_probe_conv_per_s"]
             lines[-1] += (f" Machine speed that day (`tools/cold_figures.py` PROBE, the actor's first convolution on "
