@@ -77,6 +77,21 @@ def test_stage_keys_are_the_pipelines(tool):
     assert keys == {name: pipe.key(name) for name in STAGES}
 
 
+def test_planned_is_the_runners_schedule(tool):
+    """What --edit records as planned: the schedule as <run>/<stage>, and an empty list (not the words of
+    `make plan`'s "nothing to run") when nothing would run, as for smoke after `make test`'s smoke stages and for
+    the shipped default results while they are valid."""
+    from colalib.pipeline import runner
+    from colalib.pipeline.stages import Pipeline
+
+    cold = tool("cold_figures")
+    root = Path(cold.ROOT)
+    for preset in ("smoke", "default"):
+        expected = [f"{p.preset.name}/{n}" for p, names in runner.schedule(Pipeline(preset, root=root))
+                    for n in names]
+        assert cold.planned(Path(sys.executable), root, preset) == expected, preset
+
+
 def test_stage_records_tell_which_stages_a_run_wrote(tool, tmp_path):
     cold = tool("cold_figures")
     for folder, stage in (("default", "00_environment"), ("default", "05_k_tradeoff"), ("default-seed1", "07_report")):

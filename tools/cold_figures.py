@@ -18,9 +18,9 @@ are fine if they change no stage key (docs, tools, tests, docstrings: ``stage_ke
 Without ``--workdir`` the clone is a temporary folder, removed at the end unless ``--keep``.
 
 With ``--edit NAME`` (a stage notebook, e.g. ``05_k_tradeoff``) it first adds a code cell that computes nothing
-to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what ``make plan`` then says would run,
-and after the run which stages it ran (``stages_run``, over all segments): the check that an edit of one notebook
-reruns that stage and its dependants only, never stage 01. An edited clone's results are never adopted.
+to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what ``make plan`` then says would run
+(``planned``), and after the run which stages it ran (``stages_run``, over all segments): the check that an edit of
+one notebook reruns that stage and its dependants only, never stage 01. An edited clone's results are never adopted.
 
 With ``--adopt`` it then copies the clone's results (``results/<preset>/`` and each training-seed run's folder,
 models included, training checkpoints not; for default and paper also ``paper_figures/``) into this checkout, so the
@@ -124,6 +124,18 @@ def stage_keys(python: Path, root: Path, preset: str) -> dict[str, str]:
     return json.loads(out.stdout)
 
 
+def planned(python: Path, root: Path, preset: str) -> list[str]:
+    """What `make figures` would run in the checkout at ``root``, as ``<run>/<stage>`` in its order
+    (``colalib.pipeline.runner.planned``, what `make plan` prints; empty when nothing would), computed by
+    ``python``."""
+    code = ("import json, sys; from pathlib import Path; from colalib.pipeline.runner import planned; "
+            "from colalib.pipeline.stages import Pipeline; "
+            "print(json.dumps(planned(Pipeline(sys.argv[1], root=Path(sys.argv[2])))))")
+    out = subprocess.run([str(python), "-c", code, preset, str(root)], cwd=root, capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout)
+
+
 def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path: Path) -> None:
     """Run ``cmd`` (`make figures`) as a new segment of the ledger, writing its elapsed wall time every
     ``LEDGER_EVERY`` seconds and when it ends, with the mean of the 1-minute load average sampled at those writes
@@ -174,12 +186,17 @@ def stage_seconds(records: dict[str, str], folder: str) -> dict[str, float]:
             for key, text in records.items() if key.split("/", 1)[0] == folder}
 
 
+def _digests(records: dict[str, str]) -> dict[str, str]:
+    """sha256 of each stage record's text (what the ledger keeps of ``stage_records``)."""
+    return {k: hashlib.sha256(v.encode()).hexdigest() for k, v in records.items()}
+
+
 def _stages_run(ledger: dict, after: dict[str, str]) -> list[str] | None:
     """Stages whose records changed since the run's first segment (None for a ledger from before they were kept)."""
     before = ledger.get("records_before")
     if before is None:
         return None
-    return sorted(k for k, v in after.items() if hashlib.sha256(v.encode()).hexdigest() != before.get(k))
+    return sorted(k for k, v in _digests(after).items() if v != before.get(k))
 
 
 def adopt(clone: Path, folders: list[str], preset: str) -> None:
@@ -258,11 +275,8 @@ def main(argv=None) -> int:
         ledger["edit"] = args.edit
         if args.edit is not None:
             edit_notebook(clone / "notebooks" / f"{args.edit}.ipynb")
-        ledger["records_before"] = {k: hashlib.sha256(v.encode()).hexdigest()
-                                    for k, v in stage_records(clone, folders).items()}
-        ledger["planned"] = subprocess.run([str(python), "-m", "colalib.pipeline", "plan", "--preset", args.preset],
-                                           cwd=clone, env=env, capture_output=True, text=True,
-                                           check=True).stdout.split()
+        ledger["records_before"] = _digests(stage_records(clone, folders))
+        ledger["planned"] = planned(python, clone, args.preset)
         _write_json(ledger_path, ledger)
     before = stage_records(clone, folders)
     run_segment(["make", "figures", f"PRESET={args.preset}", f"JOBS={args.jobs}"], clone, env, ledger, ledger_path)

@@ -78,6 +78,11 @@ def schedule(pipe: Pipeline, targets: list[str] | None = None,
     return [(p, names) for p, names in batches if names]
 
 
+def planned(pipe: Pipeline, targets: list[str] | None = None) -> list[str]:
+    """``schedule`` as ``<run>/<stage>`` names, in its order: what ``plan`` prints (empty: nothing to run)."""
+    return [f"{p.preset.name}/{n}" for p, names in schedule(pipe, targets) for n in names]
+
+
 def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, log=print,
         jobs: int = 1) -> dict[str, float]:
     """Run the ``schedule``d stages, batch by batch; in a batch up to ``jobs`` at a time, each once all its planned
@@ -163,8 +168,7 @@ def main(argv=None) -> int:
             print(f"{row['stage']:24s} {state}{extra}")
         return 0
     if args.command == "plan":
-        print("\n".join(f"{p.preset.name}/{n}" for p, names in schedule(pipe, args.stages) for n in names)
-              or "nothing to run")
+        print("\n".join(planned(pipe, args.stages)) or "nothing to run")
         return 0
     if args.command == "reproduce":  # from scratch: trained models too
         shutil.rmtree(pipe.root / "results" / pipe.preset.name / "models", ignore_errors=True)
