@@ -62,12 +62,12 @@ plan: setup
 	$(PY) -m colalib.pipeline plan --preset $(PRESET)
 
 # The smoke stages, then the unit tests and nbval in TEST_WORKERS pytest-xdist processes (each test file, and
-# each notebook, on one of them): nbval re-executes each smoke notebook loading the smoke run's results and
+# each notebook, on one of them, but each case of a test marked `spread` on either: tests/conftest.py): nbval re-executes each smoke notebook loading the smoke run's results and
 # compares its NBVAL_CHECK_OUTPUT cells with the committed reference (tests/reference/smoke.json,
 # tools/smoke_reference.py), and the digest of results/smoke/ with the one before it ran. --durations lists the
 # slowest tests, so every CI log says where its time went.
 TEST_WORKERS ?= 2
-PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=15
+PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=15
 test: setup
 	@start=$$(date +%s); \
 	$(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) && \

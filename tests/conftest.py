@@ -1,5 +1,6 @@
 """One torch thread per process (a second thread on a 2-core machine under load costs up to 50x), a memoized
-``fingerprint.code_text`` in the test process, and the shared ``tmp_results`` and ``tool`` fixtures."""
+``fingerprint.code_text`` in the test process, the units of work of ``make test``'s pytest-xdist workers, and the
+shared ``tmp_results`` and ``tool`` fixtures."""
 
 import importlib.util
 import os
@@ -15,6 +16,18 @@ torch.set_num_threads(1)
 import pytest  # noqa: E402
 
 from colalib.pipeline import results  # noqa: E402
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """The units ``make test`` (``--dist loadgroup``) hands to its pytest-xdist workers: a test file, or a notebook
+    (its cells run in order on one kernel), goes to one worker whole, as ``--dist loadfile`` would send it, so a
+    file's module-scoped fixtures (a Ray instance, a trained classifier) start once; but each case of a test marked
+    ``spread`` is a unit of its own. Without that, one file's slow cases queued on one worker while the other sat
+    idle: the shipped notebooks' test (nine notebook runs) alone took 120 s at the end of the queue."""
+    for item in items:
+        if item.get_closest_marker("spread") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -226,6 +226,7 @@ def test_kickstarting_term_is_zero_at_the_teacher_and_positive_away_from_it():
     assert same["kl"] == pytest.approx(0.0, abs=1e-7) and away["kl"] > 1e-4
 
 
+@pytest.mark.spread  # six cases of 10-50 s: one unit each for the pytest-xdist workers (tests/conftest.py)
 @pytest.mark.parametrize("mode, teacher, critic_input, update", [
     ("rainy", 0.0, "privileged", "a2c"), ("meta", 0.0, "camera", "a2c"), ("maml", 0.5, "camera", "a2c"),
     ("cloudy", 0.5, "camera", "a2c"), ("maml", 0.0, "privileged", "a2c"), ("meta", 0.5, "privileged", "ppo")])
@@ -237,7 +238,7 @@ def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(
     cfg = A2CConfig(mode=mode, n_envs=4, workers=0, n_step=5, max_steps=4 * 5 * 5, horizon=12, kl_coef=0.1,
                     kl_anneal_steps=60, critic_warmup_steps=20, checkpoint_every=1, seed=3, snapshots=2,
                     teacher_coef=teacher, teacher_states="all",  # a weather's code path is the same for all three
-                    critic_input=critic_input, update=update, ppo_minibatches=3)
+                    critic_input=critic_input, update=update, ppo_epochs=2, ppo_minibatches=3)
     a0, c0, curve0, snaps0, _ = train(cfg, progress=False)
     a1, c1, curve1, *_ = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
     assert torch.equal(_flat(a0), _flat(a1)) and torch.equal(_flat(c0), _flat(c1)) and curve0 == curve1

@@ -230,11 +230,12 @@ def test_loop_arcs_equal_highway_env_circular_lanes():
     assert arcs and all(isinstance(lane, LoopArc) for lane in arcs)
     rng = np.random.default_rng(0)
     for lane in arcs:
-        for p in lane.center + rng.normal(0.0, 1.5 * lane.radius, (2000, 2)):  # on, near and far from the arc
-            np.testing.assert_allclose(lane.local_coordinates(p), CircularLane.local_coordinates(lane, p),
-                                       rtol=1e-12, atol=1e-12)
-        for s, r in zip(rng.uniform(-20.0, lane.length + 20.0, 2000), rng.normal(0.0, 4.0, 2000)):
-            np.testing.assert_allclose(lane.position(s, r), CircularLane.position(lane, s, r), rtol=1e-12, atol=1e-12)
+        points = lane.center + rng.normal(0.0, 1.5 * lane.radius, (2000, 2))  # on, near and far from the arc
+        np.testing.assert_allclose([lane.local_coordinates(p) for p in points],
+                                   [CircularLane.local_coordinates(lane, p) for p in points], rtol=1e-12, atol=1e-12)
+        sr = list(zip(rng.uniform(-20.0, lane.length + 20.0, 2000), rng.normal(0.0, 4.0, 2000)))
+        np.testing.assert_allclose([lane.position(s, r) for s, r in sr],
+                                   [CircularLane.position(lane, s, r) for s, r in sr], rtol=1e-12, atol=1e-12)
 
 
 def test_weather_table_equals_the_schedule():
@@ -538,6 +539,7 @@ def test_track_is_a_closed_two_lane_loop_with_curves():
 
 
 # -- the mode matters for control ------------------------------------------------------------------------
+@pytest.mark.spread  # twelve 600-step episodes: a unit of its own for the pytest-xdist workers (tests/conftest.py)
 def test_fast_driver_loses_in_rain_but_not_in_cloud():
     seeds = (0, 2, 3)
     reward = {}

@@ -200,6 +200,24 @@ def test_code_text_memo_is_the_plain_function():
     assert memo("X = 1\n") != memo("X = 2\n") == memo.plain("X = 2\n")
 
 
+def test_make_tests_units_of_work_are_files_and_notebooks_but_spread_cases(request):
+    """What tests/conftest.py gives ``--dist loadgroup`` on this very session's collection: every item of a file
+    (a notebook's cells included) in the one group named by its file, and a case of a ``spread`` test in none (its
+    own unit); the slow cases that were queueing on one worker are among the spread ones."""
+    spread = set()
+    for item in request.session.items:
+        groups = [m.args[0] for m in item.iter_markers("xdist_group")]
+        if item.get_closest_marker("spread") is not None:
+            assert groups == [], item.nodeid
+            spread.add(item.nodeid.split("[")[0])
+        else:
+            assert groups == [item.nodeid.split("::")[0]], item.nodeid
+    if len(request.session.items) > 200:  # a whole-suite run (make test, make unit), not a -k or one-file run
+        assert {"tests/test_reuse.py::test_shipped_notebooks_load_valid_results_instead_of_recomputing",
+                "tests/test_a2c.py::test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits",
+                } <= spread
+
+
 def test_one_digest_for_plain_keys_and_one_for_networks():
     """``fingerprint.digest`` is sha256 of the parts' sorted-key JSON (a hand-built reference); ``net_digest``
     changes with any weight and with a parameter's name, and is ``update_with_net`` over a fresh sha256."""

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from colalib.learn.nets import Actor, Critic, n_params
 from colalib.report import claims, video
@@ -106,12 +107,11 @@ def test_figures_and_tables_are_byte_identical_when_redrawn(tmp_path, monkeypatc
     assert b"CreationDate" not in pdf and b"Matplotlib v" not in pdf
 
 
+@pytest.mark.spread  # the claims of four runs (~40 s): a unit of its own for the pytest-xdist workers
 def test_shipped_claims_are_generated_from_the_shipped_results():
     """paper_figures/claims.md is exactly what colalib.report.seed_study makes of results/default and its
     training-seed runs: never edited by hand. Checked while stage 08's shipped results are valid for this code; a
     stale stage is listed in the README's status block instead (tests/test_stages.py checks that block)."""
-    import pytest
-
     from colalib.pipeline import results
     from colalib.pipeline.stages import Pipeline
     from colalib.report import seed_study
@@ -127,8 +127,6 @@ def test_shipped_claims_are_generated_from_the_shipped_results():
 
 
 def _smoke_results():
-    import pytest
-
     from colalib.pipeline.stages import Pipeline
 
     pipe = Pipeline("smoke")
@@ -181,8 +179,6 @@ def test_pooled_runs_keep_their_episodes_apart_and_one_run_is_its_own_table():
     """Pooling a run with itself doubles its episodes under shifted seeds (none pair across runs); the seed study
     of one run shows that run's own verdicts and CIs, pooled and per seed, all agreeing; the seed tables' spread
     is the sample sd over runs."""
-    import pytest
-
     from colalib.pipeline import results
     from colalib.report import seed_study
 

@@ -47,25 +47,26 @@ def _stderr_and_text(nb) -> str:
                    if o.output_type == "stream")
 
 
-def test_shipped_notebooks_load_valid_results_instead_of_recomputing(tmp_path):
+@pytest.mark.spread  # nine notebooks, ~10 s each: one unit each, so they do not queue on one pytest worker
+@pytest.mark.parametrize("stage", STAGES)
+def test_shipped_notebooks_load_valid_results_instead_of_recomputing(stage, tmp_path):
     preset = "default"
     pipe = Pipeline(preset)
-    problems = {s: pipe.problems(s) for s in STAGES}
-    valid = [s for s in STAGES if not problems[s]]
-    if not valid:
-        pytest.skip(f"every shipped {preset} stage is stale for this code (the README status block lists them)")
+    problems = pipe.problems(stage)
+    if problems:
+        pytest.skip(f"shipped {preset}/{stage} is stale for this code ({'; '.join(problems)}): the README status "
+                    "block lists it")
     watched = [ROOT / "results" / preset, results.figure_dir(preset)]
     before = _tree_digest(watched)
     env = {**os.environ, "MPLBACKEND": "Agg", "PYDEVD_DISABLE_FILE_VALIDATION": "1"}
-    for stage in valid:
-        out = tmp_path / f"{stage}.ipynb"
-        subprocess.run([*runner.PAPERMILL, "--no-progress-bar", "-k", "python3", "--cwd", str(ROOT),
-                        str(ROOT / "notebooks" / f"{stage}.ipynb"), str(out), "-p", "PRESET", preset],
-                       check=True, env=env, capture_output=True)
-        ran = nbformat.read(out, as_version=4)
-        assert f"Loading the results of {preset}/{stage}" in _stderr_and_text(ran), stage
-        made = nbformat.read(pipe.executed(stage), as_version=4)
-        assert _check_output(ran) == _check_output(made), stage
+    out = tmp_path / f"{stage}.ipynb"
+    subprocess.run([*runner.PAPERMILL, "--no-progress-bar", "-k", "python3", "--cwd", str(ROOT),
+                    str(ROOT / "notebooks" / f"{stage}.ipynb"), str(out), "-p", "PRESET", preset],
+                   check=True, env=env, capture_output=True)
+    ran = nbformat.read(out, as_version=4)
+    assert f"Loading the results of {preset}/{stage}" in _stderr_and_text(ran), stage
+    made = nbformat.read(pipe.executed(stage), as_version=4)
+    assert _check_output(ran) == _check_output(made), stage
     assert _tree_digest(watched) == before, "a notebook showing shipped results wrote into the results"
 
 
