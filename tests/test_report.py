@@ -336,8 +336,7 @@ def _probe_block(tmp_path, monkeypatch, block: str, file: str, summary: dict) ->
     """update_readme's ``block`` rendered from a probe summary ``results/probes/<file>`` (absent first: None)."""
     import json
 
-    mod = _update_readme()
-    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    mod = _update_readme_at(tmp_path, monkeypatch)
     assert getattr(mod, block)() is None
     (tmp_path / "results" / "probes").mkdir(parents=True, exist_ok=True)
     (tmp_path / "results" / "probes" / file).write_text(json.dumps(summary))
@@ -368,6 +367,45 @@ def test_maml_probe_block_sets_the_training_step_beside_each_online_episode(tmp_
     assert "2 inner steps" in body and "support batch of 64 states" in body
     assert "0.0022 to 0.0269 nats per state" in body and "last K = 10 steps" in body
     assert "| 17 | 11.4 | no | 7.42 | 0.78 | 0.22 |" in body
+
+
+def test_a_probe_block_stops_calling_the_models_shipped_once_stage_01_retrains_after_it(tmp_path, monkeypatch):
+    """A probe that finished after the shipped stage 01 of each run it probed measured the shipped models; once a
+    run's stage 01 is made again after it, the block says the probe measured the models they replaced."""
+    import json
+
+    cell = {"run": "default-seed1", "model": "theta_c", "episodes": 60, "crashes": 0, "mean_speed": 0.96,
+            "temperature": 1.0, "mean_return": 141.42}
+    summary = {"cells": [cell, {**cell, "run": "default"}], "seeds_per_cell": 60,
+               "provenance": {"git_commit": "0123456789abcdef", "finished_utc": "2026-12-20T15:13:21Z"}}
+
+    def made(run: str, when: str) -> None:
+        stage = tmp_path / "results" / run / "01_meta_training"
+        stage.mkdir(parents=True, exist_ok=True)
+        (stage / "stage.json").write_text(json.dumps({"finished_utc": when}))
+
+    made("default", "2026-12-18T11:22:29Z")
+    made("default-seed1", "2026-12-19T09:00:00Z")
+    body = _probe_block(tmp_path, monkeypatch, "block_temperature_probe", "temperature.json", summary)
+    assert body.startswith("The shipped RL models with their logits") and "replaced" not in body
+    made("default-seed1", "2026-12-22T08:30:00Z")
+    body = _update_readme_at(tmp_path, monkeypatch).block_temperature_probe()
+    assert body.startswith("An earlier run's RL models with their logits")
+    assert ("This probe finished on 2026-12-20, before the shipped stage 01 results of default-seed1 (2026-12-22) "
+            "were made: it measured the models they replaced, not the shipped ones.") in body
+    (tmp_path / "results" / "probes" / "maml_step_default.json").write_text(json.dumps(
+        {"alpha": 0.01, "K": 10, "training": [{"batch": 64, "kl_median": 0.002}], "online": [],
+         "provenance": summary["provenance"]}))
+    assert "from the shipped theta_MAML" in _update_readme_at(tmp_path, monkeypatch).block_maml_probe()
+    made("default", "2026-12-21T01:00:00Z")
+    maml = _update_readme_at(tmp_path, monkeypatch).block_maml_probe()
+    assert "from an earlier run's theta_MAML" in maml and "results of default (2026-12-21) were made" in maml
+
+
+def _update_readme_at(root, monkeypatch):
+    mod = _update_readme()
+    monkeypatch.setattr(mod, "ROOT", root)
+    return mod
 
 
 def test_throughput_lines_show_the_cpu_budget_and_its_ceilings_only_when_measured():

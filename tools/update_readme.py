@@ -397,6 +397,21 @@ def block_cola() -> str | None:
     return "\n".join(lines)
 
 
+def _probed_models(probe: dict, runs) -> tuple[str, str]:
+    """Whose models a probe measured, for its block: ``("the shipped", "")`` when it finished after stage 01 of
+    every run it probed made that run's shipped models, else ``("an earlier run's", note)`` with a note naming the
+    runs whose stage 01 retrained after it. A probe is a record of what it measured and is not rerun when stage 01
+    retrains, so its block must not keep calling the replaced models the shipped ones."""
+    done = probe["provenance"].get("finished_utc", "")
+    made = {run: (_load(f"results/{run}/01_meta_training/stage.json") or {}).get("finished_utc") for run in runs}
+    later = {run: t for run, t in sorted(made.items()) if t and t > done}
+    if not later:
+        return "the shipped", ""
+    return "an earlier run's", (f" This probe finished on {done[:10] or 'an unrecorded date'}, before the shipped "
+                                "stage 01 results of " + ", ".join(f"{run} ({t[:10]})" for run, t in later.items())
+                                + " were made: it measured the models they replaced, not the shipped ones.")
+
+
 def block_oracle_probe() -> str | None:
     """The oracle's settings probed on stage 03's validation seeds (``tools/oracle_probe.py``, its summary json)."""
     m = _load("results/probes/oracle_default.json")
@@ -423,12 +438,13 @@ def block_oracle_probe() -> str | None:
         return f"{cpu:.0f}" if cpu is not None and cpu == cpu else f"({r['seconds_per_episode']:.0f} wall)"
 
     n = len(m["validation_seeds"])
+    whose, note = _probed_models(m, ["default"])
     lines = [f"The oracle's settings, probed on {n} of stage 03's validation seeds (disjoint from its evaluation "
-             f"seeds), each paired with unadapted theta_meta (`tools/oracle_probe.py`, "
+             f"seeds) with {whose} theta_meta, each paired with it unadapted (`tools/oracle_probe.py`, "
              f"`results/probes/oracle_default.json`, summarised at commit "
              f"{_commit(m['provenance']['git_commit'])}); stage 03 runs "
              f"{m['stage03_setting'].replace('/', ' futures, re-solved every ')} steps. CPU seconds are one "
-             "process's per H-step episode.", "",
+             f"process's per H-step episode.{note}", "",
              "| oracle setting | episodes | mean return | crash rate | CPU s per episode | "
              "setting - meta [95 % CI] |", "|---|---|---|---|---|---|"]
     for r in m["variants"]:
@@ -448,11 +464,12 @@ def block_temperature_probe() -> str | None:
     if m is None:
         return None
     seeds = {name: seed for name, seed in SEED_RUNS}
-    lines = [f"The shipped RL models with their logits divided by a temperature T (`tools/temperature_probe.py`, "
-             f"`results/probes/temperature.json`, summarised at commit {_commit(m['provenance']['git_commit'])}): "
-             f"{m['seeds_per_cell']} episodes per cell in the model's own weather, sampled actions, on seeds of the "
-             "validation stream after those stage 01 chose on (disjoint from every evaluation stream), paired "
-             "with T = 1 (the model as trained).", "",
+    whose, note = _probed_models(m, sorted({r["run"] for r in m["cells"]}))
+    lines = [f"{whose[0].upper()}{whose[1:]} RL models with their logits divided by a temperature T "
+             f"(`tools/temperature_probe.py`, `results/probes/temperature.json`, summarised at commit "
+             f"{_commit(m['provenance']['git_commit'])}): {m['seeds_per_cell']} episodes per cell in the model's own "
+             "weather, sampled actions, on seeds of the validation stream after those stage 01 chose on (disjoint "
+             f"from every evaluation stream), paired with T = 1 (the model as trained).{note}", "",
              "| seed | model | T | mean return | crashes | mean speed | T - (T = 1) [95 % CI] |",
              "|---|---|---|---|---|---|---|"]
     for r in m["cells"]:
@@ -470,12 +487,13 @@ def block_maml_probe() -> str | None:
         return None
     train, online = m["training"], m["online"]
     kl = [r["kl_median"] for r in train]
+    whose, note = _probed_models(m, ["default"])
     lines = [f"MAML's inner step (alpha {m['alpha']:g}), measured by `tools/maml_probe.py` "
              f"(`results/probes/maml_step_default.json`, commit {_commit(m['provenance']['git_commit'])}): in "
-             f"training, {len(train)} inner steps of the trainer from the shipped theta_MAML, each on its support "
+             f"training, {len(train)} inner steps of the trainer from {whose} theta_MAML, each on its support "
              f"batch of {train[0]['batch']} states, moved the policy by a median KL(adapted || theta_MAML) of "
              f"{min(kl):.4f} to {max(kl):.4f} nats per state; online, on windows of the last K = {m['K']} steps of "
-             f"one episode (stage 03's validation seeds):", "",
+             f"one episode (stage 03's validation seeds):{note}", "",
              "| episode seed | return | crashed | median KL at the current state (nats) | "
              "P(repeat the previous action): adapted | theta_MAML |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['seed']} | {r['return']:.1f} | {'yes' if r['collided'] else 'no'} | {r['kl_median']:.2f} | "
