@@ -402,6 +402,46 @@ def test_a_probe_block_stops_calling_the_models_shipped_once_stage_01_retrains_a
     assert "from an earlier run's theta_MAML" in maml and "results of default (2026-12-21) were made" in maml
 
 
+def test_policy_readings_follow_the_tables_by_their_rules():
+    """The policies block's readings: the bars below and exactly at their crash limit, each run's kept snapshot as
+    an ordinal of its snapshots' steps, and only the ablation runs whose paired CI excludes 0."""
+    mod = _update_readme()
+    comp = pd.DataFrame({"policy": ["theta_c", "theta_r", "theta_meta"], "mode": ["cloudy", "rainy", "rainy"],
+                         "passed": [False, True, True], "crash_rate": [0.0, 0.1, 0.05],
+                         "crash_limit": [0.1, 0.1, 0.15]})
+    abl = pd.DataFrame({"policy": ["theta_c", "theta_c", "theta_r"], "objective": ["aligned", "clip", "sign"],
+                        "minus_aligned_mean": [0.0, -9.8, 44.7], "minus_aligned_ci_lo": [0.0, -49.5, 2.25],
+                        "minus_aligned_ci_hi": [0.0, 17.5, 117.0]})
+    snaps = pd.DataFrame({"model": ["theta_c"] * 3 + ["theta_r"] * 2, "steps": [300, 100, 200, 50, 50]})
+    text = mod._policy_readings(comp, abl, snaps, {"theta_c": {"snapshot_steps": 200},
+                                                   "theta_r": {"snapshot_steps": 50}})
+    assert text.startswith("Readings (generated from these tables): at seed 0, 2 of 3 competence bars pass; "
+                           "below bar: theta_c in cloudy; exactly at its crash limit: theta_r in rainy.")
+    assert "Snapshot kept by each RL run (by env steps): theta_c 2nd of 3, theta_r 1st of 1." in text
+    assert text.endswith("excludes 0: theta_r with sign (+44.7 [+2.2, +117.0]).")
+    abl.loc[2, "minus_aligned_ci_lo"] = -0.1
+    assert mod._policy_readings(comp, abl, None, {}).endswith("differs from its aligned run by a CI that excludes 0.")
+    assert [mod._ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22)] == [
+        "1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd"]
+
+
+def test_cola_readings_sort_the_paired_differences_by_their_cis():
+    mod = _update_readme()
+    paired = pd.DataFrame({"comparison": ["COLA - meta", "COLA - MAML", "oracle - meta"],
+                           "mean": [-36.1, 410.5, -5.1], "ci_lo": [-105.8, 177.6, -10.4], "ci_hi": [0.1, 645.4, -0.6]})
+    summary = pd.DataFrame({"method": ["COLA", "meta", "MAML"], "crash_rate": [0.05, 0.0, 0.45]})
+    top = pd.DataFrame({"share": [0.34]}, index=["Q-mix"])
+    text = mod._cola_readings(summary, paired, top)
+    assert text == ("Readings (generated from these tables): paired differences above 0: COLA - MAML +410.5 "
+                    "[+177.6, +645.4]; below 0: oracle - meta -5.1 [-10.4, -0.6]; CI containing 0: COLA - meta. "
+                    "The oracle bar (oracle - meta > 0) is not met. Crash rates above 0: COLA 0.05, MAML 0.45. "
+                    "Q-mix's most frequent action takes 34 % of its steps (below the 60 % bar).")
+    paired.loc[2, ["mean", "ci_lo", "ci_hi"]] = [3.0, 0.5, 6.0]
+    text = mod._cola_readings(summary.assign(crash_rate=0.0), paired, pd.DataFrame())
+    assert "below 0: none" in text and "oracle bar (oracle - meta > 0) is met" in text
+    assert "Crash rates above 0: none." in text and "Q-mix" not in text
+
+
 def _update_readme_at(root, monkeypatch):
     mod = _update_readme()
     monkeypatch.setattr(mod, "ROOT", root)

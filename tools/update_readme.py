@@ -347,7 +347,41 @@ def block_policies() -> str | None:
         lines.append(f"| {name} ({info['samples']} samples) | | | | {info['seconds']:.0f} s |")
     lines += ["", "Transfer checks (95 % bootstrap CIs, paired seeds): " + "; ".join(
         f"{k}: {'yes' if v else 'no'}" for k, v in p["transfer"].items()) + "."]
+    snaps = pd.read_csv(base / "snapshot_validation.csv") if (base / "snapshot_validation.csv").exists() else None
+    lines += ["", _policy_readings(comp, abl, snaps, p["models"])]
     return "\n".join(lines)
+
+
+def _policy_readings(comp, abl, snaps, models: dict) -> str:
+    """What the tables above say in words, by fixed rules (the README's prose quotes no number of them): the bars
+    that pass and any policy exactly at its crash limit; which of its snapshots each RL run kept (chosen on the
+    validation seeds, ``snapshot_validation.csv``); and which objective-ablation runs differ from their aligned run
+    by a paired CI that excludes 0."""
+    below = [f"{r.policy} in {r.mode}" for r in comp.itertuples() if not r.passed]
+    at_limit = [f"{r.policy} in {r.mode}" for r in comp.itertuples() if r.passed and r.crash_rate == r.crash_limit]
+    text = (f"Readings (generated from these tables): at seed 0, {int(comp['passed'].sum())} of {len(comp)} "
+            "competence bars pass" + (f"; below bar: {', '.join(below)}" if below else "")
+            + (f"; exactly at its crash limit: {', '.join(at_limit)}" if at_limit else "") + ".")
+    if snaps is not None:
+        kept = []
+        for name, info in models.items():
+            steps = sorted(snaps.loc[snaps["model"] == name, "steps"].unique())
+            if info.get("snapshot_steps") in steps:
+                kept.append(f"{name} {_ordinal(steps.index(info['snapshot_steps']) + 1)} of {len(steps)}")
+        if kept:
+            text += " Snapshot kept by each RL run (by env steps): " + ", ".join(kept) + "."
+    resolved = [f"{r.policy} with {r.objective} ({r.minus_aligned_mean:+.1f} [{r.minus_aligned_ci_lo:+.1f}, "
+                f"{r.minus_aligned_ci_hi:+.1f}])" for r in abl.itertuples()
+                if r.objective != "aligned" and (r.minus_aligned_ci_lo > 0 or r.minus_aligned_ci_hi < 0)]
+    text += (" Objective ablation: no run trained with another objective differs from its aligned run by a CI "
+             "that excludes 0." if not resolved else
+             " Objective ablation: runs that differ from their aligned run by a CI that excludes 0: "
+             + "; ".join(resolved) + ".")
+    return text
+
+
+def _ordinal(n: int) -> str:
+    return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
 
 
 def _descends_from(commit: str, ancestor: str) -> bool:
@@ -394,7 +428,33 @@ def block_cola() -> str | None:
     tab = _figure_md("tab_episodic.md") if _load("results/default/04_filter_ablation/manifest.json") else None
     if tab is not None:
         lines += ["", "Table episodic (`paper_figures/tab_episodic.md`):", "", tab]
+    lines += ["", _cola_readings(s, paired, top)]
     return "\n".join(lines)
+
+
+def _cola_readings(summary, paired, top) -> str:
+    """Stage 03's tables in words, by fixed rules: the paired differences whose CI excludes 0 (and which way),
+    the COLA issue's oracle bar (oracle - meta > 0), the methods that crashed, and Q-mix's most frequent action
+    against its 60 % bar."""
+    def diff(r) -> str:
+        return f"{r.comparison} {r.mean:+.1f} [{r.ci_lo:+.1f}, {r.ci_hi:+.1f}]"
+
+    above = [diff(r) for r in paired.itertuples() if r.ci_lo > 0]
+    below = [diff(r) for r in paired.itertuples() if r.ci_hi < 0]
+    open_ = [r.comparison for r in paired.itertuples() if r.ci_lo <= 0 <= r.ci_hi]
+    text = ("Readings (generated from these tables): paired differences above 0: " + ("; ".join(above) or "none")
+            + "; below 0: " + ("; ".join(below) or "none") + "; CI containing 0: " + (", ".join(open_) or "none")
+            + ".")
+    oracle = paired.set_index("comparison")["ci_lo"].get("oracle - meta")
+    if oracle is not None:
+        text += f" The oracle bar (oracle - meta > 0) is {'met' if oracle > 0 else 'not met'}."
+    crashed = [f"{r.method} {r.crash_rate:.2f}" for r in summary.itertuples() if r.crash_rate > 0]
+    text += " Crash rates above 0: " + (", ".join(crashed) or "none") + "."
+    if "Q-mix" in top.index:
+        share = top.loc["Q-mix", "share"]
+        text += (f" Q-mix's most frequent action takes {share * 100:.0f} % of its steps "
+                 f"({'below' if share < 0.6 else 'not below'} the 60 % bar).")
+    return text
 
 
 def _probed_models(probe: dict, runs) -> tuple[str, str]:
