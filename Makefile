@@ -61,18 +61,23 @@ status: setup
 plan: setup
 	$(PY) -m colalib.pipeline plan --preset $(PRESET)
 
-# The smoke stages, then the unit tests and nbval in TEST_WORKERS pytest-xdist processes (each test file, and
-# each notebook, on one of them, but each case of a test marked `spread` on either: tests/conftest.py): nbval re-executes each smoke notebook loading the smoke run's results and
-# compares its NBVAL_CHECK_OUTPUT cells with the committed reference (tests/reference/smoke.json,
-# tools/smoke_reference.py), and the digest of results/smoke/ with the one before it ran. --durations lists the
-# slowest tests, so every CI log says where its time went.
+# The smoke stages, with the tests that do not need their results running beside them (niced, so they take the
+# cores the stages leave idle), then the tests that do and nbval (`-m after_smoke`: tests/conftest.py), in
+# TEST_WORKERS pytest-xdist processes (each test file, and each notebook, on one of them, but each case of a test
+# marked `spread` on either). nbval re-executes each smoke notebook loading the smoke run's results and compares its
+# NBVAL_CHECK_OUTPUT cells with the committed reference (tests/reference/smoke.json, tools/smoke_reference.py), and
+# the digest of results/smoke/ with the one before it ran. The stages' log is printed when they end. --durations
+# lists the slowest tests, so every CI log says where its time went.
 TEST_WORKERS ?= 2
 PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=15
 test: setup
-	@start=$$(date +%s); \
-	$(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) && \
-	$(PY) tools/smoke_reference.py prepare && \
-	$(PYTEST) tests $(SMOKE_NBS) $(NBVAL) && \
+	@start=$$(date +%s); log=$$(mktemp); \
+	( $(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) && $(PY) tools/smoke_reference.py prepare ) \
+		> $$log 2>&1 & smoke=$$!; \
+	nice -n 10 $(PYTEST) -m "not after_smoke" tests; beside=$$?; \
+	wait $$smoke; made=$$?; cat $$log; rm -f $$log; \
+	[ $$made -eq 0 ] && [ $$beside -eq 0 ] && \
+	COLA_REQUIRE_SMOKE=1 $(PYTEST) -m after_smoke tests $(SMOKE_NBS) $(NBVAL) && \
 	mkdir -p results/benchmarks && \
 	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start ))}" > results/benchmarks/make_test.json
 

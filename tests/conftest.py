@@ -1,6 +1,7 @@
 """One torch thread per process (a second thread on a 2-core machine under load costs up to 50x), a memoized
-``fingerprint.code_text`` in the test process, the units of work of ``make test``'s pytest-xdist workers, and the
-shared ``tmp_results`` and ``tool`` fixtures."""
+``fingerprint.code_text`` in the test process, the units of work of ``make test``'s pytest-xdist workers, which
+tests wait for ``make test``'s smoke stages (``after_smoke``), and the shared ``smoke_run``, ``tmp_results`` and
+``tool`` fixtures."""
 
 import importlib.util
 import os
@@ -28,6 +29,30 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.get_closest_marker("spread") is None:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+        if "smoke_run" in getattr(item, "fixturenames", ()) or item.nodeid.split("::")[0].endswith(".ipynb"):
+            item.add_marker(pytest.mark.after_smoke)
+
+
+REQUIRE_SMOKE = os.environ.get("COLA_REQUIRE_SMOKE") == "1"
+"""Set by ``make test`` for the tests it runs after its smoke stages: there, smoke results that are not valid are a
+failure, not a reason to skip."""
+
+
+@pytest.fixture(scope="session")
+def smoke_run():
+    """The smoke run's results in this checkout, valid for the code (``make test`` makes them, and runs every test
+    that uses this fixture after its smoke stages, ``-m after_smoke``; the tests that do not use it run beside
+    those stages). Without them a test skips, or fails under ``make test``. Returns ``Pipeline("smoke")``."""
+    from colalib.pipeline.stages import STAGES, Pipeline
+
+    pipe = Pipeline("smoke")
+    stale = [s for s in STAGES if pipe.problems(s)]
+    if stale:
+        why = f"no valid smoke results (stale or missing: {', '.join(stale)})"
+        if REQUIRE_SMOKE:
+            pytest.fail(f"{why}, though make test's smoke stages ran first")
+        pytest.skip(f"{why}: `make test` runs the smoke pipeline before the tests that need it")
+    return pipe
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -77,7 +77,7 @@ def test_stage_keys_are_the_pipelines(tool):
     assert keys == {name: pipe.key(name) for name in STAGES}
 
 
-def test_planned_is_the_runners_schedule(tool):
+def test_planned_is_the_runners_schedule(tool, smoke_run):  # smoke_run: the smoke results must not change meanwhile
     """What --edit records as planned: the schedule as <run>/<stage>, and an empty list (not the words of
     `make plan`'s "nothing to run") when nothing would run, as for smoke after `make test`'s smoke stages and for
     the shipped default results while they are valid."""

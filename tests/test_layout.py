@@ -203,7 +203,8 @@ def test_code_text_memo_is_the_plain_function():
 def test_make_tests_units_of_work_are_files_and_notebooks_but_spread_cases(request):
     """What tests/conftest.py gives ``--dist loadgroup`` on this very session's collection: every item of a file
     (a notebook's cells included) in the one group named by its file, and a case of a ``spread`` test in none (its
-    own unit); the slow cases that were queueing on one worker are among the spread ones."""
+    own unit); the slow cases that were queueing on one worker are among the spread ones. Every test that reads the
+    smoke results (through ``smoke_run``) and every notebook cell waits for the smoke stages (``after_smoke``)."""
     spread = set()
     for item in request.session.items:
         groups = [m.args[0] for m in item.iter_markers("xdist_group")]
@@ -212,6 +213,8 @@ def test_make_tests_units_of_work_are_files_and_notebooks_but_spread_cases(reque
             spread.add(item.nodeid.split("[")[0])
         else:
             assert groups == [item.nodeid.split("::")[0]], item.nodeid
+        needs = "smoke_run" in getattr(item, "fixturenames", ()) or item.nodeid.split("::")[0].endswith(".ipynb")
+        assert not needs or item.get_closest_marker("after_smoke") is not None, item.nodeid
     if len(request.session.items) > 200:  # a whole-suite run (make test, make unit), not a -k or one-file run
         assert {"tests/test_reuse.py::test_shipped_notebooks_load_valid_results_instead_of_recomputing",
                 "tests/test_a2c.py::test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits",

@@ -4,7 +4,8 @@ gives what the local processes give, for evaluation and for training.
 Both tests are in this one file so that ``make test``'s pytest-xdist workers run them on one worker (a file is one unit
 of work unless a test is marked ``spread``: ``tests/conftest.py``),
 and they share one Ray instance (the fixture starts it, the backend reuses it, the fixture stops it after
-the last test), so that its ~10 s start is paid once.
+the last test), so that its ~10 s start is paid once. They run after ``make test``'s smoke stages, not beside them
+(``after_smoke``): Ray gives a starting node 30 s to register, which a busy machine can miss (below).
 """
 
 import dataclasses
@@ -18,6 +19,8 @@ from colalib.pipeline.config import get_preset
 from colalib.pipeline.seeding import cola_seeds
 from colalib.sim.agent import RandomAgent
 from colalib.sim.rollout import evaluate
+
+pytestmark = pytest.mark.after_smoke
 
 SMOKE = get_preset("smoke")
 TINY = dataclasses.replace(SMOKE, name="unit-tiny", dagger_episodes=1, dagger_steps=12, dagger_rounds=0)

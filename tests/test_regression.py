@@ -16,7 +16,7 @@ import nbformat
 import pytest
 
 from colalib.pipeline import results
-from colalib.pipeline.stages import STAGES, Pipeline
+from colalib.pipeline.stages import STAGES
 
 ROOT = results.ROOT
 
@@ -28,11 +28,6 @@ def _tool():
     return mod
 
 
-def _smoke_ran() -> bool:
-    pipe = Pipeline("smoke")
-    return all(not pipe.problems(s) for s in STAGES)
-
-
 def _reference():
     tool = _tool()
     entry = tool.load().get(tool.cpu_kind())
@@ -41,9 +36,7 @@ def _reference():
     return tool, entry
 
 
-def test_smoke_outputs_reproduce_the_reference_to_the_bit():
-    if not _smoke_ran():
-        pytest.skip("no valid smoke results: `make test` runs the smoke pipeline before the tests")
+def test_smoke_outputs_reproduce_the_reference_to_the_bit(smoke_run):
     tool, entry = _reference()
     now = tool.output_digests(ROOT)
     moved = sorted(p for p in set(now) | set(entry["outputs"]) if now.get(p) != entry["outputs"].get(p))
@@ -54,22 +47,18 @@ def test_smoke_outputs_reproduce_the_reference_to_the_bit():
     assert claims, "the claims table is among the compared outputs"
 
 
-def test_timings_are_kept_apart_from_the_outputs():
+def test_timings_are_kept_apart_from_the_outputs(smoke_run):
     """Files of measured wall times are listed under the manifests' ``timings``, so the outputs can reproduce."""
-    if not _smoke_ran():
-        pytest.skip("no valid smoke results")
     timings = {}
     for stage in STAGES:
-        timings.update(json.loads((Pipeline("smoke").stage_dir(stage) / "manifest.json").read_text())["timings"])
+        timings.update(json.loads((smoke_run.stage_dir(stage) / "manifest.json").read_text())["timings"])
     assert "results/smoke/05_k_tradeoff/params_timing.csv" in timings
     assert not set(timings) & set(_tool().output_digests(ROOT))
 
 
 @pytest.fixture
-def reference_copy(tmp_path):
+def reference_copy(tmp_path, smoke_run):
     """07_report's prepared nbval notebook (the current code, the reference's checked outputs) in a scratch dir."""
-    if not _smoke_ran():
-        pytest.skip("no valid smoke results")
     _reference()
     src = ROOT / "results" / "smoke" / "nbval" / "07_report.ipynb"
     if not src.exists():
@@ -99,9 +88,7 @@ def test_nbval_fails_when_a_checked_metric_changes(reference_copy):
     assert bad.returncode != 0 and "mismatch" in bad.stdout.lower() and "1 failed" in bad.stdout, bad.stdout[-2000:]
 
 
-def test_prepare_refuses_a_reference_whose_checked_cells_do_not_match(tmp_path, monkeypatch):
-    if not _smoke_ran():
-        pytest.skip("no valid smoke results")
+def test_prepare_refuses_a_reference_whose_checked_cells_do_not_match(tmp_path, monkeypatch, smoke_run):
     tool, entry = _reference()
     broken = {tool.cpu_kind(): {**entry, "check_outputs": {**entry["check_outputs"], "03_cola_vs_baselines": []}}}
     ref = tmp_path / "smoke.json"
@@ -112,11 +99,9 @@ def test_prepare_refuses_a_reference_whose_checked_cells_do_not_match(tmp_path, 
         tool.prepare(scratch, ref, log=lambda *_: None)
 
 
-def test_record_drops_other_cpu_kinds_recorded_for_other_code(tmp_path):
+def test_record_drops_other_cpu_kinds_recorded_for_other_code(tmp_path, smoke_run):
     """Recording for this CPU kind keeps another kind's entry only when it was recorded with the same smoke stage
     keys (the same code); one recorded for other code, or before keys were recorded, goes."""
-    if not _smoke_ran():
-        pytest.skip("no valid smoke results")
     tool = _tool()
     keys = tool.stage_keys(ROOT)
     assert set(keys) == set(STAGES)
@@ -129,12 +114,10 @@ def test_record_drops_other_cpu_kinds_recorded_for_other_code(tmp_path):
     assert set(kept) == {"same code", tool.cpu_kind()}
 
 
-def test_prepared_notebooks_load_the_results_and_check_that_they_stay_untouched(tmp_path):
+def test_prepared_notebooks_load_the_results_and_check_that_they_stay_untouched(tmp_path, smoke_run):
     """nbval's notebooks load the smoke run's results (papermill's ``RECOMPUTE = True`` turned to ``False``) and end
     with a checked cell printing ``results_digest``, whose expected text is the digest at ``prepare`` time; the digest
     follows every results file but the model cache and nbval's own folder."""
-    if not _smoke_ran():
-        pytest.skip("no valid smoke results")
     tool = _tool()
     scratch = tmp_path / "repo"
     smoke = scratch / "results" / "smoke"

@@ -126,22 +126,13 @@ def test_shipped_claims_are_generated_from_the_shipped_results():
     assert seed_study.to_markdown(seed_study.claims_by_seed(presets), presets) == shipped.read_text()
 
 
-def _smoke_results():
-    from colalib.pipeline.stages import Pipeline
-
-    pipe = Pipeline("smoke")
-    if any(pipe.problems(s) for s in ("02_classifier", "03_cola_vs_baselines", "07_report")):
-        pytest.skip("no valid smoke results: `make test` runs the smoke pipeline before the tests")
-
-
-def test_pooled_recomputations_equal_the_stages_own_numbers():
+def test_pooled_recomputations_equal_the_stages_own_numbers(smoke_run):
     """On one run, the pooled code paths give stage 03's regret rule and stage 02's test accuracy and CI (the same
     numbers computed again from the per-step and per-frame files)."""
     import json
 
     from colalib.pipeline import results
 
-    _smoke_results()
     steps = pd.read_parquet(results.require("smoke", "03_cola_vs_baselines", "steps.parquet"))
     seeds = sorted(set(pd.read_csv(results.require("smoke", "03_cola_vs_baselines", "episodes.csv"))["seed"]))
     H = json.loads(results.require("smoke", "03_cola_vs_baselines").read_text())["preset_fields"]["horizon"]
@@ -157,14 +148,13 @@ def test_pooled_recomputations_equal_the_stages_own_numbers():
                                [m2["test_accuracy"], *m2["test_accuracy_ci_episodes"]], rtol=1e-9, atol=1e-12)
 
 
-def test_claims_quote_the_stages_own_paired_differences():
+def test_claims_quote_the_stages_own_paired_differences(smoke_run):
     """One computation per number: the claims' CIs of stage 03's comparisons are the ones in its
     paired_differences.csv (the same pairs resampled in the same order), on the smoke run and, while valid, the
     shipped default run (20 seeds, whose order differs from the sorted one)."""
     from colalib.pipeline import results
     from colalib.pipeline.stages import Pipeline
 
-    _smoke_results()
     presets = ["smoke"] + (["default"] if not Pipeline("default").problems("03_cola_vs_baselines") else [])
     for preset in presets:
         paired = pd.read_csv(results.require(preset, "03_cola_vs_baselines", "paired_differences.csv"))
@@ -175,14 +165,13 @@ def test_claims_quote_the_stages_own_paired_differences():
             assert table[claim] == f"{comparison} {d['mean']:+.1f} [{d['ci_lo']:+.1f}, {d['ci_hi']:+.1f}]", preset
 
 
-def test_pooled_runs_keep_their_episodes_apart_and_one_run_is_its_own_table():
+def test_pooled_runs_keep_their_episodes_apart_and_one_run_is_its_own_table(smoke_run):
     """Pooling a run with itself doubles its episodes under shifted seeds (none pair across runs); the seed study
     of one run shows that run's own verdicts and CIs, pooled and per seed, all agreeing; the seed tables' spread
     is the sample sd over runs."""
     from colalib.pipeline import results
     from colalib.report import seed_study
 
-    _smoke_results()
     one = claims._Runs(["smoke"]).read("03_cola_vs_baselines", "episodes.csv")
     two = claims._Runs(["smoke", "smoke"]).read("03_cola_vs_baselines", "episodes.csv")
     assert len(two) == 2 * len(one) and set(two["seed"]) == set(one["seed"]) | {

@@ -70,12 +70,10 @@ def test_shipped_notebooks_load_valid_results_instead_of_recomputing(stage, tmp_
     assert _tree_digest(watched) == before, "a notebook showing shipped results wrote into the results"
 
 
-def test_executed_notebooks_show_every_figure_they_save():
+def test_executed_notebooks_show_every_figure_they_save(smoke_run):
     """Each executed smoke notebook carries an image output for every PNG its stage saves (stage.save_figure and
     stage.save_png display what they write), so a reader of results/<preset>/notebooks/ sees the figures."""
-    pipe = Pipeline("smoke")
-    if not (pipe.stage_dir("07_report") / "stage.json").exists():
-        pytest.skip("no smoke results: `make test` runs the smoke pipeline before the tests")
+    pipe = smoke_run
     for stage in STAGES:
         manifest = json.loads((pipe.stage_dir(stage) / "manifest.json").read_text())
         saved = [p for p in manifest["outputs"] if p.endswith(".png")]

@@ -331,13 +331,11 @@ def test_reuse_upstream_checks_seeds_and_cola_settings(tmp_path, monkeypatch):
             run.reuse_upstream("03_cola_vs_baselines", seeds, **cola)
 
 
-def test_editing_a_downstream_notebook_reruns_it_and_its_dependants_never_stage_01(tmp_path):
+def test_editing_a_downstream_notebook_reruns_it_and_its_dependants_never_stage_01(tmp_path, smoke_run):
     """On the smoke results of this run (``make test`` makes them first), with the models present as a clone gets
     them shipped: editing notebook 05's code plans 05 and the report that reads it, and nothing upstream (no
     retraining)."""
-    pipe = Pipeline("smoke")
-    if pipe.plan():
-        pytest.skip("the smoke results are not all valid (run `make test`, which makes them first)")
+    assert smoke_run.plan() == []
     root = tmp_path / "clone"
     (root / "results").mkdir(parents=True)
     shutil.copytree(ROOT / "notebooks", root / "notebooks")
