@@ -29,7 +29,7 @@ def test_kl_and_prob_of_a_policy_against_itself_is_zero_and_against_a_shift_matc
     np.testing.assert_allclose(p_a.numpy(), p[np.arange(3), actions.numpy()], rtol=1e-5)
 
 
-def test_probe_records_every_training_inner_step_and_each_online_episode(tool, tmp_path):
+def test_probe_records_every_training_inner_step_and_each_online_episode(tool, tmp_path, smoke_run):
     from colalib.learn import maml
     from colalib.pipeline.config import get_preset
     from colalib.pipeline.seeding import cola_seeds, cola_validation_seeds

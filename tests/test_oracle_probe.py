@@ -19,7 +19,7 @@ def test_variants_parse_and_bad_ones_name_the_fix(tool):
             mod.parse_variant(bad)
 
 
-def test_probe_pairs_each_variant_with_meta_on_validation_seeds_and_resumes(tool, tmp_path, monkeypatch):
+def test_probe_pairs_each_variant_with_meta_on_validation_seeds_and_resumes(tool, tmp_path, monkeypatch, smoke_run):
     from colalib.pipeline.config import get_preset
     from colalib.pipeline.seeding import cola_seeds, cola_validation_seeds
 
@@ -44,7 +44,7 @@ def test_probe_pairs_each_variant_with_meta_on_validation_seeds_and_resumes(tool
     assert again["variants"] == summary["variants"][:2]
 
 
-def test_summary_only_covers_the_finished_variants_and_names_the_rest(tool, tmp_path, monkeypatch):
+def test_summary_only_covers_the_finished_variants_and_names_the_rest(tool, tmp_path, monkeypatch, smoke_run):
     """A probe stopped part-way: ``--summary-only`` evaluates nothing, summarises the variants with every validation
     seed, lists the others as not run, and needs meta's episodes to pair with."""
     from colalib.pipeline.config import get_preset

@@ -22,7 +22,7 @@ def test_probe_seeds_follow_the_seeds_stage01_chose_on_and_avoid_every_evaluatio
     assert not set(seeds) & used
 
 
-def test_probe_pairs_each_temperature_with_the_model_as_trained_and_resumes(tool, tmp_path, monkeypatch):
+def test_probe_pairs_each_temperature_with_the_model_as_trained_and_resumes(tool, tmp_path, monkeypatch, smoke_run):
     mod = tool("temperature_probe")
     args = ["--runs", "smoke", "--models", "theta_c", "--temperatures", "0.5", "--seeds", "2", "--jobs", "1",
             "--out", str(tmp_path)]
@@ -44,7 +44,8 @@ def test_probe_pairs_each_temperature_with_the_model_as_trained_and_resumes(tool
         mod.main([*args[:-2], "--temperatures", "0", "--out", str(tmp_path)])
 
 
-def test_teacher_ce_probe_trains_chooses_and_compares_on_the_probe_seeds_and_resumes(tool, tmp_path, monkeypatch):
+def test_teacher_ce_probe_trains_chooses_and_compares_on_the_probe_seeds_and_resumes(tool, tmp_path, monkeypatch,
+                                                                                  smoke_run):
     """tools/teacher_ce_probe.py at smoke: a run with the teacher term, its snapshot chosen as stage 01 chooses, and
     the paired comparison with the shipped model and the bar; a rerun resumes from the finished checkpoint."""
     mod = tool("teacher_ce_probe")
