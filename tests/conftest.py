@@ -27,9 +27,10 @@ def pytest_collection_modifyitems(config, items):
     ``spread`` is a unit of its own. Without that, one file's slow cases queued on one worker while the other sat
     idle: the shipped notebooks' test (nine notebook runs) alone took 120 s at the end of the queue."""
     for item in items:
+        path = item.nodeid.split("::")[0]
         if item.get_closest_marker("spread") is None:
-            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
-        if "smoke_run" in getattr(item, "fixturenames", ()) or item.nodeid.split("::")[0].endswith(".ipynb"):
+            item.add_marker(pytest.mark.xdist_group(path))
+        if "smoke_run" in getattr(item, "fixturenames", ()) or path.endswith(".ipynb"):
             item.add_marker(pytest.mark.after_smoke)
 
 

@@ -1,11 +1,11 @@
 """The Ray backend (``colalib.pipeline.parallel``, used when ``RAY_ADDRESS`` is set): a local 2-CPU Ray instance
 gives what the local processes give, for evaluation and for training.
 
-Both tests are in this one file so that ``make test``'s pytest-xdist workers run them on one worker (a file is one unit
-of work unless a test is marked ``spread``: ``tests/conftest.py``),
-and they share one Ray instance (the fixture starts it, the backend reuses it, the fixture stops it after
-the last test), so that its ~10 s start is paid once. They run after ``make test``'s smoke stages, not beside them
-(``after_smoke``): Ray gives a starting node 30 s to register, which a busy machine can miss (below).
+Both tests are in this one file so that ``make test``'s pytest-xdist workers run them on one worker (a file is one
+unit of work unless a test is marked ``spread``: ``tests/conftest.py``), and they share one Ray instance (the fixture
+starts it, the backend reuses it, the fixture stops it after the last test), so that its ~10 s start is paid once.
+They run after ``make test``'s smoke stages, not beside them (``after_smoke``): Ray gives a starting node 30 s to
+register, which a busy machine can miss (below).
 """
 
 import dataclasses

@@ -206,6 +206,13 @@ def _update_readme():
     return mod
 
 
+def _update_readme_at(root, monkeypatch):
+    """tools/update_readme.py with its ``ROOT`` pointed at ``root`` for the test."""
+    mod = _update_readme()
+    monkeypatch.setattr(mod, "ROOT", root)
+    return mod
+
+
 def test_readme_blocks_are_up_to_date_with_the_result_files():
     """Every generated README block equals what tools/update_readme.py makes of the result files now (but
     stage-times, which quotes the last `make test` wall time, rewritten at the end of every `make test`)."""
@@ -227,8 +234,7 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
     names the command for a seed not run yet."""
     import pandas as pd
 
-    mod = _update_readme()
-    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    mod = _update_readme_at(tmp_path, monkeypatch)
     assert mod.block_seed_competence() is None
     for name, reward, passed in (("default", 120.0, True), ("default-seed2", 90.5, False)):
         out = tmp_path / "results" / name / "01_meta_training"
@@ -297,8 +303,7 @@ def test_claims_on_policies_below_their_bars_are_untested():
 def test_oracle_probe_block_renders_each_setting_and_what_did_not_run(tmp_path, monkeypatch):
     import json
 
-    mod = _update_readme()
-    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    mod = _update_readme_at(tmp_path, monkeypatch)
     assert mod.block_oracle_probe() is None
     (tmp_path / "results" / "probes").mkdir(parents=True)
     row = {"episodes": 8, "mean_return": 100.0, "crash_rate": 0.0, "mean_speed": 0.8, "seconds_per_episode": 40.0}
@@ -377,17 +382,18 @@ def test_a_probe_block_stops_calling_the_models_shipped_once_stage_01_retrains_a
     made("default-seed1", "2026-12-19T09:00:00Z")
     body = _probe_block(tmp_path, monkeypatch, "block_temperature_probe", "temperature.json", summary)
     assert body.startswith("The shipped RL models with their logits") and "replaced" not in body
+    mod = _update_readme_at(tmp_path, monkeypatch)  # the blocks read the files at each call
     made("default-seed1", "2026-12-22T08:30:00Z")
-    body = _update_readme_at(tmp_path, monkeypatch).block_temperature_probe()
+    body = mod.block_temperature_probe()
     assert body.startswith("An earlier run's RL models with their logits")
     assert ("This probe finished on 2026-12-20, before the shipped stage 01 results of default-seed1 (2026-12-22) "
             "were made: it measured the models they replaced, not the shipped ones.") in body
     (tmp_path / "results" / "probes" / "maml_step_default.json").write_text(json.dumps(
         {"alpha": 0.01, "K": 10, "training": [{"batch": 64, "kl_median": 0.002}], "online": [],
          "provenance": summary["provenance"]}))
-    assert "from the shipped theta_MAML" in _update_readme_at(tmp_path, monkeypatch).block_maml_probe()
+    assert "from the shipped theta_MAML" in mod.block_maml_probe()
     made("default", "2026-12-21T01:00:00Z")
-    maml = _update_readme_at(tmp_path, monkeypatch).block_maml_probe()
+    maml = mod.block_maml_probe()
     assert "from an earlier run's theta_MAML" in maml and "results of default (2026-12-21) were made" in maml
 
 
@@ -431,12 +437,6 @@ def test_cola_readings_sort_the_paired_differences_by_their_cis():
     assert "Crash rates above 0: none." in text and "Q-mix" not in text
 
 
-def _update_readme_at(root, monkeypatch):
-    mod = _update_readme()
-    monkeypatch.setattr(mod, "ROOT", root)
-    return mod
-
-
 def test_throughput_lines_show_the_cpu_budget_and_its_ceilings_only_when_measured():
     mod = _update_readme()
     old = {"ratio": 1.29}
@@ -453,8 +453,7 @@ def test_throughput_lines_show_the_cpu_budget_and_its_ceilings_only_when_measure
 def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_is_older(tmp_path, monkeypatch):
     import json
 
-    mod = _update_readme()
-    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    mod = _update_readme_at(tmp_path, monkeypatch)
     assert mod.block_stage_times() is None
     for preset, stage, secs, commit in (("default", "01_meta_training", 100.4, "a" * 40),
                                         ("default", "03_cola_vs_baselines", 50.0, "b" * 40 + "+dirty"),

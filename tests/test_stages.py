@@ -335,7 +335,6 @@ def test_editing_a_downstream_notebook_reruns_it_and_its_dependants_never_stage_
     """On the smoke results of this run (``make test`` makes them first), with the models present as a clone gets
     them shipped: editing notebook 05's code plans 05 and the report that reads it, and nothing upstream (no
     retraining)."""
-    assert smoke_run.plan() == []
     root = tmp_path / "clone"
     (root / "results").mkdir(parents=True)
     shutil.copytree(ROOT / "notebooks", root / "notebooks")

@@ -370,9 +370,11 @@ def _policy_readings(comp, abl, snaps, models: dict) -> str:
                 kept.append(f"{name} {_ordinal(steps.index(info['snapshot_steps']) + 1)} of {len(steps)}")
         if kept:
             text += " Snapshot kept by each RL run (by env steps): " + ", ".join(kept) + "."
+    from colalib.report.claims import _side  # the claims' rule: a CI above, below or around the threshold
+
     resolved = [f"{r.policy} with {r.objective} ({r.minus_aligned_mean:+.1f} [{r.minus_aligned_ci_lo:+.1f}, "
                 f"{r.minus_aligned_ci_hi:+.1f}])" for r in abl.itertuples()
-                if r.objective != "aligned" and (r.minus_aligned_ci_lo > 0 or r.minus_aligned_ci_hi < 0)]
+                if r.objective != "aligned" and _side(r.minus_aligned_ci_lo, r.minus_aligned_ci_hi) != "?"]
     text += (" Objective ablation: no run trained with another objective differs from its aligned run by a CI "
              "that excludes 0." if not resolved else
              " Objective ablation: runs that differ from their aligned run by a CI that excludes 0: "
@@ -436,18 +438,17 @@ def _cola_readings(summary, paired, top) -> str:
     """Stage 03's tables in words, by fixed rules: the paired differences whose CI excludes 0 (and which way),
     the COLA issue's oracle bar (oracle - meta > 0), the methods that crashed, and Q-mix's most frequent action
     against its 60 % bar."""
-    def diff(r) -> str:
-        return f"{r.comparison} {r.mean:+.1f} [{r.ci_lo:+.1f}, {r.ci_hi:+.1f}]"
+    from colalib.report.claims import _side  # the claims' rule: a CI above, below or around the threshold
 
-    above = [diff(r) for r in paired.itertuples() if r.ci_lo > 0]
-    below = [diff(r) for r in paired.itertuples() if r.ci_hi < 0]
-    open_ = [r.comparison for r in paired.itertuples() if r.ci_lo <= 0 <= r.ci_hi]
-    text = ("Readings (generated from these tables): paired differences above 0: " + ("; ".join(above) or "none")
-            + "; below 0: " + ("; ".join(below) or "none") + "; CI containing 0: " + (", ".join(open_) or "none")
-            + ".")
-    oracle = paired.set_index("comparison")["ci_lo"].get("oracle - meta")
-    if oracle is not None:
-        text += f" The oracle bar (oracle - meta > 0) is {'met' if oracle > 0 else 'not met'}."
+    side = {r.comparison: _side(r.ci_lo, r.ci_hi) for r in paired.itertuples()}
+    diffs = {s: [f"{r.comparison} {r.mean:+.1f} [{r.ci_lo:+.1f}, {r.ci_hi:+.1f}]" for r in paired.itertuples()
+                 if side[r.comparison] == s] for s in ("yes", "no")}
+    open_ = [c for c, s in side.items() if s == "?"]
+    text = ("Readings (generated from these tables): paired differences above 0: " + ("; ".join(diffs["yes"]) or
+            "none") + "; below 0: " + ("; ".join(diffs["no"]) or "none") + "; CI containing 0: "
+            + (", ".join(open_) or "none") + ".")
+    if "oracle - meta" in side:
+        text += f" The oracle bar (oracle - meta > 0) is {'met' if side['oracle - meta'] == 'yes' else 'not met'}."
     crashed = [f"{r.method} {r.crash_rate:.2f}" for r in summary.itertuples() if r.crash_rate > 0]
     text += " Crash rates above 0: " + (", ".join(crashed) or "none") + "."
     if "Q-mix" in top.index:
