@@ -71,7 +71,7 @@ plan: setup
 TEST_WORKERS ?= 2
 PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=15
 test: setup
-	@start=$$(date +%s); log=$$(mktemp); \
+	@start=$$(date +%s); log=$$(mktemp); commit=$$(git describe --always --dirty --abbrev=12 2>/dev/null || echo unknown); \
 	( $(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) && $(PY) tools/smoke_reference.py prepare ) \
 		> $$log 2>&1 & smoke=$$!; \
 	nice -n 10 $(PYTEST) -m "not after_smoke" tests; beside=$$?; \
@@ -79,7 +79,8 @@ test: setup
 	[ $$made -eq 0 ] && [ $$beside -eq 0 ] && \
 	COLA_REQUIRE_SMOKE=1 $(PYTEST) -m after_smoke tests $(SMOKE_NBS) $(NBVAL) && \
 	mkdir -p results/benchmarks && \
-	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start ))}" > results/benchmarks/make_test.json
+	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start )), \"commit\": \"$$commit\", \"cpus\": $$(nproc)}" \
+		> results/benchmarks/make_test.json
 
 unit: setup
 	$(PYTEST) tests

@@ -493,3 +493,8 @@ def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_
     assert line + "the same." in mod.block_stage_times()
     (bench / "make_figures_edit_05_k_tradeoff.json").write_text(json.dumps({**edit, "planned": ran[:1]}))
     assert line + "default-seed1/05_k_tradeoff." in mod.block_stage_times()
+    (bench / "make_test.json").write_text(json.dumps({"make_test_seconds": 525}))
+    assert ("`make test` (smoke stages + unit tests + nbval, after setup), last recorded run of a commit it did not "
+            "record (earlier than this code): 525 s.") in mod.block_stage_times()
+    (bench / "make_test.json").write_text(json.dumps({"make_test_seconds": 790, "commit": "e" * 12, "cpus": 2}))
+    assert (f"last recorded run of `{'e' * 12}` on 2 CPUs: 790 s.") in mod.block_stage_times()

@@ -202,7 +202,10 @@ def block_stage_times() -> str | None:
                   + ("the same." if sorted(edit["planned"]) == ran else
                      ", ".join(edit["planned"]) + ".")]
     if t:
-        lines += ["", f"`make test` (smoke stages + unit tests + nbval, after setup): {t['make_test_seconds']} s."]
+        at = (f" of `{t['commit']}` on {t['cpus']} CPUs" if "commit" in t else
+              " of a commit it did not record (earlier than this code)")
+        lines += ["", f"`make test` (smoke stages + unit tests + nbval, after setup), last recorded run{at}: "
+                      f"{t['make_test_seconds']} s."]
     return "\n".join(lines)
 
 
