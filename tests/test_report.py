@@ -284,6 +284,10 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
     head = mod.block_headline()
     assert "| COLA beats base | reproduced | 1 of 3 | reproduced | untested | inconclusive |" in head
     assert "seed 0: 2 of 2 bars pass; seed 1: not run; seed 2: 1 of 2 bars pass." in head
+    # beside the claims, which bar each seed misses
+    assert ("| theta_c | cloudy | pass (0.92x driver_14, crashes 0.05) | not run | "
+            "**below bar** (0.70x driver_14, crashes 0.05) |") in head
+    assert "| theta_base | dynamic | pass | not run | pass |" in head
 
 
 def test_claims_on_policies_below_their_bars_are_untested():

@@ -794,10 +794,24 @@ def _bars_passed(name: str) -> str | None:
 
 
 def _competence_line() -> str:
-    """How many competence bars each training seed's policies pass, one line under either headline."""
+    """How many competence bars each training seed's policies pass, and which (a compact table: pass or below bar,
+    the specialists' ratio to their driver, any crash rate), under either headline."""
+    import pandas as pd
+
     cells = [f"seed {seed}: {_bars_passed(name) or 'not run'}" for name, seed in SEED_RUNS]
-    return ("Competence of the policies under the claims (`results/default*/01_meta_training/competence.csv`; the "
-            "per-bar table is under Policies): " + "; ".join(cells) + ".")
+    line = ("Competence of the policies under the claims (`results/default*/01_meta_training/competence.csv`; the "
+            "numbers and the bars are under Policies): " + "; ".join(cells) + ".")
+    rows = {}
+    for name, seed in SEED_RUNS:
+        path = ROOT / "results" / name / "01_meta_training" / "competence.csv"
+        if not path.exists():
+            continue
+        for r in pd.read_csv(path).itertuples():
+            detail = [f"{r.ratio:.2f}x {r.reference}"] if r.rule == "driver" else []
+            detail += [f"crashes {r.crash_rate:.2f}"] if r.crash_rate > 0 else []
+            rows.setdefault((r.policy, r.mode), {})[seed] = (
+                ("pass" if r.passed else "**below bar**") + (f" ({', '.join(detail)})" if detail else ""))
+    return "\n".join([line, *(["", *_seed_table(["policy", "weather"], rows, "not run")] if rows else [])])
 
 
 def _headline_before_study() -> str:
