@@ -79,7 +79,7 @@ test: setup
 	[ $$made -eq 0 ] && [ $$beside -eq 0 ] && \
 	COLA_REQUIRE_SMOKE=1 $(PYTEST) -m after_smoke tests $(SMOKE_NBS) $(NBVAL) && \
 	mkdir -p results/benchmarks && \
-	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start )), \"commit\": \"$$commit\", \"cpus\": $$(nproc)}" \
+	echo "{\"make_test_seconds\": $$(( $$(date +%s) - start )), \"commit\": \"$$commit\", \"cpus\": $$(getconf _NPROCESSORS_ONLN)}" \
 		> results/benchmarks/make_test.json
 
 unit: setup
