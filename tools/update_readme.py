@@ -720,12 +720,19 @@ def block_paper_cost() -> str | None:
     return "\n".join(lines)
 
 
+def _seed_competence() -> dict:
+    """Each training-seed run's stage 01 ``competence.csv`` as a table, by root seed (the runs that have one)."""
+    import pandas as pd
+
+    paths = {seed: ROOT / "results" / name / "01_meta_training" / "competence.csv" for name, seed in SEED_RUNS}
+    return {seed: pd.read_csv(path) for seed, path in paths.items() if path.exists()}
+
+
 def block_seed_competence() -> str | None:
     """Stage 01's competence bars at each root seed of the study, side by side (each seed's ``competence.csv``)."""
     import pandas as pd
 
-    tables = {seed: ROOT / "results" / name / "01_meta_training" / "competence.csv" for name, seed in SEED_RUNS}
-    found = {seed: pd.read_csv(path) for seed, path in tables.items() if path.exists()}
+    found = _seed_competence()
     if not found:
         return None
     rows = {}
@@ -782,31 +789,17 @@ def block_headline() -> str:
     return "\n".join(lines + ["", _competence_line()])
 
 
-def _bars_passed(name: str) -> str | None:
-    """"K of N bars pass" from a run's competence.csv (``results/<name>/01_meta_training/``), None when not run."""
-    import pandas as pd
-
-    comp = ROOT / "results" / name / "01_meta_training" / "competence.csv"
-    if not comp.exists():
-        return None
-    c = pd.read_csv(comp)
-    return f"{int(c['passed'].sum())} of {len(c)} bars pass"
-
-
 def _competence_line() -> str:
     """How many competence bars each training seed's policies pass, and which (a compact table: pass or below bar,
     the specialists' ratio to their driver, any crash rate), under either headline."""
-    import pandas as pd
-
-    cells = [f"seed {seed}: {_bars_passed(name) or 'not run'}" for name, seed in SEED_RUNS]
+    found = _seed_competence()
+    cells = [f"seed {seed}: " + (f"{int(found[seed]['passed'].sum())} of {len(found[seed])} bars pass"
+                                 if seed in found else "not run") for _, seed in SEED_RUNS]
     line = ("Competence of the policies under the claims (`results/default*/01_meta_training/competence.csv`; the "
             "numbers and the bars are under Policies): " + "; ".join(cells) + ".")
     rows = {}
-    for name, seed in SEED_RUNS:
-        path = ROOT / "results" / name / "01_meta_training" / "competence.csv"
-        if not path.exists():
-            continue
-        for r in pd.read_csv(path).itertuples():
+    for seed, comp in found.items():
+        for r in comp.itertuples():
             detail = [f"{r.ratio:.2f}x {r.reference}"] if r.rule == "driver" else []
             detail += [f"crashes {r.crash_rate:.2f}"] if r.crash_rate > 0 else []
             rows.setdefault((r.policy, r.mode), {})[seed] = (
