@@ -229,6 +229,23 @@ def test_readme_blocks_are_up_to_date_with_the_result_files():
         assert found.group(1).rstrip("\n") == body, f"README block {name!r} is stale: run tools/update_readme.py"
 
 
+def test_update_readme_replaces_the_readme_and_rewrites_only_its_blocks(tmp_path, monkeypatch):
+    """main() writes a new file in the README's place (a hard link to the old one keeps the old text, so a copy of a
+    clone made with hard links is never written through) and changes the text between the markers only."""
+    mod = _update_readme_at(tmp_path, monkeypatch)
+    readme = tmp_path / "README.md"
+    old = ("intro\n<!-- BEGIN bench -->\nold table\n<!-- END bench -->\noutro\n"
+           "<!-- BEGIN nothing -->\nkept\n<!-- END nothing -->\n")
+    readme.write_text(old)
+    (tmp_path / "link.md").hardlink_to(readme)
+    monkeypatch.setattr(mod, "README", readme)
+    monkeypatch.setattr(mod, "BLOCKS", {"bench": lambda: "new table", "nothing": lambda: None})
+    assert mod.main() == 0
+    assert readme.read_text() == old.replace("old table", "new table")
+    assert (tmp_path / "link.md").read_text() == old
+    assert not list(tmp_path.glob(".README.md.*"))  # no temporary file left
+
+
 def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monkeypatch):
     """The training-seed block reads each seed's competence.csv, shows every (policy, weather) row per seed, and
     names the command for a seed not run yet."""

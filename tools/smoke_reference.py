@@ -114,7 +114,7 @@ def record(root: Path = ROOT, path: Path = REFERENCE) -> dict:
     if len(notebooks) == 0:
         raise SystemExit("no executed smoke notebooks: run `make figures PRESET=smoke` first")
     sys.path.insert(0, str(root))
-    from colalib.pipeline.results import git_commit
+    from colalib.pipeline.results import git_commit, write_bytes
 
     entry = {"commit": git_commit(), "keys": stage_keys(root), "outputs": output_digests(root),
              "check_outputs": {p.stem: check_outputs(nbformat.read(p, as_version=4)) for p in notebooks}}
@@ -122,8 +122,7 @@ def record(root: Path = ROOT, path: Path = REFERENCE) -> dict:
     # moved with it): it goes, and that kind compares a run with itself until it records again.
     refs = {kind: ref for kind, ref in load(path).items() if ref.get("keys") == entry["keys"]}
     refs[cpu_kind()] = entry
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(refs, indent=1, sort_keys=True) + "\n")
+    write_bytes(path, (json.dumps(refs, indent=1, sort_keys=True) + "\n").encode())  # atomic
     return entry
 
 

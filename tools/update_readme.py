@@ -846,7 +846,9 @@ def main() -> int:
         text, n = pattern.subn(lambda m, body=body: m.group(1) + body + "\n" + m.group(2), text)
         if n == 0:
             print(f"README has no block {name!r}", file=sys.stderr)
-    README.write_text(text)
+    from colalib.pipeline.results import write_bytes  # atomic: a stopped run never leaves half a README
+
+    write_bytes(README, text.encode())
     return 0
 
 
