@@ -382,6 +382,8 @@ def test_maml_probe_block_sets_the_training_step_beside_each_online_episode(tmp_
     assert "2 inner steps" in body and "support batch of 64 states" in body
     assert "0.0022 to 0.0269 nats per state" in body and "last K = 10 steps" in body
     assert "| 17 | 11.4 | no | 7.42 | 0.78 | 0.22 |" in body
+    assert ("online, the median KL per state is 276x to 3,375x the training step's" in body
+            and "more often than theta_MAML in 1 of 1 episodes." in body)  # 7.424 / 0.0269, 7.424 / 0.0022
 
 
 def test_a_probe_block_stops_calling_the_models_shipped_once_stage_01_retrains_after_it(tmp_path, monkeypatch):

@@ -544,6 +544,11 @@ def block_temperature_probe() -> str | None:
     return "\n".join(lines)
 
 
+def _times(ratio: float) -> str:
+    """A ratio as the readings write it: ``276x``, ``3,375x``, ``0.52x``."""
+    return f"{ratio:,.0f}x" if ratio >= 10 else f"{ratio:.2g}x"
+
+
 def block_maml_probe() -> str | None:
     """The size of MAML's inner step in training and online (``tools/maml_probe.py``, its json)."""
     m = _load("results/probes/maml_step_default.json")
@@ -562,6 +567,13 @@ def block_maml_probe() -> str | None:
              "P(repeat the previous action): adapted | theta_MAML |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['seed']} | {r['return']:.1f} | {'yes' if r['collided'] else 'no'} | {r['kl_median']:.2f} | "
               f"{r['p_repeat_adapted']:.2f} | {r['p_repeat_base']:.2f} |" for r in online]
+    if online:  # readings by fixed rules: the online medians against the training ones, and the repeats
+        on = [r["kl_median"] for r in online]
+        more = sum(r["p_repeat_adapted"] > r["p_repeat_base"] for r in online)
+        lines += ["", f"Readings (generated from this table): online, the median KL per state is "
+                  f"{_times(min(on) / max(kl))} to {_times(max(on) / min(kl))} the training step's (the smallest "
+                  f"online median over the largest training one, and the largest over the smallest); the adapted "
+                  f"policy repeats its previous action more often than theta_MAML in {more} of {len(online)} episodes."]
     return "\n".join(lines)
 
 
