@@ -6,8 +6,9 @@
 # meta-training data D_z that COLA adapts from, and Q_c, Q_r for the Q-mix baseline. All RL runs start from one
 # mode-agnostic warm start, the privileged scripted teacher distilled into the camera actor by DAgger
 # (`colalib.learn.dagger`), gated against the teacher on validation seeds; the RL stage then trains each model with the
-# synchronous actor-critic (`colalib.learn.a2c`) on the aligned training objective (`colalib.learn.objective`), and
-# each model is the snapshot with the best validation return. The competence table compares every policy with the
+# synchronous actor-critic (`colalib.learn.a2c`) on the aligned training objective (`colalib.learn.objective`; the
+# specialists under each of `preset.specialist_objectives`, the objective chosen on validation seeds), and each model
+# is the snapshot with the best validation return. The competence table compares every policy with the
 # privileged scripted drivers of stage 00 on the paired evaluation seeds.
 
 # %% tags=["parameters"]
@@ -22,7 +23,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from colalib.learn import dz, models, qmodels
+from colalib.learn import choice, dz, models, qmodels
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.lockstep import evaluate_policy
 from colalib.pipeline import notebook, results
@@ -88,24 +89,42 @@ pd.read_csv(out / "warm_start_gate.csv").round(3)
 
 # %% [markdown]
 # ## RL: Algorithm 1 (theta), the specialists, the base policy and MAML
+#
+# Every model trains on the aligned objective; the specialists theta_c and theta_r train under each objective of
+# `preset.specialist_objectives`, and the one whose chosen snapshot returns most on the validation seeds is the
+# specialist (`colalib.learn.choice`: the choice, its measured reason and the deviation).
 
 # %%
 # %%compute
 # Independent runs from the warm start's file: one after the other here, Ray tasks when RAY_ADDRESS is set.
-trained = models.train_models(preset, [(name, "aligned") for name in models.RL_MODELS], models.train_warmstart(preset))
+runs = [(name, "aligned") for name in models.RL_MODELS if name not in choice.SPECIALISTS]
+runs += [(name, obj) for obj in preset.specialist_objectives for name in choice.SPECIALISTS]
+candidates = models.train_models(preset, runs, models.train_warmstart(preset))
+trained, choice_rows, specialist_objective = {}, [], {}
+for name in models.RL_MODELS:
+    if name in choice.SPECIALISTS:
+        specialist_objective[name], rows = choice.choose_objective(
+            name, {obj: candidates[models.model_file(name, obj)][2] for obj in preset.specialist_objectives})
+        choice_rows += rows
+        trained[name] = candidates[models.model_file(name, specialist_objective[name])]
+    else:
+        trained[name] = candidates[name]
 for name, (_, _, info) in trained.items():
     steps = info["curve"][-1]["steps"] if info["curve"] else 0
-    print(f"{name:11s} {len(info['curve']):4d} episodes, {steps:7d} steps, snapshot at {info.get('snapshot_steps')}"
-          f" steps, {info['seconds']:6.0f} s")
-curves = pd.DataFrame([{"model": n, **c} for n, (_, _, i) in trained.items() for c in i["curve"]])
+    print(f"{name:11s} {info['config']['objective']:8s} {len(info['curve']):4d} episodes, {steps:7d} steps, snapshot "
+          f"at {info.get('snapshot_steps')} steps, {info['seconds']:6.0f} s")
+results.write_csv(out / "objective_choice.csv", pd.DataFrame(choice_rows))
+curves = pd.DataFrame([{"model": n, "objective": i["config"]["objective"], **c}
+                       for n, (_, _, i) in trained.items() for c in i["curve"]])
 results.write_csv(out / "learning_curves.csv", curves.drop(columns=["seconds", "wall_s"], errors="ignore"))
 results.write_csv(out / "snapshot_validation.csv",
-                  pd.DataFrame([r for _, _, i in trained.values() for r in i.get("validation", [])]))
+                  pd.DataFrame([r for _, _, i in candidates.values() for r in i.get("validation", [])]))
 
 # %%
 curves = pd.read_csv(out / "learning_curves.csv")
 fig = plots.fig_learning_curves(curves)
 stage.save_png(fig, out / "learning_curves.png")
+display(pd.read_csv(out / "objective_choice.csv").round(3))
 pd.read_csv(out / "snapshot_validation.csv").round(3)
 
 # %% [markdown]
@@ -173,39 +192,43 @@ title = "Are the policies competent, and do the specialists transfer? (95 % boot
 display(Markdown("\n".join([title, *lines])))
 
 # %% [markdown]
-# ## Objective ablation: why this artifact trains on the aligned return
+# ## Objective ablation: the specialists under each training objective, on the evaluation seeds
 #
-# theta_c in cloudy and theta_r in rain trained again with the [-1, 1] clip of the env reward (what this artifact
-# trained with before) and with sign() (the paper's wording), from the same warm start with the same seeds, budget and
-# snapshot rule, evaluated on the same paired seeds as the aligned models above. (Not in the seed study's runs:
-# ``ABLATION``.)
+# theta_c in cloudy and theta_r in rain trained under each objective, the aligned return, the [-1, 1] clip of the env
+# reward (what this artifact trained with before) and sign() (the paper's wording), from the same warm start with the
+# same seeds, budget and snapshot rule, evaluated on the same paired seeds as the models above. The specialist is the
+# one the validation seeds chose (`objective_choice.csv`); its episodes are those of the evaluation above. (Not in the
+# seed study's runs: ``ABLATION``.)
 
 # %%
 # %%compute
 t0 = time.perf_counter()
-runs = [(name, objective) for objective in ("clip", "sign") for name in ("theta_c", "theta_r")] if ABLATION else []
-ablation, ablation_info = [episodes[episodes["policy"].isin(["theta_c", "theta_r"])
-                                    & (episodes["mode"] == episodes["policy"].map({"theta_c": "cloudy",
-                                                                                  "theta_r": "rainy"}))]
-                           .assign(objective="aligned")], {}
+from colalib.learn.objective import OBJECTIVES
+
+runs = [(name, objective) for objective in OBJECTIVES for name in choice.SPECIALISTS] if ABLATION else []
+ablation, ablation_info = [], {}
 ablated = models.train_models(preset, runs, models.train_warmstart(preset)) if runs else {}
 for (name, objective), (actor, _, info) in zip(runs, ablated.values()):
     mode = models.RL_MODELS[name]
     ablation_info[models.model_file(name, objective)] = {"key": info["key"], "seconds": info["seconds"],
                                                          "snapshot_steps": info.get("snapshot_steps")}
-    df = evaluate_policy(preset, mode, actor, seeds, desc=f"{name} ({objective}) {mode}")
-    ablation.append(df.assign(policy=name, mode=mode, objective=objective))
+    if objective == specialist_objective[name]:  # the specialist itself: its episodes above
+        df = episodes[(episodes["policy"] == name) & (episodes["mode"] == mode)].drop(columns=["policy", "mode"])
+    else:
+        df = evaluate_policy(preset, mode, actor, seeds, desc=f"{name} ({objective}) {mode}")
+    ablation.append(df.assign(policy=name, mode=mode, objective=objective,
+                              chosen=objective == specialist_objective[name]))
 t_ablation = time.perf_counter() - t0
 if ABLATION:
     results.write_csv(out / "objective_ablation_episodes.csv", pd.concat(ablation, ignore_index=True))
 
 # %%
 abl = pd.read_csv(out / "objective_ablation_episodes.csv") if ABLATION else pd.DataFrame(
-    columns=["policy", "mode", "objective", "seed", "reward"])
+    columns=["policy", "mode", "objective", "chosen", "seed", "reward"])
 ref = abl[abl["objective"] == "aligned"].set_index(["policy", "seed"])["reward"]
 ablation_table = pd.DataFrame([
-    {"policy": p, "mode": m, "objective": o, **stats.summarize(g["reward"]), "crash_rate": g["collided"].mean(),
-     "mean_speed": g["mean_speed"].mean(),
+    {"policy": p, "mode": m, "objective": o, "chosen": bool(g["chosen"].iloc[0]), **stats.summarize(g["reward"]),
+     "crash_rate": g["collided"].mean(), "mean_speed": g["mean_speed"].mean(),
      **{f"minus_aligned_{k}": v for k, v in stats.paired_difference(
          g.set_index("seed").loc[seeds, "reward"].to_numpy(), ref.loc[p].loc[seeds].to_numpy()).items()
         if k in ("mean", "ci_lo", "ci_hi")}}
@@ -251,16 +274,24 @@ outputs = [*fig_paths, out / "learning_curves.csv", out / "learning_curves.png",
            out / "evaluation_summary.csv", out / "competence.csv", out / "warm_start_rounds.csv",
            out / "warm_start_temperature.csv",
            out / "warm_start_gate.csv", out / "warm_start_gate_episodes.csv", out / "warm_start_standing_car.csv",
-           out / "warm_start_standing_car_episodes.csv", out / "snapshot_validation.csv",
+           out / "warm_start_standing_car_episodes.csv", out / "snapshot_validation.csv", out / "objective_choice.csv",
            *([out / "objective_ablation_episodes.csv", out / "objective_ablation.csv"] if ABLATION else [])]
 stage.finish({
-    "models": {n: {"key": i["key"], "trainer": i["trainer"], "episodes": len(i["curve"]), "seconds": i["seconds"],
-                   "config": i["config"], "snapshot": i.get("snapshot"), "snapshot_steps": i.get("snapshot_steps")}
+    "models": {n: {"key": i["key"], "trainer": i["trainer"], "objective": i["config"]["objective"],
+                   "file": models.model_file(n, i["config"]["objective"]), "episodes": len(i["curve"]),
+                   "seconds": i["seconds"], "config": i["config"], "snapshot": i.get("snapshot"),
+                   "snapshot_steps": i.get("snapshot_steps")}
                for n, (_, _, i) in trained.items()},
+    "objective_choice": {"candidates": list(preset.specialist_objectives), "chosen": specialist_objective,
+                         "candidate_models": {
+                             f: {k: candidates[f][2].get(k) for k in ("key", "seconds", "snapshot_steps")}
+                             for f in (models.model_file(n, o) for n in choice.SPECIALISTS
+                                       for o in preset.specialist_objectives)}},
     "warmstart": {"key": warm[2]["key"], "seconds": warm[2]["seconds"], "samples": warm[2]["samples"],
                   "config": warm[2]["config"], "temperature": warm[2]["temperature"],
                   "gate_passed": {r.mode: bool(r.passed) for r in gate.itertuples()}},
     "validation_seeds": {"warm_start_gate": gate_seeds, "snapshot_choice": models.validation_seeds(preset),
+                         "objective_choice": models.validation_seeds(preset),
                          "warm_start_temperature": warm[2]["temperature_seeds"],
                          "warm_start_standing_car": standing_seeds},
     "competence": {f"{r.policy}@{r.mode}": bool(r.passed) for r in table.itertuples()},
@@ -283,6 +314,8 @@ print("D_z episodes", {m: len(v) for m, v in manifest["params"]["dz"]["episodes"
 # NBVAL_CHECK_OUTPUT
 print("objective ablation", {f"{r.policy} {r.objective}": (round(r.mean, 1), round(r.crash_rate, 2))
                              for r in ablation_table.itertuples()})
+print("objective choice", {f"{r.policy} {r.objective}": (round(r.validation_mean_reward, 1), r.chosen)
+                           for r in pd.read_csv(out / "objective_choice.csv").itertuples()})
 print("competence", {f"{r.policy}@{r.mode}": (round(r.crash_rate, 2), round(r.mean_reward, 1), r.passed)
                      for r in table.itertuples()})
 print("gate", {r.mode: (round(r.student_return, 1), round(r.teacher_return, 1), r.passed)

@@ -191,6 +191,23 @@ def test_teacher_term_is_the_cross_entropy_on_the_selected_states_by_hand():
     assert float(teacher_term(A2CConfig(), logp, labels, following)) == 0.0
 
 
+def test_braking_teacher_term_counts_the_following_states_whose_label_brakes_by_hand():
+    from colalib.learn.kickstart import teacher_term
+    from colalib.sim.actions import ACTION_NAMES
+
+    brake, emergency, forward = ACTION_NAMES.index("Brake"), ACTION_NAMES.index("Emergency Brake"), 3
+    assert ACTION_NAMES[forward] == "Forward"
+    logp = torch.log_softmax(torch.randn(4, 18, generator=torch.Generator().manual_seed(0)), 1)
+    labels = torch.tensor([brake, forward, emergency, brake])
+    following = torch.tensor([True, True, True, False])  # the last brakes off car following: not counted
+    lp = logp.numpy()
+    cfg = A2CConfig(teacher_coef=1.0, teacher_states="braking")
+    assert float(teacher_term(cfg, logp, labels, following)) == pytest.approx(-(lp[0, brake] + lp[2, emergency]) / 2)
+    assert float(teacher_term(cfg, logp, torch.full((4,), forward), following)) == 0.0
+    with pytest.raises(ValueError, match="teacher_states must be one of"):
+        A2CConfig(teacher_states="closing")
+
+
 def test_meta_loss_gradient_is_the_mean_of_the_per_mode_gradients():
     """Algorithm 1: the gradient of the grouped loss equals (1/|Z|) sum_z of each mode's gradient alone."""
     torch.manual_seed(0)

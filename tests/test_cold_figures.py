@@ -151,3 +151,36 @@ def test_stages_run_counts_every_segment_of_the_run(tool, tmp_path):
     after = {"default/05_k_tradeoff": "b", "default/01_meta_training": "m", "default-seed1/07_report": "new"}
     assert cold._stages_run(ledger, after) == ["default-seed1/07_report", "default/05_k_tradeoff"]
     assert cold._stages_run({}, after) is None
+
+
+def test_advance_moves_a_clean_clone_to_the_commit_and_the_ledger_lists_both(tool, tmp_path, monkeypatch):
+    cold = tool("cold_figures")
+    here, clone = tmp_path / "here", tmp_path / "clone"
+    here.mkdir()
+
+    def git(cwd, *args):
+        return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=cwd, check=True,
+                              capture_output=True, text=True).stdout.strip()
+
+    git(here, "init", "-q")
+    (here / "stage.py").write_text("x = 1\n")
+    (here / "results").mkdir()
+    (here / "results" / "out.csv").write_text("a\n")
+    git(here, "add", ".")
+    git(here, "commit", "-qm", "first")
+    first = git(here, "rev-parse", "HEAD")
+    git(tmp_path, "clone", "-q", str(here), str(clone))
+    (here / "stage.py").write_text("x = 2\n")
+    git(here, "commit", "-qam", "second")
+    second = git(here, "rev-parse", "HEAD")
+    monkeypatch.setattr(cold, "ROOT", here)
+    ledger = {**cold.open_ledger(tmp_path / "w", first, "default"), "segments": [{"seconds": 5.0}] * 3}
+    (clone / "results" / "out.csv").write_text("the run's output\n")  # outputs are no local change of code
+    cold.advance(clone, ledger, second)
+    assert (clone / "results" / "out.csv").read_text() == "the run's output\n"
+    assert git(clone, "rev-parse", "HEAD") == second and (clone / "stage.py").read_text() == "x = 2\n"
+    assert ledger["commit"] == second
+    assert ledger["commits"] == [{"commit": first, "from_segment": 0}, {"commit": second, "from_segment": 3}]
+    (clone / "stage.py").write_text("x = 3\n")  # an edited clone (--edit) never advances
+    with pytest.raises(SystemExit, match="has local changes"):
+        cold.advance(clone, ledger, first)

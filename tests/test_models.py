@@ -226,8 +226,10 @@ def test_model_keys_hold_the_model_fields_of_the_preset_and_not_its_module():
     base = keys(TINY)
     for name in sorted(config.MODEL_INDEPENDENT_FIELDS):
         value = getattr(TINY, name)
-        other = (value + 1 if isinstance(value, int) else value + (value[0],) if isinstance(value, tuple) and value
+        other = (value + 1 if isinstance(value, int) else ("aligned",) if name == "specialist_objectives"
+                 else value + (value[0],) if isinstance(value, tuple) and value
                  else value + ((("fixed", 0.5),) if name == "cola_steps" else (1,)))
+        assert other != value, name
         assert keys(dataclasses.replace(TINY, **{name: other})) == base, name
     for name, other in (("horizon", TINY.horizon + 1), ("seed", 1), ("n_npc", TINY.n_npc + 1)):
         assert all(a != b for a, b in zip(keys(dataclasses.replace(TINY, **{name: other})), base)), name

@@ -418,6 +418,42 @@ def test_a_probe_block_stops_calling_the_models_shipped_once_stage_01_retrains_a
     made("default", "2026-12-21T01:00:00Z")
     maml = mod.block_maml_probe()
     assert "from an earlier run's theta_MAML" in maml and "results of default (2026-12-21) were made" in maml
+    assert maml.endswith("not the shipped ones.") and "seeds):\n\n|" in maml  # the note follows the table
+
+
+def test_stage01_compute_groups_the_model_files_by_the_manifests_roles(tmp_path, monkeypatch):
+    """Stage 01's summed training times: the kept files (a specialist's may be its clip candidate), the candidates
+    the choice did not keep, the ablation's other runs, each its model file's ``info.seconds`` as the manifest
+    holds it, while every one of those files exists."""
+    import json
+
+    mod = _update_readme_at(tmp_path, monkeypatch)
+    assert mod._stage01_compute("default") is None
+    stage = tmp_path / "results" / "default" / "01_meta_training"
+    stage.mkdir(parents=True)
+    seconds = {"warmstart": 1.0, "theta_meta": 10.0, "theta_c_clip": 20.0, "theta_c": 40.0, "theta_c_sign": 80.0,
+               "Q_c": 160.0, "Q_r": 320.0}
+    kept = {"theta_meta": "theta_meta", "theta_c": "theta_c_clip"}
+    manifest = {"params": {"warmstart": {"seconds": seconds["warmstart"]},
+                           "models": {n: {"file": f, "seconds": seconds[f]} for n, f in kept.items()},
+                           "objective_choice": {"candidate_models": {f: {"seconds": seconds[f]}
+                                                                     for f in ("theta_c", "theta_c_clip")}},
+                           "objective_ablation": {f: {"seconds": seconds[f]}
+                                                  for f in ("theta_c", "theta_c_clip", "theta_c_sign")},
+                           "q": {q: {"seconds": seconds[q]} for q in ("Q_c", "Q_r")}}}
+    (stage / "manifest.json").write_text(json.dumps(manifest))
+    folder = tmp_path / "results" / "default" / "models"
+    folder.mkdir(parents=True)
+    for stem in seconds:
+        if stem != "Q_r":
+            (folder / f"{stem}.pt").write_bytes(b"")
+    assert mod._stage01_compute("default") is None  # Q_r's file is missing
+    (folder / "Q_r.pt").write_bytes(b"")
+    assert mod._stage01_compute("default") == ("warm start 1 s, RL models 30 s, candidates not kept 40 s, "
+                                               "objective ablation 80 s, Q_c, Q_r 480 s")
+    assert mod._other_rl_files(manifest["params"]) == {"theta_c": ({"seconds": 40.0}, "candidate"),
+                                                       "theta_c_sign": ({"seconds": 80.0}, "ablation")}
+    assert [mod._objective_of(f) for f in ("theta_c", "theta_c_clip", "theta_r_sign")] == ["aligned", "clip", "sign"]
 
 
 def test_policy_readings_follow_the_tables_by_their_rules():
@@ -497,6 +533,12 @@ def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_
     assert "not produced by one cold run; the last timed cold run, of earlier code" in mod.block_stage_times()
     (bench / "make_figures_cold.json").write_text(json.dumps({**cold, "commit": "b" * 40}))
     assert f"Cold `make figures PRESET=default` on a fresh clone of `{'b' * 12}`" in mod.block_stage_times()
+    moved = {**cold, "commit": "b" * 40, "commits": [{"commit": "e" * 40, "from_segment": 0},
+                                                      {"commit": "b" * 40, "from_segment": 7}]}
+    (bench / "make_figures_cold.json").write_text(json.dumps(moved))
+    assert (f"Cold `make figures PRESET=default` on a fresh clone of `{'e' * 12}`, moved on to `{'b' * 12}` before "
+            "its segment 8 (`tools/cold_figures.py --advance`, 2 CPUs)") in mod.block_stage_times()
+    assert "the stage runs a move made obsolete" in mod.block_stage_times()
     segments = [{"seconds": 100.0, "load_avg_1min_mean": None}, {"seconds": 300.0, "load_avg_1min_mean": 2.0},
                 {"seconds": 100.0, "load_avg_1min_mean": 3.0}]
     (bench / "make_figures_cold.json").write_text(json.dumps({**cold, "segments": segments}))

@@ -14,7 +14,11 @@ clone lives in ``DIR/repo`` and the run's ledger in ``DIR/cold_run.json``; start
 the run was stopped (a session's end kills it), it continues in that clone where the pipeline left off (finished
 stages are valid and skipped, RL runs resume from their checkpoints), and the ledger adds up the wall time of every
 segment (written every ``LEDGER_EVERY`` seconds, so a killed segment loses at most that much). Commits made meanwhile
-are fine if they change no stage key (docs, tools, tests, docstrings: ``stage_keys``); otherwise it refuses.
+are fine if they change no stage key (docs, tools, tests, docstrings: ``stage_keys``); otherwise it refuses, unless
+``--advance``: then it moves the clone to HEAD (``advance``: the ledger lists each commit with the segment it starts
+at) and goes on there, as `make figures` does for a researcher who pulls new code: every stage whose key changed
+reruns, and every model file whose key did not (its configuration, parents and code) is reused from the clone's
+cache (``colalib.learn.modelfile.model_key``), so a commit that changes only a later stage retrains nothing.
 Without ``--workdir`` the clone is a temporary folder, removed at the end unless ``--keep``.
 
 With ``--edit NAME`` (a stage notebook, e.g. ``05_k_tradeoff``) it first adds a code cell that computes nothing
@@ -92,6 +96,21 @@ def open_ledger(work: Path, commit: str, preset: str) -> dict:
     if (work / "repo").exists():
         raise SystemExit(f"{work / 'repo'} exists without a ledger: pass a new --workdir, or delete {work}")
     return {"commit": commit, "preset": preset, "setup_seconds": None, "segments": [], "probe_before": None}
+
+
+def advance(clone: Path, ledger: dict, commit: str) -> None:
+    """Move the clone to ``commit`` of this repository, and record it in the ledger: ``commits`` lists every commit
+    the run ran, each with the index of the first segment run at it. The run's own outputs (``results/``,
+    ``paper_figures/``, ``README.md``: what ``colalib.pipeline.results.git_commit`` does not count as code) stay as
+    they are; a change to anything else (an ``--edit`` run's notebook) refuses."""
+    if _git(clone, "status", "--porcelain", "--untracked-files=no", "--", ".", ":!results", ":!paper_figures",
+            ":!README.md"):
+        raise SystemExit(f"{clone} has local changes (an --edit run?): it cannot advance; pass a new --workdir")
+    subprocess.run(["git", "fetch", "--quiet", str(ROOT), commit], cwd=clone, check=True)
+    subprocess.run(["git", "checkout", "--quiet", "--detach", commit], cwd=clone, check=True)
+    ledger.setdefault("commits", [{"commit": ledger["commit"], "from_segment": 0}])
+    ledger["commits"].append({"commit": commit, "from_segment": len(ledger["segments"])})
+    ledger["commit"] = commit
 
 
 EDIT_CELL = "# tools/cold_figures.py --edit: a code edit that changes no result\n_cold_figures_edit = None"
@@ -228,6 +247,9 @@ def main(argv=None) -> int:
     p.add_argument("--adopt", action="store_true", help="copy the clone's results into this checkout")
     p.add_argument("--keep", action="store_true", help="keep a temporary clone (its path is printed)")
     p.add_argument("--jobs", type=int, default=2, help="stages at a time (make figures JOBS=...)")
+    p.add_argument("--advance", action="store_true",
+                   help="when HEAD changed what the clone's stages compute, move the clone to HEAD and go on (the "
+                        "stages that changed rerun; unchanged models are reused)")
     p.add_argument("--edit", metavar="NAME", default=None,
                    help="edit notebooks/NAME.ipynb in the clone first (a code cell that computes nothing) and record "
                         "which stages reran; never with --adopt")
@@ -262,8 +284,15 @@ def main(argv=None) -> int:
         _write_json(ledger_path, ledger)
     python = clone / ".venv" / "bin" / "python"
     if ledger["commit"] != commit and stage_keys(python, clone, args.preset) != stage_keys(python, ROOT, args.preset):
-        raise SystemExit(f"{work} holds a cold run of {ledger['commit'][:12]}, and HEAD {commit[:12]} changed what "
-                         f"its stages compute: pass a new --workdir, or delete {work}")
+        if not args.advance:
+            raise SystemExit(f"{work} holds a cold run of {ledger['commit'][:12]}, and HEAD {commit[:12]} changed "
+                             f"what its stages compute: pass --advance to move the clone to HEAD and rerun what "
+                             f"changed, or a new --workdir, or delete {work}")
+        advance(clone, ledger, commit)
+        start = time.perf_counter()  # a changed environment.lock reinstalls; else nothing to do
+        subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
+        ledger["setup_seconds"] = round(ledger["setup_seconds"] + time.perf_counter() - start, 1)
+        _write_json(ledger_path, ledger)
     if ledger["probe_before"] is None:
         ledger["probe_before"] = _speed_probe(python, clone)
         _write_json(ledger_path, ledger)
@@ -283,7 +312,8 @@ def main(argv=None) -> int:
     probe_after = _speed_probe(python, clone)  # the probes' seconds are not the researcher's
     total_s = ledger["setup_seconds"] + sum(s["seconds"] for s in ledger["segments"])
     after = stage_records(clone, folders)
-    out = {"preset": args.preset, "commit": ledger["commit"], "total_seconds": round(total_s, 1),
+    out = {"preset": args.preset, "commit": ledger["commit"], "commits": ledger.get("commits"),
+           "total_seconds": round(total_s, 1),
            "setup_seconds": ledger["setup_seconds"], "stage_seconds": stage_seconds(after, args.preset),
            "seed_run_stage_seconds": {f: stage_seconds(after, f) for f in folders[1:]},
            "stages_run_last_segment": sorted(k for k in after if after[k] != before.get(k)),

@@ -1,11 +1,13 @@
 """Does the privileged teacher's cross-entropy during RL remove a specialist's crashes? A probe on validation seeds.
 
-    python tools/teacher_ce_probe.py [--preset default-seed1] [--model theta_c] [--coef 0.5] [--seeds 60]
+    python tools/teacher_ce_probe.py [--preset default-seed1] [--model theta_c] [--coef 0.5] [--states following]
+                                     [--seeds 60]
 
 Stage 01 trains every RL model with ``models.TEACHER_COEF`` (0: off). This probe trains one model as stage 01 does
 (``models.a2c_config``: the same seeds, budget and kickstarting, from the preset's shipped warm start) but with
 ``teacher_coef = --coef``: the scripted teacher labels every visited state and the actor's loss adds the
-cross-entropy to its label on the car-following states (``colalib.learn.kickstart.teacher_term``). Its snapshot is
+cross-entropy to its label on the states ``--states`` selects (``colalib.learn.kickstart.TEACHER_STATES``: the
+car-following states, those of them in which the teacher brakes, or all; ``teacher_term``). Its snapshot is
 chosen as stage 01 chooses (``models.choose_snapshot``, the validation seeds), then the kept policy, the shipped
 model and the best privileged driver of the model's weather (stage 01's reference: 14 m/s in cloudy, 8 m/s in rain)
 are evaluated on ``--seeds`` seeds of the validation stream after those (``temperature_probe.probe_seeds``, disjoint
@@ -34,6 +36,7 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="default-seed1")
     p.add_argument("--model", default="theta_c", choices=["theta_c", "theta_r"])
     p.add_argument("--coef", type=float, default=0.5)
+    p.add_argument("--states", default="following", help="A2CConfig.teacher_states: following, braking or all")
     p.add_argument("--seeds", type=int, default=60)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--checkpoint", type=Path, default=None)
@@ -60,13 +63,15 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     preset, (mode,) = get_preset(args.preset), models.model_modes(args.model)
-    stem = f"teacher_ce_{preset.name}_{args.model}_{args.coef:g}"
+    where = "" if args.states == "following" else f"_{args.states}"  # the first probes' names stay
+    stem = f"teacher_ce_{preset.name}_{args.model}_{args.coef:g}{where}"
     ckpt = args.checkpoint or args.out / f"{stem}.ckpt"
     t0 = time.perf_counter()
-    cfg = dataclasses.replace(models.a2c_config(preset, args.model), teacher_coef=args.coef)
+    cfg = dataclasses.replace(models.a2c_config(preset, args.model), teacher_coef=args.coef,
+                              teacher_states=args.states)
     warm_actor, warm_critic, _ = models.load_actor_critic(preset, "warmstart")
     run = a2c.train(cfg, checkpoint=ckpt, init=(warm_actor, warm_critic), progress=True)
-    snaps = [{**s, "actor": models.rounded(s["actor"]), "critic": models.rounded(s["critic"])} for s in run.snapshots]
+    snaps = models.rounded_snapshots(run)
     best, rows = models.choose_snapshot(preset, args.model, snaps, n_jobs=args.jobs, progress=True)
     probe = Actor()
     probe.load_state_dict(snaps[best]["actor"])
@@ -78,7 +83,8 @@ def main(argv=None) -> int:
            "shipped": evaluate_policy(preset, mode, shipped, seeds, n_jobs=args.jobs, desc="shipped model"),
            "driver": evaluate(preset, mode, driver, seeds, n_jobs=args.jobs, desc="driver")[0]}
     reward = {k: df["reward"].to_numpy(np.float64) for k, df in eps.items()}
-    out = {"preset": preset.name, "model": args.model, "mode": mode, "teacher_coef": args.coef, "snapshot": best,
+    out = {"preset": preset.name, "model": args.model, "mode": mode, "teacher_coef": args.coef,
+           "teacher_states": args.states, "snapshot": best,
            "snapshot_steps": snaps[best]["steps"], "train_seconds": run.seconds, "validation": rows,
            "probe_seeds": seeds, "driver_mps": driver_mps,
            "policies": {k: {"mean_return": float(df["reward"].mean()), "crashes": int(df["collided"].sum()),

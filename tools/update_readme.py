@@ -123,22 +123,46 @@ def _seed_table(lead: list[str], rows: dict[tuple, dict[int, str]], missing: str
               for key, cells in rows.items())]
 
 
-def _stage01_compute(preset: str) -> str | None:
-    """Stage 01's training wall time as its model files record it, summed over resumed calls (a stage record
-    counts only the call that finished the stage): the warm start (behaviour cloning and DAgger), the RL models,
-    the objective ablation's models (seed 0 only), the Q functions; None while one is missing."""
-    from colalib.learn import modelfile
+def _objective_of(stem: str) -> str:
+    """The training objective of a model file's stem (``colalib.learn.models.model_file``: the name, with
+    ``_<objective>`` appended unless it is ``aligned``)."""
+    from colalib.pipeline.config import OBJECTIVE_NAMES
 
+    return next((o for o in OBJECTIVE_NAMES if o != "aligned" and stem.endswith(f"_{o}")), "aligned")
+
+
+def _other_rl_files(p: dict) -> dict[str, tuple[dict, str]]:
+    """The RL model files of stage 01's manifest ``params`` other than the kept models' (``models[n].file``): file
+    stem -> (its info, ``"candidate"`` for a specialist's candidate the objective choice did not keep, else
+    ``"ablation"`` for an objective-ablation run), in the ablation's order with the candidates after it."""
+    kept = {info.get("file", name) for name, info in p["models"].items()}
+    others = {**{f: (i, "ablation") for f, i in p.get("objective_ablation", {}).items()},
+              **{f: (i, "candidate") for f, i in p.get("objective_choice", {}).get("candidate_models", {}).items()}}
+    return {f: entry for f, entry in others.items() if f not in kept}
+
+
+def _stage01_compute(preset: str) -> str | None:
+    """Stage 01's training wall time as its model files record it (``info.seconds``, summed over resumed calls; a
+    stage record counts only the call that finished the stage), read from the stage's manifest, which holds each
+    file's info: the warm start (behaviour cloning and DAgger), the kept RL models, the specialists' candidates that
+    the objective choice did not keep, the objective ablation's other runs (seed 0 only), the Q functions. None
+    while a model file or a time is missing."""
+    p = (_load(f"results/{preset}/01_meta_training/manifest.json") or {}).get("params", {})
+    if "models" not in p:
+        return None
+    others = _other_rl_files(p)
+    infos = {"warmstart": p.get("warmstart", {}), **{i.get("file", n): i for n, i in p["models"].items()},
+             **{f: info for f, (info, _) in others.items()}, **p.get("q", {})}
+    parts = {"warm start": ["warmstart"], "RL models": [i.get("file", n) for n, i in p["models"].items()],
+             "candidates not kept": [f for f, (_, role) in others.items() if role == "candidate"],
+             "objective ablation": [f for f, (_, role) in others.items() if role == "ablation"],
+             "Q_c, Q_r": ["Q_c", "Q_r"]}
     folder = ROOT / "results" / preset / "models"
-    rl = sorted(f.stem for f in folder.glob("theta_*.pt"))
-    ablation = [stem for stem in rl if stem.endswith(("_clip", "_sign"))]
-    parts = {"warm start": ["warmstart"], "RL models": [stem for stem in rl if stem not in ablation],
-             "objective ablation": ablation, "Q_c, Q_r": ["Q_c", "Q_r"]}
     out = []
     for label, stems in ((label, stems) for label, stems in parts.items() if stems):
         if not all((folder / f"{stem}.pt").exists() for stem in stems):
             return None
-        secs = [modelfile.load(folder / f"{stem}.pt")["info"].get("seconds") for stem in stems]
+        secs = [infos.get(stem, {}).get("seconds") for stem in stems]
         if None in secs:
             return None
         out.append(f"{label} {sum(secs):.0f} s")
@@ -167,9 +191,18 @@ def block_stage_times() -> str | None:
                   "only; its models' files record their training wall time summed over calls (`info.seconds`): "
                   + "; ".join(compute) + "."]
     if cold:
-        run = (f"`make figures PRESET={cold['preset']}` on a fresh clone of `{cold['commit'][:12]}` "
-               f"(`tools/cold_figures.py`, {cold['cpus']} CPUs): **{cold['total_seconds'] / 60:.1f} min** in all, of "
-               f"which setup (venv from `environment.lock`) {cold['setup_seconds']:.0f} s.")
+        moves = (cold.get("commits") or [])[1:]  # tools/cold_figures.py --advance
+        origin = cold["commits"][0]["commit"] if moves else cold["commit"]
+        moved = "".join(f", moved on to `{c['commit'][:12]}` before its segment {c['from_segment'] + 1}"
+                        for c in moves)
+        run = (f"`make figures PRESET={cold['preset']}` on a fresh clone of `{origin[:12]}`{moved} "
+               f"(`tools/cold_figures.py{' --advance' if moves else ''}`, {cold['cpus']} CPUs): "
+               f"**{cold['total_seconds'] / 60:.1f} min** in all, of which setup (venv from `environment.lock`) "
+               f"{cold['setup_seconds']:.0f} s.")
+        if moves:
+            run += (" At each move the stages whose code had changed reran, and every model whose key (its "
+                    "configuration, parents and code) had not was reused from the clone's cache, so its training "
+                    "counts once, in the segments before; the total also counts the stage runs a move made obsolete.")
         lines += ["", f"Cold {run}" if cold["commit"] in commits else
                   "The shipped stages were not produced by one cold run; the last timed cold run, of earlier code "
                   f"than theirs: {run}"]
@@ -321,6 +354,16 @@ def block_policies() -> str | None:
             f"difference {r.difference:.1f} [{r.difference_ci_lo:.1f}, {r.difference_ci_hi:.1f}] > 0"
         lines.append(f"| {r.policy} | {r.mode} | {r.crash_rate:.2f} (<= {r.crash_limit:.2f}) | {r.mean_reward:.1f} | "
                      f"{r.reference}: {rule} | {r.reference_reward:.1f} | {'pass' if r.passed else 'below bar'} |")
+    if (base / "objective_choice.csv").exists():
+        oc = pd.read_csv(base / "objective_choice.csv")
+        lines += ["", "Specialists' training objective, chosen on the snapshot-validation seeds (each candidate's kept "
+                  "snapshot; `objective_choice.csv`, `colalib.learn.choice`):", "",
+                  "| policy | objective | snapshot (env steps) | validation episodes | mean reward | crash rate | "
+                  "mean speed V | chosen |", "|---|---|---|---|---|---|---|---|"]
+        for r in oc.itertuples():
+            lines.append(f"| {r.policy} | {r.objective} | {r.snapshot_steps} | {r.validation_episodes} | "
+                         f"{r.validation_mean_reward:.1f} | {r.validation_crash_rate:.2f} | "
+                         f"{r.validation_mean_speed:.2f} | {'yes' if r.chosen else ''} |")
     abl = pd.read_csv(base / "objective_ablation.csv")
     lines += ["", "Objective ablation (same warm start, seeds, budget and snapshot rule; paired evaluation seeds; "
               "`objective_ablation.csv`):", "",
@@ -329,7 +372,8 @@ def block_policies() -> str | None:
     for r in abl.itertuples():
         vs = "" if r.objective == "aligned" else \
             f"{r.minus_aligned_mean:.1f} [{r.minus_aligned_ci_lo:.1f}, {r.minus_aligned_ci_hi:.1f}]"
-        lines.append(f"| {r.policy} | {r.mode} | {r.objective} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
+        kept = " (the specialist)" if bool(getattr(r, "chosen", False)) else ""  # chosen: since the objective choice
+        lines.append(f"| {r.policy} | {r.mode} | {r.objective}{kept} | {r.mean:.1f} [{r.ci_lo:.1f}, {r.ci_hi:.1f}] | "
                      f"{vs} | {r.crash_rate:.2f} | {r.mean_speed:.2f} |")
     p = m["params"]
     carried = _descends_from(m["git_commit"], "87647d8")  # since 87647d8 the checkpoint carries the wall time
@@ -344,8 +388,12 @@ def block_policies() -> str | None:
               f"| warmstart (DAgger, {p['warmstart']['samples']} labelled states) | | | | "
               f"{p['warmstart']['seconds']:.0f} s |"]
     for name, info in p["models"].items():
-        lines.append(f"| {name} | {info['trainer']} | {info['episodes']} | {info.get('snapshot_steps')} | "
+        shown = name if info.get("objective", "aligned") == "aligned" else f"{name} ({info['objective']})"
+        lines.append(f"| {shown} | {info['trainer']} | {info['episodes']} | {info.get('snapshot_steps')} | "
                      f"{info['seconds']:.0f} s |")
+    for name, (info, role) in _other_rl_files(p).items():
+        why = f"{_objective_of(name)} candidate, not kept" if role == "candidate" else "objective ablation"
+        lines.append(f"| {name} ({why}) | a2c | | {info.get('snapshot_steps')} | {info['seconds']:.0f} s |")
     for name, info in p["q"].items():
         lines.append(f"| {name} ({info['samples']} samples) | | | | {info['seconds']:.0f} s |")
     lines += ["", "Transfer checks (95 % bootstrap CIs, paired seeds): " + "; ".join(
@@ -368,7 +416,7 @@ def _policy_readings(comp, abl, snaps, models: dict) -> str:
     if snaps is not None:
         kept = []
         for name, info in models.items():
-            steps = sorted(snaps.loc[snaps["model"] == name, "steps"].unique())
+            steps = sorted(snaps.loc[snaps["model"] == info.get("file", name), "steps"].unique())
             if info.get("snapshot_steps") in steps:
                 kept.append(f"{name} {_ordinal(steps.index(info['snapshot_steps']) + 1)} of {len(steps)}")
         if kept:
@@ -562,7 +610,7 @@ def block_maml_probe() -> str | None:
              f"training, {len(train)} inner steps of the trainer from {whose} theta_MAML, each on its support "
              f"batch of {train[0]['batch']} states, moved the policy by a median KL(adapted || theta_MAML) of "
              f"{min(kl):.4f} to {max(kl):.4f} nats per state; online, on windows of the last K = {m['K']} steps of "
-             f"one episode (stage 03's validation seeds):{note}", "",
+             "one episode (stage 03's validation seeds):", "",
              "| episode seed | return | crashed | median KL at the current state (nats) | "
              "P(repeat the previous action): adapted | theta_MAML |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['seed']} | {r['return']:.1f} | {'yes' if r['collided'] else 'no'} | {r['kl_median']:.2f} | "
@@ -574,7 +622,7 @@ def block_maml_probe() -> str | None:
                   f"{_times(min(on) / max(kl))} to {_times(max(on) / min(kl))} the training step's (the smallest "
                   f"online median over the largest training one, and the largest over the smallest); the adapted "
                   f"policy repeats its previous action more often than theta_MAML in {more} of {len(online)} episodes."]
-    return "\n".join(lines)
+    return "\n".join(lines + (["", note.strip()] if note else []))
 
 
 def _figure_md(name: str) -> str | None:
@@ -726,8 +774,12 @@ def block_paper_cost() -> str | None:
     models = m1["params"]["models"]
     per_step = sum(v["seconds"] for v in models.values()) * 2 / (  # the 2 cores of the default run
         sum(v["config"]["max_steps"] for v in models.values()))
-    total_steps = 3 * p.rl_steps + 2 * p.meta_steps
-    lines.append(f"| stage 01 RL (5 runs) | {per_step * 1000:.1f} CPU-ms per env step | {total_steps:,} steps | "
+    from colalib.learn.choice import SPECIALISTS
+
+    specialist_runs = len(SPECIALISTS) * len(p.specialist_objectives)  # each under every candidate objective
+    total_steps = (1 + specialist_runs) * p.rl_steps + 2 * p.meta_steps  # + theta_base; theta_meta, theta_MAML
+    lines.append(f"| stage 01 RL ({3 + specialist_runs} runs) | {per_step * 1000:.1f} CPU-ms per env step | "
+                 f"{total_steps:,} steps | "
                  f"{per_step * total_steps / 3600:.0f} |")
     return "\n".join(lines)
 

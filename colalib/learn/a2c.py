@@ -60,7 +60,7 @@ from torch.nn import functional as F
 
 from colalib.learn.a2c_rollout import critic_batch, returns_of, rollout
 from colalib.learn.actor_critic import descend, learn_threads
-from colalib.learn.kickstart import kickstart_kl, kl_weight, teacher_term
+from colalib.learn.kickstart import TEACHER_STATES, kickstart_kl, kl_weight, teacher_term
 from colalib.learn.nets import Actor, Critic, StateCritic, preprocess, sample_actions
 from colalib.learn.objective import OBJECTIVES
 from colalib.learn.vecenv import EnvSpec, VecEnv
@@ -118,8 +118,9 @@ class A2CConfig:
     critic (``nets.StateCritic`` on ``colalib.sim.drivers.privileged_state``: speed, the car ahead, the lane, the
     weather, the clock) while the actor stays camera-only (module docstring)."""
     teacher_states: str = "following"
-    """Where the teacher term applies: ``following`` (states in which the car ahead limits the teacher's speed) or
-    ``all``."""
+    """Where the teacher term applies (``colalib.learn.kickstart.TEACHER_STATES``): ``following`` (states in which
+    the car ahead limits the teacher's speed), ``braking`` (those of them in which the teacher brakes: its label's
+    throttle is below 0) or ``all``."""
     horizon: int = 1200
     delta_t: float = 1.0
     n_npc: int = 6
@@ -150,8 +151,8 @@ class A2CConfig:
             raise ValueError(f"ppo_minibatches must be in 1..n_step x n_envs, got {self.ppo_minibatches}")
         if self.critic_input not in CRITIC_INPUTS:
             raise ValueError(f"critic_input must be one of {CRITIC_INPUTS}, got {self.critic_input!r}")
-        if self.teacher_states not in ("following", "all"):
-            raise ValueError(f"teacher_states must be 'following' or 'all', got {self.teacher_states!r}")
+        if self.teacher_states not in TEACHER_STATES:
+            raise ValueError(f"teacher_states must be one of {TEACHER_STATES}, got {self.teacher_states!r}")
 
     def env_modes(self) -> list[str]:
         if self.mode in BATCHED:

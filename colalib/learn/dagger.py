@@ -69,31 +69,31 @@ Design choices, each from what a throw-away prototype measured (see the policy i
   up-weighted brakes had hidden that it did not brake where it must. With the perturbed segments below, the data
   has car-following states enough: ``FOLLOW_WEIGHT = 1`` (no weighting) drove faster than 4 at the same crash rates
   (return ratio 0.81 / 0.61 vs 0.77 / 0.59, V 0.75 / 0.80 vs 0.73 / 0.68, cloudy / rainy), so 1 is the default.
-- **Each fit converges**: Adam on the aggregate data until the held-out cross-entropy (a split by episode) has not
-  improved for ``patience`` epochs, keeping the best epoch's weights; each round starts from the previous round's.
-- **Rounds mix** ``beta_r = beta0^r``: in round r the teacher's action is executed with probability beta_r, else
-  the student's sampled one (round 0: the teacher drives, with ``epsilon`` random actions for recovery states).
+- **Each fit converges**: Adam until the held-out cross-entropy (split by episode) stalls for ``patience`` epochs,
+  keeping the best epoch; each round starts from the previous round's weights.
+- **Rounds mix** ``beta_r = beta0^r``: round r executes the teacher's action w.p. beta_r, else the student's sample.
+  Round 0: the teacher drives, with ``epsilon`` random actions for recovery states.
 - **Perturbed segments** (``perturb``; the noise injection of DART, Laskey et al. 2017, in the form of a driver):
   each segment of ``perturb_steps`` steps is driven, with probability ``perturb``, by a reckless lane follower
   (``reckless_mps`` m/s, time gap ``reckless_gap``) that closes on the car ahead, while the teacher still labels
-  every state. The teacher keeps a 21 m gap, and a student that follows it never sees a car a few metres ahead:
-  the first DAgger students drove into slower cars at throttle 0.5 with P(brake) ~ 0 at gaps of 2-5 m (every crash
-  in replays of the gate's crashing seeds, three draws each, was such a rear-end collision). With
+  every state. The teacher keeps a 21 m gap, so its student never sees a car a few metres ahead: the first DAgger
+  students drove into slower cars at throttle 0.5, P(brake) ~ 0, at gaps of 2-5 m (every crash in three replays of
+  each crashing gate seed). With
   ``perturb = 0.3`` (30 gate seeds per weather) the sampled student's crash rate fell from 6.7 % / 3.3 % to 0 % /
   3.3 % (cloudy / rainy), its return ratio rose from 0.40 / 0.47 to 0.77 / 0.59; ``perturb = 0.15``: 10 % / 13 %.
-- **Data per round**: each fit stops after its first epoch on the aggregate data (the held-out loss rises from the
-  second), so the fits are data-limited; 16 instead of 8 episodes per weather per round (the default preset's
-  ``dagger_episodes``) gave 0 % / 0 % crashes and a return ratio of 0.82 / 0.86 (cloudy / rainy; greedy 1.09 /
-  1.09) instead of 0 % / 3.3 % and 0.81 / 0.61, for 1833 s of training instead of about 1000.
-- **No image augmentation by default** (``augment``, the random shift of DrQ, kept as an option): shifting the
-  camera image moves the lane markings, so the steering labels (a function of the lateral offset and heading the
-  image shows) no longer match it: with ``augment = 4`` the student drove at V 0.35 / 0.45 instead of 0.73 / 0.68.
+- **Data per round**: each fit stops after its first epoch on the aggregate data, so the fits are data-limited.
+  16 instead of 8 episodes per weather per round: 0 % / 0 % crashes, return ratio 0.82 / 0.86 (cloudy / rainy)
+  instead of 0 % / 3.3 % and 0.81 / 0.61, for 1833 s of training instead of ~1000. At 16 the full runs at
+  ``3f46ca1`` failed the gate in rain at seed 2 (0.78x, one crash in 30); 24 (this preset's ``dagger_episodes``;
+  a clone of ``edf703b`` with only this size changed, 207,439 states, 4580 s beside two probes) passed there:
+  1.02x / 0.96x, no crash, T = 0.6 chosen (``results/probes/dagger_episodes_24_default-seed2.json``).
+- **No image augmentation by default** (``augment``, DrQ's random shift, an option): a shift moves the lane
+  markings the steering labels follow; with ``augment = 4`` the student drove at V 0.35 / 0.45, not 0.73 / 0.68.
 - **A sharper policy than the fit**: the warm start is the fitted student at a temperature chosen on validation
-  seeds (``colalib.learn.temperature``). ``colalib.report.competence.warm_start_gate`` gates it seed by seed.
+  seeds (``colalib.learn.temperature``), gated seed by seed (``colalib.report.competence.warm_start_gate``).
 
-Every number above was measured before ``ce3f88e`` fixed the gap to the car ahead (``drivers.gap_ahead``): until
-then a car past an arc's end came out behind the ego, and the teacher braked for it (a label no camera frame
-explains), so those teachers' returns and their students' labels differ from today's; and before ``0fc39dc``
+Every number above was measured before ``ce3f88e`` fixed the gap to the car ahead (``drivers.gap_ahead``; a car
+past an arc's end came out behind the ego, and the teacher braked for it) and before ``0fc39dc``
 fixed traffic IDM's gap (``colalib.sim.vehicles.TrafficVehicle.GAP``), whose frozen cars at arcs' ends were the
 standing cars of the students' crashes. With both fixes and the 11 m/s feed-forward teacher (this module's
 default until session 19; default preset, 134,379 labelled states, T = 1 chosen on the temperature seeds), the gate

@@ -5,7 +5,9 @@ Order and warm starts (each documented in the module that trains it):
 1. ``warmstart``   the privileged scripted teacher distilled into the camera actor by DAgger
    (``colalib.learn.dagger``); stage 01's notebook gates it against the teacher on validation seeds;
 2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a2c`` mode ``meta``), from the warm start;
-3. ``theta_c``, ``theta_r``  actor-critic in the stationary cloudy / rainy mode (the specialists of Fig. poor);
+3. ``theta_c``, ``theta_r``  actor-critic in the stationary cloudy / rainy mode (the specialists of Fig. poor),
+   each trained under every objective of ``preset.specialist_objectives`` (files ``<name>_<objective>.pt``); stage
+   01 keeps the one chosen on the validation seeds (``colalib.learn.choice``, which this module does not import);
 4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy);
 5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a2c`` mode ``maml``);
 6. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.learn.dz.record``);
@@ -110,7 +112,12 @@ the probe seeds sits just above the bar's 0.9x of the 14 m/s driver. Seed 0's th
 (``teacher_ce_default_theta_c_0.5.json``): no crash in 60 (nor the shipped model), but slower at every snapshot (V
 0.81-0.91 on the validation seeds against the shipped run's 0.93-0.96) and on the probe seeds 129.0 against the
 shipped 141.4 (-12.4 [-17.7, -6.9]) and the driver's 147.2: 0.88x, below the bar (margin -3.5 [-9.2, +1.6]). The
-car-following term trades speed for safety, and at 0.5 costs seed 0's theta_c its bar: it stays 0."""
+car-following term trades speed for safety, and at 0.5 costs seed 0's theta_c its bar. The one-sided variant
+(``teacher_states = "braking"``: only the following states whose label brakes) at seed 1, 0.5
+(``teacher_ce_default-seed1_theta_c_0.5_braking.json``): again no crash in 60 (shipped 3), again slower (V 0.88;
+115.7 against the driver's 131.2 on the probe seeds, 0.88x, margin -2.3 [-10.0, +4.4]). Of three probes two fall
+below the speed bar and one sits just above it: it stays 0, and the retrain relies on its warm starts (more DAgger
+data per round) for safety."""
 CRITIC_INPUT = "camera"
 """What the RL runs' critic sees (``A2CConfig.critic_input``): ``camera`` (the paper's) or ``privileged`` (an
 asymmetric critic on the simulator state; the model file then holds a camera critic fitted afterwards on the chosen
@@ -270,6 +277,12 @@ def choose_snapshot(preset, name: str, snapshots: list[dict], n_jobs: int = 2,
     return best, rows
 
 
+def rounded_snapshots(run) -> list[dict]:
+    """An A2C run's snapshots with their actor and critic rounded as a model file stores them (``rounded``): what
+    the snapshot choice evaluates is what the chosen model's file gives back."""
+    return [{**snap, "actor": rounded(snap["actor"]), "critic": rounded(snap["critic"])} for snap in run.snapshots]
+
+
 def model_file(name: str, objective: str = "aligned") -> str:
     """A model's file stem: its name, with the training objective appended when it is not the default one."""
     return name if objective == "aligned" else f"{name}_{objective}"
@@ -313,7 +326,7 @@ def rl_job(preset, name: str, objective: str, init_actor: dict, init_critic: dic
         run = a2c.train(cfg, checkpoint=ckpt, init=(actor, None if privileged else critic), progress=progress)
         t_train = run.seconds  # every session's share of a resumed run
         t0 = time.perf_counter() - t_train  # so that "seconds" below counts them too
-        snaps = [{**snap, "actor": rounded(snap["actor"]), "critic": rounded(snap["critic"])} for snap in run.snapshots]
+        snaps = rounded_snapshots(run)
         best, rows = choose_snapshot(preset, name, snaps, progress=progress)
         info.update(curve=run.curve, snapshot=best, snapshot_steps=snaps[best]["steps"],
                     validation=[{**r, "model": stem} for r in rows], validation_seeds=validation_seeds(preset),

@@ -11,6 +11,10 @@ import dataclasses
 import re
 from dataclasses import dataclass
 
+OBJECTIVE_NAMES = ("aligned", "clip", "sign")
+"""The RL training objectives (``colalib.learn.objective.OBJECTIVES``, tested equal; this module imports nothing of
+the library)."""
+
 
 @dataclass(frozen=True)
 class Preset:
@@ -118,6 +122,12 @@ class Preset:
     """Horizon of those episodes (the head variant runs on the same seeds and horizon beside it)."""
     sens_maml_alpha: tuple[float, ...] = (0.0, 0.001)
     """Other online step sizes alpha tried for the MAML baseline beside its training value (stage 05)."""
+    specialist_objectives: tuple[str, ...] = ("aligned", "clip")
+    """Candidate training objectives (``colalib.learn.objective``) of the specialists theta_c and theta_r: each is
+    trained under every one from the same warm start, seeds and budget, and stage 01 keeps the one whose chosen
+    snapshot has the best mean return on the snapshot-validation seeds (``colalib.learn.choice``; ties go to the
+    first). ``("aligned",)`` trains them like the other models; ``("sign",)`` is the paper's wording. Other objectives
+    than ``aligned`` need ``trainer = "a2c"``."""
     trainer: str = "a2c"
     """RL trainer of stage 01: ``a2c`` (synchronous, deterministic; this artifact's choice) or ``a3c`` (the paper's
     asynchronous trainer)."""
@@ -130,6 +140,14 @@ class Preset:
         if not self.warm_temperatures or not all(t > 0 for t in self.warm_temperatures):
             raise ValueError(f"preset {self.name!r}: warm_temperatures must be positive numbers, got "
                              f"{self.warm_temperatures!r}; (1.0,) keeps the fitted warm start")
+        objectives = OBJECTIVE_NAMES
+        if not self.specialist_objectives or any(o not in objectives for o in self.specialist_objectives) or len(
+                set(self.specialist_objectives)) != len(self.specialist_objectives):
+            raise ValueError(f"preset {self.name!r}: specialist_objectives must be distinct names from {objectives}, "
+                             f"got {self.specialist_objectives!r}; ('aligned',) trains the specialists on one")
+        if self.trainer != "a2c" and self.specialist_objectives != ("aligned",):
+            raise ValueError(f"preset {self.name!r}: specialist_objectives {self.specialist_objectives!r} need "
+                             f"trainer 'a2c' (the A3C trainer has the aligned objective only); use ('aligned',)")
         for rule, size in self.cola_steps:
             if rule not in ("fixed", "trust_region") or not size > 0:
                 raise ValueError(f"preset {self.name!r}: bad COLA step candidate {(rule, size)!r}; use ('fixed', "
@@ -152,6 +170,7 @@ MODEL_INDEPENDENT_FIELDS = frozenset({
     "cls_weak_subsets", "belief_episodes",  # stage 02
     "cola_K", "cola_steps", "k_values", "oracle_rollouts", "oracle_replan", "all_params_episodes",
     "all_params_horizon", "sens_maml_alpha",  # stages 03-06
+    "specialist_objectives",  # which candidate stage 01 keeps: each candidate's model has its own objective's key
 })
 """Preset fields that no trained model (stage 01's files, ``colalib.learn.models``) reads: a test
 (``tests/test_layout.py``) checks that none of them is named in any module a model's key hashes."""
@@ -175,7 +194,7 @@ PRESETS: dict[str, Preset] = {
         fig_frames=8, video_steps=400, check_episodes=20, check_horizon=1200,
         cls_episodes_stationary=16, cls_episodes_dynamic=48, cls_steps=600, cls_frame_every=2, cls_epochs=6,
         belief_episodes=40,
-        dagger_episodes=16, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
+        dagger_episodes=24, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
         a3c_workers=2, meta_steps=200_000, rl_steps=300_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
         critic_warmup_steps=20_000, snapshots=6, val_episodes=30, eval_episodes=20, dz_episodes=8, q_iterations=8,
         cola_episodes=20, cola_val_episodes=8, oracle_rollouts=4, oracle_replan=5,

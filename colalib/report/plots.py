@@ -75,14 +75,32 @@ def fig_mode_check(summary):
     return fig
 
 
-def fig_learning_curves(curves, window: int = 10):
-    """Episode reward (moving mean) against env steps for each model; ``curves``: model, steps, reward."""
+def binned_curve(g, per_point: int | None = None):
+    """One model's training episodes (``steps`` at the episode's end, ``reward``, ``speed``) in the order they
+    ended, as consecutive blocks of ``per_point`` episodes (default: the most episodes that ended at one step, the
+    trainer's env count; a short last block joins the one before it): each block's mean reward and speed at its mean
+    end step. (The trainer's envs end their
+    H-step episodes at the same update, so a moving mean over episodes would draw one vertical stroke per update.)"""
+    g = g.sort_values("steps", kind="stable").reset_index(drop=True)
+    n = per_point or int(g.groupby("steps").size().max())
+    block = g.index // n
+    if len(g) % n and len(g) > n:  # a short last block joins the one before it
+        block = np.minimum(block, len(g) // n - 1)
+    return g.groupby(block)[["steps", "reward", "speed"]].mean().set_index("steps")
+
+
+def fig_learning_curves(curves, per_point: int | None = None):
+    """Training-episode reward and speed against env steps for each model (``binned_curve``); ``curves``: model,
+    steps, reward, speed, and optionally objective (named in the legend when it is not ``aligned``)."""
     fig, ax = plt.subplots(1, 2, figsize=(7, 2.4))
-    for name, g in curves.groupby("model", sort=False):
-        ax[0].plot(g["steps"], g["reward"].rolling(window, min_periods=1).mean(), label=name, lw=1)
-        ax[1].plot(g["steps"], g["speed"].rolling(window, min_periods=1).mean(), label=name, lw=1)
+    for (name, objective), g in curves.assign(objective=curves.get("objective", "aligned")).groupby(
+            ["model", "objective"], sort=False):
+        b = binned_curve(g, per_point)
+        name = name if objective == "aligned" else f"{name} ({objective})"
+        ax[0].plot(b.index, b["reward"], label=name, lw=1)
+        ax[1].plot(b.index, b["speed"], label=name, lw=1)
     ax[0].set_xlabel("env steps")
-    ax[0].set_ylabel(f"episode reward ({window}-episode mean)")
+    ax[0].set_ylabel("episode reward (block mean)")
     ax[1].set_xlabel("env steps")
     ax[1].set_ylabel("mean speed V")
     ax[1].legend(fontsize=6, frameon=False)
