@@ -184,3 +184,99 @@ def test_advance_moves_a_clean_clone_to_the_commit_and_the_ledger_lists_both(too
     (clone / "stage.py").write_text("x = 3\n")  # an edited clone (--edit) never advances
     with pytest.raises(SystemExit, match="has local changes"):
         cold.advance(clone, ledger, first)
+
+
+def _parked_run(cold, tmp_path, monkeypatch, keys):
+    """A stopped run in ``tmp_path/work`` with one finished stage and a model file, and this checkout in
+    ``tmp_path/here``."""
+    work, here = tmp_path / "work", tmp_path / "here"
+    work.mkdir()
+    ledger = {**cold.open_ledger(work, "a" * 40, "default"), "setup_seconds": 9.0}
+    stage = work / "repo" / "results" / "default" / "00_environment"
+    stage.mkdir(parents=True)
+    (stage / "stage.json").write_text('{"seconds": 1.0}')
+    (work / "repo" / "results" / "default" / "models").mkdir()
+    (work / "repo" / "results" / "default" / "models" / "warmstart.pt").write_text("weights")
+    (work / "repo" / "results" / "default" / "models" / "theta_c.0123.ckpt").write_text("checkpoint")
+    (work / "repo" / "paper_figures").mkdir()
+    ledger["segments"].append({"seconds": 100.0, "finished": False})
+    (work / "cold_run.json").write_text(json.dumps(ledger))
+    here.mkdir()
+    monkeypatch.setattr(cold, "ROOT", here)
+    monkeypatch.setattr(cold, "stage_keys", lambda python, root, preset: dict(keys))
+    monkeypatch.setattr(cold, "run_folders", lambda python, clone, preset: ["default", "default-seed1"])
+    return work, here
+
+
+def test_park_carries_a_stopped_run_into_the_checkout_and_a_new_machine_goes_on_from_it(tool, tmp_path,
+                                                                                          monkeypatch):
+    cold = tool("cold_figures")
+    work, here = _parked_run(cold, tmp_path, monkeypatch, {"00_environment": "k0", "01_meta_training": "k1"})
+    cold.park(work, Path(sys.executable), "default")
+    assert (here / "results/default/00_environment/stage.json").read_text() == '{"seconds": 1.0}'
+    assert (here / "results/default/models/warmstart.pt").read_text() == "weights"
+    assert not (here / "results/default/models/theta_c.0123.ckpt").exists()  # checkpoints stay behind
+    parked = cold.parked_ledger("default", None)
+    assert parked["parks"] == [{"commit": "a" * 40, "after_segment": 1, "utc": parked["parks"][0]["utc"],
+                                "stage_keys": {"00_environment": "k0", "01_meta_training": "k1"}}]
+    assert json.loads((work / "cold_run.json").read_text()) == parked  # the kept machine's ledger knows it too
+    assert cold.parked_ledger("default", "05_k_tradeoff") is None  # an --edit run starts its own
+    with pytest.raises(SystemExit, match="at preset 'default', not 'smoke'"):
+        cold.parked_ledger("smoke", None)
+    # On the new machine, HEAD (which holds the parked results) goes on with the same keys...
+    cold.unpark(parked, "b" * 40, {"00_environment": "k0", "01_meta_training": "k1"}, advance_ok=False)
+    assert parked["commit"] == "b" * 40 and parked["setup_seconds"] == 9.0
+    assert parked["commits"] == [{"commit": "a" * 40, "from_segment": 0},
+                                 {"commit": "b" * 40, "from_segment": 1, "unparked": True}]
+    # ...and one that changed a stage's key needs --advance.
+    with pytest.raises(SystemExit, match=r"changed the stage keys of \['01_meta_training'\]"):
+        cold.unpark(cold.parked_ledger("default", None), "c" * 40, {"00_environment": "k0",
+                                                                    "01_meta_training": "new"}, advance_ok=False)
+    cold.unpark(again := cold.parked_ledger("default", None), "c" * 40,
+                {"00_environment": "k0", "01_meta_training": "new"}, advance_ok=True)
+    assert again["commit"] == "c" * 40
+
+
+def test_park_refuses_while_the_run_still_works_in_the_clone(tool, tmp_path, monkeypatch):
+    cold = tool("cold_figures")
+    work, here = _parked_run(cold, tmp_path, monkeypatch, {})
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], cwd=work / "repo")
+    try:
+        with pytest.raises(SystemExit, match="stop them first"):
+            cold.park(work, Path(sys.executable), "default")
+    finally:
+        proc.kill()
+        proc.wait()
+    assert not (here / cold.PARKED).exists()
+
+
+def test_stop_ends_every_process_working_in_the_clone_and_no_other(tool, tmp_path, monkeypatch):
+    cold = tool("cold_figures")
+    monkeypatch.setattr(cold, "STOP_GRACE", 1.0)
+    clone, elsewhere = tmp_path / "repo", tmp_path / "other"
+    (clone / "results").mkdir(parents=True)
+    elsewhere.mkdir()
+    sleep = [sys.executable, "-c", "import time; time.sleep(60)"]
+    deaf = [sys.executable, "-c", "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+            "print('ready', flush=True); time.sleep(60)"]
+    inside = [subprocess.Popen(sleep, cwd=clone),
+              subprocess.Popen(deaf, cwd=clone / "results", stdout=subprocess.PIPE, text=True)]
+    outside = subprocess.Popen(sleep, cwd=elsewhere)
+    try:
+        assert inside[1].stdout.readline().strip() == "ready"  # its SIGTERM handler is set
+        assert sorted(cold.clone_processes(clone)) == sorted(p.pid for p in inside)
+        assert sorted(cold.stop(clone)) == sorted(p.pid for p in inside)
+        assert [p.wait(timeout=10) for p in inside] == [-15, -9]  # the deaf one needed SIGKILL
+        assert outside.poll() is None and cold.clone_processes(clone) == []
+    finally:
+        for p in (*inside, outside):
+            p.kill()
+            p.wait()
+
+
+def test_stop_and_park_need_a_run_folder(tool, tmp_path):
+    cold = tool("cold_figures")
+    with pytest.raises(SystemExit, match="need the --workdir DIR of a run"):
+        cold.main(["--park"])
+    with pytest.raises(SystemExit, match="need the --workdir DIR of a run"):
+        cold.main(["--stop", "--workdir", str(tmp_path)])

@@ -21,6 +21,17 @@ reruns, and every model file whose key did not (its configuration, parents and c
 cache (``colalib.learn.modelfile.model_key``), so a commit that changes only a later stage retrains nothing.
 Without ``--workdir`` the clone is a temporary folder, removed at the end unless ``--keep``.
 
+A machine is not kept between sessions for sure (nothing outside the repository survives a new one), so a run that
+outlasts several sessions is carried in the repository itself. ``--stop`` ends every process working in the clone
+(its ``make figures``; the segment is recorded as unfinished), and ``--park`` then copies the clone's results into
+this checkout, as ``--adopt`` does (the finished stages' records and outputs, and stage 01's model files that
+``.gitignore`` ships: the warm start, each finished RL run; a training checkpoint is not kept, so an RL run or a DAgger
+phase in progress restarts), with the ledger as ``PARKED``; commit both. Started on a machine without DIR, the run
+goes on from the parked ledger in a fresh clone of HEAD, which holds the parked results: the pipeline skips every
+stage they make valid and reuses every model file whose key still matches. The resume's setup is recorded apart
+(``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a HEAD whose stage
+keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes ``PARKED``.
+
 With ``--edit NAME`` (a stage notebook, e.g. ``05_k_tradeoff``) it first adds a code cell that computes nothing
 to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what ``make plan`` then says would run
 (``planned``), and after the run which stages it ran (``stages_run``, over all segments): the check that an edit of
@@ -39,6 +50,7 @@ import json
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -48,6 +60,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 LEDGER_EVERY = 30.0
 """Seconds between two writes of the running segment's wall time to the ledger."""
+PARKED = Path("results/benchmarks/cold_run.json")
+"""Where ``--park`` leaves the ledger of a stopped run in this checkout (committed beside the results it copies), and
+where a run started without its workdir looks for one to go on from."""
+STOP_GRACE = 15.0
+"""Seconds ``stop`` waits after SIGTERM before it sends SIGKILL to what is left."""
 
 
 PROBE = """
@@ -96,6 +113,88 @@ def open_ledger(work: Path, commit: str, preset: str) -> dict:
     if (work / "repo").exists():
         raise SystemExit(f"{work / 'repo'} exists without a ledger: pass a new --workdir, or delete {work}")
     return {"commit": commit, "preset": preset, "setup_seconds": None, "segments": [], "probe_before": None}
+
+
+def parked_ledger(preset: str, edit: str | None) -> dict | None:
+    """The ledger that ``park`` left in this checkout (``PARKED``), when it is of ``preset`` and the run is no
+    ``--edit`` run; None when there is none. One of another preset raises, naming the fix."""
+    path = ROOT / PARKED
+    if not path.exists() or edit is not None:
+        return None
+    ledger = json.loads(path.read_text())
+    if ledger["preset"] != preset:
+        raise SystemExit(f"{PARKED} holds a parked cold run at preset {ledger['preset']!r}, not {preset!r}: finish "
+                         f"it with --preset {ledger['preset']}, or git rm {PARKED}")
+    return ledger
+
+
+def unpark(ledger: dict, commit: str, keys_now: dict[str, str], advance_ok: bool) -> None:
+    """Continue a parked run at ``commit`` (a fresh clone of HEAD, which holds the parked results): refuse when
+    HEAD's stage keys ``keys_now`` differ from those at the park and ``advance_ok`` is False; else record the commit
+    in ``commits`` with the segment it starts at."""
+    at_park = ledger["parks"][-1]["stage_keys"]
+    if keys_now != at_park and not advance_ok:
+        changed = sorted(k for k in set(at_park) | set(keys_now) if at_park.get(k) != keys_now.get(k))
+        raise SystemExit(f"HEAD {commit[:12]} changed the stage keys of {changed} since the run was parked at "
+                         f"{ledger['parks'][-1]['commit'][:12]}: pass --advance to rerun what changed")
+    ledger.setdefault("commits", [{"commit": ledger["commit"], "from_segment": 0}])
+    ledger["commits"].append({"commit": commit, "from_segment": len(ledger["segments"]), "unparked": True})
+    ledger["commit"] = commit
+
+
+def clone_processes(clone: Path) -> list[int]:
+    """Pids of the processes whose working directory is inside ``clone`` (the run's make, pipeline, papermill,
+    kernels and their workers: a kernel's joblib workers sit in a process group of their own, so stopping by
+    group misses them)."""
+    pids, root = [], str(clone.resolve())
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            cwd = os.readlink(proc / "cwd")
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+        if cwd == root or cwd.startswith(root + os.sep):
+            pids.append(int(proc.name))
+    return pids
+
+
+def stop(clone: Path) -> list[int]:
+    """End every process working in ``clone``: SIGTERM, then SIGKILL to those left after ``STOP_GRACE`` seconds.
+    The script running the segment sees its `make figures` fail and records the segment as unfinished. Returns the
+    pids it signalled."""
+    pids = clone_processes(clone)
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + STOP_GRACE
+    while clone_processes(clone) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    for pid in clone_processes(clone):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return pids
+
+
+def park(work: Path, python: Path, preset: str) -> None:
+    """Copy the stopped run's results into this checkout (``adopt``) and its ledger to ``PARKED``, with the commit
+    and stage keys at the park (``parks``). Refuses while a process still works in the clone (``--stop``)."""
+    clone = work / "repo"
+    if clone_processes(clone):
+        raise SystemExit(f"processes still work in {clone}: stop them first (--stop)")
+    ledger = json.loads((work / "cold_run.json").read_text())
+    ledger.setdefault("parks", []).append({
+        "commit": ledger["commit"], "after_segment": len(ledger["segments"]),
+        "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "stage_keys": stage_keys(python, clone, preset)})
+    adopt(clone, run_folders(python, clone, preset), preset)
+    (ROOT / PARKED).parent.mkdir(parents=True, exist_ok=True)
+    _write_json(ROOT / PARKED, ledger)
+    _write_json(work / "cold_run.json", ledger)
+    print(f"parked the run of {work} in {PARKED} and results/: commit them")
 
 
 def advance(clone: Path, ledger: dict, commit: str) -> None:
@@ -257,7 +356,21 @@ def main(argv=None) -> int:
                    help="file under results/benchmarks/ to write (default make_figures_cold.json, with --edit NAME "
                         "make_figures_edit_NAME.json; make_figures_noop.json: the run of a clone whose shipped results "
                         "are valid, which should run nothing)")
+    p.add_argument("--stop", action="store_true",
+                   help="end every process working in DIR's clone (the running segment is recorded as unfinished)")
+    p.add_argument("--park", action="store_true",
+                   help="copy a stopped run's results and ledger into this checkout (commit them), so that the run "
+                        "goes on from them on another machine")
     args = p.parse_args(argv)
+    if args.stop or args.park:
+        if args.workdir is None or not (args.workdir / "cold_run.json").exists():
+            raise SystemExit("--stop and --park need the --workdir DIR of a run (DIR/cold_run.json)")
+        work = args.workdir.resolve()
+        if args.stop:
+            print(f"stopped {len(stop(work / 'repo'))} processes in {work / 'repo'}")
+        if args.park:
+            park(work, work / "repo" / ".venv" / "bin" / "python", args.preset)
+        return 0
     if args.record is None:
         args.record = f"make_figures_edit_{args.edit}.json" if args.edit else "make_figures_cold.json"
     if args.edit is not None:
@@ -271,18 +384,25 @@ def main(argv=None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     clone, ledger_path = work / "repo", work / "cold_run.json"
     ledger = open_ledger(work, commit, args.preset)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("VIRTUAL_ENV", "PYTHONPATH"))}
+    python = clone / ".venv" / "bin" / "python"
     if not clone.exists():
         subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
+        parked = parked_ledger(args.preset, args.edit)
+        if parked is not None:  # go on with the run parked in this checkout, on this new machine
+            start = time.perf_counter()
+            subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
+            parked.setdefault("resume_setup_seconds", []).append(round(time.perf_counter() - start, 1))
+            unpark(parked, commit, stage_keys(python, clone, args.preset), args.advance)
+            ledger = parked
         _write_json(ledger_path, ledger)
     if _git(clone, "rev-parse", "HEAD") != ledger["commit"]:
         raise SystemExit(f"{clone} is not at its ledger's commit {ledger['commit'][:12]}: delete {work}")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("VIRTUAL_ENV", "PYTHONPATH"))}
     if ledger["setup_seconds"] is None:
         start = time.perf_counter()
         subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
         ledger["setup_seconds"] = round(time.perf_counter() - start, 1)
         _write_json(ledger_path, ledger)
-    python = clone / ".venv" / "bin" / "python"
     if ledger["commit"] != commit and stage_keys(python, clone, args.preset) != stage_keys(python, ROOT, args.preset):
         if not args.advance:
             raise SystemExit(f"{work} holds a cold run of {ledger['commit'][:12]}, and HEAD {commit[:12]} changed "
@@ -318,7 +438,8 @@ def main(argv=None) -> int:
            "seed_run_stage_seconds": {f: stage_seconds(after, f) for f in folders[1:]},
            "stages_run_last_segment": sorted(k for k in after if after[k] != before.get(k)),
            "edit": ledger.get("edit"), "planned": ledger.get("planned"), "stages_run": _stages_run(ledger, after),
-           "segments": ledger["segments"], "jobs": args.jobs, "cpus": os.cpu_count(),
+           "segments": ledger["segments"], "parks": ledger.get("parks"),
+           "resume_setup_seconds": ledger.get("resume_setup_seconds"), "jobs": args.jobs, "cpus": os.cpu_count(),
            "speed_probe_conv_per_s": {"before": ledger["probe_before"], "after": probe_after},
            "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     bench = ROOT / "results" / "benchmarks"
@@ -327,6 +448,7 @@ def main(argv=None) -> int:
     print(json.dumps(out, indent=2))
     if args.adopt:
         adopt(clone, folders, args.preset)
+        (ROOT / PARKED).unlink(missing_ok=True)  # the run is over: its record is args.record
     if args.keep or args.workdir:
         print(f"clone kept at {clone}")
     else:
