@@ -252,6 +252,7 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
     import pandas as pd
 
     mod = _update_readme_at(tmp_path, monkeypatch)
+    monkeypatch.setattr(mod, "_stale_default_stages", lambda: [])  # no stage of the code in tmp_path
     assert mod.block_seed_competence() is None
     for name, reward, passed in (("default", 120.0, True), ("default-seed2", 90.5, False)):
         out = tmp_path / "results" / name / "01_meta_training"
@@ -305,6 +306,26 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
     assert ("| theta_c | cloudy | pass (0.92x driver_14, crashes 0.05) | not run | "
             "**below bar** (0.70x driver_14, crashes 0.05) |") in head
     assert "| theta_base | dynamic | pass | not run | pass |" in head
+
+
+def test_the_first_screen_warns_while_shipped_stages_are_stale_and_names_the_parked_run(tmp_path, monkeypatch):
+    """Stale shipped stages put a warning above the headline tables, with the state of the run parked in the
+    repository (tools/cold_figures.py --park); valid ones put none."""
+    mod = _update_readme_at(tmp_path, monkeypatch)
+    assert mod._headline_preface([], 9, None) is None
+    warn = mod._headline_preface(["01_meta_training", "08_seed_study"], 9, None)
+    assert warn.startswith("**Not yet the results of this code**: 2 of 9 shipped default stages are stale "
+                           "(01_meta_training, 08_seed_study;")
+    assert "under way" not in warn
+    run = {"segments": [{"seconds": 5400.0}, {"seconds": 1800.0}],
+           "parks": [{"commit": "a" * 40}, {"commit": "b" * 40}]}
+    assert (f"under way, carried between sessions in the repository (`{mod.PARKED_RUN}`): 2 segments, 2.0 h of run "
+            f"time so far, parked last at `{'b' * 12}`;") in mod._headline_preface(["08_seed_study"], 9, run)
+    monkeypatch.setattr(mod, "_stale_default_stages", lambda: ["08_seed_study"])
+    head = mod.block_headline()
+    assert head.startswith("**Not yet the results of this code**: 1 of 9") and "No default run is shipped" in head
+    monkeypatch.setattr(mod, "_stale_default_stages", lambda: [])
+    assert mod.block_headline() == "No default run is shipped yet (`make figures` makes one)."
 
 
 def test_claims_on_policies_below_their_bars_are_untested():

@@ -833,10 +833,50 @@ def _short(verdict: str) -> str:
     return verdict.split(" (")[0]
 
 
+PARKED_RUN = "results/benchmarks/cold_run.json"
+"""The ledger of a default run parked between sessions (``tools/cold_figures.py --park``: ``PARKED``)."""
+
+
+def _stale_default_stages() -> list[str]:
+    """The shipped default stages whose results are not valid for this checkout's code (``make status``)."""
+    sys.path.insert(0, str(ROOT))
+    from colalib.pipeline.stages import Pipeline
+
+    return [row["stage"] for row in Pipeline("default", root=ROOT).status() if row["problems"]]
+
+
+def _headline_preface(stale: list[str], n_stages: int, run: dict | None) -> str | None:
+    """The warning above the first screen while shipped stages are stale for the code (``stale`` of ``n_stages``),
+    and the state of the parked run (``run``, ``PARKED_RUN``) that will replace them; None when all are valid."""
+    if not stale:
+        return None
+    text = (f"**Not yet the results of this code**: {len(stale)} of {n_stages} shipped default stages are stale "
+            f"({', '.join(stale)}; the status block under *Shipped results and this code*). The verdicts and bars "
+            "below are the shipped run's, made at the commits that block names.")
+    if run is not None:
+        hours = sum(s["seconds"] for s in run["segments"]) / 3600
+        text += (f" A full default run of this code is under way, carried between sessions in the repository "
+                 f"(`{PARKED_RUN}`): {len(run['segments'])} segments, {hours:.1f} h of run time so far, parked last "
+                 f"at `{_commit(run['parks'][-1]['commit'])}`; the stages it has finished are the valid rows of that "
+                 "block.")
+    return text
+
+
 def block_headline() -> str:
     """The first screen: what reproduced and what did not (stage 08's ``claims_by_seed.csv``: the verdict pooled over
     the training seeds, how many seeds agree, each seed's verdict) and how many competence bars each seed's policies
-    pass (``competence.csv``): the claims are only tested where they do."""
+    pass (``competence.csv``): the claims are only tested where they do. While shipped stages are stale, a warning
+    comes first (``_headline_preface``)."""
+    sys.path.insert(0, str(ROOT))
+    from colalib.pipeline.stages import STAGES
+
+    preface = _headline_preface(_stale_default_stages(), len(STAGES), _load(PARKED_RUN))
+    body = _headline_body()
+    return body if preface is None else f"{preface}\n\n{body}"
+
+
+def _headline_body() -> str:
+    """The first screen's tables (``block_headline``)."""
     import pandas as pd
 
     path = ROOT / "results/default/08_seed_study/claims_by_seed.csv"
