@@ -156,6 +156,44 @@ def test_a_stage_over_the_training_seeds_runs_them_first_and_tracks_them(tmp_pat
     assert Pipeline("default", root=root, stages=stages).key("agg") != key
 
 
+def test_seed_runs_stages_fill_a_free_slot_and_the_stage_over_them_waits_for_all(tmp_path, monkeypatch):
+    """With two slots, a training-seed run's stage that waits for nothing of this preset's starts while this
+    preset's first stage still runs (the slot it would leave idle), ready stages start in schedule order, and the
+    stage over the seed runs starts only after every one of their stages is done."""
+    from colalib.pipeline.stages import STUDY_SEEDS
+
+    stages = {"s1": Stage("s1"), "s2": Stage("s2", ("s1",)), "agg": Stage("agg", ("s2",), seed_runs="s2")}
+    root = _fake_repo(tmp_path / "repo", stages, preset="default")
+    pipe = Pipeline("default", root=root, stages=stages)
+    seeds = [f"default-seed{k}" for k in STUDY_SEEDS["default"]]
+    got = [(p.preset.name, n, w) for p, n, w in runner.waits(runner.schedule(pipe))]
+    assert got == [("default", "s1", set()), ("default", "s2", {("default", "s1")}),
+                   *((s, n, set() if n == "s1" else {(s, "s1")}) for s in seeds for n in ("s1", "s2")),
+                   ("default", "agg", {("default", "s2"), *((s, n) for s in seeds for n in ("s1", "s2"))})]
+    monkeypatch.setenv("FAKE_SLEEP", "1.5")
+    events = []
+    times = runner.run(pipe, jobs=2, log=lambda line: events.append((time.monotonic(), line)))
+    assert set(times) == {"s1", "s2", "agg"} | {f"{s}/{n}" for s in seeds for n in ("s1", "s2")}
+
+    def at(run_stage, what):
+        return next(t for t, line in events if line.startswith(f"[stages] {run_stage}: {what}"))
+
+    started = [line.split()[1].rstrip(":") for _, line in events if line.endswith("running")]
+    assert started[:2] == ["default/s1", f"{seeds[0]}/s1"]  # the first two ready ones, in schedule order
+    assert at(f"{seeds[0]}/s1", "running") < at("default/s1", "done")  # the free slot did not wait
+    assert at("default/agg", "running") > max(at(f"{s}/{n}", "done") for s in seeds for n in ("s1", "s2"))
+    assert Pipeline("default", root=root, stages=stages).plan() == []
+
+
+def test_the_command_line_takes_stages_after_the_options(capsys):
+    """``run|plan [--preset P] [--jobs N] [stages ...]``: stage names after the options, as the usage line shows
+    them, are stages (argparse's plain parser refused them)."""
+    assert runner.main(["plan", "--preset", "smoke", "--jobs", "1", "00_environment"]) == 0
+    after = capsys.readouterr().out
+    assert runner.main(["plan", "00_environment", "--preset", "smoke"]) == 0
+    assert capsys.readouterr().out == after and "01_meta_training" not in after
+
+
 def test_stage_killed_mid_run_leaves_nothing_trusted_then_reruns(tmp_path):
     """SIGTERM to the runner while a stage sleeps: no record, no manifest, no executed notebook, the kernel is
     gone; the next run finishes; a truncated output is then detected by its hash and recomputed."""

@@ -3,8 +3,11 @@
 ``run --preset P [--jobs N]`` (what ``make figures`` calls, with N = 2) executes the planned stages
 (``colalib.pipeline.stages.Pipeline.plan``) with papermill, up to N at a time, each once its upstream stages are
 done, and skips a stage whose results are still valid. Executed copies go to ``results/<P>/notebooks/``. A planned
-stage that reads the training-seed runs (stage 08) runs after this preset's other stages and after each of those
-runs has been brought up to date the same way (whole pipelines of hours each when their results are not valid).
+stage that reads the training-seed runs (stage 08) runs after each of those runs has been brought up to date the
+same way (whole pipelines of hours each when their results are not valid). The stages of all runs share the N
+slots: a free slot takes the first ready stage in ``schedule`` order (this preset's own stages first, then each
+seed run's), so a seed run's stages that wait for nothing of this preset's fill the core that one of its stages
+leaves idle (stage 01's behaviour-cloning epochs and Q fits) instead of waiting for this preset's last stage.
 ``plan`` prints that order (``schedule``) as ``<run>/<stage>`` lines without running anything; ``status`` says
 why each stage of the preset is valid or not.
 
@@ -85,14 +88,14 @@ def planned(pipe: Pipeline, targets: list[str] | None = None) -> list[str]:
 
 def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, log=print,
         jobs: int = 1) -> dict[str, float]:
-    """Run the ``schedule``d stages, batch by batch; in a batch up to ``jobs`` at a time, each once all its planned
-    upstream stages are done.
+    """Run the ``schedule``d stages of every run, up to ``jobs`` at a time, each once the scheduled stages it waits
+    for (``waits``) are done.
 
-    Stages whose upstreams are done start in pipeline order. Two at a time fills the core that one stage
-    leaves idle in its single-process phases (fitting Q, training the classifier, COLA's precompute). A
-    failed stage lets the running ones finish and then raises; SIGTERM takes every running stage down.
-    Returns wall seconds per stage (a training-seed run's as ``<its preset>/<stage>``; with jobs > 1 they overlap,
-    so their sum exceeds the total).
+    A free slot takes the first ready stage in ``schedule`` order. Two at a time fills the core that one stage
+    leaves idle in its single-process phases (fitting Q, training the classifier, COLA's precompute), with another
+    stage of the same run or of a training-seed run. A failed stage lets the running ones finish and then raises;
+    SIGTERM takes every running stage down. Returns wall seconds per stage (a training-seed run's as
+    ``<its preset>/<stage>``; with jobs > 1 they overlap, so their sum exceeds the total).
     """
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r} (e.g. `make figures JOBS=2`)")
@@ -100,22 +103,35 @@ def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, l
     if not batches:
         for name in targets or pipe.stages:
             log(f"[stages] {pipe.preset.name}/{name}: up to date")
-    times: dict[str, float] = {}
-    for batch_pipe, names in batches:
-        prefix = "" if batch_pipe is pipe else f"{batch_pipe.preset.name}/"
-        times.update({prefix + k: v for k, v in _run_stages(batch_pipe, names, jobs, log).items()})
-    return times
+    times = _run_stages(waits(batches), jobs, log)
+    return {(name if run_name == pipe.preset.name else f"{run_name}/{name}"): secs
+            for (run_name, name), secs in times.items()}
 
 
-def _run_stages(pipe: Pipeline, todo: list[str], jobs: int, log) -> dict[str, float]:
-    """The scheduling loop of ``run`` over ``todo`` (an upstream stage not in ``todo`` counts as done)."""
+def waits(batches: list[tuple[Pipeline, list[str]]]) -> list[tuple[Pipeline, str, set[tuple[str, str]]]]:
+    """Each scheduled stage, in ``schedule`` order, with the scheduled stages it waits for, as (run, stage) names:
+    its upstream stages in the same run, and for a stage that reads the training-seed runs (stage 08) every
+    scheduled stage of those runs. An upstream stage that is not scheduled is valid: nothing to wait for."""
+    planned_ = [(p, n) for p, names in batches for n in names]
+    ids = {(p.preset.name, n) for p, n in planned_}
+    out = []
+    for p, n in planned_:
+        seed_runs = {sp.preset.name for sp in p.seed_pipelines(n)}
+        wait = {(p.preset.name, u) for u in p.stage(n).upstream} | {i for i in ids if i[0] in seed_runs}
+        out.append((p, n, wait & ids))
+    return out
+
+
+def _run_stages(todo: list[tuple[Pipeline, str, set[tuple[str, str]]]], jobs: int, log) -> dict[tuple[str, str],
+                                                                                                  float]:
+    """The scheduling loop of ``run`` over ``todo`` (``waits``); seconds per (run, stage) name."""
     pending, running, times, failure = list(todo), {}, {}, None
 
     def kill_all():
-        for proc, _, _ in running.values():
+        for _, proc, _, _ in running.values():
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGTERM)
-        for proc, _, _ in running.values():
+        for _, proc, _, _ in running.values():
             proc.wait()
 
     def forward(signum, frame):  # the except clause below takes papermill and its kernel down with us
@@ -124,22 +140,23 @@ def _run_stages(pipe: Pipeline, todo: list[str], jobs: int, log) -> dict[str, fl
     previous = signal.signal(signal.SIGTERM, forward)
     try:
         while pending or running:
-            for name in list(pending):
+            for item in list(pending):
                 if failure is not None or len(running) >= int(jobs):
                     break
-                if all(u in times or u not in todo for u in pipe.stage(name).upstream):
-                    pending.remove(name)
-                    running[name] = _start(pipe, name, log)
+                p, name, wait = item
+                if wait <= times.keys():
+                    pending.remove(item)
+                    running[(p.preset.name, name)] = (p, *_start(p, name, log))
             if not running:  # a failure left stages that can no longer start
                 break
             time.sleep(0.2)
-            for name, (proc, part, start) in list(running.items()):
+            for key, (p, proc, part, start) in list(running.items()):
                 rc = proc.poll()
                 if rc is None:
                     continue
-                del running[name]
+                del running[key]
                 try:
-                    times[name] = _finish(pipe, name, rc, part, start, log)
+                    times[key] = _finish(p, key[1], rc, part, start, log)
                 except RuntimeError as exc:
                     failure = failure or exc
                     log(f"[stages] {exc}")
@@ -159,7 +176,7 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="default")
     p.add_argument("--jobs", type=int, default=1, help="stages run at the same time (each uses its own workers)")
     p.add_argument("stages", nargs="*", help="target stages (default: all)")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)  # stages after the options too, as the usage line shows them
     pipe = Pipeline(args.preset)
     if args.command == "status":
         for row in pipe.status():
