@@ -183,6 +183,16 @@ def test_seed_runs_stages_fill_a_free_slot_and_the_stage_over_them_waits_for_all
     assert at(f"{seeds[0]}/s1", "running") < at("default/s1", "done")  # the free slot did not wait
     assert at("default/agg", "running") > max(at(f"{s}/{n}", "done") for s in seeds for n in ("s1", "s2"))
     assert Pipeline("default", root=root, stages=stages).plan() == []
+    # A stage one_run_at_a_time (stage 01's memory) never runs in two runs at once: the slot goes to another stage.
+    stages["s1"] = Stage("s1", one_run_at_a_time=True)
+    shutil.rmtree(root / "results")
+    events.clear()
+    runner.run(Pipeline("default", root=root, stages=stages), jobs=2,
+               log=lambda line: events.append((time.monotonic(), line)))
+    started = [line.split()[1].rstrip(":") for _, line in events if line.endswith("running")]
+    assert started[:3] == ["default/s1", "default/s2", f"{seeds[0]}/s1"]  # the second slot waited
+    spans = sorted((at(f"{r}/s1", "running"), at(f"{r}/s1", "done")) for r in ("default", *seeds))
+    assert all(a_done <= b_start for (_, a_done), (b_start, _) in zip(spans, spans[1:]))  # one s1 at a time
 
 
 def test_the_command_line_takes_stages_after_the_options(capsys):

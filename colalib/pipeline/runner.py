@@ -89,7 +89,7 @@ def planned(pipe: Pipeline, targets: list[str] | None = None) -> list[str]:
 def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, log=print,
         jobs: int = 1) -> dict[str, float]:
     """Run the ``schedule``d stages of every run, up to ``jobs`` at a time, each once the scheduled stages it waits
-    for (``waits``) are done.
+    for (``waits``) are done and, for a stage ``one_run_at_a_time`` (stage 01), no other run's is running.
 
     A free slot takes the first ready stage in ``schedule`` order. Two at a time fills the core that one stage
     leaves idle in its single-process phases (fitting Q, training the classifier, COLA's precompute), with another
@@ -144,7 +144,8 @@ def _run_stages(todo: list[tuple[Pipeline, str, set[tuple[str, str]]]], jobs: in
                 if failure is not None or len(running) >= int(jobs):
                     break
                 p, name, wait = item
-                if wait <= times.keys():
+                busy = p.stage(name).one_run_at_a_time and any(key[1] == name for key in running)
+                if wait <= times.keys() and not busy:
                     pending.remove(item)
                     running[(p.preset.name, name)] = (p, *_start(p, name, log))
             if not running:  # a failure left stages that can no longer start

@@ -40,6 +40,9 @@ class Stage:
     seed_runs: str | None = None
     """A stage of every training-seed run of the study (``STUDY_SEEDS``) that this stage also reads: its key holds
     their keys, it is invalid while they are, and the runner brings those runs up to date first (stage 08)."""
+    one_run_at_a_time: bool = False
+    """The runner never runs this stage of two runs at once (stage 01: its DAgger data set held 9.3 GB in one
+    kernel at default, so two on a 24 GB machine would risk running out of memory); other stages fill the slot."""
 
 
 STUDY_SEEDS: dict[str, tuple[int, ...]] = {"default": (1, 2), "paper": (1, 2)}
@@ -52,7 +55,7 @@ SHIPPED_MODELS = ("theta_meta", "theta_base", "theta_maml", "Q_c", "Q_r")
 _MODELS = tuple(f"models/{m}.pt" for m in SHIPPED_MODELS)
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("00_environment"),
-    Stage("01_meta_training", artifacts=_MODELS),
+    Stage("01_meta_training", artifacts=_MODELS, one_run_at_a_time=True),
     Stage("02_classifier", artifacts=("models/classifier.pt", "models/classifier_weak.pt")),
     Stage("03_cola_vs_baselines", ("01_meta_training", "02_classifier")),
     Stage("04_filter_ablation", ("01_meta_training", "02_classifier", "03_cola_vs_baselines")),
