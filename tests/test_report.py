@@ -321,6 +321,8 @@ def test_the_first_screen_warns_while_shipped_stages_are_stale_and_names_the_par
            "parks": [{"commit": "a" * 40}, {"commit": "b" * 40}]}
     assert (f"under way, carried between sessions in the repository (`{mod.PARKED_RUN}`): 2 segments, 2.0 h of run "
             f"time so far, parked last at `{'b' * 12}`;") in mod._headline_preface(["08_seed_study"], 9, run)
+    one = {"segments": [{"seconds": 900.0}], "parks": [{"commit": "c" * 40}]}
+    assert ": 1 segment, 0.2 h of run time" in mod._headline_preface(["08_seed_study"], 9, one)
     monkeypatch.setattr(mod, "_stale_default_stages", lambda: ["08_seed_study"])
     head = mod.block_headline()
     assert head.startswith("**Not yet the results of this code**: 1 of 9") and "No default run is shipped" in head

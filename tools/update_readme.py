@@ -854,9 +854,9 @@ def _headline_preface(stale: list[str], n_stages: int, run: dict | None) -> str 
             f"({', '.join(stale)}; the status block under *Shipped results and this code*). The verdicts and bars "
             "below are the shipped run's, made at the commits that block names.")
     if run is not None:
-        hours = sum(s["seconds"] for s in run["segments"]) / 3600
+        hours, n = sum(s["seconds"] for s in run["segments"]) / 3600, len(run["segments"])
         text += (f" A full default run of this code is under way, carried between sessions in the repository "
-                 f"(`{PARKED_RUN}`): {len(run['segments'])} segments, {hours:.1f} h of run time so far, parked last "
+                 f"(`{PARKED_RUN}`): {n} segment{'s' * (n != 1)}, {hours:.1f} h of run time so far, parked last "
                  f"at `{_commit(run['parks'][-1]['commit'])}`; the stages it has finished are the valid rows of that "
                  "block.")
     return text
