@@ -99,6 +99,13 @@ def _git(cwd: Path, *args: str) -> str:
     return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
 
 
+def _setup(clone: Path, env: dict) -> float:
+    """`make setup` in the clone; its wall seconds."""
+    start = time.perf_counter()
+    subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
+    return round(time.perf_counter() - start, 1)
+
+
 def open_ledger(work: Path, commit: str, preset: str) -> dict:
     """The ledger of the run in ``work`` (a new one, of ``commit``, for an empty folder). A ledger of another preset,
     or a clone without a ledger, raises, naming the fix; one of another commit is returned as it is (``main``
@@ -390,18 +397,14 @@ def main(argv=None) -> int:
         subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
         parked = parked_ledger(args.preset, args.edit)
         if parked is not None:  # go on with the run parked in this checkout, on this new machine
-            start = time.perf_counter()
-            subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
-            parked.setdefault("resume_setup_seconds", []).append(round(time.perf_counter() - start, 1))
+            parked.setdefault("resume_setup_seconds", []).append(_setup(clone, env))
             unpark(parked, commit, stage_keys(python, clone, args.preset), args.advance)
             ledger = parked
         _write_json(ledger_path, ledger)
     if _git(clone, "rev-parse", "HEAD") != ledger["commit"]:
         raise SystemExit(f"{clone} is not at its ledger's commit {ledger['commit'][:12]}: delete {work}")
     if ledger["setup_seconds"] is None:
-        start = time.perf_counter()
-        subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
-        ledger["setup_seconds"] = round(time.perf_counter() - start, 1)
+        ledger["setup_seconds"] = _setup(clone, env)
         _write_json(ledger_path, ledger)
     if ledger["commit"] != commit and stage_keys(python, clone, args.preset) != stage_keys(python, ROOT, args.preset):
         if not args.advance:
@@ -409,9 +412,8 @@ def main(argv=None) -> int:
                              f"what its stages compute: pass --advance to move the clone to HEAD and rerun what "
                              f"changed, or a new --workdir, or delete {work}")
         advance(clone, ledger, commit)
-        start = time.perf_counter()  # a changed environment.lock reinstalls; else nothing to do
-        subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
-        ledger["setup_seconds"] = round(ledger["setup_seconds"] + time.perf_counter() - start, 1)
+        # a changed environment.lock reinstalls; else nothing to do
+        ledger["setup_seconds"] = round(ledger["setup_seconds"] + _setup(clone, env), 1)
         _write_json(ledger_path, ledger)
     if ledger["probe_before"] is None:
         ledger["probe_before"] = _speed_probe(python, clone)

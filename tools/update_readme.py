@@ -6,6 +6,7 @@ file is missing are left as they are, with a note on how to produce it.
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import subprocess
@@ -242,14 +243,22 @@ def block_stage_times() -> str | None:
     return "\n".join(lines)
 
 
-def block_status() -> str | None:
-    """Which shipped default stages are valid for the code of this checkout (``make status PRESET=default``)."""
-    sys.path.insert(0, str(ROOT))
+@functools.cache
+def _default_status(root: Path) -> tuple:
+    """``Pipeline("default").status()`` of the checkout at ``root``, with the pipeline: computed once per run of
+    this script (it hashes every shipped output), for the status block and the first screen's warning."""
+    sys.path.insert(0, str(root))
     from colalib.pipeline.stages import Pipeline
 
-    pipe = Pipeline("default", root=ROOT)
+    pipe = Pipeline("default", root=root)
+    return pipe, pipe.status()
+
+
+def block_status() -> str | None:
+    """Which shipped default stages are valid for the code of this checkout (``make status PRESET=default``)."""
+    pipe, status = _default_status(ROOT)
     rows, stale = [], 0
-    for row in pipe.status():
+    for row in status:
         manifest = _load(str((pipe.stage_dir(row["stage"]) / "manifest.json").relative_to(ROOT)))
         commit = manifest["git_commit"] if manifest else None
         short = f"`{_commit(commit)}`" if commit else "(none)"
@@ -839,10 +848,7 @@ PARKED_RUN = "results/benchmarks/cold_run.json"
 
 def _stale_default_stages() -> list[str]:
     """The shipped default stages whose results are not valid for this checkout's code (``make status``)."""
-    sys.path.insert(0, str(ROOT))
-    from colalib.pipeline.stages import Pipeline
-
-    return [row["stage"] for row in Pipeline("default", root=ROOT).status() if row["problems"]]
+    return [row["stage"] for row in _default_status(ROOT)[1] if row["problems"]]
 
 
 def _headline_preface(stale: list[str], n_stages: int, run: dict | None) -> str | None:

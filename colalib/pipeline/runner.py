@@ -108,7 +108,11 @@ def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, l
             for (run_name, name), secs in times.items()}
 
 
-def waits(batches: list[tuple[Pipeline, list[str]]]) -> list[tuple[Pipeline, str, set[tuple[str, str]]]]:
+RunStage = tuple[str, str]
+"""A scheduled stage as (run, stage) names: ``("default-seed1", "01_meta_training")``."""
+
+
+def waits(batches: list[tuple[Pipeline, list[str]]]) -> list[tuple[Pipeline, str, set[RunStage]]]:
     """Each scheduled stage, in ``schedule`` order, with the scheduled stages it waits for, as (run, stage) names:
     its upstream stages in the same run, and for a stage that reads the training-seed runs (stage 08) every
     scheduled stage of those runs. An upstream stage that is not scheduled is valid: nothing to wait for."""
@@ -122,8 +126,7 @@ def waits(batches: list[tuple[Pipeline, list[str]]]) -> list[tuple[Pipeline, str
     return out
 
 
-def _run_stages(todo: list[tuple[Pipeline, str, set[tuple[str, str]]]], jobs: int, log) -> dict[tuple[str, str],
-                                                                                                  float]:
+def _run_stages(todo: list[tuple[Pipeline, str, set[RunStage]]], jobs: int, log) -> dict[RunStage, float]:
     """The scheduling loop of ``run`` over ``todo`` (``waits``); seconds per (run, stage) name."""
     pending, running, times, failure = list(todo), {}, {}, None
 
