@@ -274,9 +274,31 @@ def test_stop_ends_every_process_working_in_the_clone_and_no_other(tool, tmp_pat
             p.wait()
 
 
-def test_stop_and_park_need_a_run_folder(tool, tmp_path):
+def test_stop_note_and_park_need_a_run_folder(tool, tmp_path):
     cold = tool("cold_figures")
     with pytest.raises(SystemExit, match="need the --workdir DIR of a run"):
         cold.main(["--park"])
     with pytest.raises(SystemExit, match="need the --workdir DIR of a run"):
         cold.main(["--stop", "--workdir", str(tmp_path)])
+    with pytest.raises(SystemExit, match="need the --workdir DIR of a run"):
+        cold.main(["--note", "text"])
+
+
+def test_note_goes_into_the_stopped_runs_ledger_and_the_park_carries_it(tool, tmp_path, monkeypatch):
+    cold = tool("cold_figures")
+    work, here = _parked_run(cold, tmp_path, monkeypatch, {})
+    cold.main(["--workdir", str(work), "--note", " seeds 1 and 2 ran 00 and 02 in a second runner ", "--park"])
+    parked = cold.parked_ledger("default", None)
+    assert parked["notes"] == [{"after_segment": 1, "text": "seeds 1 and 2 ran 00 and 02 in a second runner",
+                                "utc": parked["notes"][0]["utc"]}]
+    assert parked["parks"][0]["after_segment"] == 1
+    with pytest.raises(SystemExit, match="--note needs a text"):
+        cold.note(work, "  ")
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], cwd=work / "repo")
+    try:
+        with pytest.raises(SystemExit, match="stop them first"):
+            cold.note(work, "too early")
+    finally:
+        proc.kill()
+        proc.wait()
+    assert len(json.loads((work / "cold_run.json").read_text())["notes"]) == 1

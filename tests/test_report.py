@@ -567,6 +567,18 @@ def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_
     (bench / "make_figures_cold.json").write_text(json.dumps({**cold, "segments": segments}))
     assert ("Mean 1-minute load average while it ran: 2.25 on 2 CPUs (over 2 of its 3 segments; the others predate "
             "the measurement).") in mod.block_stage_times()
+    parked = {**cold, "segments": [{"seconds": 100.0, "finished": False}, {"seconds": 50.0, "finished": True}],
+              "parks": [{"commit": "f" * 40}], "resume_setup_seconds": [40.2, 11.0],
+              "notes": [{"after_segment": 1, "text": "In segment 1 a second runner ran 00 and 02 at seeds 1 and 2."}]}
+    (bench / "make_figures_cold.json").write_text(json.dumps(parked))
+    assert (" It ran in 2 segments, of which 1 ended unfinished (a session's stop: the RL run or DAgger phase then in "
+            "progress was redone in the next segment, and the total counts both); it was parked in the repository "
+            "1 time (`tools/cold_figures.py --park`) and went on from there in a fresh clone, whose setup on a new "
+            "machine (51 s in all) the total leaves out. The run's notes (`tools/cold_figures.py --note`): In segment "
+            "1 a second runner ran 00 and 02 at seeds 1 and 2.") in mod.block_stage_times()
+    (bench / "make_figures_cold.json").write_text(json.dumps({**parked, "segments": parked["segments"][:1],
+                                                              "notes": []}))
+    assert "It ran in" not in mod.block_stage_times() and "run's notes" not in mod.block_stage_times()
     noop = {**cold, "total_seconds": 91.5, "setup_seconds": 77.6, "stages_run_last_segment": []}
     (bench / "make_figures_noop.json").write_text(json.dumps(noop))
     assert ("valid (`tools/cold_figures.py --record make_figures_noop.json`): **92 s** including setup (78 s), "

@@ -31,6 +31,7 @@ goes on from the parked ledger in a fresh clone of HEAD, which holds the parked 
 stage they make valid and reuses every model file whose key still matches. The resume's setup is recorded apart
 (``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a HEAD whose stage
 keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes ``PARKED``.
+``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say (``note``); the README prints it.
 
 With ``--edit NAME`` (a stage notebook, e.g. ``05_k_tradeoff``) it first adds a code cell that computes nothing
 to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what ``make plan`` then says would run
@@ -204,6 +205,22 @@ def park(work: Path, python: Path, preset: str) -> None:
     print(f"parked the run of {work} in {PARKED} and results/: commit them")
 
 
+def note(work: Path, text: str) -> None:
+    """Add ``text`` to the ledger of the stopped run in ``work`` (``notes``, with the number of segments it follows):
+    what the run's records cannot say themselves, e.g. stages a second runner ran in the same clone. The README's
+    record of the run prints the notes. Refuses while a process still works in the clone (its script rewrites the
+    ledger)."""
+    clone = work / "repo"
+    if clone_processes(clone):
+        raise SystemExit(f"processes still work in {clone}: stop them first (--stop)")
+    if not text.strip():
+        raise SystemExit("--note needs a text, e.g. --note 'segment 2: ...'")
+    ledger = json.loads((work / "cold_run.json").read_text())
+    ledger.setdefault("notes", []).append({"after_segment": len(ledger["segments"]), "text": text.strip(),
+                                           "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    _write_json(work / "cold_run.json", ledger)
+
+
 def advance(clone: Path, ledger: dict, commit: str) -> None:
     """Move the clone to ``commit`` of this repository, and record it in the ledger: ``commits`` lists every commit
     the run ran, each with the index of the first segment run at it. The run's own outputs (``results/``,
@@ -365,16 +382,21 @@ def main(argv=None) -> int:
                         "are valid, which should run nothing)")
     p.add_argument("--stop", action="store_true",
                    help="end every process working in DIR's clone (the running segment is recorded as unfinished)")
+    p.add_argument("--note", metavar="TEXT", default=None,
+                   help="add TEXT to a stopped run's ledger (after --stop, before --park): what its records cannot "
+                        "say, e.g. stages a second runner ran in the clone; the README's record prints it")
     p.add_argument("--park", action="store_true",
                    help="copy a stopped run's results and ledger into this checkout (commit them), so that the run "
                         "goes on from them on another machine")
     args = p.parse_args(argv)
-    if args.stop or args.park:
+    if args.stop or args.park or args.note is not None:
         if args.workdir is None or not (args.workdir / "cold_run.json").exists():
-            raise SystemExit("--stop and --park need the --workdir DIR of a run (DIR/cold_run.json)")
+            raise SystemExit("--stop, --note and --park need the --workdir DIR of a run (DIR/cold_run.json)")
         work = args.workdir.resolve()
         if args.stop:
             print(f"stopped {len(stop(work / 'repo'))} processes in {work / 'repo'}")
+        if args.note is not None:
+            note(work, args.note)
         if args.park:
             park(work, work / "repo" / ".venv" / "bin" / "python", args.preset)
         return 0
@@ -441,7 +463,8 @@ def main(argv=None) -> int:
            "stages_run_last_segment": sorted(k for k in after if after[k] != before.get(k)),
            "edit": ledger.get("edit"), "planned": ledger.get("planned"), "stages_run": _stages_run(ledger, after),
            "segments": ledger["segments"], "parks": ledger.get("parks"),
-           "resume_setup_seconds": ledger.get("resume_setup_seconds"), "jobs": args.jobs, "cpus": os.cpu_count(),
+           "resume_setup_seconds": ledger.get("resume_setup_seconds"), "notes": ledger.get("notes"),
+           "jobs": args.jobs, "cpus": os.cpu_count(),
            "speed_probe_conv_per_s": {"before": ledger["probe_before"], "after": probe_after},
            "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     bench = ROOT / "results" / "benchmarks"

@@ -170,6 +170,29 @@ def _stage01_compute(preset: str) -> str | None:
     return ", ".join(out)
 
 
+def _cold_segments(cold: dict) -> str:
+    """What a cold run's record says of its segments across sessions (``tools/cold_figures.py --workdir``): how
+    many, how many a stop cut short, its parks in the repository and the new machines' setup they cost, and the
+    ledger's notes (``--note``); empty for a run of one segment."""
+    segments, parks = cold.get("segments") or [], cold.get("parks") or []
+    out = ""
+    if len(segments) > 1:
+        cut = sum(not seg.get("finished") for seg in segments)
+        out += (f" It ran in {len(segments)} segments, of which {cut} ended unfinished (a session's stop: the RL run "
+                "or DAgger phase then in progress was redone in the next segment, and the total counts both)")
+        if parks:
+            resume = sum(cold.get("resume_setup_seconds") or [])
+            out += (f"; it was parked in the repository {len(parks)} "
+                    f"{'time' if len(parks) == 1 else 'times'} (`tools/cold_figures.py --park`) and went on from "
+                    f"there in a fresh clone, whose setup on a new machine ({resume:.0f} s in all) the total leaves "
+                    "out")
+        out += "."
+    notes = [n["text"].rstrip(".") + "." for n in cold.get("notes") or []]
+    if notes:
+        out += " The run's notes (`tools/cold_figures.py --note`): " + " ".join(notes)
+    return out
+
+
 def block_stage_times() -> str | None:
     t = _load("results/benchmarks/make_test.json")
     cold = _load("results/benchmarks/make_figures_cold.json")
@@ -215,6 +238,7 @@ def block_stage_times() -> str | None:
             mean = sum(s * v for s, v in loads) / max(sum(s for s, _ in loads), 1e-9)
             lines[-1] += (f" Mean 1-minute load average while it ran: {mean:.2f} on {cold['cpus']} CPUs (over "
                           f"{len(loads)} of its {len(cold['segments'])} segments; the others predate the measurement).")
+        lines[-1] += _cold_segments(cold)
         if "speed_probe_conv_per_s" in cold:
             probe = cold["speed_probe_conv_per_s"]
             lines[-1] += (f" Machine speed that day (`tools/cold_figures.py` PROBE, the actor's first convolution on "
