@@ -246,6 +246,13 @@ def test_update_readme_replaces_the_readme_and_rewrites_only_its_blocks(tmp_path
     assert not list(tmp_path.glob(".README.md.*"))  # no temporary file left
 
 
+def test_a_ratio_next_to_the_bar_gets_the_digit_that_says_which_side_it_is_on():
+    """0.898 misses the 0.9x bar; printed to 2 decimals it would read as the bar itself."""
+    mod = _update_readme()
+    assert [mod._ratio(x) for x in (0.89832, 0.9049, 0.9051, 0.8949, 1.07539)] == \
+        ["0.898x", "0.905x", "0.91x", "0.89x", "1.08x"]
+
+
 def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monkeypatch):
     """The training-seed block reads each seed's competence.csv, shows every (policy, weather) row per seed, and
     names the command for a seed not run yet."""

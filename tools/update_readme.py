@@ -193,6 +193,14 @@ def _cold_segments(cold: dict) -> str:
     return out
 
 
+def _ratio(ratio: float) -> str:
+    """A specialist's return ratio to its driver (``competence_table``), to 2 decimals, or to 3 where 2 would print
+    the bar itself: 0.898 misses a 0.9x bar, and "0.90x" would not say so."""
+    from colalib.report.competence import DRIVER_RATIO
+
+    return f"{ratio:.3f}x" if round(ratio, 2) == DRIVER_RATIO else f"{ratio:.2f}x"
+
+
 def block_stage_times() -> str | None:
     t = _load("results/benchmarks/make_test.json")
     cold = _load("results/benchmarks/make_figures_cold.json")
@@ -383,7 +391,7 @@ def block_policies() -> str | None:
               "| policy | weather | crash rate (bar) | mean reward | compared with | reference reward | bar |",
               "|---|---|---|---|---|---|---|"]
     for r in comp.itertuples():
-        rule = f"{r.ratio:.2f}x (>= 0.9x)" if r.rule == "driver" else \
+        rule = f"{_ratio(r.ratio)} (>= 0.9x)" if r.rule == "driver" else \
             f"difference {r.difference:.1f} [{r.difference_ci_lo:.1f}, {r.difference_ci_hi:.1f}] > 0"
         lines.append(f"| {r.policy} | {r.mode} | {r.crash_rate:.2f} (<= {r.crash_limit:.2f}) | {r.mean_reward:.1f} | "
                      f"{r.reference}: {rule} | {r.reference_reward:.1f} | {'pass' if r.passed else 'below bar'} |")
@@ -835,7 +843,7 @@ def block_seed_competence() -> str | None:
     rows = {}
     for seed, comp in found.items():
         for r in comp.itertuples():
-            ratio = f" ({r.ratio:.2f}x {r.reference})" if r.rule == "driver" else ""
+            ratio = f" ({_ratio(r.ratio)} {r.reference})" if r.rule == "driver" else ""
             rows.setdefault((r.policy, r.mode), {})[seed] = \
                 f"{r.mean_reward:.1f}{ratio}, crashes {r.crash_rate:.2f}: {'pass' if r.passed else 'below bar'}"
     lines = ["Competence per training seed (the default preset at root seeds 0, 1, 2, each in its own results "
@@ -934,7 +942,7 @@ def _competence_line() -> str:
     rows = {}
     for seed, comp in found.items():
         for r in comp.itertuples():
-            detail = [f"{r.ratio:.2f}x {r.reference}"] if r.rule == "driver" else []
+            detail = [f"{_ratio(r.ratio)} {r.reference}"] if r.rule == "driver" else []
             detail += [f"crashes {r.crash_rate:.2f}"] if r.crash_rate > 0 else []
             rows.setdefault((r.policy, r.mode), {})[seed] = (
                 ("pass" if r.passed else "**below bar**") + (f" ({', '.join(detail)})" if detail else ""))
