@@ -100,6 +100,11 @@ def _git(cwd: Path, *args: str) -> str:
     return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
 
 
+def _utc_now() -> str:
+    """Now, as the ledger and the record write it: ``2026-12-21T20:20:40Z``."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
 def _setup(clone: Path, env: dict) -> float:
     """`make setup` in the clone; its wall seconds."""
     start = time.perf_counter()
@@ -188,16 +193,23 @@ def stop(clone: Path) -> list[int]:
     return pids
 
 
+def _stopped_ledger(work: Path) -> dict:
+    """The ledger of the run in ``work``, for ``park`` and ``note`` to change: refuses while a process still works in
+    its clone (the segment's script rewrites the ledger, and a park would copy results still being written)."""
+    clone = work / "repo"
+    if clone_processes(clone):
+        raise SystemExit(f"processes still work in {clone}: stop them first (--stop)")
+    return json.loads((work / "cold_run.json").read_text())
+
+
 def park(work: Path, python: Path, preset: str) -> None:
     """Copy the stopped run's results into this checkout (``adopt``) and its ledger to ``PARKED``, with the commit
     and stage keys at the park (``parks``). Refuses while a process still works in the clone (``--stop``)."""
     clone = work / "repo"
-    if clone_processes(clone):
-        raise SystemExit(f"processes still work in {clone}: stop them first (--stop)")
-    ledger = json.loads((work / "cold_run.json").read_text())
+    ledger = _stopped_ledger(work)
     ledger.setdefault("parks", []).append({
         "commit": ledger["commit"], "after_segment": len(ledger["segments"]),
-        "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "stage_keys": stage_keys(python, clone, preset)})
+        "utc": _utc_now(), "stage_keys": stage_keys(python, clone, preset)})
     adopt(clone, run_folders(python, clone, preset), preset)
     (ROOT / PARKED).parent.mkdir(parents=True, exist_ok=True)
     _write_json(ROOT / PARKED, ledger)
@@ -210,14 +222,11 @@ def note(work: Path, text: str) -> None:
     what the run's records cannot say themselves, e.g. stages a second runner ran in the same clone. The README's
     record of the run prints the notes. Refuses while a process still works in the clone (its script rewrites the
     ledger)."""
-    clone = work / "repo"
-    if clone_processes(clone):
-        raise SystemExit(f"processes still work in {clone}: stop them first (--stop)")
     if not text.strip():
         raise SystemExit("--note needs a text, e.g. --note 'segment 2: ...'")
-    ledger = json.loads((work / "cold_run.json").read_text())
+    ledger = _stopped_ledger(work)
     ledger.setdefault("notes", []).append({"after_segment": len(ledger["segments"]), "text": text.strip(),
-                                           "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+                                           "utc": _utc_now()})
     _write_json(work / "cold_run.json", ledger)
 
 
@@ -283,7 +292,7 @@ def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path:
     ``LEDGER_EVERY`` seconds and when it ends, with the mean of the 1-minute load average sampled at those writes
     (above the run's own share, e.g. > ``cpus`` + 0.5, other work shared the machine and the segment's seconds are
     not a clean measurement). A failing command raises after its segment is recorded."""
-    segment = {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": 0.0, "finished": False,
+    segment = {"started_utc": _utc_now(), "seconds": 0.0, "finished": False,
                "load_avg_1min_mean": None}
     ledger["segments"].append(segment)
     start, loads = time.perf_counter(), []
@@ -466,7 +475,7 @@ def main(argv=None) -> int:
            "resume_setup_seconds": ledger.get("resume_setup_seconds"), "notes": ledger.get("notes"),
            "jobs": args.jobs, "cpus": os.cpu_count(),
            "speed_probe_conv_per_s": {"before": ledger["probe_before"], "after": probe_after},
-           "platform": platform.platform(), "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+           "platform": platform.platform(), "finished_utc": _utc_now()}
     bench = ROOT / "results" / "benchmarks"
     bench.mkdir(parents=True, exist_ok=True)
     _write_json(bench / args.record, out)

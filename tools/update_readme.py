@@ -182,8 +182,8 @@ def _cold_segments(cold: dict) -> str:
                 "or DAgger phase then in progress was redone in the next segment, and the total counts both)")
         if parks:
             resume = sum(cold.get("resume_setup_seconds") or [])
-            out += (f"; it was parked in the repository {len(parks)} "
-                    f"{'time' if len(parks) == 1 else 'times'} (`tools/cold_figures.py --park`) and went on from "
+            out += (f"; it was parked in the repository {len(parks)} time{'s' * (len(parks) != 1)} "
+                    "(`tools/cold_figures.py --park`) and went on from "
                     f"there in a fresh clone, whose setup on a new machine ({resume:.0f} s in all) the total leaves "
                     "out")
         out += "."
