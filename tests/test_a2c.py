@@ -244,21 +244,26 @@ def test_kickstarting_term_is_zero_at_the_teacher_and_positive_away_from_it():
 
 
 @pytest.mark.spread  # six cases of 10-50 s: one unit each for the pytest-xdist workers (tests/conftest.py)
-@pytest.mark.parametrize("mode, teacher, critic_input, update", [
-    ("rainy", 0.0, "privileged", "a2c"), ("meta", 0.0, "camera", "a2c"), ("maml", 0.5, "camera", "a2c"),
-    ("cloudy", 0.5, "camera", "a2c"), ("maml", 0.0, "privileged", "a2c"), ("meta", 0.5, "privileged", "ppo")])
+@pytest.mark.parametrize("mode, teacher, critic_input, update, in_workers", [
+    ("rainy", 0.0, "privileged", "a2c", False), ("meta", 0.0, "camera", "a2c", True),
+    ("maml", 0.5, "camera", "a2c", True), ("cloudy", 0.5, "camera", "a2c", False),
+    ("maml", 0.0, "privileged", "a2c", False), ("meta", 0.5, "privileged", "ppo", True)])
 def test_a2c_is_deterministic_across_worker_counts_and_resumes_to_the_same_bits(mode, teacher, critic_input, update,
-                                                                               tmp_path):
-    """SB3-style determinism test for every trainer mode and both critics: the same config gives identical weights
-    and curves with the envs in this process or in two workers, and a run killed after 2 updates and resumed from its
-    checkpoint ends identical to the uninterrupted one."""
+                                                                               in_workers, tmp_path):
+    """SB3-style determinism test for every trainer mode and both critics: a run killed after 2 updates and resumed
+    from its checkpoint ends identical to the uninterrupted one, and (``in_workers``) the same config gives identical
+    weights and curves with the envs in this process or in two workers. The worker check runs in the three cases
+    that between them send every per-env input of the trainer through the workers (both weathers at once, MAML's
+    inner and outer rollouts, the teacher's labels, the privileged critic's state, PPO's reuse of a rollout); the
+    worker layer itself is tested against single envs in ``test_vecenv_in_workers_equals_single_envs...``."""
     cfg = A2CConfig(mode=mode, n_envs=4, workers=0, n_step=5, max_steps=4 * 5 * 5, horizon=12, kl_coef=0.1,
                     kl_anneal_steps=60, critic_warmup_steps=20, checkpoint_every=1, seed=3, snapshots=2,
                     teacher_coef=teacher, teacher_states="all",  # a weather's code path is the same for all three
                     critic_input=critic_input, update=update, ppo_epochs=2, ppo_minibatches=3)
     a0, c0, curve0, snaps0, _ = train(cfg, progress=False)
-    a1, c1, curve1, *_ = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
-    assert torch.equal(_flat(a0), _flat(a1)) and torch.equal(_flat(c0), _flat(c1)) and curve0 == curve1
+    if in_workers:
+        a1, c1, curve1, *_ = train(A2CConfig(**{**cfg.__dict__, "workers": 2}), progress=False)
+        assert torch.equal(_flat(a0), _flat(a1)) and torch.equal(_flat(c0), _flat(c1)) and curve0 == curve1
     assert curve0 and {ep["mode"] for ep in curve0} == ({"cloudy", "rainy"} if mode in ("meta", "maml") else {mode})
     ckpt = tmp_path / "a2c.pt"
     train(cfg, checkpoint=ckpt, progress=False, stop_after_updates=2)

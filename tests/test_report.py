@@ -332,7 +332,8 @@ def test_the_first_screen_warns_while_shipped_stages_are_stale_and_names_the_par
     assert ": 1 segment, 0.2 h of run time" in mod._headline_preface(["08_seed_study"], 9, one)
     monkeypatch.setattr(mod, "_stale_default_stages", lambda: ["08_seed_study"])
     head = mod.block_headline()
-    assert head.startswith("**Not yet the results of this code**: 1 of 9") and "No default run is shipped" in head
+    assert head.startswith("**Not yet the results of this code**: 1 of 9 shipped default stages is stale ")
+    assert "No default run is shipped" in head
     monkeypatch.setattr(mod, "_stale_default_stages", lambda: [])
     assert mod.block_headline() == "No default run is shipped yet (`make figures` makes one)."
 

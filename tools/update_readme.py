@@ -298,8 +298,8 @@ def block_status() -> str | None:
         stale += bool(row["problems"])
         rows.append(f"| {row['stage']} | {state} | {short} |")
     head = ("All shipped default results are valid for this code." if not stale else
-            f"**{stale} of {len(rows)} shipped default stages are stale**: their results come from the commit named "
-            "beside them, and the code has changed since (`make figures` reruns them).")
+            f"**{stale} of {len(rows)} shipped default stages {'is' if stale == 1 else 'are'} stale**: their results "
+            "come from the commit named beside them, and the code has changed since (`make figures` reruns them).")
     return "\n".join([head, "", "| stage | shipped results (`make status PRESET=default`) | made at commit |",
                       "|---|---|---|", *rows])
 
@@ -888,7 +888,8 @@ def _headline_preface(stale: list[str], n_stages: int, run: dict | None) -> str 
     and the state of the parked run (``run``, ``PARKED_RUN``) that will replace them; None when all are valid."""
     if not stale:
         return None
-    text = (f"**Not yet the results of this code**: {len(stale)} of {n_stages} shipped default stages are stale "
+    text = (f"**Not yet the results of this code**: {len(stale)} of {n_stages} shipped default stages "
+            f"{'is' if len(stale) == 1 else 'are'} stale "
             f"({', '.join(stale)}; the status block under *Shipped results and this code*). The verdicts and bars "
             "below are the shipped run's, made at the commits that block names.")
     if run is not None:
