@@ -260,6 +260,7 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
 
     mod = _update_readme_at(tmp_path, monkeypatch)
     monkeypatch.setattr(mod, "_stale_default_stages", lambda: [])  # no stage of the code in tmp_path
+    monkeypatch.setattr(mod, "_stale_policies", lambda: {})
     assert mod.block_seed_competence() is None
     for name, reward, passed in (("default", 120.0, True), ("default-seed2", 90.5, False)):
         out = tmp_path / "results" / name / "01_meta_training"
@@ -313,6 +314,13 @@ def test_seed_competence_block_puts_each_seeds_bars_side_by_side(tmp_path, monke
     assert ("| theta_c | cloudy | pass (0.92x driver_14, crashes 0.05) | not run | "
             "**below bar** (0.70x driver_14, crashes 0.05) |") in head
     assert "| theta_base | dynamic | pass | not run | pass |" in head
+    assert "Stale for this code" not in head
+    # a seed whose stage 01 is stale for the code is named under both competence tables; a seed not shown is not
+    monkeypatch.setattr(mod, "_stale_policies", lambda: {1: "x", 2: f"made at `{'d' * 12}`"})
+    note = (f"Stale for this code: seed 2 (made at `{'d' * 12}`). That column shows the policies of an earlier "
+            "code, not this code's; `make figures` retrains it (`make status PRESET=default-seed<N>`).")
+    assert note in mod.block_headline() and note in mod.block_seed_competence()
+    assert "seed 1 (made at" not in mod.block_headline()
 
 
 def test_the_first_screen_warns_while_shipped_stages_are_stale_and_names_the_parked_run(tmp_path, monkeypatch):

@@ -825,6 +825,36 @@ def block_paper_cost() -> str | None:
     return "\n".join(lines)
 
 
+@functools.cache
+def _stale_policies() -> dict[int, str]:
+    """The training-seed runs whose stage 01 results are not valid for this checkout's code (``make status
+    PRESET=<run>``), by root seed: the commit they were made at, or that a rerun has started (no manifest)."""
+    sys.path.insert(0, str(ROOT))
+    from colalib.pipeline.stages import Pipeline
+
+    stale = {}
+    for name, seed in SEED_RUNS:
+        pipe = Pipeline(name, root=ROOT)
+        row = next(r for r in pipe.status() if r["stage"] == "01_meta_training")
+        if row["problems"]:
+            manifest = _load(str((pipe.stage_dir("01_meta_training") / "manifest.json").relative_to(ROOT)))
+            stale[seed] = (f"made at `{_commit(manifest['git_commit'])}`" if manifest else
+                           "its record is gone: a rerun of it has started")
+    return stale
+
+
+def _stale_policies_note(found: dict) -> list[str]:
+    """A line under a per-seed competence table naming each shown seed whose stage 01 is stale for the code: its
+    column is an earlier code's policies, not this code's (``_stale_policies``)."""
+    stale = {seed: commit for seed, commit in _stale_policies().items() if seed in found}
+    if not stale:
+        return []
+    cols = ", ".join(f"seed {seed} ({made})" for seed, made in stale.items())
+    return ["", f"Stale for this code: {cols}. {'That column shows' if len(stale) == 1 else 'Those columns show'} "
+            "the policies of an earlier code, not this code's; `make figures` retrains "
+            f"{'it' if len(stale) == 1 else 'them'} (`make status PRESET=default-seed<N>`)."]
+
+
 def _seed_competence() -> dict:
     """Each training-seed run's stage 01 ``competence.csv`` as a table, by root seed (the runs that have one)."""
     import pandas as pd
@@ -849,7 +879,7 @@ def block_seed_competence() -> str | None:
     lines = ["Competence per training seed (the default preset at root seeds 0, 1, 2, each in its own results "
              "folder; `results/default*/01_meta_training/competence.csv`; mean reward (for the specialists: its "
              "ratio to the best privileged scripted driver in that weather, bar >= 0.9x), crash rate, bar):", "",
-             *_seed_table(["policy", "weather"], rows, "not run yet")]
+             *_seed_table(["policy", "weather"], rows, "not run yet"), *_stale_policies_note(found)]
     gates = {seed: ROOT / "results" / name / "01_meta_training" / "warm_start_gate.csv" for name, seed in SEED_RUNS}
     gates = {seed: pd.read_csv(path) for seed, path in gates.items() if path.exists()}
     if gates:
@@ -947,7 +977,8 @@ def _competence_line() -> str:
             detail += [f"crashes {r.crash_rate:.2f}"] if r.crash_rate > 0 else []
             rows.setdefault((r.policy, r.mode), {})[seed] = (
                 ("pass" if r.passed else "**below bar**") + (f" ({', '.join(detail)})" if detail else ""))
-    return "\n".join([line, *(["", *_seed_table(["policy", "weather"], rows, "not run")] if rows else [])])
+    return "\n".join([line, *(["", *_seed_table(["policy", "weather"], rows, "not run"), *_stale_policies_note(found)]
+                               if rows else [])])
 
 
 def _headline_before_study() -> str:
