@@ -276,24 +276,30 @@ def block_stage_times() -> str | None:
 
 
 @functools.cache
-def _default_status(root: Path) -> tuple:
-    """``Pipeline("default").status()`` of the checkout at ``root``, with the pipeline: computed once per run of
-    this script (it hashes every shipped output), for the status block and the first screen's warning."""
-    sys.path.insert(0, str(root))
+def _run_status(name: str) -> tuple:
+    """``Pipeline(name).status()`` of this checkout, with the pipeline: computed once per run and run of this script
+    (it hashes every shipped output), for the status block, the first screen's warning and the stale seed runs."""
+    sys.path.insert(0, str(ROOT))
     from colalib.pipeline.stages import Pipeline
 
-    pipe = Pipeline("default", root=root)
+    pipe = Pipeline(name, root=ROOT)
     return pipe, pipe.status()
+
+
+def _made_at(pipe, stage: str) -> str | None:
+    """The commit a stage's shipped results were made at (its ``manifest.json``), as the README shows it; None
+    without a manifest."""
+    manifest = _load(str((pipe.stage_dir(stage) / "manifest.json").relative_to(ROOT)))
+    commit = manifest["git_commit"] if manifest else None
+    return f"`{_commit(commit)}`" if commit else None
 
 
 def block_status() -> str | None:
     """Which shipped default stages are valid for the code of this checkout (``make status PRESET=default``)."""
-    pipe, status = _default_status(ROOT)
+    pipe, status = _run_status("default")
     rows, stale = [], 0
     for row in status:
-        manifest = _load(str((pipe.stage_dir(row["stage"]) / "manifest.json").relative_to(ROOT)))
-        commit = manifest["git_commit"] if manifest else None
-        short = f"`{_commit(commit)}`" if commit else "(none)"
+        short = _made_at(pipe, row["stage"]) or "(none)"
         state = "valid" if not row["problems"] else "**stale**: " + "; ".join(row["problems"])
         stale += bool(row["problems"])
         rows.append(f"| {row['stage']} | {state} | {short} |")
@@ -829,24 +835,19 @@ def block_paper_cost() -> str | None:
 def _stale_policies() -> dict[int, str]:
     """The training-seed runs whose stage 01 results are not valid for this checkout's code (``make status
     PRESET=<run>``), by root seed: the commit they were made at, or that a rerun has started (no manifest)."""
-    sys.path.insert(0, str(ROOT))
-    from colalib.pipeline.stages import Pipeline
-
     stale = {}
     for name, seed in SEED_RUNS:
-        pipe = Pipeline(name, root=ROOT)
-        row = next(r for r in pipe.status() if r["stage"] == "01_meta_training")
-        if row["problems"]:
-            manifest = _load(str((pipe.stage_dir("01_meta_training") / "manifest.json").relative_to(ROOT)))
-            stale[seed] = (f"made at `{_commit(manifest['git_commit'])}`" if manifest else
-                           "its record is gone: a rerun of it has started")
+        pipe, status = _run_status(name)
+        if next(r for r in status if r["stage"] == "01_meta_training")["problems"]:
+            made = _made_at(pipe, "01_meta_training")
+            stale[seed] = f"made at {made}" if made else "its record is gone: a rerun of it has started"
     return stale
 
 
 def _stale_policies_note(found: dict) -> list[str]:
     """A line under a per-seed competence table naming each shown seed whose stage 01 is stale for the code: its
     column is an earlier code's policies, not this code's (``_stale_policies``)."""
-    stale = {seed: commit for seed, commit in _stale_policies().items() if seed in found}
+    stale = {seed: made for seed, made in _stale_policies().items() if seed in found}
     if not stale:
         return []
     cols = ", ".join(f"seed {seed} ({made})" for seed, made in stale.items())
@@ -910,7 +911,7 @@ PARKED_RUN = "results/benchmarks/cold_run.json"
 
 def _stale_default_stages() -> list[str]:
     """The shipped default stages whose results are not valid for this checkout's code (``make status``)."""
-    return [row["stage"] for row in _default_status(ROOT)[1] if row["problems"]]
+    return [row["stage"] for row in _run_status("default")[1] if row["problems"]]
 
 
 def _headline_preface(stale: list[str], n_stages: int, run: dict | None) -> str | None:
