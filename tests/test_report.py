@@ -420,9 +420,10 @@ def test_maml_probe_block_sets_the_training_step_beside_each_online_episode(tmp_
     body = _probe_block(tmp_path, monkeypatch, "block_maml_probe", "maml_step_default.json", summary)
     assert "2 inner steps" in body and "support batch of 64 states" in body
     assert "0.0022 to 0.0269 nats per state" in body and "last K = 10 steps" in body
-    assert "| 17 | 11.4 | no | 7.42 | 0.78 | 0.22 |" in body
-    assert ("online, the median KL per state is 276x to 3,375x the training step's" in body
-            and "more often than theta_MAML in 1 of 1 episodes." in body)  # 7.424 / 0.0269, 7.424 / 0.0022
+    assert "| 17 | 11.4 | no | 7.42 | 8.70 | 0.78 | 0.22 |" in body
+    assert "online, the median KL per state is 7.4 to 7.4 nats (training: 0.0022 to 0.027)" in body
+    assert "is 174x to 174x the training step's (0.05 to 0.05 nats" in body  # 8.7 / 0.05
+    assert "crashed in 0 of 1 episodes" in body and "more often than theta_MAML in 1 of 1 episodes." in body
 
 
 def test_a_probe_block_stops_calling_the_models_shipped_once_stage_01_retrains_after_it(tmp_path, monkeypatch):

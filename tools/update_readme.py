@@ -658,16 +658,21 @@ def block_maml_probe() -> str | None:
              f"batch of {train[0]['batch']} states, moved the policy by a median KL(adapted || theta_MAML) of "
              f"{min(kl):.4f} to {max(kl):.4f} nats per state; online, on windows of the last K = {m['K']} steps of "
              "one episode (stage 03's validation seeds):", "",
-             "| episode seed | return | crashed | median KL at the current state (nats) | "
-             "P(repeat the previous action): adapted | theta_MAML |", "|---|---|---|---|---|---|"]
+             "| episode seed | return | crashed | KL at the current state (nats): median | mean | "
+             "P(repeat the previous action): adapted | theta_MAML |", "|---|---|---|---|---|---|---|"]
     lines += [f"| {r['seed']} | {r['return']:.1f} | {'yes' if r['collided'] else 'no'} | {r['kl_median']:.2f} | "
-              f"{r['p_repeat_adapted']:.2f} | {r['p_repeat_base']:.2f} |" for r in online]
-    if online:  # readings by fixed rules: the online medians against the training ones, and the repeats
-        on = [r["kl_median"] for r in online]
+              f"{r['kl_mean']:.2f} | {r['p_repeat_adapted']:.2f} | {r['p_repeat_base']:.2f} |" for r in online]
+    if online:  # readings by fixed rules: the online KL against the training one, the crashes and the repeats
+        on, on_mean = [r["kl_median"] for r in online], [r["kl_mean"] for r in online]
+        tr_mean = [r["kl_mean"] for r in train]
         more = sum(r["p_repeat_adapted"] > r["p_repeat_base"] for r in online)
-        lines += ["", f"Readings (generated from this table): online, the median KL per state is "
-                  f"{_times(min(on) / max(kl))} to {_times(max(on) / min(kl))} the training step's (the smallest "
-                  f"online median over the largest training one, and the largest over the smallest); the adapted "
+        crashed = sum(bool(r["collided"]) for r in online)
+        lines += ["", f"Readings (generated from this table): online, the median KL per state is {min(on):.2g} to "
+                  f"{max(on):.2g} nats (training: {min(kl):.2g} to {max(kl):.2g}); the mean KL per state, which "
+                  f"the few states where the step moves the policy most carry, is {_times(min(on_mean) / max(tr_mean))}"
+                  f" to {_times(max(on_mean) / min(tr_mean))} the training step's ({min(tr_mean):.2g} to "
+                  f"{max(tr_mean):.2g} nats; the smallest online mean over the largest training one, and the largest "
+                  f"over the smallest); the adapted agent crashed in {crashed} of {len(online)} episodes; the adapted "
                   f"policy repeats its previous action more often than theta_MAML in {more} of {len(online)} episodes."]
     return "\n".join(lines + (["", note.strip()] if note else []))
 
