@@ -582,8 +582,8 @@ def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_
     segments = [{"seconds": 100.0, "load_avg_1min_mean": None}, {"seconds": 300.0, "load_avg_1min_mean": 2.0},
                 {"seconds": 100.0, "load_avg_1min_mean": 3.0}]
     (bench / "make_figures_cold.json").write_text(json.dumps({**cold, "segments": segments}))
-    assert ("Mean 1-minute load average while it ran: 2.25 on 2 CPUs (over 2 of its 3 segments; the others predate "
-            "the measurement).") in mod.block_stage_times()
+    assert ("Mean 1-minute load average while it ran: 2.25 on 2 CPUs (over 2 of its 3 segments; the others have no "
+            "load record).") in mod.block_stage_times()
     parked = {**cold, "segments": [{"seconds": 100.0, "finished": False}, {"seconds": 50.0, "finished": True}],
               "parks": [{"commit": "f" * 40}], "resume_setup_seconds": [40.2, 11.0],
               "notes": [{"after_segment": 1, "text": "In segment 1 a second runner ran 00 and 02 at seeds 1 and 2."}]}

@@ -245,7 +245,7 @@ def block_stage_times() -> str | None:
         if loads:
             mean = sum(s * v for s, v in loads) / max(sum(s for s, _ in loads), 1e-9)
             lines[-1] += (f" Mean 1-minute load average while it ran: {mean:.2f} on {cold['cpus']} CPUs (over "
-                          f"{len(loads)} of its {len(cold['segments'])} segments; the others predate the measurement).")
+                          f"{len(loads)} of its {len(cold['segments'])} segments; the others have no load record).")
         lines[-1] += _cold_segments(cold)
         if "speed_probe_conv_per_s" in cold:
             probe = cold["speed_probe_conv_per_s"]
