@@ -610,6 +610,12 @@ def test_stage_times_block_has_a_column_per_seed_run_and_says_when_the_cold_run_
     assert line + "the same." in mod.block_stage_times()
     (bench / "make_figures_edit_05_k_tradeoff.json").write_text(json.dumps({**edit, "planned": ran[:1]}))
     assert line + "default-seed1/05_k_tradeoff." in mod.block_stage_times()
+    assert "It ran in" not in mod.block_stage_times().split("After an edit")[1]
+    (bench / "make_figures_edit_05_k_tradeoff.json").write_text(json.dumps({**edit, "segments": [
+        {"seconds": 900.0, "finished": False}, {"seconds": 870.0, "finished": True}]}))
+    assert (line + "the same. It ran in 2 segments, of which 1 ended unfinished (a session's stop: the stages then "
+            "running reran from their start in the next segment, and the total counts both).") \
+        in mod.block_stage_times()
     (bench / "make_test.json").write_text(json.dumps({"make_test_seconds": 525}))
     assert ("`make test` (smoke stages + unit tests + nbval, after setup), last recorded run of a commit it did not "
             "record (earlier than this code): 525 s.") in mod.block_stage_times()

@@ -267,6 +267,12 @@ def block_stage_times() -> str | None:
                   f"(**{edit['total_seconds'] / 60:.1f} min** including setup); `make plan` had listed "
                   + ("the same." if sorted(edit["planned"]) == ran else
                      ", ".join(edit["planned"]) + ".")]
+        segments = edit.get("segments") or []
+        if len(segments) > 1:
+            cut = sum(not seg.get("finished") for seg in segments)
+            lines[-1] += (f" It ran in {len(segments)} segments, of which {cut} ended unfinished (a session's stop: "
+                          "the stages then running reran from their start in the next segment, and the total counts "
+                          "both).")
     if t:
         at = (f" of `{t['commit']}` on {t['cpus']} CPUs" if "commit" in t else
               " of a commit it did not record (earlier than this code)")
