@@ -170,16 +170,17 @@ def _stage01_compute(preset: str) -> str | None:
     return ", ".join(out)
 
 
-def _cold_segments(cold: dict) -> str:
-    """What a cold run's record says of its segments across sessions (``tools/cold_figures.py --workdir``): how
-    many, how many a stop cut short, its parks in the repository and the new machines' setup they cost, and the
-    ledger's notes (``--note``); empty for a run of one segment."""
+def _cold_segments(cold: dict, redone: str = "the RL run or DAgger phase then in progress was redone") -> str:
+    """What a cold (or edit) run's record says of its segments across sessions (``tools/cold_figures.py
+    --workdir``): how many, how many a stop cut short (``redone``: what the next segment did again), its parks in
+    the repository and the new machines' setup they cost, and the ledger's notes (``--note``); empty for a run of
+    one segment without notes."""
     segments, parks = cold.get("segments") or [], cold.get("parks") or []
     out = ""
     if len(segments) > 1:
         cut = sum(not seg.get("finished") for seg in segments)
-        out += (f" It ran in {len(segments)} segments, of which {cut} ended unfinished (a session's stop: the RL run "
-                "or DAgger phase then in progress was redone in the next segment, and the total counts both)")
+        out += (f" It ran in {len(segments)} segments, of which {cut} ended unfinished (a session's stop: {redone} "
+                "in the next segment, and the total counts both)")
         if parks:
             resume = sum(cold.get("resume_setup_seconds") or [])
             out += (f"; it was parked in the repository {len(parks)} time{'s' * (len(parks) != 1)} "
@@ -267,12 +268,7 @@ def block_stage_times() -> str | None:
                   f"(**{edit['total_seconds'] / 60:.1f} min** including setup); `make plan` had listed "
                   + ("the same." if sorted(edit["planned"]) == ran else
                      ", ".join(edit["planned"]) + ".")]
-        segments = edit.get("segments") or []
-        if len(segments) > 1:
-            cut = sum(not seg.get("finished") for seg in segments)
-            lines[-1] += (f" It ran in {len(segments)} segments, of which {cut} ended unfinished (a session's stop: "
-                          "the stages then running reran from their start in the next segment, and the total counts "
-                          "both).")
+        lines[-1] += _cold_segments(edit, redone="the stages then running reran from their start")
     if t:
         at = (f" of `{t['commit']}` on {t['cpus']} CPUs" if "commit" in t else
               " of a commit it did not record (earlier than this code)")
