@@ -29,7 +29,7 @@ def test_ledger_resumes_its_own_run_and_refuses_another_preset(tool, tmp_path):
 
 def test_segments_add_up_and_a_failing_one_is_recorded(tool, tmp_path, monkeypatch):
     cold = tool("cold_figures")
-    monkeypatch.setattr(cold, "LEDGER_EVERY", 0.05)
+    monkeypatch.setattr(sys.modules[cold.run_segment.__module__], "LEDGER_EVERY", 0.05)
     path = tmp_path / "cold_run.json"
     ledger = cold.open_ledger(tmp_path, "a" * 40, "default")
     cold.run_segment([sys.executable, "-c", "import time; time.sleep(0.3)"], tmp_path, {}, ledger, path)
@@ -126,7 +126,7 @@ def test_edit_adds_one_code_cell_that_changes_the_stage_key_once(tool, tmp_path)
     assert cold.edit_notebook(nb_path) is True
     nb = nbformat.read(nb_path, as_version=4)
     nbformat.validate(nb)
-    assert len(nb.cells) == cells + 1 and nb.cells[-1].source == cold.EDIT_CELL
+    assert len(nb.cells) == cells + 1 and nb.cells[-1].source == sys.modules[cold.edit_notebook.__module__].EDIT_CELL
     assert Pipeline("smoke", root=root, stages=stages).key("05_k_tradeoff") != key
     text = nb_path.read_text()
     assert cold.edit_notebook(nb_path) is False and nb_path.read_text() == text
@@ -252,7 +252,7 @@ def test_park_refuses_while_the_run_still_works_in_the_clone(tool, tmp_path, mon
 
 def test_stop_ends_every_process_working_in_the_clone_and_no_other(tool, tmp_path, monkeypatch):
     cold = tool("cold_figures")
-    monkeypatch.setattr(cold, "STOP_GRACE", 1.0)
+    monkeypatch.setattr(sys.modules[cold.stop.__module__], "STOP_GRACE", 1.0)
     clone, elsewhere = tmp_path / "repo", tmp_path / "other"
     (clone / "results").mkdir(parents=True)
     elsewhere.mkdir()

@@ -1,5 +1,7 @@
 """Stage 07's pieces: the claims' verdict logic, the traced network table, the episode video frames."""
 
+import sys
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -194,8 +196,39 @@ def test_pooled_runs_keep_their_episodes_apart_and_one_run_is_its_own_table(smok
         claims._Runs([])
 
 
+class _Docgen:
+    """tools/update_readme.py and its tools/docgen modules as one namespace: a name reads from whichever module
+    defines it, and setting one (``monkeypatch.setattr``) sets it in every module that holds it, since a module
+    calls a helper of another by its own global name. Its ``__dict__`` is the modules' names, which is where
+    ``monkeypatch`` reads the value it restores."""
+
+    __slots__ = ("_modules",)
+
+    def __init__(self, modules):
+        object.__setattr__(self, "_modules", modules)
+
+    @property
+    def __dict__(self):
+        import collections
+
+        return collections.ChainMap(*(vars(m) for m in self._modules))
+
+    def __getattr__(self, name):
+        for m in self._modules:
+            if name in vars(m):
+                return vars(m)[name]
+        raise AttributeError(name)
+
+    def __setattr__(self, name, value):
+        holders = [m for m in self._modules if name in vars(m)]
+        if not holders:
+            raise AttributeError(f"no docgen module has {name!r}")
+        for m in holders:
+            setattr(m, name, value)
+
+
 def _update_readme():
-    """tools/update_readme.py as a module (it is a script, not part of colalib)."""
+    """tools/update_readme.py with the modules that make its blocks (it is a script, not part of colalib)."""
     import importlib.util
 
     from colalib.pipeline import results
@@ -203,7 +236,8 @@ def _update_readme():
     spec = importlib.util.spec_from_file_location("update_readme", results.ROOT / "tools" / "update_readme.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod
+    docgen = [m for name, m in sorted(sys.modules.items()) if name.startswith("docgen.")]
+    return _Docgen([mod, *docgen])
 
 
 def _update_readme_at(root, monkeypatch):
@@ -213,37 +247,40 @@ def _update_readme_at(root, monkeypatch):
     return mod
 
 
-def test_readme_blocks_are_up_to_date_with_the_result_files():
-    """Every generated README block equals what tools/update_readme.py makes of the result files now (but
-    stage-times, which quotes the last `make test` wall time, rewritten at the end of every `make test`)."""
-    import re
-
+def test_readme_and_docs_blocks_are_up_to_date_with_the_result_files():
+    """Every generated block of README.md and docs/ equals what tools/update_readme.py makes of the result files now
+    (but those that quote the last `make test` wall time, rewritten at the end of every `make test`: VOLATILE)."""
     mod = _update_readme()
-    text = mod.README.read_text()
-    for name, fn in mod.BLOCKS.items():
-        body = fn()
-        if body is None or name == "stage-times":
-            continue
-        found = re.search(rf"<!-- BEGIN {name} -->\n(.*?)\n?<!-- END {name} -->", text, re.S)
-        assert found is not None, f"README has no block {name!r}"
-        assert found.group(1).rstrip("\n") == body, f"README block {name!r} is stale: run tools/update_readme.py"
+    assert {"README.md", "docs/pipeline.md"} <= set(mod.DOCUMENTS)
+    for doc, blocks in mod.DOCUMENTS.items():
+        text = (mod.ROOT / doc).read_text()
+        for name, fn in blocks.items():
+            body = fn()
+            if body is None or name in mod.VOLATILE:
+                continue
+            found = mod.block_body(text, name)
+            assert found is not None, f"{doc} has no block {name!r}"
+            assert found == body, f"{doc}: block {name!r} is stale: run tools/update_readme.py"
 
 
-def test_update_readme_replaces_the_readme_and_rewrites_only_its_blocks(tmp_path, monkeypatch):
-    """main() writes a new file in the README's place (a hard link to the old one keeps the old text, so a copy of a
-    clone made with hard links is never written through) and changes the text between the markers only."""
+def test_update_readme_replaces_each_document_and_rewrites_only_its_blocks(tmp_path, monkeypatch):
+    """main() writes a new file in each document's place (a hard link to the old one keeps the old text, so a copy of
+    a clone made with hard links is never written through) and changes the text between the markers only."""
     mod = _update_readme_at(tmp_path, monkeypatch)
-    readme = tmp_path / "README.md"
+    readme, doc = tmp_path / "README.md", tmp_path / "docs" / "x.md"
     old = ("intro\n<!-- BEGIN bench -->\nold table\n<!-- END bench -->\noutro\n"
            "<!-- BEGIN nothing -->\nkept\n<!-- END nothing -->\n")
     readme.write_text(old)
+    doc.parent.mkdir()
+    doc.write_text("<!-- BEGIN status -->\n<!-- END status -->\n")
     (tmp_path / "link.md").hardlink_to(readme)
-    monkeypatch.setattr(mod, "README", readme)
-    monkeypatch.setattr(mod, "BLOCKS", {"bench": lambda: "new table", "nothing": lambda: None})
+    monkeypatch.setattr(mod, "DOCUMENTS", {"README.md": {"bench": lambda: "new table", "nothing": lambda: None},
+                                           "docs/x.md": {"status": lambda: "all valid", "absent": lambda: "x"}})
     assert mod.main() == 0
     assert readme.read_text() == old.replace("old table", "new table")
+    assert doc.read_text() == "<!-- BEGIN status -->\nall valid\n<!-- END status -->\n"
     assert (tmp_path / "link.md").read_text() == old
-    assert not list(tmp_path.glob(".README.md.*"))  # no temporary file left
+    assert not list(tmp_path.glob(".README.md.*")) and not list(doc.parent.glob(".x.md.*"))  # no temporary file
 
 
 def test_a_ratio_next_to_the_bar_gets_the_digit_that_says_which_side_it_is_on():
@@ -464,7 +501,7 @@ def test_a_probe_block_stops_calling_the_models_shipped_once_stage_01_retrains_a
 def test_stage01_compute_groups_the_model_files_by_the_manifests_roles(tmp_path, monkeypatch):
     """Stage 01's summed training times: the kept files (a specialist's may be its clip candidate), the candidates
     the choice did not keep, the ablation's other runs, each its model file's ``info.seconds`` as the manifest
-    holds it, while every one of those files exists."""
+    holds it (the files themselves need not be there: the intermediate ones are not shipped)."""
     import json
 
     mod = _update_readme_at(tmp_path, monkeypatch)
@@ -481,14 +518,11 @@ def test_stage01_compute_groups_the_model_files_by_the_manifests_roles(tmp_path,
                            "objective_ablation": {f: {"seconds": seconds[f]}
                                                   for f in ("theta_c", "theta_c_clip", "theta_c_sign")},
                            "q": {q: {"seconds": seconds[q]} for q in ("Q_c", "Q_r")}}}
+    del manifest["params"]["q"]["Q_r"]["seconds"]
     (stage / "manifest.json").write_text(json.dumps(manifest))
-    folder = tmp_path / "results" / "default" / "models"
-    folder.mkdir(parents=True)
-    for stem in seconds:
-        if stem != "Q_r":
-            (folder / f"{stem}.pt").write_bytes(b"")
-    assert mod._stage01_compute("default") is None  # Q_r's file is missing
-    (folder / "Q_r.pt").write_bytes(b"")
+    assert mod._stage01_compute("default") is None  # Q_r's time is missing
+    manifest["params"]["q"]["Q_r"]["seconds"] = seconds["Q_r"]
+    (stage / "manifest.json").write_text(json.dumps(manifest))
     assert mod._stage01_compute("default") == ("warm start 1 s, RL models 30 s, candidates not kept 40 s, "
                                                "objective ablation 80 s, Q_c, Q_r 480 s")
     assert mod._other_rl_files(manifest["params"]) == {"theta_c": ({"seconds": 40.0}, "candidate"),

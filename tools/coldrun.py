@@ -1,0 +1,198 @@
+"""The clone a timed cold run works in (``tools/cold_figures.py``): its processes (find, stop), its segments (run,
+with the ledger written as it goes), the stage keys and schedule its pipeline sees, which stages a segment ran, and
+the machine-speed probe that makes cold times of different days comparable.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+LEDGER_EVERY = 30.0
+"""Seconds between two writes of the running segment's wall time to the ledger."""
+
+
+STOP_GRACE = 15.0
+"""Seconds ``stop`` waits after SIGTERM before it sends SIGKILL to what is left."""
+
+
+PROBE = """
+import time, torch
+torch.set_num_threads(1)
+torch.manual_seed(0)
+conv = torch.nn.Conv2d(6, 32, 8, stride=4)
+x = torch.rand(32, 6, 84, 84)
+n, t0 = 0, time.perf_counter()
+with torch.no_grad():
+    while time.perf_counter() - t0 < 10.0:
+        conv(x)
+        n += 1
+print(n / (time.perf_counter() - t0))
+"""
+"""A fixed single-thread workload (the actor's first convolution on a batch of 32): its rate before and after
+the run says how fast this machine was, so cold times measured on different days can be compared."""
+
+
+def _speed_probe(python: Path, cwd: Path) -> float:
+    out = subprocess.run([str(python), "-c", PROBE], cwd=cwd, capture_output=True, text=True, check=True)
+    return round(float(out.stdout.strip()), 1)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def _git(cwd: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+
+
+def _utc_now() -> str:
+    """Now, as the ledger and the record write it: ``2026-12-21T20:20:40Z``."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _setup(clone: Path, env: dict) -> float:
+    """`make setup` in the clone; its wall seconds."""
+    start = time.perf_counter()
+    subprocess.run(["make", "setup"], cwd=clone, env=env, check=True)
+    return round(time.perf_counter() - start, 1)
+
+
+def clone_processes(clone: Path) -> list[int]:
+    """Pids of the processes whose working directory is inside ``clone`` (the run's make, pipeline, papermill,
+    kernels and their workers: a kernel's joblib workers sit in a process group of their own, so stopping by
+    group misses them)."""
+    pids, root = [], str(clone.resolve())
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            cwd = os.readlink(proc / "cwd")
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+        if cwd == root or cwd.startswith(root + os.sep):
+            pids.append(int(proc.name))
+    return pids
+
+
+def stop(clone: Path) -> list[int]:
+    """End every process working in ``clone``: SIGTERM, then SIGKILL to those left after ``STOP_GRACE`` seconds.
+    The script running the segment sees its `make figures` fail and records the segment as unfinished. Returns the
+    pids it signalled."""
+    pids = clone_processes(clone)
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + STOP_GRACE
+    while clone_processes(clone) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    for pid in clone_processes(clone):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return pids
+
+
+EDIT_CELL = "# tools/cold_figures.py --edit: a code edit that changes no result\n_cold_figures_edit = None"
+"""The code cell ``edit_notebook`` appends: it changes the notebook's code (so its stage key) and nothing it
+computes."""
+
+
+def edit_notebook(path: Path) -> bool:
+    """Append ``EDIT_CELL`` to the notebook at ``path`` unless it is there already; True when it was added."""
+    nb = json.loads(path.read_text())
+    if any(c["cell_type"] == "code" and "".join(c["source"]) == EDIT_CELL for c in nb["cells"]):
+        return False
+    cell = {"cell_type": "code", "execution_count": None, "metadata": {}, "outputs": [], "source": EDIT_CELL}
+    if nb.get("nbformat_minor", 0) >= 5 and nb["nbformat"] == 4:
+        cell["id"] = "cold-figures-edit"
+    nb["cells"].append(cell)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(nb, indent=1) + "\n")
+    os.replace(tmp, path)
+    return True
+
+
+def stage_keys(python: Path, root: Path, preset: str) -> dict[str, str]:
+    """Every stage's key (``colalib.pipeline.stages.Pipeline.key``: the code it runs, the preset, the upstream and
+    training-seed runs' keys) for the checkout at ``root``, computed by ``python`` (a venv with the project)."""
+    code = ("import json, sys; from pathlib import Path; from colalib.pipeline.stages import STAGES, Pipeline; "
+            "p = Pipeline(sys.argv[1], root=Path(sys.argv[2])); print(json.dumps({n: p.key(n) for n in STAGES}))")
+    out = subprocess.run([str(python), "-c", code, preset, str(root)], cwd=root, capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout)
+
+
+def planned(python: Path, root: Path, preset: str) -> list[str]:
+    """What `make figures` would run in the checkout at ``root``, as ``<run>/<stage>`` in its order
+    (``colalib.pipeline.runner.planned``, what `make plan` prints; empty when nothing would), computed by
+    ``python``."""
+    code = ("import json, sys; from pathlib import Path; from colalib.pipeline.runner import planned; "
+            "from colalib.pipeline.stages import Pipeline; "
+            "print(json.dumps(planned(Pipeline(sys.argv[1], root=Path(sys.argv[2])))))")
+    out = subprocess.run([str(python), "-c", code, preset, str(root)], cwd=root, capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout)
+
+
+def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path: Path) -> None:
+    """Run ``cmd`` (`make figures`) as a new segment of the ledger, writing its elapsed wall time every
+    ``LEDGER_EVERY`` seconds and when it ends, with the mean of the 1-minute load average sampled at those writes
+    (above the run's own share, e.g. > ``cpus`` + 0.5, other work shared the machine and the segment's seconds are
+    not a clean measurement). A failing command raises after its segment is recorded."""
+    segment = {"started_utc": _utc_now(), "seconds": 0.0, "finished": False,
+               "load_avg_1min_mean": None}
+    ledger["segments"].append(segment)
+    start, loads = time.perf_counter(), []
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env)
+    while True:
+        try:
+            rc = proc.wait(timeout=LEDGER_EVERY)
+        except subprocess.TimeoutExpired:
+            segment["seconds"] = round(time.perf_counter() - start, 1)
+            loads.append(os.getloadavg()[0])
+            segment["load_avg_1min_mean"] = round(sum(loads) / len(loads), 2)
+            _write_json(ledger_path, ledger)
+            continue
+        segment["seconds"] = round(time.perf_counter() - start, 1)
+        segment["finished"] = rc == 0
+        _write_json(ledger_path, ledger)
+        if rc != 0:
+            raise subprocess.CalledProcessError(rc, cmd)
+        return
+
+
+def stage_records(clone: Path, folders: list[str]) -> dict[str, str]:
+    """The text of every stage record (``stage.json``) under the folders, by ``<folder>/<stage>``: the records that
+    differ after the run are the stages it ran."""
+    return {f"{folder}/{r.parent.name}": r.read_text()
+            for folder in folders for r in sorted((clone / "results" / folder).glob("*/stage.json"))}
+
+
+def stage_seconds(records: dict[str, str], folder: str) -> dict[str, float]:
+    """Each stage's wall seconds in one result folder, from ``stage_records``."""
+    return {key.split("/", 1)[1]: round(json.loads(text)["seconds"], 1)
+            for key, text in records.items() if key.split("/", 1)[0] == folder}
+
+
+def _digests(records: dict[str, str]) -> dict[str, str]:
+    """sha256 of each stage record's text (what the ledger keeps of ``stage_records``)."""
+    return {k: hashlib.sha256(v.encode()).hexdigest() for k, v in records.items()}
+
+
+def _stages_run(ledger: dict, after: dict[str, str]) -> list[str] | None:
+    """Stages whose records changed since the run's first segment (None for a ledger from before they were kept)."""
+    before = ledger.get("records_before")
+    if before is None:
+        return None
+    return sorted(k for k, v in _digests(after).items() if v != before.get(k))
