@@ -104,6 +104,7 @@ bench: setup
 	$(PY) benchmarks/train_throughput.py
 	$(PY) benchmarks/setup_install.py
 	$(PY) benchmarks/stage_keys.py
+	$(PY) benchmarks/clone_cost.py
 	$(PY) tools/update_readme.py
 
 # Regenerate environment.lock from requirements.in in a throw-away venv.

@@ -43,10 +43,37 @@ def test_layers_import_only_themselves_and_lower_layers(module):
     assert not upward, f"{module} (layer {LAYERS[_layer(module)] if _layer(module) >= 0 else 'root'}) imports {upward}"
 
 
-def test_no_module_is_over_400_lines():
-    long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py")
+@pytest.mark.parametrize("folder", ["colalib", "tools"])
+def test_no_module_is_over_400_lines(folder):
+    root = results.ROOT / folder
+    long = {str(p.relative_to(root)): n for p in root.rglob("*.py")
             if (n := len(p.read_text().splitlines())) > 400}
     assert not long, long
+
+
+MODEL_BYTES_LIMIT = 120e6
+"""The model files git may track at HEAD, over every shipped run (docs/pipeline.md, "What a clone holds"): so a
+full retrain adds no more than this to the history."""
+
+
+def test_tracked_model_files_are_those_downstream_stages_load_and_fit_the_limit():
+    """Only the models a later stage loads are tracked (``SHIPPED_MODELS`` and stage 02's classifiers), and together
+    they stay under ``MODEL_BYTES_LIMIT`` (``benchmarks/clone_cost.py`` measures the same bytes)."""
+    import importlib.util as iu
+    import subprocess
+
+    from colalib.pipeline.stages import STAGES
+
+    if shutil.which("git") is None or not (results.ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    spec = iu.spec_from_file_location("clone_cost", results.ROOT / "benchmarks" / "clone_cost.py")
+    clone_cost = iu.module_from_spec(spec)
+    spec.loader.exec_module(clone_cost)
+    assert clone_cost.tracked_bytes(results.ROOT)["models"] <= MODEL_BYTES_LIMIT
+    tracked = subprocess.run(["git", "ls-files", "results/*/models/*.pt"], cwd=results.ROOT, capture_output=True,
+                             text=True, check=True).stdout.split()
+    loaded = {a for s in STAGES.values() for a in s.artifacts}
+    assert tracked and {t.split("/", 2)[2] for t in tracked} <= loaded, sorted(tracked)
 
 
 def test_the_mode_set_is_defined_once():

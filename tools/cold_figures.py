@@ -13,10 +13,10 @@ A default run that retrains stage 01 outlasts a session (hours at three training
 clone lives in ``DIR/repo`` and the run's ledger in ``DIR/cold_run.json``; started again with the same DIR after
 the run was stopped (a session's end kills it), it continues in that clone where the pipeline left off (finished
 stages are valid and skipped, RL runs resume from their checkpoints), and the ledger adds up the wall time of every
-segment (written every ``coldrun.LEDGER_EVERY`` seconds, so a killed segment loses at most that much). Commits made meanwhile
-are fine if they change no stage key (docs, tools, tests, docstrings: ``stage_keys``); otherwise it refuses, unless
-``--advance``: then it moves the clone to HEAD (``advance``: the ledger lists each commit with the segment it starts
-at) and goes on there, as `make figures` does for a researcher who pulls new code: every stage whose key changed
+segment (written every ``coldrun.LEDGER_EVERY`` seconds, so a killed segment loses at most that much). Commits made
+meanwhile are fine if they change no stage key (docs, tools, tests, docstrings: ``stage_keys``); otherwise it refuses,
+unless ``--advance``: then it moves the clone to HEAD (``advance``: the ledger lists each commit with the segment it
+starts at) and goes on there, as `make figures` does for a researcher who pulls new code: every stage whose key changed
 reruns, and every model file whose key did not (its configuration, parents and code) is reused from the clone's
 cache (``colalib.learn.modelfile.model_key``), so a commit that changes only a later stage retrains nothing.
 Without ``--workdir`` the clone is a temporary folder, removed at the end unless ``--keep``.

@@ -100,7 +100,8 @@ def block_oracle_probe() -> str | None:
 
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("oracle_probe", Path(__file__).resolve().parents[1] / "oracle_probe.py")
+    path = Path(__file__).resolve().parents[1] / "oracle_probe.py"
+    spec = importlib.util.spec_from_file_location("oracle_probe", path)
     probe = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(probe)
 

@@ -119,9 +119,11 @@ def block_costs() -> str | None:
         return None
     parts = []
     if noop is not None:
-        ran = "ran no stage" if not noop.get("stages_run_last_segment") else "ran stages"
-        parts.append(f"On a fresh clone of `{_commit(noop['commit'])}` whose shipped results were valid, `make figures` "
-                     f"{ran} in {noop['total_seconds']:.0f} s including setup ({noop['setup_seconds']:.0f} s).")
+        ran = ", ".join(noop.get("stages_run_last_segment") or [])
+        ran = f"ran {ran}" if ran else "ran no stage"
+        parts.append(f"On a fresh clone of `{_commit(noop['commit'])}` whose shipped results were valid, "
+                     f"`make figures` {ran} in {noop['total_seconds']:.0f} s including setup "
+                     f"({noop['setup_seconds']:.0f} s).")
     if test is not None:
         parts.append(f"`make test` took {test['make_test_seconds']} s on {test['cpus']} CPUs (last recorded run, "
                      f"`{test['commit']}`).")
