@@ -414,18 +414,19 @@ def test_the_shipped_models_are_what_the_downstream_notebooks_load():
     files = [f"results/default/{a}" for s in ("01_meta_training", "02_classifier") for a in STAGES[s].artifacts]
     ignored = subprocess.run(["git", "check-ignore", "--no-index", *files], cwd=ROOT, capture_output=True, text=True)
     assert ignored.stdout.split() == [], ignored.stdout
-    # Stage 01's intermediate models and its evaluation caches are let in too (a run interrupted between sessions
-    # resumes from them); its training checkpoints, other presets' models and anything else stay out.
-    # So are the seed study's runs (default-seed1, -seed2), each of which takes several sessions.
-    cache = [f"results/{run}/models/{m}.pt" for run in ("default", "default-seed1", "default-seed2")
-             for m in ("dagger_student", "warmstart", "theta_c", "theta_r", "theta_c_clip", "theta_r_sign")]
-    cache += [f"results/{run}/models/evaluations/{e}.0123456789abcdef.json"
-              for run in ("default", "default-seed1", "default-seed2") for e in ("gate", "standing_car")]
+    # Stage 01's evaluation caches are let in too (stage 01 restarted on a new machine does not drive them again), and
+    # so are the seed study's runs (default-seed1, -seed2). Its intermediate models (no later stage loads them), its
+    # training checkpoints, other presets' models and anything else stay out.
+    cache = [f"results/{run}/models/evaluations/{e}.0123456789abcdef.json"
+             for run in ("default", "default-seed1", "default-seed2") for e in ("gate", "standing_car")]
     cache += [f"results/default-seed2/{a}" for s in ("01_meta_training", "02_classifier") for a in STAGES[s].artifacts]
     ignored = subprocess.run(["git", "check-ignore", "--no-index", *cache], cwd=ROOT, capture_output=True, text=True)
     assert ignored.stdout.split() == [], ignored.stdout
-    for out in ("results/default/models/theta_c.0123456789abcdef.ckpt", "results/default/models/other.pt",
-                "results/default-seed3/models/theta_meta.pt", "results/default-seed1/models/warmstart.ckpt",
+    intermediate = [f"results/{run}/models/{m}.pt" for run in ("default", "default-seed1", "default-seed2")
+                    for m in ("dagger_student", "warmstart", "theta_c", "theta_r", "theta_c_clip", "theta_r_sign")]
+    for out in (*intermediate, "results/default/models/theta_c.0123456789abcdef.ckpt",
+                "results/default/models/other.pt", "results/default-seed3/models/theta_meta.pt",
+                "results/default-seed1/models/warmstart.ckpt",
                 "results/smoke/models/theta_meta.pt", "results/paper/models/theta_meta.pt",
                 "results/smoke/models/evaluations/gate.0123456789abcdef.json",
                 "results/default/models/evaluations/.gate.0123456789abcdef.json.k3j2x.tmp.json"):
