@@ -61,7 +61,7 @@ def env_only_seconds(steps: int, seed: int) -> float:
     cfg = a2c.A2CConfig(mode="dynamic", n_envs=16, workers=2, n_step=16, max_steps=steps, seed=seed)
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
-    with VecEnv([EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc) for m in cfg.env_modes()], cfg.workers) as venv:
+    with VecEnv([EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc, world=cfg.world) for m in cfg.env_modes()], cfg.workers) as venv:
         episode = [0] * cfg.n_envs
         venv.reset({i: keyed_seed(seed, i, 0) for i in range(cfg.n_envs)})
         for _ in range(steps // cfg.n_envs):
@@ -84,7 +84,8 @@ def cpu_budget(seed: int, env_steps: int = 600, updates: int = 3) -> dict:
 
     cfg = a2c.A2CConfig(mode="dynamic", n_envs=16, workers=0, n_step=16, seed=seed, learn_threads=1)
     rng = np.random.default_rng(seed)
-    env = DynamicWeatherDriving(mode="dynamic", horizon=cfg.horizon, delta_t=cfg.delta_t, n_npc=cfg.n_npc)
+    env = DynamicWeatherDriving(mode="dynamic", horizon=cfg.horizon, delta_t=cfg.delta_t, n_npc=cfg.n_npc,
+                                world=cfg.world)
     obs, _ = env.reset(seed=seed)
     frames = [obs]
     c0 = time.process_time()

@@ -4,7 +4,7 @@
 # The paper's hidden-mode MDP (Sec. 2, Appendix "Experiment Setup") in highway-env: lane keeping with traffic on a
 # two-lane circuit, a hood camera, and weather z = [clouds, rain, puddles] that follows the paper's W(t) and
 # changes what the camera sees. This notebook draws the schedule, the paper's Fig. 2 (`paper_figures/fig_image_input`),
-# an episode GIF, and checks that the hidden mode matters for control.
+# an episode GIF, checks that the hidden mode matters for control, and measures the premise with privileged experts.
 #
 # Sizes come from the preset (`colalib.config`); run with `papermill -p PRESET default` or `make figures`.
 
@@ -24,6 +24,7 @@ from colalib.report import plots, stats
 from colalib.sim import weather
 from colalib.sim.drivers import FAST_MPS, SLOW_MPS, LaneFollower, find_switching_seed, mode_check, record_episode
 from colalib.sim.env import DT, make_env
+from colalib.sim.experts import choose_experts, premise, premise_bars, premise_seeds, premise_table, validation_seeds
 from colalib.sim.weather import MODES
 
 stage = notebook.open_stage(PRESET, "00_environment", RECOMPUTE)
@@ -132,13 +133,43 @@ display(Markdown(
        if matters else "**Not shown at this preset:** the CIs do not separate fast from slow in the rain.")
 ))
 
+# %% [markdown]
+# ## The premise: the hidden mode changes how best to drive
+#
+# Privileged scripted drivers only (`colalib.sim.experts`): for each weather the best setting of one small family
+# (target speed x curve limit) on validation seeds, the mode-aware expert whose curve limit follows the road's true
+# grip mu(z(t)), and the best single rule for every weather (mode-agnostic). Then each of them drives in each weather
+# on the same premise seeds. The bars are the world issue's: the cloudy expert crashes in rain, the rain expert is
+# slow in cloudy weather, the mode-aware expert beats the best single rule in dynamic weather.
+
+# %%
+# %%compute
+experts, expert_validation = choose_experts(preset)
+results.write_csv(out / "expert_validation.csv", expert_validation)
+premise_episodes = premise(preset, experts)
+results.write_csv(out / "premise_episodes.csv", premise_episodes)
+
+# %%
+expert_validation = pd.read_csv(out / "expert_validation.csv")
+premise_episodes = pd.read_csv(out / "premise_episodes.csv")
+table, bars = premise_table(premise_episodes), premise_bars(premise_episodes)
+results.write_csv(out / "premise.csv", table)
+results.write_csv(out / "premise_bars.csv", bars)
+stage.save_png(plots.fig_premise(table), out / "premise.png", dpi=150)
+display(expert_validation[expert_validation["chosen"]][["role", "weather", "setting", "mean_return"]])
+display(table.round(2))
+bars.round(3)
+
 # %%
 # %%compute
 outputs = [*fig_paths, out / "z_trajectory.csv", out / "episode.gif", out / "mode_check.csv",
-           out / "mode_check_summary.csv", out / "mode_check.png"]
-seeds = [fig_seed, *sorted(set(episodes["seed"]))]
+           out / "mode_check_summary.csv", out / "mode_check.png", out / "expert_validation.csv",
+           out / "premise_episodes.csv", out / "premise.csv", out / "premise_bars.csv", out / "premise.png"]
+seeds = [fig_seed, *sorted(set(episodes["seed"])), *premise_seeds(preset)]
 stage.finish({"fig_driver_mps": SLOW_MPS, "fast_mps": FAST_MPS, "slow_mps": SLOW_MPS, "w0s": w0s,
-             "fig_seed": fig_seed, "fig_w0": infos[0]["w0"]}, seeds, outputs)
+             "fig_seed": fig_seed, "fig_w0": infos[0]["w0"], "world": preset.world, "experts": experts,
+             "expert_validation_seeds": validation_seeds(preset), "premise_seeds": premise_seeds(preset)},
+             seeds, outputs)
 
 # %%
 # NBVAL_CHECK_OUTPUT
@@ -149,3 +180,5 @@ print("label changes", int(np.abs(np.diff(labels)).sum()))
 for row in summary.itertuples():
     print(row.mode, row.driver, "reward", round(row.mean, 1), "speed", round(row.mean_speed, 2))
 print("mode matters", bool(matters))
+for row in bars.itertuples():
+    print(row.comparison, round(row.value, 3), "met" if row.met else "not met")

@@ -408,7 +408,8 @@ def test_curve_limit_is_a_braking_profile_into_each_arc_ahead():
 
     from colalib.sim.drivers import FOLLOW_GAIN
     from colalib.sim.track import TRAVEL_LANE
-    from colalib.sim.vehicles import A_MAX, DRAG, MU_WET
+    from colalib.pipeline.config import WORLDS
+    from colalib.sim.vehicles import A_MAX, DRAG
 
     driver = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5, curve_accel=4.0, curve_brake=2.0)  # the teacher's
     plain = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5)
@@ -434,7 +435,7 @@ def test_curve_limit_is_a_braking_profile_into_each_arc_ahead():
             free += 1
         assert not env.step(driver.action(env))[4]["collided"], env.t
     assert limited > 50 and free > 20  # at 13 m/s the preview (48 m) spans most straights
-    assert 4.0 < MU_WET * 9.81
+    assert 4.0 < WORLDS["premise"].mu_wet * 9.81
     env.reset(seed=1)  # the same episode without the limit slides off a wet arc
     plain = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5)
     plain.reset(1, env)

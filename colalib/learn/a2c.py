@@ -124,6 +124,8 @@ class A2CConfig:
     horizon: int = 1200
     delta_t: float = 1.0
     n_npc: int = 6
+    world: str = "premise"
+    """The world's setting (``colalib.pipeline.config.WORLDS``)."""
     seed: int = 0
     checkpoint_every: int = 50
     """Updates between checkpoints."""
@@ -305,7 +307,7 @@ def train(cfg: A2CConfig, checkpoint: Path | None = None, init: tuple | None = N
     from colalib.learn.dagger import default_teacher
 
     teach = default_teacher() if cfg.teacher_coef > 0 else None
-    specs = [EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc, teach) for m in modes]
+    specs = [EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc, teach, world=cfg.world) for m in modes]
     bar = tqdm(total=cfg.max_steps, initial=run.steps, desc=f"a2c {cfg.mode}", disable=not progress, leave=False,
                mininterval=2.0)
     this_call = 0

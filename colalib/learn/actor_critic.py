@@ -57,6 +57,7 @@ class A3CConfig:
     horizon: int = 1200
     delta_t: float = 1.0
     n_npc: int = 6
+    world: str = "premise"
     seed: int = 0
     checkpoint_every_s: float = 60.0
     maml_alpha: float = 0.01
@@ -192,7 +193,8 @@ class Worker:
 
         if env_factory is None:
             def env_factory(mode):
-                return DynamicWeatherDriving(mode=mode, horizon=cfg.horizon, delta_t=cfg.delta_t, n_npc=cfg.n_npc)
+                return DynamicWeatherDriving(mode=mode, horizon=cfg.horizon, delta_t=cfg.delta_t, n_npc=cfg.n_npc,
+                                             world=cfg.world)
 
         self.cfg, self.id = cfg, worker_id
         self.g_actor, self.g_critic, self.opt_actor, self.opt_critic = actor, critic, opt_actor, opt_critic

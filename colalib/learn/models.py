@@ -167,7 +167,7 @@ def a2c_config(preset, name: str) -> a2c.A2CConfig:
                          gamma=GAMMA, lr_actor=LR_ACTOR, lr_critic=LR_CRITIC, kl_coef=KL_COEF,
                          teacher_coef=TEACHER_COEF, critic_input=CRITIC_INPUT,
                          kl_anneal_steps=int(KL_ANNEAL * steps), critic_warmup_steps=preset.critic_warmup_steps,
-                         horizon=preset.horizon, delta_t=preset.delta_t, n_npc=preset.n_npc,
+                         horizon=preset.horizon, delta_t=preset.delta_t, n_npc=preset.n_npc, world=preset.world,
                          seed=_rl_seed(preset, name), snapshots=preset.snapshots)
 
 
@@ -175,7 +175,8 @@ def a3c_config(preset, name: str) -> a3c.A3CConfig:
     steps = preset.meta_steps if RL_MODELS[name] in a2c.BATCHED else preset.rl_steps
     return a3c.A3CConfig(mode=RL_MODELS[name], max_steps=steps, max_episodes=preset.rl_max_episodes,
                          workers=preset.a3c_workers, horizon=preset.horizon, delta_t=preset.delta_t,
-                         n_npc=preset.n_npc, seed=_rl_seed(preset, name), lr_schedule=FINE_TUNE_LR)
+                         n_npc=preset.n_npc, world=preset.world, seed=_rl_seed(preset, name),
+                         lr_schedule=FINE_TUNE_LR)
 
 
 def temperature_seeds(preset, n: int | None = None) -> list[int]:

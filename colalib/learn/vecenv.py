@@ -33,12 +33,15 @@ class EnvSpec:
     state ``VecEnv.labels`` returns (``colalib.learn.dagger.default_teacher``). Its dithered throttle's draw in each
     state is seeded by (episode seed, step), so a label does not depend on which labels were asked for before it (a
     replayed env gives the same ones)."""
+    world: str = "premise"
+    """The world's setting (``colalib.pipeline.config.WORLDS``)."""
 
 
 def _make(spec: EnvSpec):
     from colalib.sim.env import DynamicWeatherDriving
 
-    return DynamicWeatherDriving(mode=spec.mode, horizon=spec.horizon, delta_t=spec.delta_t, n_npc=spec.n_npc)
+    return DynamicWeatherDriving(mode=spec.mode, horizon=spec.horizon, delta_t=spec.delta_t, n_npc=spec.n_npc,
+                                world=spec.world)
 
 
 def _slim(info: dict) -> dict:

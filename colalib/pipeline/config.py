@@ -17,6 +17,26 @@ the library)."""
 
 
 @dataclass(frozen=True)
+class World:
+    """What the world does, apart from the paper's reward, H, action set, camera, W(t) and labels: the traffic and
+    what rain does to the road. ``WORLDS`` names each setting; a preset picks one by name (``Preset.world``)."""
+
+    traffic_mps: tuple[float, float]
+    """The IDM cars' start and target speeds are each drawn from U(lo, hi) m/s; no car changes lanes."""
+    mu_wet: float = 0.45
+    """Tyre grip (a share of g) on a fully wet road, for cornering and braking (1.0 on a dry road)."""
+
+
+WORLDS: dict[str, World] = {
+    "premise": World(traffic_mps=(10.0, 16.0)),
+    "capped": World(traffic_mps=(6.0, 10.0)),
+}
+"""``premise``: the world calibrated to the paper's premise with privileged scripted drivers (``colalib.sim.env``'s
+docstring, stage 00's premise table). ``capped``: the world of the runs shipped until 2026-12-23, whose slow traffic
+capped every competent driver near 10 m/s in every weather."""
+
+
+@dataclass(frozen=True)
 class Preset:
     """Sizes of every stage for one scale."""
 
@@ -131,10 +151,19 @@ class Preset:
     trainer: str = "a2c"
     """RL trainer of stage 01: ``a2c`` (synchronous, deterministic; this artifact's choice) or ``a3c`` (the paper's
     asynchronous trainer)."""
+    world: str = "premise"
+    """The world's setting (``WORLDS``): traffic speeds and the wet road's grip (every stage's env)."""
+    expert_val_episodes: int = 10
+    """Validation episodes per setting of the experts' family and weather (stage 00's expert choice; seeds disjoint
+    from every evaluation stream)."""
+    premise_episodes: int = 30
+    """Paired episodes per (expert, weather) cell of stage 00's premise table."""
     seed: int = 0
     """Root seed; every other seed derives from it through ``colalib.pipeline.seeding``."""
 
     def __post_init__(self):
+        if self.world not in WORLDS:
+            raise ValueError(f"preset {self.name!r}: unknown world {self.world!r}; use one of {sorted(WORLDS)}")
         if self.trainer not in ("a2c", "a3c"):
             raise ValueError(f"preset {self.name!r}: unknown trainer {self.trainer!r}; use 'a2c' or 'a3c'")
         if not self.warm_temperatures or not all(t > 0 for t in self.warm_temperatures):
@@ -164,7 +193,7 @@ class Preset:
 
 
 MODEL_INDEPENDENT_FIELDS = frozenset({
-    "fig_frames", "video_steps",  # stage 00's figures
+    "fig_frames", "video_steps", "expert_val_episodes", "premise_episodes",  # stage 00's figures and premise
     "eval_episodes",  # stage 01's evaluation of the trained models (not their training or snapshot choice)
     "cls_episodes_stationary", "cls_episodes_dynamic", "cls_steps", "cls_frame_every", "cls_epochs",
     "cls_weak_subsets", "belief_episodes",  # stage 02
@@ -187,7 +216,7 @@ PRESETS: dict[str, Preset] = {
         a3c_workers=1, meta_steps=416, rl_steps=416, rl_max_episodes=None, a2c_envs=2, a2c_workers=0,
         critic_warmup_steps=32, snapshots=2, val_episodes=1, eval_episodes=3, dz_episodes=2, q_iterations=1,
         cola_episodes=2, cola_val_episodes=1, oracle_rollouts=2, oracle_replan=10,
-        all_params_episodes=1, all_params_horizon=6,
+        all_params_episodes=1, all_params_horizon=6, expert_val_episodes=1, premise_episodes=3,
     ),
     "default": Preset(
         name="default", horizon=1200, delta_t=1.0, n_npc=6,
@@ -210,7 +239,7 @@ PRESETS: dict[str, Preset] = {
         critic_warmup_steps=60_000, snapshots=10, val_episodes=30, eval_episodes=500, dz_episodes=50,
         q_iterations=20, temperature_episodes=50,
         cola_episodes=500, cola_val_episodes=50, oracle_rollouts=8, oracle_replan=1,
-        all_params_episodes=20, all_params_horizon=1200,
+        all_params_episodes=20, all_params_horizon=1200, expert_val_episodes=30, premise_episodes=100,
     ),
 }
 

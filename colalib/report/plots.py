@@ -75,6 +75,27 @@ def fig_mode_check(summary):
     return fig
 
 
+def fig_premise(table):
+    """The experts in each weather: mean return and mean speed V with 95 % CIs, a group of bars per weather
+    (``table``: ``colalib.sim.experts.premise_table``)."""
+    fig, axes = plt.subplots(1, 2, figsize=(6.4, 2.4))
+    weathers = list(dict.fromkeys(table["weather"]))
+    experts = list(dict.fromkeys(table["expert"]))
+    width = 0.8 / len(experts)
+    for ax, col, label in ((axes[0], "return", "mean return"), (axes[1], "speed", "mean speed V")):
+        for j, role in enumerate(experts):
+            rows = table[table["expert"] == role].set_index("weather").loc[weathers]
+            x = np.arange(len(weathers)) + (j - (len(experts) - 1) / 2) * width
+            err = np.vstack([rows[col] - rows[f"{col}_ci_lo"], rows[f"{col}_ci_hi"] - rows[col]])
+            ax.bar(x, rows[col], width, yerr=err, capsize=2, label=f"{role} expert")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_xticks(np.arange(len(weathers)), weathers)
+        ax.set_ylabel(f"{label} (95 % CI)")
+    axes[0].legend(fontsize=6, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
 def binned_curve(g, per_point: int | None = None):
     """One model's training episodes (``steps`` at the episode's end, ``reward``, ``speed``) in the order they
     ended, as consecutive blocks of ``per_point`` episodes (default: the most episodes that ended at one step, the

@@ -44,6 +44,22 @@ def paired_difference(a, b, level: float = 0.95, seed: int = 0) -> dict:
     return summarize(a - b, level, seed)
 
 
+def paired_ratio(a, b, level: float = 0.95, n_boot: int = 10_000, seed: int = 0) -> dict:
+    """mean(a) / mean(b) over paired samples (the same episode seeds), with the percentile bootstrap CI of the ratio:
+    each resample draws the same episodes for both."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1 or a.size == 0:
+        raise ValueError(f"paired samples need equal non-empty 1-D shapes, got {a.shape} and {b.shape}")
+    if not 0 < level < 1:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    idx = np.random.default_rng(seed).integers(0, a.size, size=(n_boot, a.size))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        boots = a[idx].mean(axis=1) / b[idx].mean(axis=1)
+        ratio = float(a.mean() / b.mean())
+    lo, hi = np.quantile(boots, [(1 - level) / 2, (1 + level) / 2]) if a.size > 1 else (ratio, ratio)
+    return {"n": int(a.size), "ratio": ratio, "ci_lo": float(lo), "ci_hi": float(hi)}
+
+
 def cumulative_rewards(steps, seeds, horizon: int):
     """Per-episode cumulative reward sum_{t' <= t} r_t' for t = 0 .. horizon-1, held constant after the episode
     ended (no reward is earned after a collision). ``steps``: DataFrame with seed, t, reward. -> (len(seeds), H)."""

@@ -20,7 +20,7 @@ from colalib.sim.actions import ACTIONS, nearest_action
 from colalib.sim.agent import BaseAgent
 from colalib.sim.env import DT, DynamicWeatherDriving
 from colalib.sim.track import TRAVEL_LANE
-from colalib.sim.vehicles import A_MAX, DELTA_MAX, DRAG
+from colalib.sim.vehicles import A_MAX, DELTA_MAX, DRAG, G
 from colalib.sim.weather import MODES
 
 FOLLOW_GAIN = 0.5
@@ -128,11 +128,15 @@ class LaneFollower(BaseAgent):
     """A curve speed limit, the speed profile of a brake at ``curve_brake`` into each arc ahead: never faster than
     ``sqrt(curve_accel x R + 2 curve_brake x max(d - 0.5 s x v, 0))`` for an arc of travel-lane radius R starting d
     metres ahead (d = 0 on it), over the arcs within ``v^2 / (2 curve_brake) + 0.5 s x v``; the limit is treated
-    like a car ahead's (``FOLLOW_GAIN``). Below the wet road's grip (``MU_WET`` g = 4.4 m/s^2) it keeps a wet arc's
+    like a car ahead's (``FOLLOW_GAIN``). Below the wet road's grip (``World.mu_wet`` g) it keeps a wet arc's
     lateral acceleration under the grip: the same rule in every weather, from what the camera shows (the road
     bending ahead, and how far). 0: off (stage 00's drivers; ``colalib.learn.dagger.TEACHER_CURVE_ACCEL``)."""
     curve_brake: float = 2.0
     """The deceleration (m/s^2) of the curve limit's braking profile."""
+    curve_grip: float = 0.0
+    """A curve limit that follows the road's true grip (privileged: the mode-aware experts of
+    ``colalib.sim.experts``): when > 0 the limit's lateral acceleration is ``curve_grip x mu(z(t)) x g``
+    (``DynamicWeatherDriving.grip``) instead of ``curve_accel``."""
     _dither_rng: np.random.Generator | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -143,6 +147,8 @@ class LaneFollower(BaseAgent):
         if not (self.up_gain >= 0 and self.up_band >= 0):
             raise ValueError(f"up_gain={self.up_gain!r}, up_band={self.up_band!r}: both must be >= 0 "
                              "(throttle per m/s, and m/s below the target)")
+        if not 0 <= self.curve_grip <= 1:
+            raise ValueError(f"curve_grip={self.curve_grip!r}: a share of the road's grip in [0, 1] (0 = off)")
         if not (self.curve_accel >= 0 and self.curve_brake > 0):
             raise ValueError(f"curve_accel={self.curve_accel!r}, curve_brake={self.curve_brake!r}: use curve_accel "
                              ">= 0 (m/s^2, 0 = no curve limit) and curve_brake > 0 (m/s^2)")
@@ -174,12 +180,13 @@ class LaneFollower(BaseAgent):
 
     def _curve_speed(self, env) -> float:
         """The speed the arcs ahead allow (``curve_accel``'s braking profile; inf when off or none in the preview)."""
-        if self.curve_accel <= 0:
+        accel = self.curve_grip * env.grip() * G if self.curve_grip > 0 else self.curve_accel
+        if accel <= 0:
             return np.inf
         ego, track = env.ego, env.track
         v, b = ego.speed, self.curve_brake
         s = track.travel_coordinates(ego.position, ego.lane_index)[0]
-        allowed = [np.sqrt(self.curve_accel * radius + 2.0 * b * max(d - 0.5 * v, 0.0))
+        allowed = [np.sqrt(accel * radius + 2.0 * b * max(d - 0.5 * v, 0.0))
                    for d, radius in track.arcs_ahead(s, v * v / (2.0 * b) + 0.5 * v)]
         return float(min(allowed, default=np.inf))
 

@@ -45,13 +45,14 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
+from colalib.pipeline.config import WORLDS
 from colalib.sim import weather
 from colalib.sim.actions import ACTIONS
 from colalib.sim.camera import Camera, render
 from colalib.sim.reward import f_cp, f_dts, f_smr
 from colalib.sim.road import LoopRoad
 from colalib.sim.track import LANE_WIDTH, N_LANES, TRAVEL_LANE, Track, get_track
-from colalib.sim.vehicles import MU_DRY, MU_WET, EgoVehicle, TrafficVehicle
+from colalib.sim.vehicles import MU_DRY, EgoVehicle, TrafficVehicle
 from colalib.sim.weather import WEATHERS
 
 DT = 0.05
@@ -81,6 +82,8 @@ class DynamicWeatherDriving(gym.Env):
         dts_formula: str = "code",
         render_mode: str | None = None,
         render_size: int = 320,
+        world: str = "premise",
+        observe: bool = True,
     ):
         """
         Args:
@@ -91,6 +94,9 @@ class DynamicWeatherDriving(gym.Env):
             n_npc: number of IDM traffic vehicles.
             dts_formula: "code" (default) or "printed" F_DTS, see the module docstring.
             render_mode: None or "rgb_array" (``render()`` returns a ``render_size`` camera view).
+            world: the world's setting, a name of ``colalib.pipeline.config.WORLDS`` (traffic, wet grip).
+            observe: False skips the camera (observations are black frames; the dynamics, rewards and info are the
+                same): for drivers that read the simulator state, not the observation.
         """
         super().__init__()
         if isinstance(mode, str):
@@ -111,6 +117,10 @@ class DynamicWeatherDriving(gym.Env):
         if int(n_npc) != n_npc or n_npc < 0:
             raise ValueError(f"n_npc must be an integer >= 0, got {n_npc!r}")
         f_dts(0, dts_formula)  # validates the name
+        if world not in WORLDS:
+            raise ValueError(f"unknown world {world!r}; use one of {sorted(WORLDS)} (colalib.pipeline.config.WORLDS)")
+        self.world, self.observe = world, bool(observe)
+        self.traffic_mps, self.mu_wet = WORLDS[world].traffic_mps, WORLDS[world].mu_wet
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.horizon, self.delta_t, self.n_npc = int(horizon), float(delta_t), int(n_npc)
@@ -133,6 +143,11 @@ class DynamicWeatherDriving(gym.Env):
         if table is not None and 0 <= t < len(table):
             return table[t].copy()
         return weather.mode_at(t * DT, self.w0, self.delta_t)
+
+    def grip(self, t: int | None = None) -> float:
+        """The road's true tyre grip mu(z(t)) at step ``t`` (default: now), a share of g: ``MU_DRY - (MU_DRY -
+        mu_wet) * wetness(z(t))``. It limits the next step's cornering and braking; privileged drivers may read it."""
+        return MU_DRY - (MU_DRY - self.mu_wet) * weather.wetness(self.z_at(self.t if t is None else t))
 
     # -- gymnasium API -------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -162,8 +177,9 @@ class DynamicWeatherDriving(gym.Env):
                     break
             taken.append((s, lane_id))
             p, h, lane_index = self.track.pose_at(s, lane_id)
-            npc = TrafficVehicle(self.road, p, h, speed=float(rng.uniform(6.0, 10.0)), target_lane_index=lane_index,
-                             target_speed=float(rng.uniform(6.0, 10.0)), enable_lane_change=False)
+            npc = TrafficVehicle(self.road, p, h, speed=float(rng.uniform(*self.traffic_mps)),
+                                 target_lane_index=lane_index, target_speed=float(rng.uniform(*self.traffic_mps)),
+                                 enable_lane_change=False)
             npc.color = NPC_COLORS[int(rng.integers(len(NPC_COLORS)))]
             self.road.vehicles.append(npc)
         self.t = 0
@@ -184,8 +200,7 @@ class DynamicWeatherDriving(gym.Env):
         if isinstance(action, (bool, np.bool_)) or not np.issubdtype(np.asarray(action).dtype, np.integer) \
                 or np.ndim(action) != 0 or not 0 <= int(action) < len(ACTIONS):
             raise ValueError(f"action must be an integer in 0..{len(ACTIONS) - 1}, got {action!r}")
-        z_now = self.z_at(self.t)
-        self.ego.mu = MU_DRY - (MU_DRY - MU_WET) * weather.wetness(z_now)
+        self.ego.mu = self.grip()
         self.ego.control = ACTIONS[int(action)]
         self.road.act()
         self.road.step(DT)
@@ -226,6 +241,8 @@ class DynamicWeatherDriving(gym.Env):
 
     # -- helpers -------------------------------------------------------------------------------------
     def _frame(self, camera: Camera, z: np.ndarray) -> np.ndarray:
+        if not self.observe and camera is self.camera:
+            return np.zeros((camera.size, camera.size, 3), np.uint8)
         others = [(v.position, v.heading, v.LENGTH, v.WIDTH, getattr(v, "color", NPC_COLORS[0]))
                   for v in self.road.vehicles if v is not self.ego]
         rgb, puddle, distance = render(camera, self.track, self.ego.position, self.ego.heading, others,
@@ -267,7 +284,7 @@ class DynamicWeatherDriving(gym.Env):
         return copy.deepcopy(self, memo)
 
 
-PRESET_FIELDS = ("horizon", "delta_t", "n_npc")
+PRESET_FIELDS = ("horizon", "delta_t", "n_npc", "world")
 """The preset's fields that ``make_env`` reads (and, through it, every episode a preset's env runs)."""
 
 

@@ -129,11 +129,11 @@ _AGENT_SLOT = _Slot()
 """Per worker process: the agent loaded from the last ``_AgentFile`` (read once per call, not once per task)."""
 
 
-def _worker_env(preset, mode, horizon):
+def _worker_env(preset, mode, horizon, observe=True):
     from colalib.sim.env import make_env
 
-    return _ENV_SLOT.get((preset, mode, horizon),
-                         lambda: make_env(preset, mode, **({} if horizon is None else {"horizon": horizon})))
+    kwargs = ({} if horizon is None else {"horizon": horizon}) | ({} if observe else {"observe": False})
+    return _ENV_SLOT.get((preset, mode, horizon, observe), lambda: make_env(preset, mode, **kwargs))
 
 
 def _worker_agent(agent):
@@ -149,11 +149,11 @@ class _AgentFile:
         self.path = path
 
 
-def _chunk(preset, mode, agent, seeds, keep, horizon, keep_steps=False, timed=False):
+def _chunk(preset, mode, agent, seeds, keep, horizon, keep_steps=False, timed=False, observe=True):
     """Run the episodes of ``seeds`` in this process. Episodes reset the env and the agent from their own seed,
     so reusing both across tasks changes no number (tested)."""
     torch.set_num_threads(1)
-    env = _worker_env(preset, mode, horizon)
+    env = _worker_env(preset, mode, horizon, observe)
     agent = _worker_agent(agent)
     agent.warm_up()  # one-time reads (D_z) before the first episode, outside its timer
     return [run_episode(env, agent, s, keep, keep_steps, timed) for s in seeds]
@@ -200,13 +200,15 @@ def _run_ray(args_list, n_jobs, bar):
 
 def evaluate(preset, mode: str, agent: Agent, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
              horizon: int | None = None, keep_steps: bool = False, backend: str | None = None,
-             tasks_per_worker: int | None = None, progress: bool = True, desc: str | None = None, timed: bool = False):
+             tasks_per_worker: int | None = None, progress: bool = True, desc: str | None = None, timed: bool = False,
+             observe: bool = True):
     """Run ``agent`` (a ``colalib.sim.agent.Agent``; copied into each worker process) on every seed in ``mode``.
     ``n_jobs``: parallel workers (joblib processes, or Ray tasks in flight). ``backend``: ``joblib`` | ``ray`` (default:
     ``default_backend()``). ``tasks_per_worker``: cut the seeds into about this many tasks per worker instead of one
     task per episode (the default; load balance and progress only: the numbers do not depend on it).
     ``progress``: a tqdm bar over episodes. ``timed``: each episode's wall ``seconds`` as a column (measured in the
-    worker that ran it, after the agent's one-time ``warm_up``, if it has one).
+    worker that ran it, after the agent's one-time ``warm_up``, if it has one). ``observe=False``: the env renders
+    no camera (black observations, the same dynamics), for agents that read the simulator state (scripted drivers).
 
     Returns (episodes DataFrame, trajectories or None), or with ``keep_steps`` (episodes, steps DataFrame).
     """
@@ -220,7 +222,7 @@ def evaluate(preset, mode: str, agent: Agent, seeds: list[int], n_jobs: int = 2,
         raise ValueError(f"tasks_per_worker must be >= 1, got {tasks_per_worker!r}")
     runners = {"joblib": _run_joblib, "ray": _run_ray}
     chunks = split_tasks(seeds, n_jobs, tasks_per_worker)
-    args = [(preset, mode, agent, c, keep_trajectories, horizon, keep_steps, timed) for c in chunks]
+    args = [(preset, mode, agent, c, keep_trajectories, horizon, keep_steps, timed, observe) for c in chunks]
     name = desc or f"{type(agent).__name__} {mode}"
     with tqdm(total=len(seeds), desc=name, unit="episode", disable=not progress, leave=False,
               mininterval=5.0) as bar:

@@ -17,8 +17,8 @@ G = 9.81
 """Gravity, m/s^2."""
 A_MAX, DRAG, B_MAX, DELTA_MAX = 4.0, 0.2, 8.0, 0.35
 """Full-throttle acceleration (m/s^2), drag (1/s), full-brake deceleration (m/s^2), full-steer angle (rad)."""
-MU_DRY, MU_WET = 1.0, 0.45
-"""Tyre grip on a dry and on a fully wet road."""
+MU_DRY = 1.0
+"""Tyre grip on a dry road (a share of g); a wet road's is the world's (``colalib.pipeline.config.World.mu_wet``)."""
 
 
 class EgoVehicle(Vehicle):

@@ -23,6 +23,32 @@ from docgen.common import (
 )
 
 
+def block_premise() -> str | None:
+    """Stage 00's premise: the privileged experts in every weather and the world issue's bars (``premise.csv``,
+    ``premise_bars.csv``, the experts' settings from the manifest), with the stage's key status."""
+    stage = ROOT / "results/default/00_environment"
+    if not (stage / "premise.csv").exists() or not (stage / "premise_bars.csv").exists():
+        return None
+    import pandas as pd
+
+    table, bars = pd.read_csv(stage / "premise.csv"), pd.read_csv(stage / "premise_bars.csv")
+    chosen = (_load("results/default/00_environment/manifest.json") or {}).get("params", {}).get("experts", {})
+    lines = ["The premise, judged by privileged scripted drivers only (stage 00, `results/default/00_environment/"
+             "premise.csv`; each expert the best of a small family on validation seeds: "
+             + "; ".join(f"{role}: {s['name']}" for role, s in chosen.items()) + "):", "",
+             "| expert | weather | episodes | return [95 % CI] | crash rate [95 % CI] | mean speed V [95 % CI] |",
+             "|---|---|---|---|---|---|"]
+    for r in table.to_dict("records"):
+        cells = [f"{r[c]:{f}} [{r[c + '_ci_lo']:{f}}, {r[c + '_ci_hi']:{f}}]"
+                 for c, f in (("return", ".1f"), ("crash_rate", ".2f"), ("speed", ".2f"))]
+        lines.append(f"| {r['expert']} | {r['weather']} | {r['episodes']} | " + " | ".join(cells) + " |")
+    lines += ["", "| premise bar | measured [95 % CI] | bar | met |", "|---|---|---|---|"]
+    for r in bars.itertuples():
+        lines.append(f"| {r.comparison} | {r.value:.3f} [{r.ci_lo:.3f}, {r.ci_hi:.3f}] | {r.bar} | "
+                     f"{'yes' if r.met else '**no**'} |")
+    return "\n".join(lines)
+
+
 def block_mode_check() -> str | None:
     path = ROOT / "results/default/00_environment/mode_check_summary.csv"
     if not path.exists():

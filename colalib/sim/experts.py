@@ -1,0 +1,163 @@
+"""The privileged mode experts, and the premise they measure: the hidden mode changes how best to drive.
+
+A privileged driver may know what the camera shows only roughly: the lane geometry, the car ahead and the road's
+true grip mu(z(t)) (``DynamicWeatherDriving.grip``). Every expert is a ``LaneFollower`` of one small family,
+``TARGETS_MPS`` x ``GRIP_SHARES`` (a target speed, and a curve limit at that share of a grip), and each role keeps the
+setting with the best mean return on validation seeds (``EXPERT_VALIDATION_STREAM``, disjoint from every evaluation
+stream):
+
+- ``cloudy``: a fixed rule for the dry road (curve limit ``share x MU_DRY g``), chosen in cloudy weather;
+- ``rainy``: a fixed rule for the wet road (``share x mu_wet g``), chosen in rain;
+- ``aware``: the mode-aware expert, whose curve limit follows the true grip (``share x mu(z(t)) g``), chosen in
+  dynamic weather;
+- ``agnostic``: the best mode-agnostic driver, one fixed rule (for either road) in every weather, chosen in dynamic
+  weather, as a single rule like the DAgger teacher is.
+
+``premise`` drives the four on the premise seeds (``PREMISE_SEED_STREAM``) in each weather, paired, and
+``premise_bars`` states the premise as the world issue's five bars. The drivers read the simulator, not the camera,
+so their episodes run without rendering it (``evaluate(observe=False)``: the same dynamics).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from colalib.pipeline.config import WORLDS
+from colalib.pipeline.seeding import spawn_seeds
+from colalib.sim.drivers import LaneFollower
+from colalib.sim.rollout import evaluate
+from colalib.sim.vehicles import MU_DRY, G
+from colalib.sim.weather import WEATHERS
+
+TARGETS_MPS = (14.0, 17.0, 20.0)
+"""The family's target speeds (m/s); the bends cap a driver below the highest (a 30 m arc at 0.9 g: 16.3 m/s)."""
+GRIP_SHARES = (0.8, 0.9)
+"""The family's curve limits, as shares of a grip (a share of the road's real grip keeps a margin for the lateral
+error of the lane follower)."""
+ROLES = {"cloudy": ("cloudy", ("dry",)), "rainy": ("rainy", ("wet",)), "aware": ("dynamic", ("true",)),
+         "agnostic": ("dynamic", ("dry", "wet"))}
+"""Each expert: the weather it is chosen in and the grips its curve limit may use (``dry``: MU_DRY, ``wet``: the
+world's ``mu_wet``, ``true``: the road's grip at each step)."""
+EXPERT_VALIDATION_STREAM = 17
+"""Spawn-key of the validation seeds on which each role's setting is chosen."""
+PREMISE_SEED_STREAM = 16
+"""Spawn-key of the paired seeds of stage 00's premise table."""
+
+
+def family(role: str, world: str) -> list[dict]:
+    """The settings a role chooses from: ``LaneFollower`` keyword arguments, with a ``name`` for the tables."""
+    if role not in ROLES:
+        raise ValueError(f"unknown expert role {role!r}; use one of {list(ROLES)}")
+    grips = {"dry": MU_DRY, "wet": WORLDS[world].mu_wet}
+    out = []
+    for grip in ROLES[role][1]:
+        for target in TARGETS_MPS:
+            for share in GRIP_SHARES:
+                kw = ({"curve_grip": share} if grip == "true" else
+                      {"curve_accel": round(share * grips[grip] * G, 4)})
+                out.append({"name": f"{target:g} m/s, curves at {share:g} x {grip} grip", "target_speed": target,
+                            **kw})
+    return out
+
+
+def driver(setting: dict) -> LaneFollower:
+    """The ``LaneFollower`` of a setting (``family``'s dict, its ``name`` left out)."""
+    return LaneFollower(**{k: v for k, v in setting.items() if k != "name"})
+
+
+def validation_seeds(preset, n: int | None = None) -> list[int]:
+    return spawn_seeds(preset.seed, preset.expert_val_episodes if n is None else n, EXPERT_VALIDATION_STREAM)
+
+
+def premise_seeds(preset, n: int | None = None) -> list[int]:
+    return spawn_seeds(preset.seed, preset.premise_episodes if n is None else n, PREMISE_SEED_STREAM)
+
+
+def _drive(preset, weather: str, setting: dict, seeds, n_jobs: int, progress: bool) -> pd.DataFrame:
+    episodes, _ = evaluate(preset, weather, driver(setting), seeds, n_jobs=n_jobs, observe=False, progress=progress,
+                           desc=f"{setting['name']} {weather}")
+    return episodes
+
+
+def choose_experts(preset, n_jobs: int = 2, progress: bool = True) -> tuple[dict[str, dict], pd.DataFrame]:
+    """Each role's setting (the best mean return of its family on the validation seeds, ties to the first) and the
+    validation table (one row per role and setting)."""
+    seeds, rows, chosen = validation_seeds(preset), [], {}
+    for role, (weather, _) in ROLES.items():
+        scores = []
+        for setting in family(role, preset.world):
+            ep = _drive(preset, weather, setting, seeds, n_jobs, progress)
+            scores.append(float(ep["reward"].mean()))
+            rows.append({"role": role, "weather": weather, "setting": setting["name"], "episodes": len(ep),
+                         "mean_return": scores[-1], "crash_rate": float(ep["collided"].mean()),
+                         "mean_speed": float(ep["mean_speed"].mean())})
+        best = int(np.argmax(scores))
+        chosen[role] = family(role, preset.world)[best]
+        for row in rows[-len(scores):]:
+            row["chosen"] = row["setting"] == chosen[role]["name"]
+    return chosen, pd.DataFrame(rows)
+
+
+def premise(preset, experts: dict[str, dict], n_jobs: int = 2, progress: bool = True,
+            seeds: list[int] | None = None) -> pd.DataFrame:
+    """Every expert in every weather on the same seeds (default: the premise seeds): one row per (expert, weather,
+    episode)."""
+    seeds = premise_seeds(preset) if seeds is None else seeds
+    parts = [_drive(preset, weather, setting, seeds, n_jobs, progress).assign(expert=role, weather=weather)
+             for role, setting in experts.items() for weather in WEATHERS]
+    return pd.concat(parts, ignore_index=True)
+
+
+def premise_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per (expert, weather): episodes, mean return, crash rate and mean speed V, each with its 95 % bootstrap CI
+    (10,000 resamples)."""
+    from colalib.report import stats
+
+    rows = []
+    for (role, weather), g in episodes.groupby(["expert", "weather"], sort=False):
+        row = {"expert": role, "weather": weather, "episodes": len(g)}
+        for col, name in (("reward", "return"), ("collided", "crash_rate"), ("mean_speed", "speed")):
+            s = stats.summarize(g[col].astype(float).to_numpy())
+            row |= {name: s["mean"], f"{name}_ci_lo": s["ci_lo"], f"{name}_ci_hi": s["ci_hi"]}
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _cell(episodes: pd.DataFrame, role: str, weather: str, col: str) -> np.ndarray:
+    g = episodes[(episodes["expert"] == role) & (episodes["weather"] == weather)].sort_values("seed")
+    return g[col].astype(float).to_numpy()
+
+
+def premise_bars(episodes: pd.DataFrame) -> pd.DataFrame:
+    """The world issue's bars on the premise episodes: each comparison, its value with the 95 % CI (paired over the
+    seeds where two cells are compared), the bar, and whether it is met."""
+    from colalib.report import stats
+
+    def summary(x):
+        s = stats.summarize(x)
+        return s["mean"], s["ci_lo"], s["ci_hi"]
+
+    def ratio(a, b):
+        r = stats.paired_ratio(a, b)
+        return r["ratio"], r["ci_lo"], r["ci_hi"]
+
+    ret, crash, speed = (lambda e, w, c=c: _cell(episodes, e, w, c) for c in ("reward", "collided", "mean_speed"))
+    rows = [("cloudy expert in rain: crash rate", summary(crash("cloudy", "rainy")), ">= 0.40",
+             lambda v, lo, hi: v >= 0.40),
+            ("rain expert in cloudy: return / cloudy expert's (paired)", ratio(ret("rainy", "cloudy"),
+                                                                               ret("cloudy", "cloudy")),
+             "<= 0.80", lambda v, lo, hi: v <= 0.80),
+            ("mode-aware / mode-agnostic expert, dynamic: return (paired)", ratio(ret("aware", "dynamic"),
+                                                                                  ret("agnostic", "dynamic")),
+             ">= 1.15", lambda v, lo, hi: v >= 1.15),
+            ("mode-aware - mode-agnostic expert, dynamic: return (paired)", summary(ret("aware", "dynamic")
+                                                                                    - ret("agnostic", "dynamic")),
+             "CI above 0", lambda v, lo, hi: lo > 0)]
+    for role, weather in (("cloudy", "cloudy"), ("rainy", "rainy"), ("aware", "dynamic")):
+        rows.append((f"{role} expert in its own weather ({weather}): crash rate", summary(crash(role, weather)),
+                     "<= 0.05", lambda v, lo, hi: v <= 0.05))
+    rows.append(("mean speed V: cloudy expert in cloudy / rain expert in rain (paired seeds)",
+                 ratio(speed("cloudy", "cloudy"), speed("rainy", "rainy")), ">= 1.15", lambda v, lo, hi: v >= 1.15))
+    return pd.DataFrame([{"comparison": name, "value": v, "ci_lo": lo, "ci_hi": hi, "bar": bar,
+                          "met": bool(test(v, lo, hi))} for name, (v, lo, hi), bar, test in rows])
