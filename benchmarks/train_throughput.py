@@ -61,7 +61,8 @@ def env_only_seconds(steps: int, seed: int) -> float:
     cfg = a2c.A2CConfig(mode="dynamic", n_envs=16, workers=2, n_step=16, max_steps=steps, seed=seed)
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
-    with VecEnv([EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc, world=cfg.world) for m in cfg.env_modes()], cfg.workers) as venv:
+    specs = [EnvSpec(m, cfg.horizon, cfg.delta_t, cfg.n_npc, world=cfg.world) for m in cfg.env_modes()]
+    with VecEnv(specs, cfg.workers) as venv:
         episode = [0] * cfg.n_envs
         venv.reset({i: keyed_seed(seed, i, 0) for i in range(cfg.n_envs)})
         for _ in range(steps // cfg.n_envs):

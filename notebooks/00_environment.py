@@ -21,10 +21,11 @@ from IPython.display import Image, Markdown, display
 
 from colalib.pipeline import notebook, results
 from colalib.report import plots, stats
+from colalib.report.premise import premise_bars, premise_table
 from colalib.sim import weather
 from colalib.sim.drivers import FAST_MPS, SLOW_MPS, LaneFollower, find_switching_seed, mode_check, record_episode
 from colalib.sim.env import DT, make_env
-from colalib.sim.experts import choose_experts, premise, premise_bars, premise_seeds, premise_table, validation_seeds
+from colalib.sim.experts import choose_experts, premise, premise_seeds, validation_seeds
 from colalib.sim.weather import MODES
 
 stage = notebook.open_stage(PRESET, "00_environment", RECOMPUTE)

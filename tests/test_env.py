@@ -1,5 +1,7 @@
 """The driving env: API, rewards, determinism, cloning, bad input, and that the mode matters."""
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -291,7 +293,7 @@ def test_idm_gap_along_the_lanes_equals_stock_on_one_lane_and_unfreezes_the_arc_
     from colalib.sim.env import make_env
     from colalib.sim.vehicles import TrafficVehicle
 
-    env = DynamicWeatherDriving(mode="dynamic", horizon=300, n_npc=10)
+    env = DynamicWeatherDriving(mode="dynamic", horizon=300, n_npc=10, world="capped")
     env.reset(seed=0)
     driver, compared, other_segment = LaneFollower(), 0, 0
     done = False
@@ -313,7 +315,7 @@ def test_idm_gap_along_the_lanes_equals_stock_on_one_lane_and_unfreezes_the_arc_
         _, _, done, _, _ = env.step(driver.action(env))
     assert compared > 1000 and other_segment > 50, (compared, other_segment)
 
-    preset = get_preset("default")
+    preset = dataclasses.replace(get_preset("default"), world="capped")  # the world the scene was recorded in
     seed = models.validation_seeds(preset, preset.gate_episodes)[5]
 
     def longest_freeze(gap):
@@ -347,7 +349,7 @@ def test_following_is_when_the_car_ahead_lowers_the_speed_command():
 
     driver = LaneFollower(10.0)
     for n_npc, expect_some in ((0, False), (10, True)):
-        env = DynamicWeatherDriving(mode="cloudy", horizon=1200, n_npc=n_npc)
+        env = DynamicWeatherDriving(mode="cloudy", horizon=1200, n_npc=n_npc, world="capped")
         env.reset(seed=1)  # a seed in which the driver catches up with cars that then slow it
         flags, done = [], False
         while not done:
@@ -406,9 +408,9 @@ def test_curve_limit_is_a_braking_profile_into_each_arc_ahead():
     plain one; it keeps the car on the road in rain, where the same driver without it drifts off."""
     from highway_env.road.lane import CircularLane
 
+    from colalib.pipeline.config import WORLDS
     from colalib.sim.drivers import FOLLOW_GAIN
     from colalib.sim.track import TRAVEL_LANE
-    from colalib.pipeline.config import WORLDS
     from colalib.sim.vehicles import A_MAX, DRAG
 
     driver = LaneFollower(13.0, cruise_gain=0.0, up_gain=0.5, curve_accel=4.0, curve_brake=2.0)  # the teacher's
@@ -501,7 +503,7 @@ def test_gap_ahead_is_the_distance_along_the_loop():
     from colalib.sim.drivers import gap_ahead
     from colalib.sim.track import TRAVEL_LANE
 
-    env = DynamicWeatherDriving(mode="cloudy", horizon=600, n_npc=10)
+    env = DynamicWeatherDriving(mode="cloudy", horizon=600, n_npc=10, world="capped")
     travel = [seg.lanes[TRAVEL_LANE] for seg in env.track.segments]
     start = np.concatenate([[0.0], np.cumsum([lane.length for lane in travel])])  # along the travel lane
 

@@ -9,6 +9,7 @@ import pytest
 
 from colalib.pipeline.config import WORLDS, World, get_preset
 from colalib.pipeline.seeding import cola_seeds, spawn_seeds
+from colalib.report import premise
 from colalib.sim import experts, weather
 from colalib.sim.actions import nearest_action
 from colalib.sim.env import DT, DynamicWeatherDriving
@@ -164,7 +165,7 @@ def test_premise_bars_by_hand():
              ("rainy", "rainy"): [(150.0, False, 1.1), (150.0, False, 1.1)],
              ("aware", "dynamic"): [(180.0, False, 1.2), (190.0, False, 1.2)],
              ("agnostic", "dynamic"): [(150.0, False, 1.1), (160.0, False, 1.1)]}
-    bars = experts.premise_bars(_episodes(cells)).set_index("comparison")
+    bars = premise.premise_bars(_episodes(cells)).set_index("comparison")
     assert bars.loc["cloudy expert in rain: crash rate", "value"] == 0.5
     assert bars.loc["cloudy expert in rain: crash rate", "met"]
     assert bars.loc["rain expert in cloudy: return / cloudy expert's (paired)", "value"] == pytest.approx(154 / 210)
@@ -174,7 +175,7 @@ def test_premise_bars_by_hand():
     assert bars.loc["mean speed V: cloudy expert in cloudy / rain expert in rain (paired seeds)",
                     "value"] == pytest.approx(1.3 / 1.1)
     assert bars["met"].all()
-    table = experts.premise_table(_episodes(cells)).set_index(["expert", "weather"])
+    table = premise.premise_table(_episodes(cells)).set_index(["expert", "weather"])
     assert table.loc[("cloudy", "rainy"), "crash_rate"] == 0.5 and table.loc[("cloudy", "rainy"), "return"] == -375
 
 

@@ -28,6 +28,7 @@ def main(argv=None) -> int:
     from colalib.pipeline import results
     from colalib.pipeline.config import WORLDS, get_preset
     from colalib.pipeline.seeding import spawn_seeds
+    from colalib.report import premise
     from colalib.sim import experts
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -44,7 +45,7 @@ def main(argv=None) -> int:
     chosen, validation = experts.choose_experts(preset, n_jobs=args.jobs)
     seeds = spawn_seeds(preset.seed, args.episodes, CALIBRATION_STREAM)
     episodes = experts.premise(preset, chosen, n_jobs=args.jobs, seeds=seeds)
-    table, bars = experts.premise_table(episodes), experts.premise_bars(episodes)
+    table, bars = premise.premise_table(episodes), premise.premise_bars(episodes)
     out = {"world": args.world, "world_fields": dataclasses.asdict(WORLDS[args.world]), "experts": chosen,
            "validation": validation.to_dict("records"), "premise": table.to_dict("records"),
            "bars": bars.to_dict("records"), "calibration_seeds": seeds,

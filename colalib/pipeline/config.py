@@ -28,7 +28,7 @@ class World:
 
 
 WORLDS: dict[str, World] = {
-    "premise": World(traffic_mps=(10.0, 16.0)),
+    "premise": World(traffic_mps=(12.0, 18.0)),
     "capped": World(traffic_mps=(6.0, 10.0)),
 }
 """``premise``: the world calibrated to the paper's premise with privileged scripted drivers (``colalib.sim.env``'s
