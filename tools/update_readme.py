@@ -30,7 +30,8 @@ DOCUMENTS = {
                          "clone": pipeline_doc.block_clone},
     "docs/benchmarks.md": {"bench": bench.block_bench},
     "docs/scale-out.md": {"paper-cost": bench.block_paper_cost, "scaling": bench.block_scaling},
-    "docs/history.md": {"temperature-probe": policies.block_temperature_probe},
+    "docs/history.md": {"world-probe": policies.block_world_probe,
+                        "temperature-probe": policies.block_temperature_probe},
 }
 """Each document (relative to the repository root) and its blocks, by name."""
 

@@ -16,9 +16,26 @@ Dynamics
 Throttle u in [0, 1] accelerates at ``A_MAX * u - DRAG * v`` (terminal speed 20 u m/s); brake u < 0
 decelerates at ``B_MAX * |u|`` (plus drag), limited by grip. Steer s in [-1, 1] sets the front-wheel angle
 ``s * DELTA_MAX`` (positive = right). The demanded lateral acceleration ``v * yaw_rate`` is capped at
-``mu(z) * g``, with ``mu = MU_DRY - (MU_DRY - MU_WET) * wetness(z)``: on a wet road a car too fast for a bend
-under-steers and drifts out of its lane. Leaving the road by more than ``BARRIER_M`` counts as a collision
+``mu(z) * g``, with ``mu = MU_DRY - (MU_DRY - mu_wet) * wetness(z)`` (``grip``): on a wet road a car too fast for a
+bend under-steers and drifts out of its lane. Leaving the road by more than ``BARRIER_M`` counts as a collision
 (a barrier), like hitting a vehicle.
+
+The world (``colalib.pipeline.config.WORLDS``, the preset's ``world``)
+---------------------------------------------------------------------
+The hidden mode acts on the camera and on the road's grip ``mu``, which caps both the cornering and the braking
+deceleration: at full wetness (``World.mu_wet`` = 0.45) a 30 m bend allows sqrt(0.45 g 30) = 11.5 m/s (dry: 17.2)
+and a full brake from 14 m/s stops in 22.2 m (dry, where the brake's 8 m/s^2 limits it: 12.3 m; both tested
+against v^2 / (2 a)). The traffic is 6 IDM cars whose start and target speeds are drawn from ``World.traffic_mps``;
+they never change lanes, and the ego keeps its lane. ``premise`` (U(12, 18) m/s) replaced ``capped`` (U(6, 10)),
+the world of the runs shipped until 2026-12-23: there the traffic capped every competent driver near 10 m/s in every
+weather, so one rain-safe rule was within 2-10 % of the best privileged driver everywhere and there was nothing to
+adapt to. The choice was made with privileged scripted drivers only (``colalib.sim.experts``; ``tools/world_probe.py``
+on calibration seeds): at U(10, 16) the cloudy expert's mean speed was 1.146x the rain expert's (bar 1.15), at
+U(12, 18) it was 1.168x with every other premise bar met (``docs/history.md``); stage 00's premise table measures it.
+Drivable from the camera: the rain expert (target 17 m/s) tops out at 13.7 m/s, the bends capping it (6 validation
+episodes), and a full brake from 13.7 m/s on the wet road stops in 21.3 m, inside the rain's visibility
+(``weather.visibility_m(Z_RAINY)`` = 29.5 m), where a car 21 m ahead is 5.6 x 4.2 px of the 80 px frame at 49 % of
+its contrast (focal 60 px); in cloudy weather the visibility is 235 m, beyond the camera's 90 m range.
 
 Rewards (paper, Appendix "Experiment Setup")
 --------------------------------------------

@@ -1,5 +1,6 @@
-"""Blocks of ``docs/world.md`` and ``docs/policies.md``: stage 00's mode check, stage 01's warm start, snapshots,
-objective choice and competence bars (per seed), and the temperature probe of ``docs/history.md``.
+"""Blocks of ``docs/world.md`` and ``docs/policies.md``: stage 00's premise and mode check, stage 01's warm start,
+snapshots, objective choice and competence bars (per seed), and the world and temperature probes of
+``docs/history.md``.
 """
 
 from __future__ import annotations
@@ -46,6 +47,32 @@ def block_premise() -> str | None:
     for r in bars.itertuples():
         lines.append(f"| {r.comparison} | {r.value:.3f} [{r.ci_lo:.3f}, {r.ci_hi:.3f}] | {r.bar} | "
                      f"{'yes' if r.met else '**no**'} |")
+    return "\n".join(lines)
+
+
+def block_world_probe() -> str | None:
+    """The calibration probes of candidate worlds (``tools/world_probe.py``: ``results/probes/world_*.json``), each
+    world's premise bars on the calibration seeds."""
+    files = sorted((ROOT / "results" / "probes").glob("world_*.json"))
+    if not files:
+        return None
+    probes = [_load(str(f.relative_to(ROOT))) for f in files]
+    names = [f.stem.removeprefix("world_") for f in files]
+    comparisons = [b["comparison"] for b in probes[0]["bars"]]
+    lines = ["Candidate worlds probed with privileged experts only (`tools/world_probe.py`; experts chosen on their "
+             "validation seeds, bars measured on calibration seeds disjoint from stage 00's premise seeds; each cell "
+             "the measured value and whether it meets the bar):", "",
+             "| premise bar | " + " | ".join(f"{n} (traffic U{tuple(p['world_fields']['traffic_mps'])} m/s, "
+                                             f"{len(p['calibration_seeds'])} seeds)" for n, p in zip(names, probes))
+             + " |", "|---|" + "---|" * len(probes)]
+    for c in comparisons:
+        cells = []
+        for p in probes:
+            b = next((b for b in p["bars"] if b["comparison"] == c), None)
+            cells.append("" if b is None else f"{b['value']:.3f} ({'met' if b['met'] else '**not met**'})")
+        lines.append(f"| {c} ({probes[0]['bars'][comparisons.index(c)]['bar']}) | " + " | ".join(cells) + " |")
+    commits = sorted({_commit(p["provenance"]["git_commit"]) for p in probes})
+    lines += ["", f"Probed at commit {', '.join(f'`{c}`' for c in commits)}."]
     return "\n".join(lines)
 
 
