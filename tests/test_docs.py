@@ -62,6 +62,14 @@ def test_every_relative_link_and_image_resolves(doc):
     assert not broken_links(doc), broken_links(doc)
 
 
+@pytest.mark.parametrize("doc", [ROOT / "README.md", *DOCS], ids=lambda p: p.name)
+def test_every_generated_block_has_one_begin_and_one_end_marker_in_order(doc):
+    markers = re.findall(r"<!-- (BEGIN|END) (\S+) -->", doc.read_text())
+    names = [n for kind, n in markers if kind == "BEGIN"]
+    assert len(names) == len(set(names)), f"a block begins twice in {doc.name}"
+    assert markers == [(kind, n) for n in names for kind in ("BEGIN", "END")], markers
+
+
 def test_the_readme_is_short_shows_the_figures_and_points_into_docs():
     readme = (ROOT / "README.md").read_text()
     assert len(readme.splitlines()) <= 250
