@@ -45,13 +45,15 @@ $(STAMP): environment.lock pyproject.toml
 # or one of its outputs' sha256 no longer matches its record (colalib/pipeline/stages.py). Executed copies go to
 # results/<preset>/notebooks/.
 figures: setup
-	$(PY) -m colalib.pipeline run --preset $(PRESET) --jobs $(JOBS)
+	$(PY) -m colalib.pipeline run --preset $(PRESET) --jobs $(JOBS) $(if $(CONFIRM),--confirm,)
 	$(PY) tools/update_readme.py
 	@echo "figures for preset $(PRESET) are in $(if $(filter default paper,$(PRESET)),paper_figures,results/$(PRESET)/figures)/"
 
-# Every stage again from scratch, trained models included.
+# Every stage again from scratch, trained models included. Both this and `figures` print the plan and stop when it is
+# predicted (from each stage's last recorded time) to take over 30 minutes, or holds a stage never timed here, unless
+# CONFIRM=1 (colalib.pipeline.runner.CONFIRM_MINUTES).
 reproduce: setup
-	$(PY) -m colalib.pipeline reproduce --preset $(PRESET) --jobs $(JOBS)
+	$(PY) -m colalib.pipeline reproduce --preset $(PRESET) --jobs $(JOBS) $(if $(CONFIRM),--confirm,)
 	$(PY) tools/update_readme.py
 
 status: setup
@@ -72,7 +74,7 @@ TEST_WORKERS ?= 2
 PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=15
 test: setup
 	@start=$$(date +%s); log=$$(mktemp); commit=$$(git describe --always --dirty --abbrev=12 2>/dev/null || echo unknown); \
-	( $(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) && $(PY) tools/smoke_reference.py prepare ) \
+	( $(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) --confirm && $(PY) tools/smoke_reference.py prepare ) \
 		> $$log 2>&1 & smoke=$$!; \
 	nice -n 10 $(PYTEST) -m "not after_smoke" tests; beside=$$?; \
 	wait $$smoke; made=$$?; cat $$log; rm -f $$log; \
@@ -118,7 +120,7 @@ lock:
 # add this CPU kind to the kinds it holds for, or say which outputs differ; on other code (or REPLACE=1), record a new
 # reference from this run. Commit it with the change.
 reference: setup
-	$(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS)
+	$(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) --confirm
 	$(PY) tools/smoke_reference.py record $(if $(REPLACE),--replace,)
 
 clean:

@@ -297,7 +297,8 @@ def main(argv=None) -> int:
         ledger["planned"] = planned(python, clone, args.preset)
         _write_json(ledger_path, ledger)
     before = stage_records(clone, folders)
-    run_segment(["make", "figures", f"PRESET={args.preset}", f"JOBS={args.jobs}"], clone, env, ledger, ledger_path)
+    run_segment(["make", "figures", f"PRESET={args.preset}", f"JOBS={args.jobs}", "CONFIRM=1"], clone, env, ledger,
+                ledger_path)
     probe_after = _speed_probe(python, clone)  # the probes' seconds are not the researcher's
     total_s = ledger["setup_seconds"] + sum(s["seconds"] for s in ledger["segments"])
     after = stage_records(clone, folders)

@@ -11,6 +11,11 @@ leaves idle (stage 01's behaviour-cloning epochs and Q fits) instead of waiting 
 ``plan`` prints that order (``schedule``) as ``<run>/<stage>`` lines without running anything; ``status`` says
 why each stage of the preset is valid or not.
 
+``run`` and ``reproduce`` first predict the plan's wall time from each stage's last record (``predicted``) and stop,
+printing the plan, when it is over ``CONFIRM_MINUTES`` or holds a stage that was never timed, unless ``--confirm``
+(`make figures CONFIRM=1`): after a code change that makes the shipped results stale, a newcomer's `make figures`
+would otherwise start hours of training unawares.
+
 Before a stage runs, its record and manifest are removed, so a stage killed half-way (SIGTERM, Ctrl-C) leaves no
 manifest: a later stage's ``results.require`` refuses its outputs and the next ``run`` repeats it. The runner
 forwards SIGTERM to papermill's process group, so no kernel keeps writing after it is gone.
@@ -19,6 +24,7 @@ forwards SIGTERM to papermill's process group, so no kernel keeps writing after 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import signal
@@ -37,6 +43,39 @@ from colalib.pipeline.stages import Pipeline
 # documented way to make its import fail (jsonschema then leaves that one format unchecked).
 PAPERMILL = [sys.executable, "-c", "import sys; sys.modules['rfc3987_syntax'] = None; "
              "from papermill.cli import papermill; papermill(prog_name='papermill')"]
+
+
+CONFIRM_MINUTES = 30.0
+"""The predicted wall time above which ``run`` asks for ``--confirm``."""
+
+
+def predicted(batches: list[tuple[Pipeline, list[str]]]) -> tuple[dict[str, float | None], float]:
+    """Each scheduled stage's predicted wall seconds, as ``<run>/<stage>``: its last recorded time (the ``seconds`` of
+    its ``stage.json``, which stays until the stage runs again; None when it never ran here), and their sum, as if
+    one ran after the other. An estimate: two stages at a time overlap, and a stage resumed across sessions records
+    its last call only."""
+    out = {}
+    for p, names in batches:
+        for n in names:
+            record = p.stage_dir(n) / "stage.json"
+            out[f"{p.preset.name}/{n}"] = json.loads(record.read_text()).get("seconds") if record.exists() else None
+    return out, sum(v for v in out.values() if v is not None)
+
+
+def confirmation_needed(batches, max_minutes: float = CONFIRM_MINUTES) -> str | None:
+    """Why the plan needs ``--confirm`` (its predicted time is over ``max_minutes``, or a stage has no record), with
+    the plan and each stage's prediction; None when it may run."""
+    stages, total = predicted(batches)
+    unknown = [k for k, v in stages.items() if v is None]
+    if not unknown and total <= max_minutes * 60:
+        return None
+    lines = [f"  {k}: {'never timed here' if v is None else f'{v / 60:.1f} min (last record)'}"
+             for k, v in stages.items()]
+    why = (f"predicted {total / 3600:.1f} h from the last records" + (f", and {len(unknown)} stages never timed here"
+                                                                      if unknown else ""))
+    return (f"[stages] the plan ({len(stages)} stages) would take long: {why}, over the {max_minutes:g} min that "
+            "run without asking:\n" + "\n".join(lines) + "\nNothing ran. Run it with `make figures CONFIRM=1` "
+            "(`python -m colalib.pipeline run --confirm`), or see `make status` for why the stages are stale.")
 
 
 def _start(pipe: Pipeline, name: str, log=print) -> tuple[subprocess.Popen, Path, float]:
@@ -180,6 +219,9 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="default")
     p.add_argument("--jobs", type=int, default=1, help="stages run at the same time (each uses its own workers)")
     p.add_argument("stages", nargs="*", help="target stages (default: all)")
+    p.add_argument("--confirm", action="store_true", help="run a plan predicted to take long (CONFIRM_MINUTES)")
+    p.add_argument("--confirm-minutes", type=float, default=CONFIRM_MINUTES,
+                   help="predicted minutes above which run and reproduce need --confirm")
     args = p.parse_intermixed_args(argv)  # stages after the options too, as the usage line shows them
     pipe = Pipeline(args.preset)
     if args.command == "status":
@@ -191,6 +233,12 @@ def main(argv=None) -> int:
     if args.command == "plan":
         print("\n".join(planned(pipe, args.stages)) or "nothing to run")
         return 0
+    if not args.confirm:
+        stop = confirmation_needed(schedule(pipe, args.stages, force=args.command == "reproduce"),
+                                   args.confirm_minutes)
+        if stop:
+            print(stop)
+            return 3
     if args.command == "reproduce":  # from scratch: trained models too
         shutil.rmtree(pipe.root / "results" / pipe.preset.name / "models", ignore_errors=True)
     start = time.perf_counter()
