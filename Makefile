@@ -59,7 +59,8 @@ reproduce: setup
 status: setup
 	$(PY) -m colalib.pipeline status --preset $(PRESET)
 
-# What `make figures` would run, in its order, as <run>/<stage> (training-seed runs included); runs nothing.
+# What `make figures` would run, in its order, as <run>/<stage> (training-seed runs included), each with its predicted
+# time (the stage's last recorded wall time) and the total; runs nothing.
 plan: setup
 	$(PY) -m colalib.pipeline plan --preset $(PRESET)
 

@@ -465,3 +465,14 @@ def test_make_figures_stops_before_a_long_plan_at_smoke(capsys, smoke_run):
     assert sorted(p.name for p in models.iterdir()) == before
     assert all(not smoke_run.problems(s) for s in STAGES)
     assert runner.main(["run", "--preset", "smoke", "--confirm-minutes", "0.01"]) == 0  # valid: nothing planned
+
+
+def test_plan_prints_each_stage_with_its_prediction_and_the_total(capsys, tmp_path, monkeypatch):
+    root = _fake_repo(tmp_path / "repo")
+    (root / "results" / "smoke" / "s1").mkdir(parents=True)
+    (root / "results" / "smoke" / "s1" / "stage.json").write_text(json.dumps({"seconds": 90.0, "key": "old"}))
+    monkeypatch.setattr(runner, "Pipeline", lambda preset: _pipe(root))
+    assert runner.main(["plan", "--preset", "smoke"]) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        "smoke/s1  (1.5 min, last record)", "smoke/s2  (never timed here)", "smoke/s3  (never timed here)",
+        "predicted 0.0 h from the last records (+ 2 stages never timed here)"]

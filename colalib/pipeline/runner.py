@@ -8,8 +8,8 @@ same way (whole pipelines of hours each when their results are not valid). The s
 slots: a free slot takes the first ready stage in ``schedule`` order (this preset's own stages first, then each
 seed run's), so a seed run's stages that wait for nothing of this preset's fill the core that one of its stages
 leaves idle (stage 01's behaviour-cloning epochs and Q fits) instead of waiting for this preset's last stage.
-``plan`` prints that order (``schedule``) as ``<run>/<stage>`` lines without running anything; ``status`` says
-why each stage of the preset is valid or not.
+``plan`` prints that order (``schedule``) as ``<run>/<stage>`` lines, each with its predicted time, and their total,
+without running anything; ``status`` says why each stage of the preset is valid or not.
 
 ``run`` and ``reproduce`` first predict the plan's wall time from each stage's last record (``predicted``) and stop,
 printing the plan, when it is over ``CONFIRM_MINUTES`` or holds a stage that was never timed, unless ``--confirm``
@@ -231,7 +231,12 @@ def main(argv=None) -> int:
             print(f"{row['stage']:24s} {state}{extra}")
         return 0
     if args.command == "plan":
-        print("\n".join(planned(pipe, args.stages)) or "nothing to run")
+        stages, total = predicted(schedule(pipe, args.stages))
+        for name, secs in stages.items():
+            print(f"{name}  ({'never timed here' if secs is None else f'{secs / 60:.1f} min, last record'})")
+        print(f"predicted {total / 3600:.1f} h from the last records"
+              + (f" (+ {sum(v is None for v in stages.values())} stages never timed here)"
+                 if None in stages.values() else "") if stages else "nothing to run")
         return 0
     if not args.confirm:
         stop = confirmation_needed(schedule(pipe, args.stages, force=args.command == "reproduce"),
