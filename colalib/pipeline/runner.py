@@ -62,20 +62,25 @@ def predicted(batches: list[tuple[Pipeline, list[str]]]) -> tuple[dict[str, floa
     return out, sum(v for v in out.values() if v is not None)
 
 
+def _predicted_total(stages: dict[str, float | None], total: float) -> str:
+    """``predicted``'s total as ``plan`` and the confirmation print it."""
+    unknown = sum(v is None for v in stages.values())
+    return f"predicted {total / 3600:.1f} h from the last records" + (
+        f" (+ {unknown} stages never timed here)" if unknown else "")
+
+
 def confirmation_needed(batches, max_minutes: float = CONFIRM_MINUTES) -> str | None:
     """Why the plan needs ``--confirm`` (its predicted time is over ``max_minutes``, or a stage has no record), with
     the plan and each stage's prediction; None when it may run."""
     stages, total = predicted(batches)
-    unknown = [k for k, v in stages.items() if v is None]
-    if not unknown and total <= max_minutes * 60:
+    if None not in stages.values() and total <= max_minutes * 60:
         return None
     lines = [f"  {k}: {'never timed here' if v is None else f'{v / 60:.1f} min (last record)'}"
              for k, v in stages.items()]
-    why = (f"predicted {total / 3600:.1f} h from the last records" + (f", and {len(unknown)} stages never timed here"
-                                                                      if unknown else ""))
-    return (f"[stages] the plan ({len(stages)} stages) would take long: {why}, over the {max_minutes:g} min that "
-            "run without asking:\n" + "\n".join(lines) + "\nNothing ran. Run it with `make figures CONFIRM=1` "
-            "(`python -m colalib.pipeline run --confirm`), or see `make status` for why the stages are stale.")
+    return (f"[stages] the plan ({len(stages)} stages) would take long: {_predicted_total(stages, total)}, over the "
+            f"{max_minutes:g} min that run without asking:\n" + "\n".join(lines) + "\nNothing ran. Run it with "
+            "`make figures CONFIRM=1` (`python -m colalib.pipeline run --confirm`), or see `make status` for why the "
+            "stages are stale.")
 
 
 def _start(pipe: Pipeline, name: str, log=print) -> tuple[subprocess.Popen, Path, float]:
@@ -126,7 +131,7 @@ def planned(pipe: Pipeline, targets: list[str] | None = None) -> list[str]:
 
 
 def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, log=print,
-        jobs: int = 1) -> dict[str, float]:
+        jobs: int = 1, batches: list[tuple[Pipeline, list[str]]] | None = None) -> dict[str, float]:
     """Run the ``schedule``d stages of every run, up to ``jobs`` at a time, each once the scheduled stages it waits
     for (``waits``) are done and, for a stage ``one_run_at_a_time`` (stage 01), no other run's is running.
 
@@ -134,11 +139,12 @@ def run(pipe: Pipeline, targets: list[str] | None = None, force: bool = False, l
     leaves idle in its single-process phases (fitting Q, training the classifier, COLA's precompute), with another
     stage of the same run or of a training-seed run. A failed stage lets the running ones finish and then raises;
     SIGTERM takes every running stage down. Returns wall seconds per stage (a training-seed run's as
-    ``<its preset>/<stage>``; with jobs > 1 they overlap, so their sum exceeds the total).
+    ``<its preset>/<stage>``; with jobs > 1 they overlap, so their sum exceeds the total). ``batches``: the
+    ``schedule`` of ``targets`` and ``force`` when the caller has computed it already.
     """
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r} (e.g. `make figures JOBS=2`)")
-    batches = schedule(pipe, targets, force)
+    batches = schedule(pipe, targets, force) if batches is None else batches
     if not batches:
         for name in targets or pipe.stages:
             log(f"[stages] {pipe.preset.name}/{name}: up to date")
@@ -234,20 +240,17 @@ def main(argv=None) -> int:
         stages, total = predicted(schedule(pipe, args.stages))
         for name, secs in stages.items():
             print(f"{name}  ({'never timed here' if secs is None else f'{secs / 60:.1f} min, last record'})")
-        print(f"predicted {total / 3600:.1f} h from the last records"
-              + (f" (+ {sum(v is None for v in stages.values())} stages never timed here)"
-                 if None in stages.values() else "") if stages else "nothing to run")
+        print(_predicted_total(stages, total) if stages else "nothing to run")
         return 0
-    if not args.confirm:
-        stop = confirmation_needed(schedule(pipe, args.stages, force=args.command == "reproduce"),
-                                   args.confirm_minutes)
-        if stop:
-            print(stop)
-            return 3
+    force = args.command == "reproduce"
+    batches = schedule(pipe, args.stages, force)  # decided once: the confirmation and the run read the same plan
+    if not args.confirm and (stop := confirmation_needed(batches, args.confirm_minutes)):
+        print(stop)
+        return 3
     if args.command == "reproduce":  # from scratch: trained models too
         shutil.rmtree(pipe.root / "results" / pipe.preset.name / "models", ignore_errors=True)
     start = time.perf_counter()
-    times = run(pipe, args.stages, force=args.command == "reproduce", jobs=args.jobs)
+    times = run(pipe, args.stages, force=force, jobs=args.jobs, batches=batches)
     if times:
         print("[stages] wall seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in times.items())
               + f"; total {time.perf_counter() - start:.0f}")
