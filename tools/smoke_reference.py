@@ -156,6 +156,11 @@ def content_differences(path: Path, copy: Path, tolerances: dict[str, float]) ->
     return None
 
 
+def _copy_of(rel: str, copies: Path) -> Path:
+    """Where the reference's copy of the ``BY_CONTENT`` output ``rel`` (``results/smoke/...``) lives."""
+    return copies / Path(rel).relative_to("results/smoke")
+
+
 def compare(root: Path = ROOT, ref: dict | None = None, copies: Path | None = None) -> list[str]:
     """The smoke outputs of the run under ``root`` that the reference does not hold, each with how it differs, in
     path order (empty: the run reproduces it). An output of ``BY_CONTENT`` whose bytes differ is compared by content
@@ -172,8 +177,7 @@ def compare(root: Path = ROOT, ref: dict | None = None, copies: Path | None = No
         elif now[rel] != want[rel]:
             if rel not in BY_CONTENT:
                 out.append(f"{rel}: bytes differ (compared by sha256)")
-            elif (why := content_differences(root / rel, copies / Path(rel).relative_to("results/smoke"),
-                                             BY_CONTENT[rel])) is not None:
+            elif (why := content_differences(root / rel, _copy_of(rel, copies), BY_CONTENT[rel])) is not None:
                 out.append(f"{rel}: {why}")
     return out
 
@@ -209,7 +213,7 @@ def record(root: Path = ROOT, path: Path = REFERENCE, replace: bool = False, cop
         ref = {"format": FORMAT, "commit": commit, "keys": keys, "outputs": output_digests(root),
                "check_outputs": _checked_cells(root), "cpu_kinds": {kind: {"commit": commit, "bytes_differ": []}}}
         for rel in BY_CONTENT:
-            target = copies / Path(rel).relative_to("results/smoke")
+            target = _copy_of(rel, copies)
             target.parent.mkdir(parents=True, exist_ok=True)
             write_bytes(target, (root / rel).read_bytes())
     write_bytes(path, (json.dumps(ref, indent=1, sort_keys=True) + "\n").encode())  # atomic
