@@ -25,7 +25,7 @@ from colalib.report.premise import premise_bars, premise_table
 from colalib.sim import weather
 from colalib.sim.drivers import FAST_MPS, SLOW_MPS, LaneFollower, find_switching_seed, mode_check, record_episode
 from colalib.sim.env import DT, make_env
-from colalib.sim.experts import choose_experts, premise, premise_seeds, validation_seeds
+from colalib.sim.experts import chosen_experts, premise, premise_seeds, validation_seeds
 from colalib.sim.weather import MODES
 
 stage = notebook.open_stage(PRESET, "00_environment", RECOMPUTE)
@@ -145,7 +145,8 @@ display(Markdown(
 
 # %%
 # %%compute
-experts, expert_validation = choose_experts(preset)
+# The choice is kept beside the models (results/<preset>/models/experts.json): stage 01 distils these experts.
+experts, expert_validation = chosen_experts(preset, results.results_dir(preset.name, "models"))
 results.write_csv(out / "expert_validation.csv", expert_validation)
 premise_episodes = premise(preset, experts)
 results.write_csv(out / "premise_episodes.csv", premise_episodes)

@@ -3,13 +3,15 @@
 #
 # Every trained model of the paper (see `colalib.learn.models` for the order and the warm starts): theta_c and theta_r
 # (specialists of Fig. poor), theta_base (dynamic weather), theta (Algorithm 1 over {z_c, z_r}), theta_MAML, the
-# meta-training data D_z that COLA adapts from, and Q_c, Q_r for the Q-mix baseline. All RL runs start from one
-# mode-agnostic warm start, the privileged scripted teacher distilled into the camera actor by DAgger
-# (`colalib.learn.dagger`), gated against the teacher on validation seeds; the RL stage then trains each model with the
-# synchronous actor-critic (`colalib.learn.a2c`) on the aligned training objective (`colalib.learn.objective`; the
-# specialists under each of `preset.specialist_objectives`, the objective chosen on validation seeds), and each model
-# is the snapshot with the best validation return. The competence table compares every policy with the
-# privileged scripted drivers of stage 00 on the paired evaluation seeds.
+# meta-training data D_z that COLA adapts from, and Q_c, Q_r for the Q-mix baseline; beyond the paper, theta_aware
+# (a camera policy from the mode-aware expert). Each RL run starts from a warm start: a privileged mode expert of
+# stage 00 (`colalib.sim.experts`) distilled into the camera actor by DAgger (`colalib.learn.dagger`) and gated
+# against its teacher on validation seeds. theta_c starts from the cloudy expert, theta_r from the rain expert,
+# theta_aware from the mode-aware expert, and the meta family (theta, theta_base, theta_MAML) from the best
+# mode-agnostic rule. The RL stage trains each model with the synchronous actor-critic (`colalib.learn.a2c`) on the
+# aligned training objective (`colalib.learn.objective`), and each model is the snapshot with the best validation
+# return. The competence table compares every policy with its own mode's expert or the reference policies on the
+# paired evaluation seeds, and the headroom table says how much knowing the mode buys over theta_meta.
 
 # %% tags=["parameters"]
 PRESET = "default"  # smoke | default | paper: the sizes are in colalib.config
@@ -23,15 +25,16 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
+from colalib.adapt.baselines import SwitchAgent
 from colalib.learn import choice, dz, models, qmodels
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.lockstep import evaluate_policy
 from colalib.pipeline import notebook, results
 from colalib.pipeline.config import SEED_SUFFIX
 from colalib.pipeline.seeding import spawn_seeds
-from colalib.report import competence, plots, stats
+from colalib.report import competence, headroom, plots, stats
 from colalib.sim import ACTION_NAMES, N_ACTIONS, ConstantAgent, RandomAgent
-from colalib.sim.drivers import FAST_MPS, SLOW_MPS, LaneFollower
+from colalib.sim.experts import driver
 from colalib.sim.rollout import evaluate
 from colalib.sim.weather import MODES
 
@@ -44,42 +47,53 @@ gate_seeds = models.validation_seeds(preset, preset.gate_episodes)
 ABLATION = SEED_SUFFIX.match(preset.name) is None
 
 # %% [markdown]
-# ## Warm start: DAgger from the mode-agnostic privileged teacher, and its gate
+# ## Warm starts: DAgger from each privileged mode expert, and their gates
 #
-# Round 0 clones the teacher's own episodes; in each later round the student drives and the teacher labels every state
-# it visits. The gate compares student and teacher on the same validation seeds in each weather: the student's crash
-# rate within 5 points of the teacher's and its mean return at least 0.9x the teacher's, with sampled actions. The
-# warm start is the fitted student with its logits divided by the temperature chosen on the temperature seeds (its
-# sampled actions spread where the fit is unsure; `colalib.learn.temperature.sharpen`), disjoint from the gate's.
+# Each expert's teacher (`dagger.expert_teacher`: the expert's target speed and curve limit with label rules two
+# camera frames can show) is distilled in the weathers its expert was chosen in (`models.ROLE_WEATHERS`). Round 0
+# clones the teacher's own episodes; in each later round the student drives and the teacher labels every state it
+# visits. The gate compares student and teacher on the same validation seeds in each weather the student is meant for
+# (`models.ROLE_MODES`): the student's crash rate within 5 points of the teacher's and its mean return at least 0.9x
+# the teacher's, with sampled actions. The warm start is the fitted student with its logits divided by the
+# temperature chosen on the temperature seeds (`colalib.learn.temperature.sharpen`), disjoint from the gate's.
 
 # %%
 # %%compute
 t0 = time.perf_counter()
-warm = models.train_warmstart(preset)
-rounds = pd.DataFrame([{"round": r["round"], "samples": r["samples"], "epochs": len(r["curve"]),
-                        **min(r["curve"], key=lambda c: c["val_loss"]),
-                        "driving_crash_rate": np.mean([e["collided"] for e in r["episodes"]]),
-                        "driving_return": np.mean([e["return"] for e in r["episodes"]])}
-                       for r in warm[2]["rounds"]]).drop(columns=["epoch"])
-results.write_csv(out / "warm_start_rounds.csv", rounds)
-temperatures = pd.DataFrame(warm[2]["temperature_rows"])
-results.write_csv(out / "warm_start_temperature.csv",
-                  temperatures.assign(chosen=temperatures["temperature"] == warm[2]["temperature"]))
-# The gate's and the standing-car episodes are kept beside the models (keyed by the student's weights, the teacher,
-# the seeds and the code), so that this stage restarted in a later session does not drive them again.
-gate_episodes, gate = competence.warm_start_gate(preset, warm[0], gate_seeds, models.dagger_config(preset),
-                                                 cache_dir=models.model_dir(preset))
+experts = models.experts(preset)
+roles = list(dict.fromkeys(models.warm_role(preset, n) for n in models.RL_MODELS))
+warm = {role: models.train_warmstart(preset, role) for role in roles}
+rounds, temperatures, gates, gate_eps = [], [], [], []
+for role, (actor, _, info) in warm.items():
+    rounds += [{"role": role, "round": r["round"], "samples": r["samples"], "epochs": len(r["curve"]),
+                **min(r["curve"], key=lambda c: c["val_loss"]),
+                "driving_crash_rate": np.mean([e["collided"] for e in r["episodes"]]),
+                "driving_return": np.mean([e["return"] for e in r["episodes"]])} for r in info["rounds"]]
+    temperatures += [{"role": role, **r, "chosen": r["temperature"] == info["temperature"]}
+                     for r in info["temperature_rows"]]
+    # The gate's and the standing-car episodes are kept beside the models (keyed by the student's weights, the
+    # teacher, the seeds and the code), so that this stage restarted in a later session does not drive them again.
+    eps, gate = competence.warm_start_gate(preset, actor, gate_seeds, models.dagger_config(preset, role),
+                                           cache_dir=models.model_dir(preset), modes=models.ROLE_MODES[role])
+    gates.append(gate.assign(role=role, teacher=experts[role]["name"]))
+    gate_eps.append(eps.assign(role=role))
+results.write_csv(out / "warm_start_rounds.csv", pd.DataFrame(rounds).drop(columns=["epoch"]))
+results.write_csv(out / "warm_start_temperature.csv", pd.DataFrame(temperatures))
+gate = pd.concat(gates, ignore_index=True)
 results.write_csv(out / "warm_start_gate.csv", gate)
-results.write_csv(out / "warm_start_gate_episodes.csv", gate_episodes)
-# The event behind the students' crashes, made certain: one car stands ahead in each episode (a record, not a gate).
+results.write_csv(out / "warm_start_gate_episodes.csv", pd.concat(gate_eps, ignore_index=True))
+# The event behind the students' crashes, made certain for the mode-agnostic student: one car stands ahead in each
+# episode (a record, not a gate).
 standing_seeds = models.standing_car_seeds(preset)
-standing_episodes, standing = competence.standing_car_table(preset, warm[0], standing_seeds,
+standing_episodes, standing = competence.standing_car_table(preset, warm["agnostic"][0], standing_seeds,
                                                             models.dagger_config(preset), steps=preset.dagger_steps,
                                                             cache_dir=models.model_dir(preset))
 results.write_csv(out / "warm_start_standing_car.csv", standing)
 results.write_csv(out / "warm_start_standing_car_episodes.csv", standing_episodes)
 t_gate = time.perf_counter() - t0
-print(f"{warm[2]['samples']} labelled states, {warm[2]['seconds']:.0f} s; temperature {warm[2]['temperature']:g}")
+for role, (_, _, info) in warm.items():
+    print(f"{role:9s} {experts[role]['name']}: {info['samples']} labelled states, {info['seconds']:.0f} s; "
+          f"temperature {info['temperature']:g}")
 
 # %%
 display(pd.read_csv(out / "warm_start_rounds.csv").round(3))
@@ -88,18 +102,18 @@ display(pd.read_csv(out / "warm_start_standing_car.csv").round(3))
 pd.read_csv(out / "warm_start_gate.csv").round(3)
 
 # %% [markdown]
-# ## RL: Algorithm 1 (theta), the specialists, the base policy and MAML
+# ## RL: Algorithm 1 (theta), the specialists, the base policy, MAML and the mode-aware policy
 #
-# Every model trains on the aligned objective; the specialists theta_c and theta_r train under each objective of
-# `preset.specialist_objectives`, and the one whose chosen snapshot returns most on the validation seeds is the
-# specialist (`colalib.learn.choice`: the choice, its measured reason and the deviation).
+# Every model trains on the aligned objective from its warm start; with more than one objective in
+# `preset.specialist_objectives` the specialists train under each, and the one whose chosen snapshot returns most on
+# the validation seeds is the specialist (`colalib.learn.choice`: the choice, its measured reason and the deviation).
 
 # %%
 # %%compute
-# Independent runs from the warm start's file: one after the other here, Ray tasks when RAY_ADDRESS is set.
+# Independent runs from the warm starts' files: one after the other here, Ray tasks when RAY_ADDRESS is set.
 runs = [(name, "aligned") for name in models.RL_MODELS if name not in choice.SPECIALISTS]
 runs += [(name, obj) for obj in preset.specialist_objectives for name in choice.SPECIALISTS]
-candidates = models.train_models(preset, runs, models.train_warmstart(preset))
+candidates = models.train_models(preset, runs)
 trained, choice_rows, specialist_objective = {}, [], {}
 for name in models.RL_MODELS:
     if name in choice.SPECIALISTS:
@@ -128,22 +142,25 @@ display(pd.read_csv(out / "objective_choice.csv").round(3))
 pd.read_csv(out / "snapshot_validation.csv").round(3)
 
 # %% [markdown]
-# ## Evaluation on paired seeds: Fig. poor and the competence table
+# ## Evaluation on paired seeds: Fig. poor, the competence table and the headroom table
 #
-# Each policy in the weathers it is judged in, the privileged scripted drivers of stage 00 (14 and 8 m/s) and two
-# reference policies (uniformly random, constant "Forward"), on the same episode seeds (horizon H). The specialists'
-# own-mode rollouts are kept: they are the data of Q_c and Q_r.
+# Each policy in the weathers it is judged in, the privileged mode experts of stage 00, the switch arm (theta_c while
+# the true label is cloudy, theta_r while rainy) and two reference policies (uniformly random, constant "Forward"),
+# on the same episode seeds (horizon H). The specialists' own-mode rollouts are kept: they are the data of Q_c and
+# Q_r.
 
 # %%
 # %%compute
 # The RL policies' episodes run in lockstep (one batched forward per step, the same episodes as PolicyAgent's:
 # colalib.learn.lockstep), except the specialists' own-mode rollouts, whose trajectories are kept.
 agents = {name: PolicyAgent(trained[name][0]) for name in models.RL_MODELS}
-agents.update({"driver_14": LaneFollower(FAST_MPS), "driver_8": LaneFollower(SLOW_MPS),
+agents.update({f"expert_{role}": driver(setting) for role, setting in experts.items()})
+agents.update({"switch": SwitchAgent(trained["theta_c"][0], trained["theta_r"][0]),
                "random": RandomAgent(N_ACTIONS), "forward": ConstantAgent(ACTION_NAMES.index("Forward"))})
-cells = [(p, m) for p in ("theta_c", "theta_r", "theta_meta", "driver_14", "driver_8", "random", "forward")
+cells = [(p, m) for p in ("theta_c", "theta_r", "theta_meta", "expert_cloudy", "expert_rainy", "random", "forward")
          for m in MODES]
-cells += [(p, "dynamic") for p in ("theta_base", "theta_maml", "random", "forward")]
+cells += [(p, "dynamic") for p in ("theta_meta", "theta_base", "theta_maml", "theta_aware", "switch",
+                                   "expert_aware", "expert_agnostic", "random", "forward")]
 rows, rollouts = [], {}
 t0 = time.perf_counter()
 for name, mode in cells:
@@ -166,7 +183,10 @@ summary = pd.DataFrame([{"policy": p, "mode": m, **stats.summarize(g["reward"]),
 results.write_csv(out / "evaluation_summary.csv", summary)
 table = competence.competence_table(episodes, seeds)
 results.write_csv(out / "competence.csv", table)
+room = headroom.headroom_table(episodes, seeds)
+results.write_csv(out / "headroom.csv", room)
 display(summary.round(2))
+display(room.round(2))
 table.round(3)
 
 # %%
@@ -207,7 +227,7 @@ from colalib.learn.objective import OBJECTIVES
 
 runs = [(name, objective) for objective in OBJECTIVES for name in choice.SPECIALISTS] if ABLATION else []
 ablation, ablation_info = [], {}
-ablated = models.train_models(preset, runs, models.train_warmstart(preset)) if runs else {}
+ablated = models.train_models(preset, runs) if runs else {}
 for (name, objective), (actor, _, info) in zip(runs, ablated.values()):
     mode = models.RL_MODELS[name]
     ablation_info[models.model_file(name, objective)] = {"key": info["key"], "seconds": info["seconds"],
@@ -271,13 +291,18 @@ t_q = time.perf_counter() - t0
 # %%
 # %%compute
 outputs = [*fig_paths, out / "learning_curves.csv", out / "learning_curves.png", out / "evaluation_episodes.csv",
-           out / "evaluation_summary.csv", out / "competence.csv", out / "warm_start_rounds.csv",
+           out / "evaluation_summary.csv", out / "competence.csv", out / "headroom.csv", out / "warm_start_rounds.csv",
            out / "warm_start_temperature.csv",
            out / "warm_start_gate.csv", out / "warm_start_gate_episodes.csv", out / "warm_start_standing_car.csv",
            out / "warm_start_standing_car_episodes.csv", out / "snapshot_validation.csv", out / "objective_choice.csv",
            *([out / "objective_ablation_episodes.csv", out / "objective_ablation.csv"] if ABLATION else [])]
+warmstarts = {role: {"key": i["key"], "seconds": i["seconds"], "samples": i["samples"], "config": i["config"],
+                      "temperature": i["temperature"], "expert": experts[role]["name"],
+                      "gate_passed": {r.mode: bool(r.passed) for r in gate[gate["role"] == role].itertuples()}}
+              for role, (_, _, i) in warm.items()}
 stage.finish({
-    "models": {n: {"key": i["key"], "trainer": i["trainer"], "objective": i["config"]["objective"],
+    "models": {n: {"key": i["key"], "trainer": i["trainer"], "warm_start": models.warm_role(preset, n),
+                   "objective": i["config"]["objective"],
                    "file": models.model_file(n, i["config"]["objective"]), "episodes": len(i["curve"]),
                    "seconds": i["seconds"], "config": i["config"], "snapshot": i.get("snapshot"),
                    "snapshot_steps": i.get("snapshot_steps")}
@@ -287,14 +312,15 @@ stage.finish({
                              f: {k: candidates[f][2].get(k) for k in ("key", "seconds", "snapshot_steps")}
                              for f in (models.model_file(n, o) for n in choice.SPECIALISTS
                                        for o in preset.specialist_objectives)}},
-    "warmstart": {"key": warm[2]["key"], "seconds": warm[2]["seconds"], "samples": warm[2]["samples"],
-                  "config": warm[2]["config"], "temperature": warm[2]["temperature"],
-                  "gate_passed": {r.mode: bool(r.passed) for r in gate.itertuples()}},
+    # "warmstart": the mode-agnostic one (the meta family's); "warmstarts": every role's, with its expert's setting.
+    **{"warmstart": warmstarts["agnostic"], "warmstarts": warmstarts, "experts": experts},
     "validation_seeds": {"warm_start_gate": gate_seeds, "snapshot_choice": models.validation_seeds(preset),
                          "objective_choice": models.validation_seeds(preset),
-                         "warm_start_temperature": warm[2]["temperature_seeds"],
+                         "warm_start_temperature": warm["agnostic"][2]["temperature_seeds"],
                          "warm_start_standing_car": standing_seeds},
     "competence": {f"{r.policy}@{r.mode}": bool(r.passed) for r in table.itertuples()},
+    "headroom": {"gate": headroom.GATE, "has_headroom": headroom.has_headroom(room),
+                 "rows": room.to_dict("records")},
     "objective_ablation": ablation_info,
     "dz": {"episodes": dz_info, "megabytes": size_mb},
     "q": {n: {"seconds": i["seconds"], "samples": i["samples"]} for n, (_, i) in q_models.items()},
@@ -318,8 +344,10 @@ print("objective choice", {f"{r.policy} {r.objective}": (round(r.validation_mean
                            for r in pd.read_csv(out / "objective_choice.csv").itertuples()})
 print("competence", {f"{r.policy}@{r.mode}": (round(r.crash_rate, 2), round(r.mean_reward, 1), r.passed)
                      for r in table.itertuples()})
-print("gate", {r.mode: (round(r.student_return, 1), round(r.teacher_return, 1), r.passed)
+print("gate", {f"{r.role}@{r.mode}": (round(r.student_return, 1), round(r.teacher_return, 1), r.passed)
                for r in pd.read_csv(out / "warm_start_gate.csv").itertuples()})
+print("headroom", {f"{r.policy} - {r.reference}@{r.mode}": (round(r.difference, 1), round(r.ci_lo, 1),
+                                                             round(r.ci_hi, 1)) for r in room.itertuples()})
 print("standing car", {r.mode: (round(r.student_crash_rate, 2), round(r.teacher_crash_rate, 2))
                        for r in pd.read_csv(out / "warm_start_standing_car.csv").itertuples()})
 for k, d in diffs.items():

@@ -6,7 +6,11 @@
 # theta_base, theta_MAML adapted on the past K steps by its training inner step, Q-mix, and the oracle (eq. CLO on
 # K-step futures rolled out from clones of the live env). The unadapted theta_meta runs beside them, so
 # "COLA - meta" shows what adaptation itself does. Every method sees the same episode seeds. Regret is against the
-# oracle over the paired episodes.
+# oracle over the paired episodes. Beside the paper's arms, three reference arms (not methods of the paper): *switch*
+# (theta_c while the true label is cloudy, theta_r while rainy: what perfect mode knowledge buys with these
+# specialists), *switch (belief)* (the same by the filter's most likely mode) and *aware* (theta_aware, a camera policy
+# distilled from the mode-aware expert, that may have learned to see the rain). The main arms run
+# `preset.cola_main_episodes` paired episodes; the oracle and MAML, the costliest, the first `preset.cola_episodes`.
 
 # %% tags=["parameters"]
 PRESET = "default"  # smoke | default | paper: the sizes are in colalib.config
@@ -20,7 +24,7 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from colalib.adapt import selection
-from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
+from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent, SwitchAgent
 from colalib.adapt.belief import BayesFilter
 from colalib.adapt.cola import COLAConfig, ExactCOLA, FastCOLA
 from colalib.learn import dz, models, qmodels
@@ -34,8 +38,10 @@ from colalib.sim.rollout import evaluate
 
 stage = notebook.open_stage(PRESET, "03_cola_vs_baselines", RECOMPUTE)
 preset, out, REUSE = stage.preset, stage.out, stage.reuse
-seeds = cola_seeds(preset)
-METHODS = ("COLA", "meta", "base", "MAML", "Q-mix", "oracle")
+seeds = cola_seeds(preset, preset.cola_main_episodes)
+METHODS = ("COLA", "meta", "base", "MAML", "Q-mix", "oracle", "switch", "switch (belief)", "aware")
+FEWER = ("oracle", "MAML")  # on the first preset.cola_episodes seeds
+method_seeds = {m: seeds[:preset.cola_episodes] if m in FEWER else seeds for m in METHODS}
 
 # %% [markdown]
 # ## COLA's fast path: precompute d_{z,t} and G_t over the horizon
@@ -46,6 +52,7 @@ mdir = models.model_dir(preset)
 theta_meta = models.load_actor_critic(preset, "theta_meta")
 meta, meta_critic, _ = theta_meta
 base, _, _ = models.load_actor_critic(preset, "theta_base")
+aware, _, _ = models.load_actor_critic(preset, "theta_aware")
 maml, maml_critic, maml_info = models.load_actor_critic(preset, "theta_maml")
 (q_c, pi_c), (q_r, pi_r) = qmodels.load_q(preset, "Q_c"), qmodels.load_q(preset, "Q_r")
 classifier = load_model(mdir / "classifier.pt")
@@ -90,11 +97,14 @@ agents = {
                        threshold=qmodels.q_config(preset).support_threshold),
     "oracle": OracleAgent(ExactCOLA(meta, None, cfg, meta_critic), rollouts=preset.oracle_rollouts,
                           replan=preset.oracle_replan),
+    "switch": SwitchAgent(pi_c, pi_r),  # the specialists theta_c, theta_r (stored with Q_c, Q_r)
+    "switch (belief)": SwitchAgent(pi_c, pi_r, by="belief", classifier=classifier, belief=BayesFilter()),
+    "aware": PolicyAgent(aware),
 }
 episodes, steps, seconds = [], [], {}
 for name in METHODS:
     t0 = time.perf_counter()
-    ep, st = evaluate(preset, "dynamic", agents[name], seeds, keep_steps=True, desc=name)
+    ep, st = evaluate(preset, "dynamic", agents[name], method_seeds[name], keep_steps=True, desc=name)
     seconds[name] = time.perf_counter() - t0
     episodes.append(ep.assign(method=name))
     steps.append(st.assign(method=name))
@@ -125,9 +135,12 @@ top = hist.sort_values("share", ascending=False).groupby("method", sort=False).h
 top[["action_name", "share"]].round(3)
 
 # %%
-by = {m: g.set_index("seed").loc[seeds, "reward"].to_numpy() for m, g in episodes.groupby("method")}
-pairs = [("COLA", m) for m in METHODS if m != "COLA"] + [("oracle", "meta")]
-paired = pd.DataFrame([{"comparison": f"{a} - {b}", **stats.paired_difference(by[a], by[b])} for a, b in pairs])
+reward = episodes.set_index(["method", "seed"])["reward"]
+pairs = [("COLA", m) for m in METHODS if m != "COLA"] + [("oracle", "meta"), ("switch", "meta"), ("aware", "meta")]
+common = {(a, b): [s for s in method_seeds[a] if s in set(method_seeds[b])] for a, b in pairs}
+paired = pd.DataFrame([{"comparison": f"{a} - {b}", "episodes": len(common[a, b]),
+                        **stats.paired_difference(reward.loc[a].loc[common[a, b]].to_numpy(),
+                                                  reward.loc[b].loc[common[a, b]].to_numpy())} for a, b in pairs])
 results.write_csv(out / "paired_differences.csv", paired)
 fig = plots.fig_compare(summary)
 fig_paths = stage.save_figure(fig, "fig_compare")
@@ -138,7 +151,8 @@ paired.round(2)
 
 # %%
 H = preset.horizon
-cum = {m: stats.cumulative_rewards(steps[steps["method"] == m], seeds, H) for m in METHODS}
+oracle_seeds = method_seeds["oracle"]  # regret is paired with the oracle's episodes
+cum = {m: stats.cumulative_rewards(steps[steps["method"] == m], oracle_seeds, H) for m in METHODS}
 reg_rows, rule_rows = [], []
 for m in METHODS:
     if m == "oracle":
@@ -166,7 +180,7 @@ stage.finish({
     "cola": vars(cfg), "step_choice": {"candidates": [list(c) for c in preset.cola_steps], "chosen": cfg.label(),
                                        "validation_seeds": val_seeds},
     "store_mb": fast.nbytes() / 1e6, "precompute_s": t_pre, "precompute_from_cache": fast.from_cache,
-    "seconds": seconds,
+    "seconds": seconds, "episodes": {m: len(method_seeds[m]) for m in METHODS},
     "oracle": {"rollouts": preset.oracle_rollouts, "replan": preset.oracle_replan}},
     seeds, outputs)
 

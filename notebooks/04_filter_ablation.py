@@ -50,8 +50,8 @@ stage.reuse_upstream("03_cola_vs_baselines", seeds, **vars(cfg))
 up_ep = pd.read_csv(results.require(PRESET, "03_cola_vs_baselines", "episodes.csv"))
 up_st = pd.read_parquet(results.require(PRESET, "03_cola_vs_baselines", "steps.parquet"))
 reused = {"filter": "Bayesian filter", "classifier": "full"}
-episodes = [up_ep[up_ep["method"] == "COLA"].drop(columns="method").assign(**reused)]
-steps = [up_st[up_st["method"] == "COLA"].drop(columns="method").assign(**reused)]
+episodes = [up_ep[(up_ep["method"] == "COLA") & up_ep["seed"].isin(seeds)].drop(columns="method").assign(**reused)]
+steps = [up_st[(up_st["method"] == "COLA") & up_st["seed"].isin(seeds)].drop(columns="method").assign(**reused)]
 for cls_name, clf in classifiers.items():
     for name in FILTERS:
         if (cls_name, name) == ("full", "Bayesian filter"):

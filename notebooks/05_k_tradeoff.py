@@ -31,7 +31,7 @@ from colalib.learn import dz, models
 from colalib.learn.classifier import load_model
 from colalib.pipeline import notebook, results
 from colalib.pipeline.seeding import cola_seeds
-from colalib.report import stats, tables
+from colalib.report import plots, stats, sweep, tables
 from colalib.sim.rollout import evaluate
 from colalib.sim.weather import WEATHERS as MODES
 
@@ -55,7 +55,8 @@ store = dz.store(preset, theta_meta, cache_episodes=1024)  # the all-parameter p
 cfg_main = selection.chosen_config(preset)  # stage 03's step rule, chosen on validation seeds
 stage.reuse_upstream("03_cola_vs_baselines", seeds, **vars(cfg_main))
 up = pd.read_csv(results.require(PRESET, "03_cola_vs_baselines", "episodes.csv"))
-reused = up[up["method"] == "COLA"].drop(columns="method").assign(K=preset.cola_K, mode="dynamic", source="03")
+reused = up[(up["method"] == "COLA") & up["seed"].isin(seeds)].drop(columns="method").assign(
+    K=preset.cola_K, mode="dynamic", source="03")
 print(f"reused {len(reused)} K={preset.cola_K} dynamic episodes from stage 03")
 
 # %% [markdown]
@@ -167,11 +168,13 @@ display(Markdown(f"Horizon {preset.all_params_horizon}, {preset.all_params_episo
 ap.round(4)
 
 # %% [markdown]
-# ## Sensitivity to the step sizes
+# ## The step sweep: how far adaptation moves the policy, and what it does
 #
-# COLA's step rule was chosen on validation seeds (stage 03); here every candidate, and step 0 (alpha = 0: theta_meta
-# itself), runs on the evaluation seeds, so a reader sees where adaptation helps and where it hurts (the fast path's
-# stored d_{z,t} and G_t do not depend on the step, only its size does). The MAML baseline's online step alpha is its
+# COLA's step rule was chosen on validation seeds (stage 03) from these candidates; here every candidate, and step 0
+# (alpha = 0: theta_meta itself), runs on the evaluation seeds, so a reader sees how far each step moves the policy
+# and where adaptation helps or hurts (the fast path's stored d_{z,t} and G_t do not depend on the step, only its
+# size does). Per step: the mean over the visited states of KL(pi(.|s_t; theta_t) || pi(.|s_t; theta)), the mean
+# speed and its paired difference to theta_meta's, and the return. The MAML baseline's online step alpha is its
 # meta-training value; other alphas (alpha = 0 is theta_MAML without online adaptation) run beside it. The main
 # results use the row marked "(main)".
 
@@ -179,17 +182,28 @@ ap.round(4)
 # %%compute
 maml, maml_critic, maml_info = models.load_actor_critic(preset, "theta_maml")
 alpha0 = maml_info["config"]["maml_alpha"]
+up_steps = pd.read_parquet(results.require(PRESET, "03_cola_vs_baselines", "steps.parquet"))
+
+
+def with_kl(ep, st):
+    """An episode table with each episode's mean per-step KL(adapted || meta) from its step records."""
+    return ep.merge(st.groupby("seed", as_index=False)["kl"].mean().rename(columns={"kl": "mean_kl"}), on="seed")
+
+
 main_dyn = episodes[(episodes["K"] == preset.cola_K) & (episodes["mode"] == "dynamic")]
-sens = [main_dyn.assign(method="COLA", setting=f"{cfg_main.label()} (main)")]
+main_steps = up_steps[(up_steps["method"] == "COLA") & up_steps["seed"].isin(seeds)]
+sens = [with_kl(main_dyn, main_steps).assign(method="COLA", setting=f"{cfg_main.label()} (main)")]
 for rule, size in [("fixed", 0.0), *preset.cola_steps]:
     cola_d = copy.copy(fast_by_K[preset.cola_K])
     cola_d.cfg = selection.candidate_config(cfg_main, rule, size)
     if cola_d.cfg == cfg_main:
         continue  # the main run, read from stage 03
     setting = cola_d.cfg.label() + (" (= theta_meta)" if rule == "fixed" and size == 0 else "")
-    ep, _ = evaluate(preset, "dynamic", COLAAgent(cola_d, classifier, BayesFilter()), seeds, desc=setting)
-    sens.append(ep.assign(method="COLA", setting=setting))
-sens.append(up[up["method"] == "MAML"].drop(columns="method").assign(method="MAML", setting=f"alpha={alpha0} (main)"))
+    ep, st = evaluate(preset, "dynamic", COLAAgent(cola_d, classifier, BayesFilter()), seeds, keep_steps=True,
+                      desc=setting)
+    sens.append(with_kl(ep, st).assign(method="COLA", setting=setting))
+sens.append(up[(up["method"] == "MAML") & up["seed"].isin(seeds)].drop(columns="method").assign(
+    method="MAML", setting=f"alpha={alpha0} (main)"))
 for alpha in preset.sens_maml_alpha:  # the main alpha's episodes are stage 03's MAML run
     agent = MAMLAgent.from_info(maml, maml_critic, maml_info, K=preset.cola_K)
     agent.alpha = alpha
@@ -199,15 +213,15 @@ results.write_csv(out / "sensitivity_episodes.csv", pd.concat(sens, ignore_index
 
 # %%
 sens = pd.read_csv(out / "sensitivity_episodes.csv")
-sens_summary = pd.DataFrame([{"method": m, "setting": s, **stats.summarize(g["reward"]),
-                              "mean_speed": g["mean_speed"].mean(), "crash_rate": g["collided"].mean()}
-                             for (m, s), g in sens.groupby(["method", "setting"], sort=False)])
+sens_summary = sweep.sweep_table(sens, seeds)
 results.write_csv(out / "sensitivity.csv", sens_summary)
-sens_summary.round(2)
+fig = plots.fig_step_sweep(sens_summary[sens_summary["method"] == "COLA"])
+sweep_paths = stage.save_figure(fig, "fig_step_sweep")
+sens_summary.round(3)
 
 # %%
 # %%compute
-outputs = [*tab_paths, out / "episodes.csv", out / "summary.csv", out / "paired_differences.csv",
+outputs = [*tab_paths, *sweep_paths, out / "episodes.csv", out / "summary.csv", out / "paired_differences.csv",
            out / "params_episodes.csv", out / "params_cost.csv", out / "sensitivity_episodes.csv",
            out / "sensitivity.csv", out / "cola_speed.csv"]
 stage.finish({
@@ -225,6 +239,7 @@ for row in summary.itertuples():
 for row in ap.itertuples():
     print(row.variant, "reward", round(row.reward_mean, 1))
 for row in sens_summary.itertuples():
-    print(row.method, row.setting, "reward", round(row.mean, 1))
+    print(row.method, row.setting, "reward", round(row.mean, 1), "speed", round(row.mean_speed, 3), "KL",
+          f"{row.mean_kl:.3g}")
 for m in MODES:
     print("COLA", m, "speed", round(speed_rows[m]["mean"], 2))

@@ -50,15 +50,19 @@ def test_a_model_without_validation_rows_or_candidates_names_the_fix():
 
 def test_the_preset_checks_its_candidate_objectives():
     preset = get_preset("default")
-    assert preset.specialist_objectives == ("aligned", "clip")
+    assert preset.specialist_objectives == ("aligned",)  # one candidate: the second measured nothing (config.py)
     assert "specialist_objectives" in MODEL_INDEPENDENT_FIELDS  # no model's key holds which one is kept
     with pytest.raises(ValueError, match="distinct names from \\('aligned', 'clip', 'sign'\\), got \\('raw',\\)"):
         dataclasses.replace(preset, specialist_objectives=("raw",))
     with pytest.raises(ValueError, match="distinct names"):
         dataclasses.replace(preset, specialist_objectives=("clip", "clip"))
     with pytest.raises(ValueError, match="need trainer 'a2c'"):
-        dataclasses.replace(preset, trainer="a3c")
-    assert dataclasses.replace(preset, trainer="a3c", specialist_objectives=("aligned",)).trainer == "a3c"
+        dataclasses.replace(preset, trainer="a3c", specialist_objectives=("aligned", "clip"))
+    assert dataclasses.replace(preset, trainer="a3c").trainer == "a3c"
+    with pytest.raises(ValueError, match="unknown teachers 'mine'"):
+        dataclasses.replace(preset, teachers="mine")
+    with pytest.raises(ValueError, match="cola_main_episodes \(5\) must be >= cola_episodes \(20\)"):
+        dataclasses.replace(preset, cola_main_episodes=5)
 
 
 def test_the_presets_objective_names_are_the_trainers():

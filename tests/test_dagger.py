@@ -296,8 +296,8 @@ def test_hazard_agent_meets_a_standing_car_and_standing_car_table_pairs_seeds():
 
 
 def test_competence_table_applies_each_bar_by_hand():
-    """Synthetic paired episodes: theta_c passes (no crash, 0.95x the better driver), theta_r fails on crashes
-    (2 of 4 > 10 %), theta_meta passes in cloudy (above random and Forward on every seed) and fails in rain (its
+    """Synthetic paired episodes: theta_c passes (no crash, 0.95x its own mode's expert; the rain expert, whose
+    synthetic cloudy return is higher, is not its reference), theta_r fails on crashes (2 of 4 > 10 %), theta_meta passes in cloudy (above random and Forward on every seed) and fails in rain (its
     paired difference to random straddles 0); a bar with a policy not evaluated is left out."""
     import pandas as pd
 
@@ -311,8 +311,8 @@ def test_competence_table_applies_each_bar_by_hand():
                      "mean_speed": 0.5} for s, r, c in zip(seeds, rewards, crashes))
 
     for mode in ("cloudy", "rainy"):
-        add("driver_14", mode, [100, 100, 100, 100] if mode == "cloudy" else [10, 10, 10, 10])
-        add("driver_8", mode, [80, 80, 80, 80])
+        add("expert_cloudy", mode, [100, 100, 100, 100] if mode == "cloudy" else [10, 10, 10, 10])
+        add("expert_rainy", mode, [80, 80, 80, 80] if mode == "rainy" else [150, 150, 150, 150])
         add("random", mode, [-50, -40, -30, -20])
         add("forward", mode, [-200, -200, -200, -200])
     add("theta_c", "cloudy", [95, 95, 95, 95])
@@ -323,9 +323,10 @@ def test_competence_table_applies_each_bar_by_hand():
     assert sorted(table.index) == [("theta_c", "cloudy"), ("theta_meta", "cloudy"), ("theta_meta", "rainy"),
                                    ("theta_r", "rainy")]
     c = table.loc[("theta_c", "cloudy")]
-    assert c["passed"] and c["reference"] == "driver_14" and c["ratio"] == pytest.approx(0.95)
+    assert c["passed"] and c["reference"] == "expert_cloudy" and c["ratio"] == pytest.approx(0.95)
     r = table.loc[("theta_r", "rainy")]
-    assert not r["passed"] and r["crash_rate"] == 0.5 and r["reference"] == "driver_8"
+    assert not r["passed"] and r["crash_rate"] == 0.5 and r["reference"] == "expert_rainy"
+    assert r["ratio"] == pytest.approx(90 / 80)
     assert table.loc[("theta_meta", "cloudy"), "passed"]
     m = table.loc[("theta_meta", "rainy")]
     assert not m["passed"] and m["reference"] == "random" and m["difference_ci_lo"] <= 0 < m["difference_ci_hi"]

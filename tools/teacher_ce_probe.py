@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     from colalib.pipeline import results
     from colalib.pipeline.config import get_preset
     from colalib.report import stats
-    from colalib.report.competence import DRIVER_RATIO
+    from colalib.report.competence import EXPERT_RATIO as DRIVER_RATIO
     from colalib.sim.drivers import FAST_MPS, SLOW_MPS, LaneFollower
     from colalib.sim.rollout import evaluate
 

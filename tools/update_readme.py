@@ -18,9 +18,11 @@ from docgen.common import ROOT, write_blocks  # noqa: E402
 
 DOCUMENTS = {
     "README.md": {"costs": headline.block_costs, "headline": headline.block_headline,
-                  "premise": policies.block_premise, "status": pipeline_doc.block_status},
+                  "premise": policies.block_premise, "headroom": policies.block_headroom,
+                  "status": pipeline_doc.block_status},
     "docs/world.md": {"premise": policies.block_premise, "mode-check": policies.block_mode_check},
-    "docs/policies.md": {"policies": policies.block_policies, "seed-competence": policies.block_seed_competence},
+    "docs/policies.md": {"policies": policies.block_policies, "seed-competence": policies.block_seed_competence,
+                         "headroom": policies.block_headroom},
     "docs/cola.md": {"cola-step": cola.block_cola_step, "cola": cola.block_cola, "maml-probe": cola.block_maml_probe,
                      "oracle-probe": cola.block_oracle_probe, "k-tradeoff": cola.block_k_tradeoff,
                      "speed": cola.block_speed},

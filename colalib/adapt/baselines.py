@@ -11,6 +11,9 @@ step, as in Algorithm 2), and ``observe(reward)`` after the env's step. ``trace`
 - ``MAMLAgent``: theta_MAML adapted at every step by its meta-training inner step (``colalib.learn.maml.adapt``) on
   the PAST K transitions it experienced, with critic advantages.
 - ``QMixAgent``: a_t = argmax_a sum_z b_t(z) Q_z(s_t, a), over the actions the specialists support (BCQ).
+- ``SwitchAgent`` (a reference arm beyond the paper): the specialist of the current mode, pi_c while it is cloudy and
+  pi_r while rainy, by the true label (what perfect mode knowledge buys with these specialists) or by the filter's
+  most likely mode.
 - ``OracleAgent``: eq. (CLO) solved with K-step futures rolled out from clones of the live env (true weather,
   true traffic) with the meta policy; the same linear/quadratic solve as COLA, on real instead of stored
   segments. Sample size ``rollouts`` futures per solve; to save cost it re-solves every ``replan`` steps and
@@ -50,11 +53,45 @@ class COLAAgent(PolicyAgent):
 
     def act(self, obs, info=None) -> int:
         a = self.cola.act(obs, self.gen)  # pi(.|s_t; theta_t)
+        kl = self.cola.last_kl  # KL(pi(.|s_t; theta_t) || pi(.|s_t; theta))
         b = self.belief.update(self.classifier.predict_proba(obs[3:]))
         diag = self.cola.step(self.t, b)  # theta_{t+1}
-        self.trace.append({"belief": float(b[1]), **diag})
+        self.trace.append({"belief": float(b[1]), "kl": kl, **diag})
         self.t += 1
         return a
+
+
+class SwitchAgent(PolicyAgent):
+    """a_t ~ pi_z(.|s_t) with z the mode at t: ``by = "label"`` reads the true label of the current state
+    (``info["label"]``, privileged), ``by = "belief"`` the Bayesian filter's most likely mode (``classifier`` ->
+    ``belief``, as COLA reads it; rainy when b_t(z_r) > 0.5). One generator, seeded with the episode seed, draws
+    every action, whichever specialist acts."""
+
+    BY = ("label", "belief")
+
+    def __init__(self, pi_c: Actor, pi_r: Actor, by: str = "label", classifier=None, belief=None):
+        if by not in self.BY:
+            raise ValueError(f"by={by!r}: use one of {self.BY}")
+        if by == "belief" and (classifier is None or belief is None):
+            raise ValueError("by='belief' needs the classifier and a belief (e.g. BayesFilter())")
+        self.actors = (copy.deepcopy(pi_c).eval(), copy.deepcopy(pi_r).eval())
+        self.by, self.classifier, self.belief = by, classifier, belief
+
+    def reset(self, seed: int, env=None) -> None:
+        super().reset(seed, env)
+        if self.belief is not None:
+            self.belief.reset()
+
+    def act(self, obs, info=None) -> int:
+        if self.by == "label":
+            if info is None or "label" not in info:
+                raise ValueError("SwitchAgent(by='label') needs the env's info with the state's 'label'")
+            z, record = int(info["label"]), {}
+        else:
+            b = self.belief.update(self.classifier.predict_proba(obs[3:]))
+            z, record = int(b[1] > 0.5), {"belief": float(b[1])}
+        self.trace.append({**record, "mode": z})
+        return sample_action(self.actors[z], obs, self.gen)
 
 
 class QMixAgent(PolicyAgent):

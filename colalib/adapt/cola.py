@@ -52,7 +52,7 @@ import torch
 
 from colalib.adapt import trpo
 from colalib.learn.actor_critic import n_step_returns
-from colalib.learn.nets import Actor, Critic, preprocess, sample_action
+from colalib.learn.nets import Actor, Critic, preprocess
 from colalib.sim.weather import MODES  # belief index 0 = z_c, 1 = z_r
 
 ESTIMATORS = ("critic", "reinforce")
@@ -282,9 +282,20 @@ class COLABase:
     def _apply(self, delta: torch.Tensor | None) -> None:
         trpo.set_flat(self.adapt, self.theta if delta is None else self.theta + delta)
 
+    @torch.no_grad()
     def act(self, obs, generator: torch.Generator | None = None) -> int:
-        """a ~ pi(.|s_t; theta_t)."""
-        return sample_action(self.actor, obs, generator)
+        """a ~ pi(.|s_t; theta_t) (the draw of ``sample_action``), and ``last_kl`` = KL(pi(.|s_t; theta_t) ||
+        pi(.|s_t; theta)): how far adaptation has moved the action distribution at this state (head-only: one trunk
+        forward serves both, the trunk being theta's; the KL in float64, as a small KL from float32
+        log-probabilities loses ~1e-4 of itself)."""
+        x = preprocess(obs)
+        if self.cfg.params == "head":
+            features = self.actor.trunk(x)
+            logits, meta_logits = self.actor.head(features), self.meta.head(features)
+        else:
+            logits, meta_logits = self.actor(x), self.meta(x)
+        self.last_kl = float(trpo.categorical_kl(logits[0].double(), meta_logits[0].double()))
+        return int(torch.multinomial(torch.softmax(logits[0], 0), 1, generator=generator))
 
 
 class ExactCOLA(COLABase):

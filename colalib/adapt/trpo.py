@@ -120,6 +120,13 @@ def mean_kl(module: nn.Module, obs: torch.Tensor, old_logits: torch.Tensor) -> t
     return (logp_old.exp() * (logp_old - logp)).sum(-1).mean()
 
 
+def categorical_kl(p_logits: torch.Tensor, q_logits: torch.Tensor) -> torch.Tensor:
+    """KL(p || q) = sum_a p(a) (log p(a) - log q(a)) of the categorical distributions with these logits, per row
+    (..., A) -> (...)."""
+    logp, logq = torch.log_softmax(p_logits, -1), torch.log_softmax(q_logits, -1)
+    return (logp.exp() * (logp - logq)).sum(-1)
+
+
 def kl_fisher_vector_product(module: nn.Module, params: dict[str, torch.Tensor], obs: torch.Tensor,
                              v: torch.Tensor, damping: float = 0.0) -> torch.Tensor:
     """Reference: d/dtheta [ (d KL / d theta) . v ] at theta' = theta (double backprop), plus damping."""

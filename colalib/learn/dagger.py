@@ -7,16 +7,17 @@ mistakes lead to (closing fast on a car, drifting out of the lane), which the te
 
 Design choices, each from what a throw-away prototype measured (see the policy issue):
 
-- **One teacher in every weather** (``TEACHER_MPS``, the lane follower at one target speed) **that cruises on its
-  feed-forward throttle** (``TEACHER_CRUISE_GAIN = 0``): the labels are then a function of what the camera shows.
-  With stage 00's speed feedback (0.5 per m/s of speed error) most free-road throttle labels said "a little faster
+- **Teachers that cruise on their feed-forward throttle** (``TEACHER_CRUISE_GAIN = 0``; measured with the first
+  teacher, ``TEACHER_MPS``: one target speed in every weather): the labels are then a function of what the camera
+  shows. With stage 00's speed feedback (0.5 per m/s of speed error) most free-road throttle labels said "a little faster
   or slower than 10 m/s", which two 84 x 84 frames show poorly (in fog hardly at all): a student trained on them
   (30 validation seeds) drove at 0.79 / 0.20 of full speed vs the teacher's 0.85 in cloudy / rainy weather, its
   expected throttle 0.09 where the teacher's labels averaged 0.61. The feed-forward throttle alone settles at the
   target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
-  and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. The
-  teacher is mode-agnostic, so whatever separates theta_c from theta_r comes from RL. It drives at 13 m/s (not
-  11), speeds up after a slowdown (``TEACHER_UP_GAIN``) and slows for arcs below the wet grip (``TEACHER_CURVE_ACCEL``).
+  and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. Every
+  teacher now is a mode expert with these label rules (``expert_teacher``; which model learns from which:
+  ``colalib.learn.models.WARM_STARTS``): from one mode-agnostic teacher RL never separated theta_c from theta_r.
+  ``default_teacher`` drives at 13 m/s (not 11), speeds up after a slowdown (``TEACHER_UP_GAIN``) and slows for arcs below the wet grip (``TEACHER_CURVE_ACCEL``).
 - **Throttle labels that leave RL something to explore** (``TEACHER_DITHER``, ``LaneFollower.dither``). With
   nearest rounding, the 10 m/s teacher's free-road command (feed-forward throttle 0.5) is always Bear Forward, and
   no label ever has a throttle above 0.5 on a free road, so the student gives the faster actions no mass: over a
@@ -168,10 +169,20 @@ def default_teacher() -> LaneFollower:
                         dither=TEACHER_DITHER, up_gain=TEACHER_UP_GAIN, curve_accel=TEACHER_CURVE_ACCEL)
 
 
+def expert_teacher(setting: dict) -> LaneFollower:
+    """The DAgger teacher of a mode expert (``colalib.sim.experts``: a target speed and a curve limit): the expert's
+    setting with the label rules of ``default_teacher`` (feed-forward cruise, dithered throttle, one-sided speed
+    feedback, time gap), whose labels two camera frames can show (module docstring)."""
+    kw = {k: v for k, v in setting.items() if k != "name"}
+    return replace(default_teacher(), **{"curve_accel": 0.0, **kw})
+
+
 @dataclass
 class DaggerConfig:
     episodes_per_mode: int = 8
-    """Episodes per round in each of cloudy, rainy and dynamic weather."""
+    """Episodes per round in each weather of ``weathers``."""
+    weathers: tuple[str, ...] = ("cloudy", "rainy", "dynamic")
+    """The weathers the data is recorded in (the mode-agnostic teacher's: all three; a mode expert's: its own)."""
     steps: int = 400
     """Steps per recorded episode (an episode also ends at a crash)."""
     rounds: int = 3
@@ -207,6 +218,12 @@ class DaggerConfig:
     augment: int = 0
     """Random shift of each training image by up to this many pixels (the same for both frames; 0: none)."""
     seed: int = 0
+
+    def __post_init__(self):
+        from colalib.sim.weather import WEATHERS
+
+        if not self.weathers or any(w not in WEATHERS for w in self.weathers):
+            raise ValueError(f"weathers={self.weathers!r}: use a non-empty tuple of {WEATHERS}")
 
 
 DATA_KEYS = ("obs", "label", "following", "val")
@@ -268,14 +285,15 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
 
 
 def record_round(preset, cfg: DaggerConfig, round_index: int, student: Actor | None, n_jobs: int = 2) -> dict:
-    """One round's data from ``episodes_per_mode`` episodes in each weather (joblib processes)."""
+    """One round's data from ``episodes_per_mode`` episodes in each weather of ``cfg.weathers`` (joblib processes; a
+    weather's seeds are the same whichever others are recorded beside it)."""
     from joblib import Parallel, delayed
 
     from colalib.pipeline.seeding import spawn_seeds
     from colalib.sim.weather import WEATHERS
 
     beta = 1.0 if student is None else cfg.beta0 ** round_index
-    jobs = [(mode, seed) for m, mode in enumerate(WEATHERS)
+    jobs = [(mode, seed) for m, mode in enumerate(WEATHERS) if mode in cfg.weathers
             for seed in spawn_seeds(cfg.seed, cfg.episodes_per_mode, 11, round_index, m)]
     perturb = (cfg.perturb, cfg.perturb_steps, reckless(cfg)) if cfg.perturb > 0 else None
     hazard = Hazard(cfg.hazard, cfg.steps, cfg.hazard_hold) if cfg.hazard > 0 else None

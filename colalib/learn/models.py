@@ -2,17 +2,28 @@
 
 Order and warm starts (each documented in the module that trains it):
 
-1. ``warmstart``   the privileged scripted teacher distilled into the camera actor by DAgger
-   (``colalib.learn.dagger``); stage 01's notebook gates it against the teacher on validation seeds;
-2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a2c`` mode ``meta``), from the warm start;
-3. ``theta_c``, ``theta_r``  actor-critic in the stationary cloudy / rainy mode (the specialists of Fig. poor),
-   each trained under every objective of ``preset.specialist_objectives`` (files ``<name>_<objective>.pt``); stage
-   01 keeps the one chosen on the validation seeds (``colalib.learn.choice``, which this module does not import);
-4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy);
-5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a2c`` mode ``maml``);
-6. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.learn.dz.record``);
-7. ``Q_c``, ``Q_r``  Q functions of theta_c / theta_r on their own rollouts (``colalib.learn.qlearning``, cached by
+1. the warm starts: each privileged mode expert of ``colalib.sim.experts`` (chosen on its validation seeds, the
+   choice shared with stage 00) distilled into the camera actor by DAgger (``colalib.learn.dagger``) in the weathers
+   it is chosen in (``ROLE_WEATHERS``), and gated against its teacher on validation seeds by stage 01's notebook:
+   ``warmstart`` (the best mode-agnostic rule), ``warmstart_cloudy``, ``warmstart_rainy``, ``warmstart_aware``;
+2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a2c`` mode ``meta``), from the mode-agnostic warm start;
+3. ``theta_c``, ``theta_r``  actor-critic in the stationary cloudy / rainy mode (the specialists of Fig. poor), each
+   from its own mode's expert (``WARM_STARTS``), trained under every objective of ``preset.specialist_objectives``
+   (files ``<name>_<objective>.pt`` beyond the first); stage 01 keeps the one chosen on the validation seeds
+   (``colalib.learn.choice``, which this module does not import);
+4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy), from the mode-agnostic warm start;
+5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a2c`` mode ``maml``), from the mode-agnostic warm start;
+6. ``theta_aware`` (beyond the paper) actor-critic under dynamic weather from the mode-aware expert's warm start: a
+   camera policy that may learn to see the rain, the reference arm of stage 03;
+7. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.learn.dz.record``);
+8. ``Q_c``, ``Q_r``  Q functions of theta_c / theta_r on their own rollouts (``colalib.learn.qlearning``, cached by
    ``colalib.learn.qmodels``).
+
+Why each specialist starts from its own mode's expert: from one mode-agnostic teacher, RL with the KL term kept
+every policy near it (in the shipped runs before 2026-12-24 theta_c, theta_r and theta_meta drove within 0.02 of
+each other's speed in both weathers), so there was nothing for adaptation to recover. The meta family keeps the
+mode-agnostic start (the rule that is safe everywhere, not the best in either mode): the start the paper's meta
+learning assumes. ``Preset.teachers = "one"`` starts every model from the mode-agnostic warm start instead.
 
 RL runs 2 to 5 use the synchronous trainer (``colalib.learn.a2c``, ``preset.trainer = "a2c"``) on the aligned
 training objective (``colalib.learn.objective``), each from a copy of the warm start: first the critic alone learns
@@ -74,7 +85,17 @@ from colalib.learn.nets import Actor, Critic
 from colalib.pipeline import results
 
 RL_MODELS = {"theta_meta": "meta", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "dynamic",
-             "theta_maml": "maml"}
+             "theta_maml": "maml", "theta_aware": "dynamic"}
+WARM_STARTS = {"theta_meta": "agnostic", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "agnostic",
+               "theta_maml": "agnostic", "theta_aware": "aware"}
+"""The expert (``colalib.sim.experts.ROLES``) whose warm start each RL model starts from (``Preset.teachers =
+"experts"``)."""
+ROLE_WEATHERS = {"cloudy": ("cloudy",), "rainy": ("rainy",), "aware": ("dynamic",),
+                 "agnostic": ("cloudy", "rainy", "dynamic")}
+"""The weathers each expert's DAgger data is recorded in: the one it is chosen in; the mode-agnostic rule, which
+every model of the meta family starts from, in all three."""
+ROLE_MODES = {"cloudy": ("cloudy",), "rainy": ("rainy",), "aware": ("dynamic",), "agnostic": ("cloudy", "rainy")}
+"""The weathers each warm start's temperature is chosen and its gate is run in."""
 FINE_TUNE_LR = (1e-5, 1e-6)
 """The legacy A3C option's learning rates (the paper's schedule from its second stage)."""
 
@@ -142,9 +163,38 @@ def load_actor_critic(preset, name: str) -> tuple[Actor, Critic, dict]:
     return actor.eval(), critic.eval(), state["info"]
 
 
-def dagger_config(preset) -> dagger.DaggerConfig:
+def experts(preset) -> dict[str, dict]:
+    """The mode experts' settings (``colalib.sim.experts.chosen_experts``, shared with stage 00 through this
+    folder)."""
+    from colalib.sim.experts import chosen_experts
+
+    return chosen_experts(preset, model_dir(preset))[0]
+
+
+def warm_role(preset, name: str) -> str:
+    """The expert whose warm start the RL model ``name`` starts from."""
+    _check_name(name)
+    return WARM_STARTS[name] if preset.teachers == "experts" else "agnostic"
+
+
+def _check_role(role: str) -> None:
+    if role not in ROLE_WEATHERS:
+        raise ValueError(f"unknown expert role {role!r}; one of {sorted(ROLE_WEATHERS)}")
+
+
+def warm_file(role: str, kind: str = "warmstart") -> str:
+    """The file stem of a role's warm start (``kind = "warmstart"``) or fitted student (``"dagger_student"``): the
+    mode-agnostic one's without a suffix."""
+    _check_role(role)
+    return kind if role == "agnostic" else f"{kind}_{role}"
+
+
+def dagger_config(preset, role: str = "agnostic") -> dagger.DaggerConfig:
+    """DAgger from the ``role`` expert's teacher (``dagger.expert_teacher``) in its ``ROLE_WEATHERS``."""
+    _check_role(role)
     return dagger.DaggerConfig(episodes_per_mode=preset.dagger_episodes, steps=preset.dagger_steps,
-                               rounds=preset.dagger_rounds, max_epochs=preset.dagger_max_epochs, seed=preset.seed)
+                               rounds=preset.dagger_rounds, max_epochs=preset.dagger_max_epochs, seed=preset.seed,
+                               weathers=ROLE_WEATHERS[role], teacher=dagger.expert_teacher(experts(preset)[role]))
 
 
 def validation_seeds(preset, n: int | None = None) -> list[int]:
@@ -195,26 +245,26 @@ def standing_car_seeds(preset, n: int | None = None) -> list[int]:
     return spawn_seeds(preset.seed, preset.gate_episodes if n is None else n, 15)
 
 
-def student_key(preset) -> str:
-    """The key of the fitted DAgger student: the code of ``dagger`` (and what it imports), its configuration and the
-    env's preset fields (``dagger`` reads the preset only through ``make_env``; the temperature and later choices
-    are not in it). Computed without loading or training anything."""
+def student_key(preset, role: str = "agnostic") -> str:
+    """The key of a role's fitted DAgger student: the code of ``dagger`` (and what it imports), its configuration
+    (the teacher's settings in it) and the env's preset fields (``dagger`` reads the preset only through
+    ``make_env``; the temperature and later choices are not in it). Computed without loading or training anything."""
     from colalib.sim.env import PRESET_FIELDS
 
-    return model_key(preset, "student", (dagger.__name__,), dataclasses.asdict(dagger_config(preset)),
-                     fields=PRESET_FIELDS)
+    return model_key(preset, warm_file(role, "dagger_student"), (dagger.__name__,),
+                     dataclasses.asdict(dagger_config(preset, role)), fields=PRESET_FIELDS)
 
 
-def train_student(preset, progress: bool = True) -> tuple[Actor, dict]:
-    """The fitted DAgger student (trained or loaded from ``dagger_student.pt``) and its info (rounds, samples,
-    seconds, config, key)."""
-    key, path = student_key(preset), model_dir(preset) / "dagger_student.pt"
+def train_student(preset, role: str = "agnostic", progress: bool = True) -> tuple[Actor, dict]:
+    """A role's fitted DAgger student (trained or loaded from ``dagger_student[_<role>].pt``) and its info (rounds,
+    samples, seconds, config, key)."""
+    key, path = student_key(preset, role), model_dir(preset) / f"{warm_file(role, 'dagger_student')}.pt"
     state = load(path, key)
     if state is None:
         t0 = time.perf_counter()
-        cfg = dagger_config(preset)
+        cfg = dagger_config(preset, role)
         actor, record = dagger.train(preset, cfg, progress=progress)
-        info = {"key": key, "rounds": record["rounds"], "samples": record["rounds"][-1]["samples"],
+        info = {"key": key, "role": role, "rounds": record["rounds"], "samples": record["rounds"][-1]["samples"],
                 "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
         save(path, key, info, actor=actor)
         state = load(path, key)
@@ -223,27 +273,32 @@ def train_student(preset, progress: bool = True) -> tuple[Actor, dict]:
     return actor.eval(), state["info"]
 
 
-def train_warmstart(preset, progress: bool = True) -> tuple[Actor, Critic, dict]:
-    """The warm start: the DAgger student (``train_student``) sharpened by the temperature chosen on the temperature
-    seeds (``sharpening.choose_temperature`` over ``preset.warm_temperatures``). The critic in the file is an untrained
-    one of the run's seed: each RL run fits its own critic first. Its info adds ``temperature`` and
-    ``temperature_rows`` (every candidate's validation numbers) to the student's. A current ``warmstart.pt`` is
-    used as it is: the student is neither loaded nor trained (``student_key``)."""
-    seeds = temperature_seeds(preset)
-    key = model_key(preset, "warmstart", (dagger.__name__, sharpening.__name__), student_key(preset),
-                    list(preset.warm_temperatures), seeds)
-    path = model_dir(preset) / "warmstart.pt"
+def warmstart_key(preset, role: str = "agnostic") -> str:
+    """The key of a role's warm start (its student's key, the candidate temperatures and their seeds), computed
+    without loading or training anything."""
+    return model_key(preset, warm_file(role), (dagger.__name__, sharpening.__name__), student_key(preset, role),
+                     list(preset.warm_temperatures), temperature_seeds(preset), list(ROLE_MODES[role]))
+
+
+def train_warmstart(preset, role: str = "agnostic", progress: bool = True) -> tuple[Actor, Critic, dict]:
+    """A role's warm start: its DAgger student (``train_student``) sharpened by the temperature chosen on the
+    temperature seeds in ``ROLE_MODES[role]`` (``sharpening.choose_temperature`` over ``preset.warm_temperatures``).
+    The critic in the file is an untrained one of the run's seed: each RL run fits its own critic first. Its info
+    adds ``temperature`` and ``temperature_rows`` (every candidate's validation numbers) to the student's. A current
+    warm-start file is used as it is: the student is neither loaded nor trained (``student_key``)."""
+    seeds, key = temperature_seeds(preset), warmstart_key(preset, role)
+    path = model_dir(preset) / f"{warm_file(role)}.pt"
     if load(path, key) is None:
-        student, sinfo = train_student(preset, progress)
+        student, sinfo = train_student(preset, role, progress)
         t0 = time.perf_counter()
         temperature, rows = sharpening.choose_temperature(preset, student, preset.warm_temperatures, seeds,
-                                                      progress=progress)
+                                                          modes=ROLE_MODES[role], progress=progress)
         torch.manual_seed(preset.seed)
         info = {**sinfo, "key": key, "student_key": sinfo["key"], "temperature": temperature,
                 "temperature_rows": rows, "temperature_seeds": seeds,
                 "seconds_temperature": time.perf_counter() - t0}
         save(path, key, info, actor=sharpening.sharpen(student, temperature), critic=Critic())
-    return load_actor_critic(preset, "warmstart")
+    return load_actor_critic(preset, warm_file(role))
 
 
 def model_modes(name: str) -> tuple[str, ...]:
@@ -349,29 +404,40 @@ def rl_job(preset, name: str, objective: str, init_actor: dict, init_critic: dic
     return half(actor_state), half(critic_state), info
 
 
-def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic, dict], progress: bool = True,
-                 backend: str | None = None) -> dict:
-    """Train (or load) RL models, each ``(name, objective)`` from the same warm start ``init``; returns file stem ->
-    (actor, critic, info). The runs that are not cached are independent jobs (``pipeline.parallel.run_jobs``): one
-    after the other here, or Ray tasks when ``RAY_ADDRESS`` is set (``backend``), with the same weights."""
+def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic, dict] | None = None,
+                 progress: bool = True, backend: str | None = None) -> dict:
+    """Train (or load) RL models, each ``(name, objective)`` from its warm start (``warm_role``), or every one from
+    ``init`` (actor, critic, info with its ``key``: a probe's or a test's start); returns file stem -> (actor,
+    critic, info). The runs that are not cached are independent jobs (``pipeline.parallel.run_jobs``): one after the
+    other here, or Ray tasks when ``RAY_ADDRESS`` is set (``backend``), with the same weights. A warm start is loaded
+    (or trained) only when a run from it is not cached."""
     from colalib.pipeline.parallel import default_backend, run_jobs
 
     for name, _ in runs:
         _check_name(name)
     backend = backend or default_backend()
+    def role(name):
+        return None if init is not None else warm_role(preset, name)
+
     plans = {}  # file stem -> (name, objective, cache key)
     for name, obj in runs:
-        _, key, stem = _rl_plan(preset, name, obj, init[2]["key"])
+        _, key, stem = _rl_plan(preset, name, obj, init[2]["key"] if init is not None else
+                                warmstart_key(preset, role(name)))
         plans[stem] = (name, obj, key)
     todo = [(stem, name, obj) for stem, (name, obj, key) in plans.items()
             if load(model_dir(preset) / f"{stem}.pt", key) is None]
-    states = (init[0].state_dict(), init[1].state_dict())
+    inits = {}
+    for _, name, _ in todo:
+        if role(name) not in inits:
+            actor, critic, info = init if init is not None else train_warmstart(preset, role(name), progress)
+            inits[role(name)] = (actor.state_dict(), critic.state_dict(), info["key"])
 
     def keep(i, out):  # each model is saved as soon as it is trained: a run killed later keeps it
         actor_state, critic_state, info = out
         save(model_dir(preset) / f"{todo[i][0]}.pt", info["key"], info, actor=actor_state, critic=critic_state)
 
-    jobs = [(preset, name, obj, *states, init[2]["key"], progress and backend == "joblib") for _, name, obj in todo]
+    jobs = [(preset, name, obj, *inits[role(name)], progress and backend == "joblib")
+            for _, name, obj in todo]
     if backend == "joblib":  # one after the other here, each saved before the next starts
         for i, job in enumerate(jobs):
             keep(i, rl_job(*job))
@@ -381,10 +447,10 @@ def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic,
     return {stem: load_actor_critic(preset, stem) for stem in plans}
 
 
-def train_rl(preset, name: str, init: tuple[Actor, Critic, dict], progress: bool = True, objective: str = "aligned"):
-    """Train (or load) one RL model from ``init``. Returns (actor, critic, info with the learning curve).
+def train_rl(preset, name: str, progress: bool = True, objective: str = "aligned"):
+    """Train (or load) one RL model from its warm start. Returns (actor, critic, info with the learning curve).
 
     ``objective``: the training reward (``colalib.learn.objective``); another than ``aligned`` is the objective
     ablation's run of the same model, seeds and budget, saved as ``<name>_<objective>.pt`` (synchronous trainer
     only)."""
-    return train_models(preset, [(name, objective)], init, progress)[model_file(name, objective)]
+    return train_models(preset, [(name, objective)], progress=progress)[model_file(name, objective)]

@@ -53,13 +53,12 @@ def pick_temperature(rows: list[dict]) -> float:
 
 
 def choose_temperature(preset, student: Actor, temperatures, seeds: list[int], n_jobs: int = 2,
-                       progress: bool = True) -> tuple[float, list[dict]]:
-    """Evaluate ``sharpen(student, T)`` for every T of ``temperatures`` on ``seeds`` in cloudy and rainy weather
+                       progress: bool = True, modes: tuple[str, ...] = ("cloudy", "rainy")) -> tuple[float, list[dict]]:
+    """Evaluate ``sharpen(student, T)`` for every T of ``temperatures`` on ``seeds`` in each weather of ``modes``
     (sampled actions, as evaluation acts) and pick one (``pick_temperature``). Returns (T, one row per temperature
     and weather: episodes, mean return, crash rate, mean speed)."""
     from colalib.learn.agents import PolicyAgent
     from colalib.sim.rollout import evaluate
-    from colalib.sim.weather import MODES
 
     temperatures = [float(t) for t in temperatures]
     if not temperatures:
@@ -67,7 +66,7 @@ def choose_temperature(preset, student: Actor, temperatures, seeds: list[int], n
     rows = []
     for t in temperatures:
         agent = PolicyAgent(sharpen(student, t))
-        for mode in MODES:
+        for mode in modes:
             df, _ = evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, progress=progress,
                              desc=f"warm-start temperature {t:g} {mode}")
             rows.append({"temperature": t, "mode": mode, "episodes": len(seeds),

@@ -112,7 +112,13 @@ class Preset:
     """Most fitted-Q iterations of Q_c and Q_r (``colalib.learn.qlearning``; held-out TD error stops them earlier)."""
     # -- stages 03-06: COLA and the baselines (colalib.adapt.cola, colalib.adapt.baselines) --
     cola_episodes: int
-    """Dynamic-weather evaluation episodes per method (paired seeds)."""
+    """Dynamic-weather evaluation episodes per method of stages 04-06, and of stage 03's oracle and MAML (paired
+    seeds: the first of stage 03's)."""
+    cola_main_episodes: int
+    """Dynamic-weather episodes of stage 03's main arms (COLA, meta, base, Q-mix, the switch arms, aware): enough to
+    see a few per cent of the meta policy's return (100 at default: in the seed-0 run shipped before 2026-12-24
+    theta_meta's return had mean 114.0 and standard deviation 35.7 over 20 episodes, so over 100 the standard error
+    of one arm's mean is 3.1 % of it, and pairing only narrows a difference's)."""
     oracle_rollouts: int
     """K-step futures the oracle rolls out per solve."""
     oracle_replan: int
@@ -142,15 +148,23 @@ class Preset:
     """Horizon of those episodes (the head variant runs on the same seeds and horizon beside it)."""
     sens_maml_alpha: tuple[float, ...] = (0.0, 0.001)
     """Other online step sizes alpha tried for the MAML baseline beside its training value (stage 05)."""
-    specialist_objectives: tuple[str, ...] = ("aligned", "clip")
+    specialist_objectives: tuple[str, ...] = ("aligned",)
     """Candidate training objectives (``colalib.learn.objective``) of the specialists theta_c and theta_r: each is
     trained under every one from the same warm start, seeds and budget, and stage 01 keeps the one whose chosen
     snapshot has the best mean return on the snapshot-validation seeds (``colalib.learn.choice``; ties go to the
-    first). ``("aligned",)`` trains them like the other models; ``("sign",)`` is the paper's wording. Other objectives
-    than ``aligned`` need ``trainer = "a2c"``."""
+    first). One candidate by default: over the three seeds of the runs shipped before 2026-12-24 the aligned and clip
+    candidates differed by at most 2.6 on the validation seeds (clip chosen 3 of 6 times, by 0.9-2.6), and at seed 0
+    clip - aligned's CIs on the evaluation seeds contained 0 for both specialists, so the second candidate (33-65
+    min per seed) changed no measured result; the objective ablation (seed 0) still trains every objective.
+    ``("aligned", "clip")`` restores the choice; ``("sign",)`` is the paper's wording. Other objectives than
+    ``aligned`` need ``trainer = "a2c"``."""
     trainer: str = "a2c"
     """RL trainer of stage 01: ``a2c`` (synchronous, deterministic; this artifact's choice) or ``a3c`` (the paper's
     asynchronous trainer)."""
+    teachers: str = "experts"
+    """Where the RL models start (``colalib.learn.models.WARM_STARTS``): ``experts`` (each specialist from its mode's
+    expert, the mode-aware policy from the mode-aware expert, the meta family from the best mode-agnostic rule) or
+    ``one`` (every model from the mode-agnostic rule's warm start, as the runs before 2026-12-24)."""
     world: str = "premise"
     """The world's setting (``WORLDS``): traffic speeds and the wet road's grip (every stage's env)."""
     expert_val_episodes: int = 10
@@ -164,6 +178,8 @@ class Preset:
     def __post_init__(self):
         if self.world not in WORLDS:
             raise ValueError(f"preset {self.name!r}: unknown world {self.world!r}; use one of {sorted(WORLDS)}")
+        if self.teachers not in ("experts", "one"):
+            raise ValueError(f"preset {self.name!r}: unknown teachers {self.teachers!r}; use 'experts' or 'one'")
         if self.trainer not in ("a2c", "a3c"):
             raise ValueError(f"preset {self.name!r}: unknown trainer {self.trainer!r}; use 'a2c' or 'a3c'")
         if not self.warm_temperatures or not all(t > 0 for t in self.warm_temperatures):
@@ -177,6 +193,9 @@ class Preset:
         if self.trainer != "a2c" and self.specialist_objectives != ("aligned",):
             raise ValueError(f"preset {self.name!r}: specialist_objectives {self.specialist_objectives!r} need "
                              f"trainer 'a2c' (the A3C trainer has the aligned objective only); use ('aligned',)")
+        if self.cola_main_episodes < self.cola_episodes:
+            raise ValueError(f"preset {self.name!r}: cola_main_episodes ({self.cola_main_episodes}) must be >= "
+                             f"cola_episodes ({self.cola_episodes}): the oracle and MAML run the first of its seeds")
         for rule, size in self.cola_steps:
             if rule not in ("fixed", "trust_region") or not size > 0:
                 raise ValueError(f"preset {self.name!r}: bad COLA step candidate {(rule, size)!r}; use ('fixed', "
@@ -193,11 +212,11 @@ class Preset:
 
 
 MODEL_INDEPENDENT_FIELDS = frozenset({
-    "fig_frames", "video_steps", "expert_val_episodes", "premise_episodes",  # stage 00's figures and premise
+    "fig_frames", "video_steps", "premise_episodes",  # stage 00's figures and premise table
     "eval_episodes",  # stage 01's evaluation of the trained models (not their training or snapshot choice)
     "cls_episodes_stationary", "cls_episodes_dynamic", "cls_steps", "cls_frame_every", "cls_epochs",
     "cls_weak_subsets", "belief_episodes",  # stage 02
-    "cola_K", "cola_steps", "k_values", "oracle_rollouts", "oracle_replan", "all_params_episodes",
+    "cola_main_episodes", "cola_K", "cola_steps", "k_values", "oracle_rollouts", "oracle_replan", "all_params_episodes",
     "all_params_horizon", "sens_maml_alpha",  # stages 03-06
     "specialist_objectives",  # which candidate stage 01 keeps: each candidate's model has its own objective's key
 })
@@ -215,7 +234,7 @@ PRESETS: dict[str, Preset] = {
         dagger_episodes=1, dagger_steps=40, dagger_rounds=1, dagger_max_epochs=1, gate_episodes=2,
         a3c_workers=1, meta_steps=416, rl_steps=416, rl_max_episodes=None, a2c_envs=2, a2c_workers=0,
         critic_warmup_steps=32, snapshots=2, val_episodes=1, eval_episodes=3, dz_episodes=2, q_iterations=1,
-        cola_episodes=2, cola_val_episodes=1, oracle_rollouts=2, oracle_replan=10,
+        cola_episodes=2, cola_main_episodes=3, cola_val_episodes=1, oracle_rollouts=2, oracle_replan=10,
         all_params_episodes=1, all_params_horizon=6, expert_val_episodes=1, premise_episodes=3,
     ),
     "default": Preset(
@@ -226,7 +245,7 @@ PRESETS: dict[str, Preset] = {
         dagger_episodes=24, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
         a3c_workers=2, meta_steps=200_000, rl_steps=300_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
         critic_warmup_steps=20_000, snapshots=6, val_episodes=30, eval_episodes=20, dz_episodes=8, q_iterations=8,
-        cola_episodes=20, cola_val_episodes=8, oracle_rollouts=4, oracle_replan=5,
+        cola_episodes=20, cola_main_episodes=100, cola_val_episodes=8, oracle_rollouts=4, oracle_replan=5,
         all_params_episodes=2, all_params_horizon=30,
     ),
     "paper": Preset(
@@ -238,7 +257,7 @@ PRESETS: dict[str, Preset] = {
         a3c_workers=12, meta_steps=1_000_000, rl_steps=1_000_000, rl_max_episodes=500, a2c_envs=48, a2c_workers=12,
         critic_warmup_steps=60_000, snapshots=10, val_episodes=30, eval_episodes=500, dz_episodes=50,
         q_iterations=20, temperature_episodes=50,
-        cola_episodes=500, cola_val_episodes=50, oracle_rollouts=8, oracle_replan=1,
+        cola_episodes=500, cola_main_episodes=500, cola_val_episodes=50, oracle_rollouts=8, oracle_replan=1,
         all_params_episodes=20, all_params_horizon=1200, expert_val_episodes=30, premise_episodes=100,
     ),
 }

@@ -56,12 +56,13 @@ class StageRun:
         return saved
 
     def reuse_upstream(self, stage: str, seeds, **cola) -> dict:
-        """Check that ``stage``'s results were made on the same ``seeds`` and COLA settings (``cola``: e.g. ``K``,
-        ``max_kl``, compared with its manifest's ``params["cola"]``), so this stage can read them instead of running
-        the same episodes again; returns that manifest. A mismatch names the fix."""
+        """Check that ``stage``'s results were made on ``seeds`` (the first of its own: stage 03's main arms run more
+        episodes than the stages after it) and the same COLA settings (``cola``: e.g. ``K``, ``max_kl``, compared with
+        its manifest's ``params["cola"]``), so this stage can read them instead of running the same episodes again;
+        returns that manifest. A mismatch names the fix."""
         manifest = json.loads(results.require(self.preset.name, stage).read_text())
         recorded = manifest["params"].get("cola", {})
-        if manifest["seeds"] != list(seeds) or any(recorded.get(k) != v for k, v in cola.items()):
+        if manifest["seeds"][:len(seeds)] != list(seeds) or any(recorded.get(k) != v for k, v in cola.items()):
             raise ValueError(f"{stage}'s results are from other seeds or another COLA configuration; rerun "
                              f"`make figures PRESET={self.preset.name}` so that {stage} is brought up to date first")
         return manifest

@@ -50,7 +50,7 @@ STUDY_SEEDS: dict[str, tuple[int, ...]] = {"default": (1, 2), "paper": (1, 2)}
 ``results/<preset>-seed<N>/``; stage 08 (``colalib.report.seed_study``) pools them. None for smoke (CI): its stage
 08 pools its one run."""
 
-SHIPPED_MODELS = ("theta_meta", "theta_base", "theta_maml", "Q_c", "Q_r")
+SHIPPED_MODELS = ("theta_meta", "theta_base", "theta_maml", "theta_aware", "Q_c", "Q_r")
 """The stage-01 models that stages 03-07 load (theta_c and theta_r are evaluated in stage 01 only)."""
 _MODELS = tuple(f"models/{m}.pt" for m in SHIPPED_MODELS)
 STAGES: dict[str, Stage] = {s.name: s for s in (

@@ -7,7 +7,10 @@ Every test is a paired bootstrap over episodes (all methods of a stage share the
 - ``not reproduced``: some part holds the other way round with its CI on the far side;
 - ``inconclusive``: otherwise (some CI straddles the boundary);
 - ``untested (policies below bar: ...)``: the claim rests on trained policies (``RESTS_ON``) that miss their
-  competence bars in stage 01's ``competence.csv`` (``colalib.report.competence``): its CI is reported, not judged.
+  competence bars in stage 01's ``competence.csv`` (``colalib.report.competence``): its CI is reported, not judged;
+- ``untested (no headroom)``: the claim needs adaptation to matter (``NEEDS_HEADROOM``) and stage 01's
+  ``headroom.csv`` (``colalib.report.headroom``) does not show the switch arm above theta_meta in dynamic weather
+  (CI above 0): there a perfect mode estimate buys nothing measurable over not adapting.
 
 Nothing here is written by hand: ``claims(preset)`` reads ``results/<preset>/<stage>/`` and ``paper`` holds the
 paper's reported numbers (with where they are in the paper).
@@ -57,10 +60,17 @@ RESTS_ON = {
     "classifier": (),
 }
 """The trained policies each claim's episodes are driven by (the classifier's test set is scripted)."""
+NEEDS_HEADROOM = ("cola_beats", "cola_oracle", "cola_meta", "regret", "speed", "k_best", "k_variance",
+                  "episodic_reward")
+"""The claims about what adaptation achieves: untested where the run has no headroom (module docstring)."""
 FILTER_CLAIMS = ("transient", "episodic_acc", "episodic_reward")
 """Judged with the classifier at the paper's accuracy; ``<key>_full`` is the same claim with the full classifier."""
 for _key in FILTER_CLAIMS:
     PAPER[f"{_key}_full"], RESTS_ON[f"{_key}_full"] = PAPER[_key], RESTS_ON[_key]
+NEEDS_HEADROOM += tuple(f"{k}_full" for k in FILTER_CLAIMS if k in NEEDS_HEADROOM)
+PAPER_METHODS = ("COLA", "base", "MAML", "Q-mix", "oracle")
+"""Stage 03's methods of the paper; its other arms (meta, the switch arms, aware) are references, in no claim of the
+paper."""
 N_BOOT = 10_000
 """Bootstrap resamples of every CI the claims compute."""
 RUN_SEED_OFFSET = 2**33
@@ -98,6 +108,12 @@ def _paired(frame: pd.DataFrame, key: str, value: str = "reward") -> dict:
     return {k: g.set_index("seed").loc[seeds, value].to_numpy() for k, g in frame.groupby(key)}
 
 
+def _pair(episodes: pd.DataFrame, a: str, b: str, key: str = "method", value: str = "reward"):
+    """(a's values, b's values) over the seeds both ran, in ``episodes``' order (stage 03's oracle and MAML run the
+    first of the main arms' seeds): the pairs of the stage's own paired-difference table."""
+    return tuple(_paired(episodes[episodes[key].isin([a, b])], key, value)[m] for m in (a, b))
+
+
 def _row(claim: str, key: str, ours: str, test: str, parts: list[str]) -> dict:
     return {"claim": claim, "key": key, "paper": PAPER[key], "ours (95 % CI)": ours, "test": test,
             "verdict": _verdict(parts)}
@@ -110,13 +126,17 @@ def below_bar(competence: pd.DataFrame | None) -> set[str]:
     return set(competence.loc[~competence["passed"].astype(bool), "policy"])
 
 
-def judge(rows: pd.DataFrame, failing: set[str]) -> pd.DataFrame:
-    """Replace the verdict of every claim that rests on a policy in ``failing`` by ``untested (...)``."""
+def judge(rows: pd.DataFrame, failing: set[str], headroom: bool = True) -> pd.DataFrame:
+    """Replace the verdict of every claim that rests on a policy in ``failing`` by ``untested (policies below bar:
+    ...)``, and, without ``headroom``, that of every other claim of ``NEEDS_HEADROOM`` by ``untested (no
+    headroom)``."""
     rows = rows.copy()
     for i, key in rows["key"].items():
         bad = sorted(set(RESTS_ON[key]) & failing)
         if bad:
             rows.loc[i, "verdict"] = f"untested (policies below bar: {', '.join(bad)})"
+        elif not headroom and key in NEEDS_HEADROOM:
+            rows.loc[i, "verdict"] = "untested (no headroom)"
     return rows.drop(columns="key")
 
 
@@ -152,6 +172,17 @@ class _Runs:
                 out |= below_bar(pd.read_csv(results.require(p, "01_meta_training", "competence.csv")))
         return out
 
+    def headroom(self) -> bool:
+        """False when any run's headroom table lacks headroom (``headroom.has_headroom``); a run without the table
+        (from before it) is not gated."""
+        from colalib.report.headroom import has_headroom
+
+        for p in self.presets:
+            path = results.ROOT / "results" / p / "01_meta_training" / "headroom.csv"
+            if path.exists() and has_headroom(pd.read_csv(path)) is False:
+                return False
+        return True
+
 
 def claims(preset) -> pd.DataFrame:
     """One row per claim of the paper, from the result files of ``preset`` (stages 01 to 06), or of a list of
@@ -166,39 +197,41 @@ def claims(preset) -> pd.DataFrame:
     dr = _diff(by["theta_r@rainy"], by["theta_c@rainy"])
     rows.append(_row("Specialists do not transfer", "transfer",
                      f"cloudy: theta_c - theta_r {_fmt(dc)}; rainy: theta_r - theta_c {_fmt(dr)}",
-                     "each mode's specialist beats the other's (paired reward difference > 0)",
+                     "each mode's specialist beats the other's (paired reward difference > 0); the specialists start "
+                     "from their modes' experts, so this tests whether the experts' difference survives distillation "
+                     "from pixels and RL",
                      [_side(dc["ci_lo"], dc["ci_hi"]), _side(dr["ci_lo"], dr["ci_hi"])]))
 
     ep3 = runs.read("03_cola_vs_baselines", "episodes.csv")
-    by3 = _paired(ep3, "method")
-    ds = {m: _diff(by3["COLA"], by3[m]) for m in ("base", "MAML", "Q-mix")}
+    ds = {m: _diff(*_pair(ep3, "COLA", m)) for m in ("base", "MAML", "Q-mix")}
     rows.append(_row("COLA beats base, MAML and Q-mix", "cola_beats",
                      "; ".join(f"COLA - {m} {_fmt(d)}" for m, d in ds.items()),
                      "paired reward difference COLA - baseline > 0 for each",
                      [_side(d["ci_lo"], d["ci_hi"]) for d in ds.values()]))
-    do = _diff(by3["COLA"], by3["oracle"])
-    margin = 0.1 * abs(float(np.mean(by3["oracle"])))
+    do = _diff(*_pair(ep3, "COLA", "oracle"))
+    margin = 0.1 * abs(float(np.mean(_pair(ep3, "COLA", "oracle")[1])))
     within = "yes" if do["ci_lo"] > -margin and do["ci_hi"] < margin else \
         "no" if do["ci_hi"] < -margin or do["ci_lo"] > margin else "?"
     rows.append(_row("COLA close to the oracle", "cola_oracle", f"COLA - oracle {_fmt(do)} (margin ±{margin:.1f})",
                      "CI of COLA - oracle inside ±10 % of |oracle mean reward|", [within]))
-    dq = {m: _diff(by3[m], by3["Q-mix"]) for m in by3 if m not in ("Q-mix", "meta")}  # the paper's methods
+    dq = {m: _diff(*_pair(ep3, m, "Q-mix")) for m in PAPER_METHODS if m != "Q-mix"}
     rows.append(_row("Q-mix is the worst", "qmix_worst", "; ".join(f"{m} - Q-mix {_fmt(d)}" for m, d in dq.items()),
                      "paired reward difference method - Q-mix > 0 for every other method",
                      [_side(d["ci_lo"], d["ci_hi"]) for d in dq.values()]))
 
-    dm = _diff(by3["COLA"], by3["meta"])
+    dm = _diff(*_pair(ep3, "COLA", "meta"))
     rows.append(_row("COLA improves on the policy it adapts (not a claim of the paper)", "cola_meta",
                      f"COLA - meta {_fmt(dm)}", "paired reward difference COLA - unadapted theta_meta > 0",
                      [_side(dm["ci_lo"], dm["ci_hi"])]))
-    dom = _diff(by3["oracle"], by3["meta"])
+    dom = _diff(*_pair(ep3, "oracle", "meta"))
     rows.append(_row("The oracle is an upper bound (a check of this artifact)", "oracle_bound",
                      f"oracle - meta {_fmt(dom)}", "paired reward difference oracle - unadapted theta_meta > 0",
                      [_side(dom["ci_lo"], dom["ci_hi"])]))
 
     H = runs.field("03_cola_vs_baselines", "horizon")
     if pooled:
-        rule = pooled_regret_rule(runs.read("03_cola_vs_baselines", "steps.parquet"), sorted(set(ep3["seed"])), H)
+        rule = pooled_regret_rule(runs.read("03_cola_vs_baselines", "steps.parquet"),
+                                  sorted(set(ep3.loc[ep3["method"] == "oracle", "seed"])), H)
     else:
         rule = pd.read_csv(results.require(runs.presets[0], "03_cola_vs_baselines", "regret_rule.csv"))
         rule = rule.set_index("method")
@@ -275,7 +308,7 @@ def claims(preset) -> pd.DataFrame:
         a, (lo, hi) = 100 * m2["test_accuracy"], (100 * x for x in m2["test_accuracy_ci_episodes"])
     rows.append(_row("Classifier accuracy >= 91.7 %", "classifier", f"{a:.2f} % [{lo:.2f}, {hi:.2f}]",
                      "test accuracy CI (over test episodes) above 91.7 %", [_side(lo, hi, 91.7)]))
-    return judge(pd.DataFrame(rows), runs.failing())
+    return judge(pd.DataFrame(rows), runs.failing(), runs.headroom())
 
 
 def pooled_regret_rule(steps: pd.DataFrame, seeds: list[int], horizon: int) -> pd.DataFrame:
@@ -299,11 +332,11 @@ def pooled_accuracy(pred: pd.DataFrame, seed: int = 0) -> dict:
 
 def regret_parts(rule: pd.DataFrame) -> list[str]:
     """The regret claim's parts from stage 03's ``regret_rule.csv`` (indexed by method): COLA's slope change CI
-    below 0 ('yes'), and for each of the paper's baselines (not the unadapted meta arm) a CI not below 0 ('yes':
+    below 0 ('yes'), and for each of the paper's baselines (not the reference arms) a CI not below 0 ('yes':
     not sub-linear; 'no' when its CI is below 0; '?' when it straddles 0)."""
     parts = [_side(-rule.loc["COLA", "ci_hi"], -rule.loc["COLA", "ci_lo"])]
     parts += ["yes" if r.ci_lo >= 0 else "no" if r.ci_hi < 0 else "?" for m, r in rule.iterrows()
-              if m not in ("COLA", "meta")]
+              if m in PAPER_METHODS and m != "COLA"]
     return parts
 
 
@@ -371,5 +404,6 @@ def to_markdown(table: pd.DataFrame) -> str:
     head = ("# The paper's claims, tested on our runs\n\nGenerated by `colalib.report.claims` from the result files "
             "(never by hand). Verdicts: *reproduced* (every part's 95 % CI on the claimed side), *not reproduced* "
             "(some part's CI on the opposite side), *inconclusive* (otherwise), *untested* (the claim's policies miss "
-            "their competence bars in stage 01's competence.csv; the CI is shown, not judged).\n\n")
+            "their competence bars in stage 01's competence.csv, or the claim needs adaptation to matter and the run "
+            "has no headroom in its headroom.csv; the CI is shown, not judged).\n\n")
     return head + md(table)

@@ -1,15 +1,16 @@
-"""Competence of the trained policies, measured against the privileged scripted drivers on paired seeds.
+"""Competence of the trained policies, measured against the privileged mode experts on paired seeds.
 
-``warm_start_gate``: the DAgger student (``colalib.learn.dagger``) against its teacher in each mode of Z, seed by
-seed: the student passes in a weather when its crash rate is within ``crash_margin`` of the teacher's and its mean
-return is at least ``return_ratio`` x the teacher's (sampled actions, as evaluation acts; greedy is reported).
+``warm_start_gate``: a DAgger student (``colalib.learn.dagger``) against its teacher in each weather it is gated in
+(its expert's: ``colalib.learn.models.ROLE_MODES``), seed by seed: the student passes in a weather when its crash
+rate is within ``crash_margin`` of the teacher's and its mean return is at least
+``return_ratio`` x the teacher's (sampled actions, as evaluation acts; greedy is reported).
 
 ``standing_car_table``: the same two on episodes in which one traffic car stands in the travel lane ahead
 (``colalib.sim.hazards.HazardAgent``), the event behind every crash of the students in the gate: a record, not a
 gate.
 
-``competence_table``: the trained policies against the bars of the policy issue (``BARS``) on the paired evaluation
-seeds of stage 01, beside the privileged scripted drivers of stage 00 and the reference policies.
+``competence_table``: the trained policies against their bars (``BARS``) on the paired evaluation seeds of stage 01:
+each specialist against its own mode's expert (``colalib.sim.experts``), the others against the reference policies.
 """
 
 from __future__ import annotations
@@ -33,24 +34,24 @@ def at_least(ret: float, ref: float, ratio: float) -> bool:
 
 
 def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagger.DaggerConfig | None = None,
-                    crash_margin: float = 0.05, return_ratio: float = 0.9, n_jobs: int = 2, cache_dir=None):
+                    crash_margin: float = 0.05, return_ratio: float = 0.9, n_jobs: int = 2, cache_dir=None,
+                    modes: tuple[str, ...] = ("cloudy", "rainy")):
     """The warm-start gate: the student (sampled actions, and greedy for the record) and the teacher on the same
-    ``seeds`` in cloudy and in rainy weather (horizon H). Returns (episodes DataFrame, one row per weather with the
+    ``seeds`` in each weather of ``modes`` (horizon H). Returns (episodes DataFrame, one row per weather with the
     crash rates, mean returns, the paired return difference student - teacher with its 95 % CI, and ``passed``:
     crash rate within ``crash_margin`` of the teacher's and mean return >= ``return_ratio`` x the teacher's).
     With ``cache_dir`` the episodes are kept there (``_episodes``)."""
     import pandas as pd
 
     from colalib.learn.agents import GreedyAgent, PolicyAgent
-    from colalib.sim.weather import MODES
 
     teacher_cfg = teacher_cfg or dagger.DaggerConfig()
     agents = {"teacher": dagger.teacher(teacher_cfg), "student": PolicyAgent(student),
               "student (greedy)": GreedyAgent(student)}
-    eps = _episodes(preset, agents, seeds, n_jobs, "gate", cache_dir=cache_dir,
+    eps = _episodes(preset, agents, seeds, n_jobs, "gate", cache_dir=cache_dir, modes=modes,
                     key={"student": net_digest(student), "teacher": dataclasses.asdict(teacher_cfg)})
     rows = []
-    for mode in MODES:
+    for mode in modes:
         by = {a: g.set_index("seed").loc[seeds] for a, g in eps[eps["mode"] == mode].groupby("agent")}
         t, s = by["teacher"], by["student"]
         diff = stats.paired_difference(s["reward"].to_numpy(), t["reward"].to_numpy())
@@ -68,8 +69,8 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagge
 
 
 def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, horizon: int | None = None,
-              cache_dir=None, key: dict | None = None):
-    """Every agent on ``seeds`` in each mode of Z: one DataFrame with columns ``agent`` and ``mode`` added.
+              cache_dir=None, key: dict | None = None, modes: tuple[str, ...] = ("cloudy", "rainy")):
+    """Every agent on ``seeds`` in each weather of ``modes``: one DataFrame with columns ``agent`` and ``mode`` added.
 
     With ``cache_dir`` and ``key`` (what the agents are: the student's ``net_digest``, the teacher's config, the
     hazard's timing), the episodes are written there as JSON (floats exact) under a hash of the key, this module's
@@ -82,12 +83,11 @@ def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, ho
     from colalib.pipeline import results
     from colalib.pipeline.fingerprint import code_hash, digest
     from colalib.sim.rollout import evaluate
-    from colalib.sim.weather import MODES
 
     path = None
     if cache_dir is not None and key is not None:
         parts = [code_hash(__name__), dataclasses.asdict(preset), desc, list(map(int, seeds)), horizon, key,
-                 list(agents)]
+                 list(agents), list(modes)]
         path = Path(cache_dir) / "evaluations" / f"{desc.replace(' ', '_')}.{digest(*parts)}.json"
         if path.exists():
             try:
@@ -97,7 +97,7 @@ def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, ho
                 pass
     eps = pd.concat([evaluate(preset, mode, agent, seeds, n_jobs=n_jobs, horizon=horizon,
                               desc=f"{desc} {name} {mode}")[0].assign(agent=name, mode=mode)
-                     for mode in MODES for name, agent in agents.items()], ignore_index=True)
+                     for mode in modes for name, agent in agents.items()], ignore_index=True)
     if path is not None:
         results.write_json(path, {"key": parts, "columns": list(eps.columns), "episodes": eps.to_dict("list")})
     return eps
@@ -136,19 +136,18 @@ def standing_car_table(preset, student: Actor, seeds: list[int], teacher_cfg: da
 
 BARS = (
     # policy, weather, crash-rate limit, return rule
-    ("theta_c", "cloudy", 0.10, "driver"),
-    ("theta_r", "rainy", 0.10, "driver"),
+    ("theta_c", "cloudy", 0.10, "expert_cloudy"),
+    ("theta_r", "rainy", 0.10, "expert_rainy"),
     ("theta_meta", "cloudy", 0.15, "references"),
     ("theta_meta", "rainy", 0.15, "references"),
     ("theta_base", "dynamic", 0.15, "references"),
     ("theta_maml", "dynamic", 0.15, "references"),
+    ("theta_aware", "dynamic", 0.15, "references"),
 )
-"""The competence bars of the policy issue: a specialist's mean return >= ``DRIVER_RATIO`` x the best privileged
-scripted driver's in its weather (``driver``); the others' paired return difference to the uniformly random policy
-and to constant Forward has its whole 95 % CI above 0 (``references``)."""
-DRIVER_RATIO = 0.9
-DRIVERS = ("driver_14", "driver_8")
-"""Stage 00's privileged scripted drivers (fast 14 m/s, slow 8 m/s), evaluated on the same seeds."""
+"""The competence bars: a specialist's mean return >= ``EXPERT_RATIO`` x its own mode's privileged expert's
+(``expert_<role>``, evaluated on the same seeds); the others' paired return difference to the uniformly random
+policy and to constant Forward has its whole 95 % CI above 0 (``references``)."""
+EXPERT_RATIO = 0.9
 REFERENCES = ("random", "forward")
 
 
@@ -163,7 +162,7 @@ def competence_table(episodes, seeds: list[int]):
     present = set(zip(episodes["policy"], episodes["mode"]))
     rows = []
     for policy, mode, crash_limit, rule in BARS:
-        refs = DRIVERS if rule == "driver" else REFERENCES
+        refs = REFERENCES if rule == "references" else (rule,)
         if (policy, mode) not in present or not all((r, mode) in present for r in refs):
             continue
         x = ep.loc[(policy, mode)].loc[seeds]
@@ -172,11 +171,10 @@ def competence_table(episodes, seeds: list[int]):
                "mean_reward": ret, "mean_speed": float(x["mean_speed"].mean()), "rule": rule}
         ref_rewards = {r: ep.loc[(r, mode)].loc[seeds, "reward"].to_numpy() for r in refs}
         diffs = {r: stats.paired_difference(x["reward"].to_numpy(), v) for r, v in ref_rewards.items()}
-        if rule == "driver":
-            best = max(refs, key=lambda r: ref_rewards[r].mean())
-            ref = float(ref_rewards[best].mean())
-            ok = at_least(ret, ref, DRIVER_RATIO)
-            shown, ratio = best, ret / ref if ref else np.nan
+        if rule != "references":
+            ref = float(ref_rewards[rule].mean())
+            ok = at_least(ret, ref, EXPERT_RATIO)
+            shown, ratio = rule, ret / ref if ref else np.nan
         else:
             shown, ratio = min(refs, key=lambda r: diffs[r]["ci_lo"]), np.nan
             ok = all(d["ci_lo"] > 0 for d in diffs.values())

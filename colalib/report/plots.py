@@ -147,18 +147,26 @@ def fig_poor(summary):
     return fig
 
 
-METHOD_COLORS = {"COLA": "tab:green", "base": "0.5", "MAML": "tab:purple", "Q-mix": "tab:orange", "oracle": "k"}
+METHOD_COLORS = {"COLA": "tab:green", "base": "0.5", "MAML": "tab:purple", "Q-mix": "tab:orange", "oracle": "k",
+                 "switch": "tab:brown", "switch (belief)": "tab:pink", "aware": "tab:olive"}
+REFERENCE_ARMS = ("switch", "switch (belief)", "aware")
+"""Stage 03's reference arms (not methods of the paper): hatched in Fig. exp (b)."""
 
 
 def fig_compare(summary):
-    """Fig. exp (b): mean episode reward (95 % CI) per method; ``summary``: method, mean, ci_lo, ci_hi."""
-    fig, ax = plt.subplots(figsize=(3.4, 2.3))
+    """Fig. exp (b): mean episode reward (95 % CI) per method, the reference arms hatched; ``summary``: method, mean,
+    ci_lo, ci_hi."""
+    fig, ax = plt.subplots(figsize=(max(3.4, 0.42 * len(summary) + 0.9), 2.5))
     x = np.arange(len(summary))
     err = np.vstack([summary["mean"] - summary["ci_lo"], summary["ci_hi"] - summary["mean"]])
-    ax.bar(x, summary["mean"], 0.6, yerr=err, capsize=2,
-           color=[METHOD_COLORS.get(m, "tab:blue") for m in summary["method"]])
+    bars = ax.bar(x, summary["mean"], 0.6, yerr=err, capsize=2,
+                  color=[METHOD_COLORS.get(m, "tab:blue") for m in summary["method"]])
+    for bar, m in zip(bars, summary["method"]):
+        if m in REFERENCE_ARMS:
+            bar.set_hatch("///")
+            bar.set_edgecolor("white")
     ax.axhline(0, color="k", lw=0.5)
-    ax.set_xticks(x, summary["method"])
+    ax.set_xticks(x, summary["method"], rotation=30, ha="right", fontsize=7)
     ax.set_ylabel("mean episode reward (95 % CI)")
     fig.tight_layout()
     return fig
@@ -246,4 +254,28 @@ def fig_off_policy(data: dict):
     ax.yaxis.set_label_position("right")
     ax.yaxis.tick_right()
     ax.legend(fontsize=5.5, frameon=False)
+    return fig
+
+
+def fig_step_sweep(sweep):
+    """Stage 05's step sweep (``colalib.report.sweep.sweep_table``, COLA's rows): per step setting the mean per-step
+    KL(adapted || meta), the paired mean-speed difference to theta_meta (step 0) and the paired return difference,
+    with their 95 % CIs."""
+    fig, axes = plt.subplots(1, 3, figsize=(8.4, 2.6))
+    x = np.arange(len(sweep))
+    labels = [s.replace(" (= theta_meta)", "\n(= meta)").replace(" (main)", "\n(main)") for s in sweep["setting"]]
+    axes[0].bar(x, sweep["mean_kl"].fillna(0.0), 0.6, color="tab:green")
+    axes[0].set_yscale("symlog", linthresh=1e-4)
+    axes[0].set_ylabel("mean KL(adapted || meta)")
+    for ax, col, lo, hi, name in ((axes[1], "speed_minus_unadapted", "speed_diff_ci_lo", "speed_diff_ci_hi",
+                                   "speed V - meta's"),
+                                  (axes[2], "return_minus_unadapted", "return_diff_ci_lo", "return_diff_ci_hi",
+                                   "return - meta's")):
+        err = np.vstack([sweep[col] - sweep[lo], sweep[hi] - sweep[col]])
+        ax.errorbar(x, sweep[col], yerr=err, fmt="o", ms=3, color="tab:green", capsize=2)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_ylabel(f"{name} (95 % CI)")
+    for ax in axes:
+        ax.set_xticks(x, labels, rotation=40, ha="right", fontsize=6)
+    fig.tight_layout()
     return fig

@@ -26,6 +26,7 @@ import pandas as pd
 from colalib.pipeline.config import WORLDS
 from colalib.pipeline.seeding import spawn_seeds
 from colalib.sim.drivers import LaneFollower
+from colalib.sim.env import PRESET_FIELDS
 from colalib.sim.rollout import evaluate
 from colalib.sim.vehicles import MU_DRY, G
 from colalib.sim.weather import WEATHERS
@@ -85,18 +86,49 @@ def choose_experts(preset, n_jobs: int = 2, progress: bool = True) -> tuple[dict
     validation table (one row per role and setting)."""
     seeds, rows, chosen = validation_seeds(preset), [], {}
     for role, (weather, _) in ROLES.items():
+        settings = family(role, preset.world)
         scores = []
-        for setting in family(role, preset.world):
+        for setting in settings:
             ep = _drive(preset, weather, setting, seeds, n_jobs, progress)
             scores.append(float(ep["reward"].mean()))
             rows.append({"role": role, "weather": weather, "setting": setting["name"], "episodes": len(ep),
                          "mean_return": scores[-1], "crash_rate": float(ep["collided"].mean()),
                          "mean_speed": float(ep["mean_speed"].mean())})
-        best = int(np.argmax(scores))
-        chosen[role] = family(role, preset.world)[best]
+        chosen[role] = settings[int(np.argmax(scores))]
         for row in rows[-len(scores):]:
             row["chosen"] = row["setting"] == chosen[role]["name"]
     return chosen, pd.DataFrame(rows)
+
+
+CHOICE_FIELDS = (*PRESET_FIELDS, "expert_val_episodes", "seed")
+"""The preset fields the experts' choice reads (its env's and its validation seeds')."""
+
+
+def chosen_experts(preset, cache_dir, n_jobs: int = 2, progress: bool = True) -> tuple[dict[str, dict], pd.DataFrame]:
+    """``choose_experts``, kept in ``cache_dir/experts.json`` under a key of this module's code (and what it imports,
+    but the preset module), ``CHOICE_FIELDS`` and the world's settings: stage 00 tabulates the choice and stage 01
+    distils the chosen experts, from one computation (~4 min at default). A file whose key differs, or that does not
+    load, is recomputed."""
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    from colalib.pipeline import results
+    from colalib.pipeline.fingerprint import code_hash, digest
+
+    key = digest(code_hash(__name__, exclude=("colalib.pipeline.config",)),
+                 {f: getattr(preset, f) for f in CHOICE_FIELDS}, dataclasses.asdict(WORLDS[preset.world]))
+    path = Path(cache_dir) / "experts.json"
+    try:
+        kept = json.loads(path.read_text())
+        if kept["key"] == key:
+            return kept["experts"], pd.DataFrame(kept["validation"], columns=kept["columns"])
+    except (OSError, ValueError, KeyError):
+        pass
+    chosen, table = choose_experts(preset, n_jobs, progress)
+    results.write_json(path, {"key": key, "experts": chosen, "validation": table.to_dict("records"),
+                              "columns": list(table.columns)})
+    return chosen, table
 
 
 def premise(preset, experts: dict[str, dict], n_jobs: int = 2, progress: bool = True,

@@ -70,7 +70,8 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
     bool and ``terminal``, the reward terms of the last step's info (what ``colalib.learn.objective`` needs to turn
     the rewards into training rewards). Step records
     are one dict per step t = 0 .. T-1: the action taken at s_t, the reward it got, the mode z_t and label of s_t,
-    the speed and lane flags after the step, and the agent's belief b_t (when it has one).
+    the speed and lane flags after the step, the agent's belief b_t and COLA's KL(pi_t || pi_meta) at s_t (when it has
+    them).
     """
     start = time.perf_counter()
     obs, info = env.reset(seed=seed)
@@ -88,7 +89,7 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
             records.append({"t": steps, "action": a, "reward": r, "speed": info["speed"], "clouds": z_t[0],
                             "rain": z_t[1], "puddles": z_t[2], "label": label_t, "out_of_lane": info["out_of_lane"],
                             "collided": info["collided"], "belief": last.get("belief", np.nan),
-                            "step_scale": last.get("scale", np.nan)})
+                            "step_scale": last.get("scale", np.nan), "kl": last.get("kl", np.nan)})
         total += r
         steps += 1
         speed += info["speed"]

@@ -82,7 +82,7 @@ def _competence_line() -> str:
     rows = {}
     for seed, comp in found.items():
         for r in comp.itertuples():
-            detail = [f"{_ratio(r.ratio)} {r.reference}"] if r.rule == "driver" else []
+            detail = [f"{_ratio(r.ratio)} {r.reference}"] if r.rule != "references" else []
             detail += [f"crashes {r.crash_rate:.2f}"] if r.crash_rate > 0 else []
             rows.setdefault((r.policy, r.mode), {})[seed] = (
                 ("pass" if r.passed else "**below bar**") + (f" ({', '.join(detail)})" if detail else ""))

@@ -133,7 +133,7 @@ def block_policies() -> str | None:
               "| policy | weather | crash rate (bar) | mean reward | compared with | reference reward | bar |",
               "|---|---|---|---|---|---|---|"]
     for r in comp.itertuples():
-        rule = f"{_ratio(r.ratio)} (>= 0.9x)" if r.rule == "driver" else \
+        rule = f"{_ratio(r.ratio)} (>= 0.9x)" if r.rule != "references" else \
             f"difference {r.difference:.1f} [{r.difference_ci_lo:.1f}, {r.difference_ci_hi:.1f}] > 0"
         lines.append(f"| {r.policy} | {r.mode} | {r.crash_rate:.2f} (<= {r.crash_limit:.2f}) | {r.mean_reward:.1f} | "
                      f"{r.reference}: {rule} | {r.reference_reward:.1f} | {'pass' if r.passed else 'below bar'} |")
@@ -281,28 +281,54 @@ def block_seed_competence() -> str | None:
     rows = {}
     for seed, comp in found.items():
         for r in comp.itertuples():
-            ratio = f" ({_ratio(r.ratio)} {r.reference})" if r.rule == "driver" else ""
+            ratio = f" ({_ratio(r.ratio)} {r.reference})" if r.rule != "references" else ""
             rows.setdefault((r.policy, r.mode), {})[seed] = \
                 f"{r.mean_reward:.1f}{ratio}, crashes {r.crash_rate:.2f}: {'pass' if r.passed else 'below bar'}"
     lines = ["Competence per training seed (the default preset at root seeds 0, 1, 2, each in its own results "
              "folder; `results/default*/01_meta_training/competence.csv`; mean reward (for the specialists: its "
-             "ratio to the best privileged scripted driver in that weather, bar >= 0.9x), crash rate, bar):", "",
+             "ratio to its own mode's privileged expert, bar >= 0.9x), crash rate, bar):", "",
              *_seed_table(["policy", "weather"], rows, "not run yet"), *_stale_policies_note(found)]
     gates = {seed: ROOT / "results" / name / "01_meta_training" / "warm_start_gate.csv" for name, seed in SEED_RUNS}
     gates = {seed: pd.read_csv(path) for seed, path in gates.items() if path.exists()}
     if gates:
-        lines += ["", "The warm start's gate per training seed (`warm_start_gate.csv`: the DAgger student against the "
-                  "privileged teacher on the same validation seeds, sampled actions; bar: return >= 0.9x the "
+        lines += ["", "The warm starts' gates per training seed (`warm_start_gate.csv`: each DAgger student against "
+                  "its expert's teacher on the same validation seeds, sampled actions; bar: return >= 0.9x the "
                   "teacher's, crash rate within 5 points):", ""]
         cells = {}
         for seed, gate in gates.items():
             for r in gate.itertuples():
-                cells.setdefault((r.mode,), {})[seed] = (
+                cells.setdefault((getattr(r, "role", "agnostic"), r.mode), {})[seed] = (
                     f"{r.return_ratio:.2f}x, crashes {r.student_crash_rate:.2f} vs {r.teacher_crash_rate:.2f} "
                     f"({r.episodes} seeds): {'pass' if r.passed else 'below bar'}")
-        lines += _seed_table(["weather"], cells, "not run yet")
+        lines += _seed_table(["warm start", "weather"], cells, "not run yet")
     missing = [name for name, seed in SEED_RUNS if seed not in found]
     if missing:
         lines += ["", "Not run yet: " + ", ".join(f"`python -m colalib.pipeline run 01_meta_training --preset {m}`"
                                                   for m in missing) + "."]
+    return "\n".join(lines)
+
+
+def block_headroom() -> str | None:
+    """Stage 01's headroom table at each training seed (``headroom.csv``): what knowing the mode buys over theta_meta,
+    and whether the claims that need adaptation to matter are tested there (``colalib.report.headroom``)."""
+    import pandas as pd
+
+    paths = {seed: ROOT / "results" / name / "01_meta_training" / "headroom.csv" for name, seed in SEED_RUNS}
+    found = {seed: pd.read_csv(path) for seed, path in paths.items() if path.exists()}
+    if not found:
+        return None
+    rows = {}
+    for seed, table in found.items():
+        for r in table.itertuples():
+            rows.setdefault((r.mode, f"{r.policy} - {r.reference}"), {})[seed] = (
+                f"{r.difference:+.1f} [{r.ci_lo:+.1f}, {r.ci_hi:+.1f}]" + (" (gate)" if r.gate else ""))
+    gate = {seed: bool(t.loc[t["gate"].astype(bool), "above_zero"].all()) for seed, t in found.items()
+            if t["gate"].astype(bool).any()}
+    lines = ["Headroom: how much return knowing the mode buys over theta_meta on stage 01's paired evaluation seeds "
+             "(`results/default*/01_meta_training/headroom.csv`; paired return difference [95 % CI]). Where the gate "
+             "row (the switch arm: theta_c while cloudy, theta_r while rainy) is not above 0, the claims about what "
+             "adaptation achieves read *untested (no headroom)*.", "",
+             *_seed_table(["weather", "comparison"], rows, "not run yet"), "",
+             "Claims needing adaptation tested: " + "; ".join(
+                 f"seed {seed}: {'yes' if ok else 'no (no headroom)'}" for seed, ok in gate.items()) + "."]
     return "\n".join(lines)
