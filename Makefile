@@ -104,6 +104,7 @@ bench: setup
 	$(PY) benchmarks/cola_step.py
 	$(PY) benchmarks/eval_scaling.py
 	$(PY) benchmarks/eval_lockstep.py
+	$(PY) benchmarks/eval_arms_lockstep.py
 	$(PY) benchmarks/train_throughput.py
 	$(PY) benchmarks/setup_install.py
 	$(PY) benchmarks/stage_keys.py

@@ -43,7 +43,7 @@ def main(argv=None) -> dict:
     rates = {"one_at_a_time": [], "lockstep": []}
     for _ in range(args.rounds):
         t0 = time.perf_counter()
-        ref, _ = evaluate(preset, "rainy", PolicyAgent(actor), seeds, **kw)
+        ref, _ = evaluate(preset, "rainy", PolicyAgent(actor), seeds, lockstep=0, **kw)
         rates["one_at_a_time"].append(ref["steps"].sum() / (time.perf_counter() - t0))
         t0 = time.perf_counter()
         got = evaluate_policy(preset, "rainy", actor, seeds, **kw)

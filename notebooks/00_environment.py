@@ -148,7 +148,8 @@ display(Markdown(
 # The choice is kept beside the models (results/<preset>/models/experts.json): stage 01 distils these experts.
 experts, expert_validation = chosen_experts(preset, results.results_dir(preset.name, "models"))
 results.write_csv(out / "expert_validation.csv", expert_validation)
-premise_episodes = premise(preset, experts)
+p_seeds = premise_seeds(preset, preset.premise_episodes)
+premise_episodes = premise(preset, experts, p_seeds)
 results.write_csv(out / "premise_episodes.csv", premise_episodes)
 
 # %%
@@ -167,10 +168,10 @@ bars.round(3)
 outputs = [*fig_paths, out / "z_trajectory.csv", out / "episode.gif", out / "mode_check.csv",
            out / "mode_check_summary.csv", out / "mode_check.png", out / "expert_validation.csv",
            out / "premise_episodes.csv", out / "premise.csv", out / "premise_bars.csv", out / "premise.png"]
-seeds = [fig_seed, *sorted(set(episodes["seed"])), *premise_seeds(preset)]
+seeds = [fig_seed, *sorted(set(episodes["seed"])), *p_seeds]
 stage.finish({"fig_driver_mps": SLOW_MPS, "fast_mps": FAST_MPS, "slow_mps": SLOW_MPS, "w0s": w0s,
              "fig_seed": fig_seed, "fig_w0": infos[0]["w0"], "world": preset.world, "experts": experts,
-             "expert_validation_seeds": validation_seeds(preset), "premise_seeds": premise_seeds(preset)},
+             "expert_validation_seeds": validation_seeds(preset), "premise_seeds": p_seeds},
              seeds, outputs)
 
 # %%

@@ -61,7 +61,7 @@ def test_the_preset_checks_its_candidate_objectives():
     assert dataclasses.replace(preset, trainer="a3c").trainer == "a3c"
     with pytest.raises(ValueError, match="unknown teachers 'mine'"):
         dataclasses.replace(preset, teachers="mine")
-    with pytest.raises(ValueError, match="cola_main_episodes \(5\) must be >= cola_episodes \(20\)"):
+    with pytest.raises(ValueError, match=r"cola_main_episodes \(5\) must be >= cola_episodes \(20\)"):
         dataclasses.replace(preset, cola_main_episodes=5)
 
 

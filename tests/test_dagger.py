@@ -297,8 +297,9 @@ def test_hazard_agent_meets_a_standing_car_and_standing_car_table_pairs_seeds():
 
 def test_competence_table_applies_each_bar_by_hand():
     """Synthetic paired episodes: theta_c passes (no crash, 0.95x its own mode's expert; the rain expert, whose
-    synthetic cloudy return is higher, is not its reference), theta_r fails on crashes (2 of 4 > 10 %), theta_meta passes in cloudy (above random and Forward on every seed) and fails in rain (its
-    paired difference to random straddles 0); a bar with a policy not evaluated is left out."""
+    synthetic cloudy return is higher, is not its reference), theta_r fails on crashes (2 of 4 > 10 %), theta_meta
+    passes in cloudy (above random and Forward on every seed) and fails in rain (its paired difference to random
+    straddles 0); a bar with a policy not evaluated is left out."""
     import pandas as pd
 
     from colalib.report.competence import competence_table
@@ -361,3 +362,33 @@ def test_pick_temperature_takes_the_best_mean_over_weathers_and_the_larger_on_ti
     assert temperature.pick_temperature(tie) == 0.8
     with pytest.raises(ValueError, match="at least one row"):
         temperature.pick_temperature([])
+
+
+def test_frame_pairs_give_back_the_stacked_observations_with_each_frame_once():
+    """A recorded episode's observations from ``FramePairs`` (single index, fancy index, after concatenating two
+    episodes) equal the observations the env gave, with about half the frame bytes; a frame repeated inside an
+    observation (the reset's) is stored once."""
+    from colalib.sim.env import make_env
+
+    env = make_env(SMOKE, "rainy", horizon=30)
+    teacher = dagger.teacher(dagger.DaggerConfig())
+    episodes = []
+    for seed in (3, 4):
+        obs, _ = env.reset(seed=seed)
+        teacher.reset(seed, env)
+        xs, done = [], False
+        while not done:
+            xs.append(obs)
+            obs, _, done, _, _ = env.step(teacher.action(env))
+        episodes.append(xs)
+    parts = [dagger.FramePairs.from_obs(xs) for xs in episodes]
+    both = dagger.FramePairs.concatenate(parts)
+    stacked = np.stack(episodes[0] + episodes[1])
+    assert len(both) == len(stacked) and both.frames.shape[1:] == (3, 84, 84)
+    np.testing.assert_array_equal(both[np.arange(len(stacked))], stacked)
+    np.testing.assert_array_equal(both[5], stacked[5])
+    idx = np.array([len(stacked) - 1, 0, 7, 7])
+    np.testing.assert_array_equal(both[idx], stacked[idx])
+    assert both.frames.nbytes <= 0.55 * stacked.nbytes
+    same = np.concatenate([stacked[0, 3:], stacked[0, 3:]])
+    assert len(dagger.FramePairs.from_obs([same]).frames) == 1

@@ -321,7 +321,7 @@ def test_idm_gap_along_the_lanes_equals_stock_on_one_lane_and_unfreezes_the_arc_
     def longest_freeze(gap):
         monkeypatch.setattr(TrafficVehicle, "GAP", gap)
         env = make_env(preset, "rainy", horizon=450)
-        teacher = dagger.teacher(models.dagger_config(preset))
+        teacher = dagger.default_teacher()  # the teacher the scene was recorded with
         obs, info = env.reset(seed=seed)
         teacher.reset(seed, env)
         u = env.unwrapped

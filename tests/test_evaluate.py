@@ -122,11 +122,11 @@ def test_lockstep_evaluation_runs_the_episodes_of_the_one_at_a_time_agent():
 
     seeds, actor = cola_seeds(SMOKE, 5), _seeded_actor(3)
     kw = dict(horizon=30, progress=False)
-    ref, _ = evaluate(SMOKE, "dynamic", PolicyAgent(actor), seeds, **kw)
+    ref, _ = evaluate(SMOKE, "dynamic", PolicyAgent(actor), seeds, lockstep=0, **kw)
     for n_jobs, batch in ((2, 16), (2, 2), (1, 2)):
         got = evaluate_policy(SMOKE, "dynamic", actor, seeds, n_jobs=n_jobs, batch=batch, **kw)
         pd.testing.assert_frame_equal(got, ref, check_dtype=False)
-    greedy, _ = evaluate(SMOKE, "rainy", GreedyAgent(actor), seeds[:3], **kw)
+    greedy, _ = evaluate(SMOKE, "rainy", GreedyAgent(actor), seeds[:3], lockstep=0, **kw)
     pd.testing.assert_frame_equal(evaluate_policy(SMOKE, "rainy", actor, seeds[:3], greedy=True, batch=2, **kw),
                                   greedy, check_dtype=False)
 
@@ -145,3 +145,84 @@ def test_lockstep_bad_input_names_the_value():
         evaluate_policy(SMOKE, "dynamic", actor, [1], n_jobs=0)
     with pytest.raises(ValueError, match="unknown preset 'tiny'.*make figures PRESET=smoke"):
         evaluate_policy("tiny", "dynamic", actor, [1])
+
+
+@pytest.fixture(scope="module")
+def lockstep_agents(tmp_path_factory):
+    """Every arm of stage 03 that runs in lockstep, on small random networks: theta (its COLA with a synthetic D_z
+    and its precomputed fast path), Q-mix with its behaviours, both switch arms, a policy and its greedy form."""
+    import torch
+
+    from colalib.adapt.baselines import COLAAgent, QMixAgent, SwitchAgent
+    from colalib.adapt.belief import BayesFilter
+    from colalib.adapt.cola import COLAConfig, FastCOLA
+    from colalib.learn.agents import GreedyAgent, PolicyAgent
+    from colalib.learn.classifier import WeatherClassifier
+    from colalib.learn.nets import Critic, QNetwork
+    from colalib.learn.trajectories import DzStore, write_episode, write_index
+
+    root = tmp_path_factory.mktemp("dz")
+    rng = np.random.default_rng(0)
+    for mode in ("cloudy", "rainy"):
+        for i, T in enumerate((40, 33)):
+            write_episode(root, mode, i, rng.integers(0, 256, (T + 1, 3, 84, 84), dtype=np.uint8),
+                          rng.integers(0, 18, T), rng.normal(0.3, 0.5, T), rng.uniform(0, 80, (T + 1, 3)),
+                          rng.normal(0.01, 0.02, T))
+    write_index(root)
+    torch.manual_seed(0)
+    meta, critic, pi_c, pi_r = _seeded_actor(1), Critic().eval(), _seeded_actor(2), _seeded_actor(3)
+    classifier = WeatherClassifier().eval()
+    agents = {}
+    for rule, size in (("fixed", 30.0), ("trust_region", 0.05)):  # a step that moves the policy, and the line search
+        cfg = COLAConfig(K=5, cg_iters=10, step_rule=rule, **({"step_size": size} if rule == "fixed" else
+                                                                {"max_kl": size}))
+        fast = FastCOLA(meta, DzStore(root), cfg, critic)
+        fast.precompute(30, progress=False)
+        agents[f"COLA {rule}"] = COLAAgent(fast, classifier, BayesFilter())
+    agents.update({
+        "Q-mix": QMixAgent(QNetwork(), QNetwork(), classifier, BayesFilter(), behaviours=(pi_c, pi_r),
+                           threshold=0.3),
+        "switch": SwitchAgent(pi_c, pi_r),
+        "switch (belief)": SwitchAgent(pi_c, pi_r, by="belief", classifier=classifier, belief=BayesFilter()),
+        "policy": PolicyAgent(meta), "greedy": GreedyAgent(meta)})
+    return agents
+
+
+@pytest.mark.parametrize("name", ["COLA fixed", "COLA trust_region", "Q-mix", "switch", "switch (belief)", "policy",
+                                  "greedy"])
+def test_lockstep_agents_run_the_episodes_of_one_at_a_time(lockstep_agents, name):
+    """Each lockstep arm (batched forwards, each episode its own generator, belief and adapted head) against the
+    same agent one episode at a time: the same episodes table and per-step actions; the per-step belief and KL
+    within float32 rounding of the batched forwards. One batch per worker, several per worker, one process."""
+    from colalib.sim.agent import can_lockstep
+
+    agent = lockstep_agents[name]
+    assert can_lockstep(agent)
+    seeds = cola_seeds(SMOKE, 5)
+    kw = dict(horizon=30, keep_steps=True, progress=False)
+    ref_ep, ref_st = evaluate(SMOKE, "dynamic", agent, seeds, lockstep=0, **kw)
+    for n_jobs, lockstep in ((2, 16), (2, 2), (1, 3)):
+        ep, st = evaluate(SMOKE, "dynamic", agent, seeds, n_jobs=n_jobs, lockstep=lockstep, **kw)
+        pd.testing.assert_frame_equal(ep, ref_ep)
+        exact = [c for c in ref_st.columns if c not in ("belief", "kl", "step_scale")]
+        pd.testing.assert_frame_equal(st[exact], ref_st[exact])
+        for col in ("belief", "kl", "step_scale"):
+            np.testing.assert_allclose(st[col], ref_st[col], rtol=1e-5, atol=1e-9, equal_nan=True)
+    if name.startswith("COLA"):
+        assert ref_st["kl"].max() > 1e-4  # the step moved the policy: the heads differ between episodes
+
+
+def test_agents_that_adapt_every_parameter_or_clone_the_env_run_one_at_a_time():
+    from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent
+    from colalib.adapt.belief import BayesFilter
+    from colalib.adapt.cola import COLAConfig, ExactCOLA
+    from colalib.learn.nets import Critic
+    from colalib.sim.agent import can_lockstep
+
+    actor, critic = _seeded_actor(0), Critic()
+    assert not can_lockstep(MAMLAgent(actor, critic))
+    assert not can_lockstep(OracleAgent(ExactCOLA(actor, None, COLAConfig(K=3), critic)))
+    assert not can_lockstep(COLAAgent(ExactCOLA(actor, None, COLAConfig(K=3, params="all"), critic), None,
+                                      BayesFilter()))
+    with pytest.raises(ValueError, match="needs an agent with episode and act_batch"):
+        evaluate(SMOKE, "dynamic", MAMLAgent(actor, critic), cola_seeds(SMOKE, 1), lockstep=2, progress=False)

@@ -224,7 +224,7 @@ def test_record_round_records_only_the_configured_weathers_on_the_same_seeds(mon
 
     def fake_episode(preset, mode, seed, steps, *a, **k):
         seen.append((mode, seed))
-        return {"obs": np.zeros((1, 6, 84, 84), np.uint8), "label": np.zeros(1, int),
+        return {"obs": dagger.FramePairs.from_obs([np.zeros((6, 84, 84), np.uint8)]), "label": np.zeros(1, int),
                 "following": np.zeros(1, bool), "return": 0.0, "length": 1, "collided": False}
 
     monkeypatch.setattr(dagger, "_episode", fake_episode)

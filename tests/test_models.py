@@ -10,6 +10,16 @@ from colalib.pipeline.config import get_preset
 TINY = dataclasses.replace(get_preset("smoke"), name="unit-tiny", dagger_episodes=1, dagger_steps=12, dagger_rounds=0)
 
 
+@pytest.fixture(autouse=True)
+def fixed_experts(monkeypatch):
+    """The mode experts as the first setting of each role's family, instead of their choice on validation seeds
+    (``tests/test_headroom.py`` tests the choice and its cache): these tests are about the model files."""
+    from colalib.learn import models
+    from colalib.sim.experts import ROLES, family
+
+    monkeypatch.setattr(models, "experts", lambda preset: {r: family(r, preset.world)[0] for r in ROLES})
+
+
 def test_model_cache_reuses_and_invalidates(tmp_results):
     _, _, info1 = models.train_warmstart(TINY, progress=False)
     path = tmp_results / "results" / "unit-tiny" / "models" / "warmstart.pt"

@@ -26,6 +26,16 @@ SMOKE = get_preset("smoke")
 TINY = dataclasses.replace(SMOKE, name="unit-tiny", dagger_episodes=1, dagger_steps=12, dagger_rounds=0)
 
 
+@pytest.fixture(autouse=True)
+def fixed_experts(monkeypatch):
+    """The mode experts as the first setting of each role's family, instead of their choice on validation seeds
+    (``tests/test_headroom.py`` tests the choice and its cache): these tests are about the model files."""
+    from colalib.learn import models
+    from colalib.sim.experts import ROLES, family
+
+    monkeypatch.setattr(models, "experts", lambda preset: {r: family(r, preset.world)[0] for r in ROLES})
+
+
 #: Ray gives a local node a fixed 30 s to register (``ray/_private/node.py``); beside a running pipeline on a 2-core
 #: machine that ran out once in CI ("The current node timed out during startup"). The fixture starts the instance
 #: the way ``parallel.ray_init`` does (which then reuses it) and tries again on that one error. The retry lives

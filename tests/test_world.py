@@ -145,7 +145,7 @@ def test_the_experts_are_chosen_on_validation_seeds_only(monkeypatch):
     monkeypatch.setattr(experts, "_drive", fake_drive)
     chosen, table = experts.choose_experts(preset)
     assert set(seen) == set(experts.validation_seeds(preset))
-    evaluation = (set(experts.premise_seeds(preset)) | set(cola_seeds(preset))
+    evaluation = (set(experts.premise_seeds(preset, preset.premise_episodes)) | set(cola_seeds(preset))
                   | set(spawn_seeds(preset.seed, preset.eval_episodes, 7)) | set(spawn_seeds(preset.seed, 30, 1)))
     assert not set(seen) & evaluation
     assert {r: s["target_speed"] for r, s in chosen.items()} == {r: max(experts.TARGETS_MPS) for r in experts.ROLES}

@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     preset = dataclasses.replace(get_preset(args.preset), world=args.world)
     chosen, validation = experts.choose_experts(preset, n_jobs=args.jobs)
     seeds = spawn_seeds(preset.seed, args.episodes, CALIBRATION_STREAM)
-    episodes = experts.premise(preset, chosen, n_jobs=args.jobs, seeds=seeds)
+    episodes = experts.premise(preset, chosen, seeds, n_jobs=args.jobs)
     table, bars = premise.premise_table(episodes), premise.premise_bars(episodes)
     out = {"world": args.world, "world_fields": dataclasses.asdict(WORLDS[args.world]), "experts": chosen,
            "validation": validation.to_dict("records"), "premise": table.to_dict("records"),

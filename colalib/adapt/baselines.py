@@ -60,6 +60,40 @@ class COLAAgent(PolicyAgent):
         self.t += 1
         return a
 
+    @property
+    def LOCKSTEP(self) -> bool:  # noqa: N802 (colalib.sim.agent.can_lockstep's flag)
+        """Head-only adaptation runs in lockstep: the trunk is theta's in every episode, so one batched trunk forward
+        serves the batch and each episode applies its own adapted head."""
+        return self.cola.cfg.params == "head"
+
+    def episode(self, seed: int, env=None) -> dict:
+        belief = copy.deepcopy(self.belief)
+        belief.reset()
+        return {"gen": torch.Generator().manual_seed(int(seed)), "belief": belief, "t": 0, "head": None,
+                "trace": []}
+
+    @torch.no_grad()
+    def act_batch(self, states: list[dict], obs, infos=None) -> list[int]:
+        """``act`` for a batch of episodes: one trunk forward and one classifier forward for all of them; each
+        episode's head theta_t (its last step's ``COLABase.delta`` from theta), its draw, its belief and its next
+        step, as ``act`` computes them."""
+        cola = self.cola
+        features = cola.meta.trunk(preprocess(np.stack(obs)))
+        meta_logits = cola.meta.head(features)
+        probs = self.classifier.predict_proba(np.stack([o[3:] for o in obs]))
+        actions = []
+        for row, s in enumerate(states):
+            head = s["head"] or {"weight": cola.meta.head.weight, "bias": cola.meta.head.bias}
+            logits = torch.nn.functional.linear(features[row:row + 1], head["weight"], head["bias"])[0]
+            kl = float(trpo.categorical_kl(logits.double(), meta_logits[row].double()))
+            actions.append(int(torch.multinomial(torch.softmax(logits, 0), 1, generator=s["gen"])))
+            b = s["belief"].update(probs[row])
+            delta, diag = cola.delta(s["t"], b)
+            s["head"] = None if delta is None else trpo.unflatten(cola.adapt, cola.theta + delta)
+            s["trace"].append({"belief": float(b[1]), "kl": kl, **diag})
+            s["t"] += 1
+        return actions
+
 
 class SwitchAgent(PolicyAgent):
     """a_t ~ pi_z(.|s_t) with z the mode at t: ``by = "label"`` reads the true label of the current state
@@ -92,6 +126,36 @@ class SwitchAgent(PolicyAgent):
             z, record = int(b[1] > 0.5), {"belief": float(b[1])}
         self.trace.append({**record, "mode": z})
         return sample_action(self.actors[z], obs, self.gen)
+
+    def episode(self, seed: int, env=None) -> dict:
+        belief = None
+        if self.belief is not None:
+            belief = copy.deepcopy(self.belief)
+            belief.reset()
+        return {"gen": torch.Generator().manual_seed(int(seed)), "belief": belief, "trace": []}
+
+    @torch.no_grad()
+    def act_batch(self, states: list[dict], obs, infos) -> list[int]:
+        """``act`` for a batch of episodes: each specialist's forward on the rows of the episodes in its mode."""
+        modes, records = [], []
+        if self.by == "belief":
+            probs = self.classifier.predict_proba(np.stack([o[3:] for o in obs]))
+            for s, p in zip(states, probs):
+                b = s["belief"].update(p)
+                modes.append(int(b[1] > 0.5))
+                records.append({"belief": float(b[1])})
+        else:
+            modes, records = [int(i["label"]) for i in infos], [{} for _ in infos]
+        x = preprocess(np.stack(obs))
+        probs = torch.empty(len(obs), N_ACTIONS)
+        for z in set(modes):
+            rows = [i for i, m in enumerate(modes) if m == z]
+            probs[rows] = torch.softmax(self.actors[z](x[rows]), 1)
+        actions = []
+        for s, p, z, rec in zip(states, probs, modes, records):
+            s["trace"].append({**rec, "mode": z})
+            actions.append(int(torch.multinomial(p, 1, generator=s["gen"])))
+        return actions
 
 
 class QMixAgent(PolicyAgent):
@@ -135,6 +199,29 @@ class QMixAgent(PolicyAgent):
         self.trace.append({"belief": float(b[1]), "supported": int(mask.sum())})
         return int(values.masked_fill(~mask, -torch.inf).argmax())
 
+    def episode(self, seed: int, env=None) -> dict:
+        belief = copy.deepcopy(self.belief)
+        belief.reset()
+        return {"belief": belief, "trace": []}
+
+    @torch.no_grad()
+    def act_batch(self, states: list[dict], obs, infos=None) -> list[int]:
+        """``act`` for a batch of episodes: one forward of Q_c, Q_r, the behaviours and the classifier for all of
+        them, each episode's belief, mixture and support from its own row."""
+        x = preprocess(np.stack(obs))
+        q = [net(x) for net in self.q]
+        pi = None if self.behaviours is None else [torch.softmax(a(x), 1) for a in self.behaviours]
+        probs = self.classifier.predict_proba(np.stack([o[3:] for o in obs]))
+        actions = []
+        for row, s in enumerate(states):
+            b = s["belief"].update(probs[row])
+            values = float(b[0]) * q[0][row] + float(b[1]) * q[1][row]
+            mask = torch.ones(N_ACTIONS, dtype=torch.bool) if pi is None else \
+                supported(sum(float(w) * p[row] for w, p in zip(b, pi)), self.threshold)
+            s["trace"].append({"belief": float(b[1]), "supported": int(mask.sum())})
+            actions.append(int(values.masked_fill(~mask, -torch.inf).argmax()))
+        return actions
+
 
 class MAMLAgent(PolicyAgent):
     """theta_MAML adapted at every step by its meta-training inner step (``colalib.learn.maml.adapt``: the same
@@ -142,6 +229,8 @@ class MAMLAgent(PolicyAgent):
     experienced: the advantages are the n-step returns of the window's training rewards (``objective``),
     bootstrapped with theta_MAML's critic at the current state, minus V(s_h), as the trainer's support half computes
     them. ``from_info`` reads these settings from the model's training config."""
+
+    LOCKSTEP = False  # each step adapts all parameters of its own copy: one episode at a time
 
     def __init__(self, actor: Actor, critic, K: int = 10, alpha: float = 0.01, entropy_coef: float = 0.01,
                  normalize: bool = True, gamma: float = 0.99, objective: str = "aligned"):
@@ -197,6 +286,8 @@ class MAMLAgent(PolicyAgent):
 
 
 class OracleAgent(PolicyAgent):
+    LOCKSTEP = False  # it clones the live env at its replanning steps: one episode at a time
+
     def __init__(self, cola: COLABase, rollouts: int = 4, replan: int = 5):
         if rollouts < 1 or replan < 1:
             raise ValueError(f"rollouts and replan must be >= 1, got {rollouts}, {replan}")

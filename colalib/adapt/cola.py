@@ -13,8 +13,8 @@ D_z. The weight W_h (``COLAConfig.estimator``):
   objective, ``A_h = sum_{j=h}^{t+k-1} gamma^(j-h) r_j + gamma^(t+k-h) V(s_{t+k}) - V(s_h)`` with r the stored
   training rewards of D_z and V(s_{t+k}) = 0 when the episode ended at t + k (``critic_advantages``);
 - ``reinforce``: the reward-to-go R^h = sum_{k >= h} r_k within the segment of the env rewards (clipped to [-1, 1]
-  with ``reward_clip``), with no baseline: what this artifact used before; on smoke models its direction had cosine
-  0.006-0.41 with the same estimator given a mean baseline, i.e. it mostly said "make the sampled actions likelier".
+  with ``reward_clip``), no baseline (this artifact's earlier estimator; with a mean baseline the direction had
+  cosine 0.006-0.41 to it on smoke models: it mostly said "make the sampled actions likelier").
 
 A_hat_t is the KL Hessian (Fisher) of pi(.|s; theta) over the states of all segments at t (shared by the modes),
 and theta_{t+1} = theta + step, x = A_hat_t^-1 g_hat (CG), with the step rule ``COLAConfig.step_rule``:
@@ -26,16 +26,13 @@ and theta_{t+1} = theta + step, x = A_hat_t^-1 g_hat (CG), with the step rule ``
 
 Stage 03 chooses the rule and its size on validation seeds (``colalib.adapt.selection``).
 
-End of stored trajectories: a trajectory that ended before t (a collision) has no segment at t and is skipped; one
-that ends within [t, t + K) contributes its shorter segment. When no trajectory of a mode is still running at t,
-that mode's gradient is zero; when none of any mode is, theta_{t+1} = theta. Nothing is resampled.
-
-Two ways to compute the same step:
-
-- exact path (``ExactCOLA``): the CG solve online at every step, as the paper states it;
-- fast path (``FastCOLA``): theta and D_z are fixed, so ``precompute`` stores d_{z,t} = A_t^-1 g_{z,t} and
-  G_t[z, z'] = g_{z,t}^T d_{z',t} offline; online x = sum_z b_t(z) d_{z,t} and g^T x = b^T G_t b. With converged CG
-  the two are equal (A^-1 is linear), which a test checks.
+End of stored trajectories: one that ended before t (a collision) has no segment at t; one that ends within [t, t + K)
+contributes its shorter segment; a mode with none running at t has gradient zero, and with none of any mode
+theta_{t+1} = theta. Nothing is resampled. Two ways to compute the same step: the exact path (``ExactCOLA``) solves
+CG online at every step, as the paper states it; the fast path (``FastCOLA``) uses that theta and D_z are fixed:
+``precompute`` stores d_{z,t} = A_t^-1 g_{z,t} and G_t[z, z'] = g_{z,t}^T d_{z',t} offline, and online
+x = sum_z b_t(z) d_{z,t}, g^T x = b^T G_t b (equal with converged CG, A^-1 being linear; tested). Each step depends on
+t, b_t and theta only (``delta``), so a batch of episodes shares one COLA (``COLAAgent.act_batch``).
 
 Which parameters adapt is ``COLAConfig.params``: ``"head"`` (the actor's output layer; the trunk's features of every
 stored state are computed once, so the Fisher products are cheap) or ``"all"`` (every actor parameter, as the
@@ -279,15 +276,19 @@ class COLABase:
         weights = torch.cat([batch.weights[m] * coef[m] for m in order])
         return trpo.kl_and_surrogate(self.module, trpo.select(self.module, "all"), batch.all_inputs, actions, weights)
 
+    def step(self, t: int, belief: np.ndarray) -> dict:
+        """Adapt theta_{t+1} from b_t (the subclass's ``delta``); returns the diagnostics (step scale, |delta|)."""
+        delta, diag = self.delta(t, belief)
+        self._apply(delta)
+        return diag
+
     def _apply(self, delta: torch.Tensor | None) -> None:
         trpo.set_flat(self.adapt, self.theta if delta is None else self.theta + delta)
 
     @torch.no_grad()
     def act(self, obs, generator: torch.Generator | None = None) -> int:
-        """a ~ pi(.|s_t; theta_t) (the draw of ``sample_action``), and ``last_kl`` = KL(pi(.|s_t; theta_t) ||
-        pi(.|s_t; theta)): how far adaptation has moved the action distribution at this state (head-only: one trunk
-        forward serves both, the trunk being theta's; the KL in float64, as a small KL from float32
-        log-probabilities loses ~1e-4 of itself)."""
+        """a ~ pi(.|s_t; theta_t) (``sample_action``'s draw); ``last_kl`` = KL(pi(.|s_t; theta_t) || pi(.|s_t; theta)),
+        how far adaptation moved the policy here (in float64: from float32 log-probabilities a small KL loses ~1e-4)."""
         x = preprocess(obs)
         if self.cfg.params == "head":
             features = self.actor.trunk(x)
@@ -301,17 +302,17 @@ class COLABase:
 class ExactCOLA(COLABase):
     """Algorithm 2 with the CG solve online at every step."""
 
-    def step(self, t: int, belief: np.ndarray) -> dict:
-        """Adapt theta_{t+1} from b_t. Returns diagnostics (step scale, |delta|)."""
+    def delta(self, t: int, belief: np.ndarray) -> tuple[torch.Tensor | None, dict]:
+        """theta_{t+1} - theta from b_t (None: no segment at t, theta_{t+1} = theta) and the diagnostics (step
+        scale, |delta|). Depends on t, b_t and theta only: a batch of episodes shares one COLA."""
         batch = self.batch_at(t)
         if batch.all_inputs is None:
-            self._apply(None)
-            return {"scale": 0.0, "backtracks": 0, "norm": 0.0}
+            return None, {"scale": 0.0, "backtracks": 0, "norm": 0.0}
         g = sum(float(belief[i]) * self.gradient(batch, m) for i, m in enumerate(MODES))
         x = trpo.conjugate_gradient(self.fvp(batch), g, self.cfg.cg_iters)
         delta, diag = self.step_from(x, float(g @ x), lambda: batch, belief)
-        self._apply(delta)
-        return {**diag, "norm": float(delta.norm())}
+        return delta, {**diag, "norm": float(delta.norm())}
+
 
 
 class FastCOLA(COLABase):
@@ -388,12 +389,12 @@ class FastCOLA(COLABase):
     def nbytes(self) -> int:
         return int(self.d.nbytes + self.G.nbytes)
 
-    def step(self, t: int, belief: np.ndarray) -> dict:
+    def delta(self, t: int, belief: np.ndarray) -> tuple[torch.Tensor | None, dict]:
+        """theta_{t+1} - theta from b_t and the stored d_{z,t}, G_t (None: nothing stored at t), with the
+        diagnostics; depends on t, b_t and theta only (``ExactCOLA.delta``)."""
         if t >= len(self.valid) or not self.valid[t]:
-            self._apply(None)
-            return {"scale": 0.0, "backtracks": 0, "norm": 0.0}
+            return None, {"scale": 0.0, "backtracks": 0, "norm": 0.0}
         b = np.asarray(belief, dtype=np.float64)
         direction = torch.from_numpy(b.astype(np.float32) @ self.d[t])
         delta, diag = self.step_from(direction, float(b @ self.G[t] @ b), lambda: self.batch_at(t), b)
-        self._apply(delta)
-        return {**diag, "norm": float(delta.norm())}
+        return delta, {**diag, "norm": float(delta.norm())}

@@ -9,79 +9,36 @@ Design choices, each from what a throw-away prototype measured (see the policy i
 
 - **Teachers that cruise on their feed-forward throttle** (``TEACHER_CRUISE_GAIN = 0``; measured with the first
   teacher, ``TEACHER_MPS``: one target speed in every weather): the labels are then a function of what the camera
-  shows. With stage 00's speed feedback (0.5 per m/s of speed error) most free-road throttle labels said "a little faster
-  or slower than 10 m/s", which two 84 x 84 frames show poorly (in fog hardly at all): a student trained on them
+  shows. With stage 00's speed feedback (0.5 per m/s of speed error) most free-road throttle labels said "a little
+  faster or slower than 10 m/s", which two 84 x 84 frames show poorly (in fog hardly at all): a student trained on them
   (30 validation seeds) drove at 0.79 / 0.20 of full speed vs the teacher's 0.85 in cloudy / rainy weather, its
   expected throttle 0.09 where the teacher's labels averaged 0.61. The feed-forward throttle alone settles at the
   target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
   and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. Every
   teacher now is a mode expert with these label rules (``expert_teacher``; which model learns from which:
   ``colalib.learn.models.WARM_STARTS``): from one mode-agnostic teacher RL never separated theta_c from theta_r.
-  ``default_teacher`` drives at 13 m/s (not 11), speeds up after a slowdown (``TEACHER_UP_GAIN``) and slows for arcs below the wet grip (``TEACHER_CURVE_ACCEL``).
-- **Throttle labels that leave RL something to explore** (``TEACHER_DITHER``, ``LaneFollower.dither``). With
-  nearest rounding, the 10 m/s teacher's free-road command (feed-forward throttle 0.5) is always Bear Forward, and
-  no label ever has a throttle above 0.5 on a free road, so the student gives the faster actions no mass: over a
-  validation episode (cloudy, the warm start of the second full default run) the sharpened warm start's mean
-  P(Forward) was 0.0016 and P(Accelerate Forward) below 1e-5 (the fit at T = 1: 0.0022 / 0.0008). RL from it cannot
-  discover driving faster, which is what theta_c must learn to reach its bar (0.9 x the fast scripted driver):
-  theta_c's validation return stayed at 92-97 (V 0.80-0.83) over 300k steps; neither a tenth of the entropy
-  weight nor a fifth of the KL weight moved its speed in 150k-step probes (V 0.75-0.83). A dithered teacher rounds
-  its throttle stochastically between the two levels that bracket it, so the expected throttle is the command and,
-  at an off-grid target speed, the labels mix the levels in a proportion the student can learn (at 11 m/s: 0.2
-  Accelerate Forward on a straight).
-  Measured on 30 validation seeds (``validation_seeds(preset, 30)``), the dithered teacher (cruise gain 0):
-  11 m/s 100.7 / 101.0 at V 0.82 / 0.83, 12 m/s 105.2 / 105.7 at V 0.84 / 0.84, no crash (cloudy / rainy).
-  A default-preset probe with the 11 m/s dithered teacher (otherwise this module's defaults; 1441 s of DAgger,
-  139,115 labelled states; T = 0.6 chosen on the temperature seeds: 97.5 / 102.6, no crash) gave the faster
-  actions mass (P(Accelerate Forward) 0.048 on average over the same episode, 0.088 at T = 1), but RL from it
-  (``models``' settings, 300k steps, snapshots at 100k / 200k / 300k on 20 validation seeds) still fell short:
-  theta_c in cloudy 99.1 / 101.7 / 101.4 at V 0.82-0.84, no crash (the fast scripted driver: 124.8 on the same
-  seeds, so the bar there is 112.3); theta_r in rain got faster and crashed more, 15 / 20 / 25 % (return -14.0 /
-  -27.9 / -49.7). The crashes were mostly two scenes, the same two of the 20 seeds in every rain snapshot (they crash
-  the warm start too), and on 40 seeds of another stream (spawn key 99) the same runs' last snapshots returned 109.5
-  (cloudy) and 101.9 (rain, one crash) against the warm start's 102.1 / 104.2 (``colalib.learn.models``); the
-  dither is on (``TEACHER_DITHER``).
-- **Standing cars in the data** (``hazard``, ``colalib.sim.hazards``). Every crash of the first full default run's
-  student (4 of 30 rain gate episodes, 1 of 30 cloudy) was a rear-end collision with a standing or crawling car
-  that the teacher braked for at 19-20 m and the student (greedy and sampled alike) at about 8 m; on the wet road
-  (0.45 g) a stop from 9 m/s needs 9.2 m. The car is visible in those frames (a blob at 20-25 m through the fog),
-  but such events are rare in recorded driving. A teacher that slows by the gap alone (``TEACHER_GAP_RULE``
-  option ``clear_distance``: the time-gap rule's target depends on the car ahead's speed, which two frames 50 ms
-  apart do not show) taught its student car following better (held-out agreement on car-following states 22-29 %
-  vs 5-13 %) but not this: on the same 30 gate seeds it crashed in 2 / 4 (cloudy / rainy), on the same standing
-  cars, braking at 6.6 m, and it crashed in 4 of 100 further rain episodes (``spawn_seeds(123, 100, 97)``) where
-  the time-gap student crashed in none, so the teacher keeps the time gap. ``hazard`` is the share of recorded
-  episodes in which a traffic car out of sight is made to stand in the travel lane 60-120 m ahead until the ego
-  has waited ``hazard_hold`` steps behind it. Measured on hazard episodes (600 steps, one such car, 30 seeds per
-  weather, ``spawn_seeds(123, 30, 94)``, sampled actions; cloudy / rainy crashes): teacher 0 / 0; the student
-  without hazards 8 / 11; with ``hazard = 0.5, hazard_hold = 100`` 1 / 5, but it drove slowly everywhere (T = 0.25,
-  temperature seeds: 64.4 / 72.7 at V 0.58 / 0.64 against 105.7 / 107.0 at 0.87 / 0.88 without hazards; its rounds'
-  held-out accuracy 0.67-0.72 against 0.76-0.78): 5 s of waiting behind each standing car taught it to brake for
-  any car ahead, which two frames cannot tell from a moving one. With the default hold of 20 steps (1 s): 2 / 11,
-  at 92.5 / 99.9 and V 0.81 / 0.85 (T = 0.25): the speed comes back, the rain benefit does not (an open trade-off).
-- **Car-following states weighted, labels not**: each state's cross-entropy counts ``follow_weight`` times when
-  the car ahead limits the teacher's speed (``LaneFollower.following``, privileged, known at labelling time; ~9 %
-  of the teacher's states), else once. A weight that depends on the state only leaves the minimiser of the loss,
-  the teacher's action distribution in each state, unchanged, so the student's *sampled* actions (what evaluation
-  executes) keep the teacher's mix. Class weights over the actions (``balance`` > 0, kept as an option) do not:
-  the weighted loss is minimised by ``w_a p(a|s)`` renormalised, and a prototype trained with ``balance = 0.5``
-  drove at 0.69x / 0.62x of the teacher's speed (return 0.48x / 0.64x in cloudy / rainy, 30 seeds each) because it
-  braked at random; folding ``-log w_a`` back into its logits made it crash in 50-62 % of episodes instead: the
-  up-weighted brakes had hidden that it did not brake where it must. With the perturbed segments below, the data
-  has car-following states enough: ``FOLLOW_WEIGHT = 1`` (no weighting) drove faster than 4 at the same crash rates
-  (return ratio 0.81 / 0.61 vs 0.77 / 0.59, V 0.75 / 0.80 vs 0.73 / 0.68, cloudy / rainy), so 1 is the default.
+  ``default_teacher`` drives at 13 m/s, speeds up after a slowdown (``TEACHER_UP_GAIN``) and slows for arcs below
+  the wet grip (``TEACHER_CURVE_ACCEL``).
+- **Throttle labels that leave RL something to explore** (``TEACHER_DITHER``, ``LaneFollower.dither``): with
+  nearest rounding no free-road label ever had a throttle above 0.5, so the student gave the faster actions no mass
+  and RL could not discover driving faster; a dithered teacher rounds its throttle stochastically between the two
+  levels that bracket it (probes: docs/history.md, "The warm start").
+- **Standing cars in the data** (``hazard``, ``colalib.sim.hazards``): every crash of the first full default run's
+  student was a rear-end collision with a standing or crawling car the teacher braked for at 19-20 m and the student
+  at ~8 m; in ``hazard`` of the recorded episodes a car out of sight stands in the travel lane until the ego has
+  waited ``hazard_hold`` steps behind it (probes: docs/history.md, "The warm start").
+- **Car-following states weighted, labels not**: a state's cross-entropy counts ``follow_weight`` times when the
+  car ahead limits the teacher's speed; a weight on states keeps the loss's minimiser (the teacher's action mix),
+  where class weights (``balance``, an option) bias the sampled actions; 1 (no weighting) measured best (probes:
+  docs/history.md, "The warm start").
 - **Each fit converges**: Adam until the held-out cross-entropy (split by episode) stalls for ``patience`` epochs,
   keeping the best epoch; each round starts from the previous round's weights.
 - **Rounds mix** ``beta_r = beta0^r``: round r executes the teacher's action w.p. beta_r, else the student's sample.
   Round 0: the teacher drives, with ``epsilon`` random actions for recovery states.
 - **Perturbed segments** (``perturb``; the noise injection of DART, Laskey et al. 2017, in the form of a driver):
-  each segment of ``perturb_steps`` steps is driven, with probability ``perturb``, by a reckless lane follower
-  (``reckless_mps`` m/s, time gap ``reckless_gap``) that closes on the car ahead, while the teacher still labels
-  every state. The teacher keeps a 21 m gap, so its student never sees a car a few metres ahead: the first DAgger
-  students drove into slower cars at throttle 0.5, P(brake) ~ 0, at gaps of 2-5 m (every crash in three replays of
-  each crashing gate seed). With
-  ``perturb = 0.3`` (30 gate seeds per weather) the sampled student's crash rate fell from 6.7 % / 3.3 % to 0 % /
-  3.3 % (cloudy / rainy), its return ratio rose from 0.40 / 0.47 to 0.77 / 0.59; ``perturb = 0.15``: 10 % / 13 %.
+  each segment of ``perturb_steps`` steps is driven, with probability ``perturb``, by a reckless lane follower that
+  closes on the car ahead while the teacher still labels every state, so the student sees a car a few metres ahead
+  (probes: docs/history.md, "The warm start").
 - **Data per round**: each fit stops after its first epoch on the aggregate data, so the fits are data-limited.
   16 instead of 8 episodes per weather per round: 0 % / 0 % crashes, return ratio 0.82 / 0.86 (cloudy / rainy)
   instead of 0 % / 3.3 % and 0.81 / 0.61, for 1833 s of training instead of ~1000. At 16 the full runs at
@@ -93,13 +50,8 @@ Design choices, each from what a throw-away prototype measured (see the policy i
 - **A sharper policy than the fit**: the warm start is the fitted student at a temperature chosen on validation
   seeds (``colalib.learn.temperature``), gated seed by seed (``colalib.report.competence.warm_start_gate``).
 
-Every number above was measured before ``ce3f88e`` fixed the gap to the car ahead (``drivers.gap_ahead``; a car
-past an arc's end came out behind the ego, and the teacher braked for it) and before ``0fc39dc``
-fixed traffic IDM's gap (``colalib.sim.vehicles.TrafficVehicle.GAP``), whose frozen cars at arcs' ends were the
-standing cars of the students' crashes. With both fixes and the 11 m/s feed-forward teacher (this module's
-default until session 19; default preset, 134,379 labelled states, T = 1 chosen on the temperature seeds), the gate
-on 30 seeds per weather passed in both: student 110.1 vs teacher 112.9 in cloudy, 112.3 vs 112.9 in rain, no crash,
-sampled or greedy (``warm_start_gate.csv`` at ``3f3875b``); at 13 m/s without a curve limit it failed in rain."""
+The probes above were measured before two env fixes (the gap to the car ahead, traffic IDM's gap); what the
+teacher and its student did after them: [docs/history.md](../../docs/history.md), "The warm start"."""
 
 from __future__ import annotations
 
@@ -114,38 +66,24 @@ from torch.nn import functional as F
 from colalib.learn.nets import Actor, sample_action
 from colalib.sim.actions import N_ACTIONS
 from colalib.sim.hazards import Hazard, hazard_rng
+from colalib.sim.weather import WEATHERS
 
 if TYPE_CHECKING:
     from colalib.sim.drivers import LaneFollower
 
 TEACHER_MPS = 13.0
-"""The teacher's target speed in m/s, the same in every weather, with the one-sided feedback ``TEACHER_UP_GAIN`` and the
-curve limit ``TEACHER_CURVE_ACCEL``. Chosen by what its students reach on the 30 snapshot-validation seeds
-(``models.validation_seeds``, H = 1200, default preset); stage 00's fast driver (14 m/s) 135.8 / -535.3. **11 m/s (gain
-0):** the student matched it (gate 110.1 vs 112.9 cloudy, 112.3 vs 112.9 rain, no crash) and RL never moved its speed:
-theta_c's validation returns stayed 110-114, below its bar there (0.9 x 135.8 = 122.2), 126.3 vs 143.4 on the evaluation
-seeds (``competence.csv`` at ``3f3875b``); both specialists drove the same in both weathers. **13 m/s with the feedback,
-no curve limit (session 19):** DAgger 2225 s, 132,209 states; gate cloudy student 135.8 vs teacher 127.3, no crash; rain
--128.6 vs 49.7, 9 vs 3 crashes in 30 (greedy 22): the gate failed in rain. theta_c's snapshots 103.4 / 135.5 / **139.2**
-/ 98.0 / 135.3 / 131.9 cloudy, theta_r's -5.5 / 107.8 / -57.8 / 35.9 / **115.1** / 82.1 rain (crashes 8/1/9/5/1/2 of
-30): both cleared their bars there, but theta_meta from that student crashed in 33-77 % of the rain validation episodes
-at its six snapshots (session 20's first retrain), so the teacher now also slows for arcs (``TEACHER_CURVE_ACCEL``)."""
+"""The first teacher's target speed in m/s (``default_teacher``, the same in every weather, with the one-sided
+feedback ``TEACHER_UP_GAIN`` and the curve limit ``TEACHER_CURVE_ACCEL``), chosen by what its students reached on the
+30 snapshot-validation seeds; the probes (11 and 13 m/s, with and without the feedback and the curve limit) are in
+docs/history.md, "The warm start"."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_UP_GAIN = 0.5
-"""One-sided free-road speed feedback (``LaneFollower.up_gain``, band 1 m/s). Alone on the 30 validation seeds, no
-curve limit (cloudy / rain, rain crashes of 30): 13 m/s 127.3 / 49.7 (3); 13.5 m/s 130.0 / -19.3 (5), up_gain 0.25
-129.2 / 37.0 (4); 14 m/s 132.3 / -66.5 (7)."""
+"""One-sided free-road speed feedback (``LaneFollower.up_gain``, band 1 m/s); its probes: docs/history.md, "The
+warm start"."""
 TEACHER_CURVE_ACCEL = 4.0
-"""The teacher's curve limit (``LaneFollower.curve_accel``, m/s^2, 0.9 of the wet grip; 0 = off). Why: the 13 m/s
-teacher's three rain crashes without it (30 validation seeds) came as it drifted 0.8-2.9 m out of its lane at 12.5-13
-m/s (one on a wet arc of radius 26 m, where 12.5 m/s needs 6.0 m/s^2 of the 4.4 the grip gives); a longer time gap
-(2.0 / 2.5 s) left them (48.4 / 47.2 rain). Alone on the same seeds, a first form (the sharpest arc within the whole
-preview capped the speed at once) returned 104.7 / 112.0 / 117.8 at 3.0 / 3.5 / 4.0 m/s^2, the same in both weathers,
-no crash, but its student (session 20, default preset) braked for arcs it saw far ahead: gate (30 seeds) cloudy 90.7
-vs 117.8 (V 0.79 vs 0.92, greedy 57.0), rain 107.8 vs 117.7, no crash in either (the 13 m/s student without a limit
-crashed in 9 of 30 in rain). The braking profile (now) returned 122.0 / 121.8 at 4.0 m/s^2 (b = 3: 122.3 cloudy),
-no crash, and brakes only in the last metres before an arc, which the camera shows in fog too."""
+"""The teacher's curve limit (``LaneFollower.curve_accel``, m/s^2, 0.9 of the wet grip; 0 = off); its probes:
+docs/history.md, "The warm start"."""
 TEACHER_GAP_RULE = "time_gap"
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 TEACHER_DITHER = True
@@ -181,7 +119,7 @@ def expert_teacher(setting: dict) -> LaneFollower:
 class DaggerConfig:
     episodes_per_mode: int = 8
     """Episodes per round in each weather of ``weathers``."""
-    weathers: tuple[str, ...] = ("cloudy", "rainy", "dynamic")
+    weathers: tuple[str, ...] = WEATHERS
     """The weathers the data is recorded in (the mode-agnostic teacher's: all three; a mode expert's: its own)."""
     steps: int = 400
     """Steps per recorded episode (an episode also ends at a crash)."""
@@ -220,14 +158,58 @@ class DaggerConfig:
     seed: int = 0
 
     def __post_init__(self):
-        from colalib.sim.weather import WEATHERS
-
         if not self.weathers or any(w not in WEATHERS for w in self.weathers):
             raise ValueError(f"weathers={self.weathers!r}: use a non-empty tuple of {WEATHERS}")
 
 
 DATA_KEYS = ("obs", "label", "following", "val")
-"""The arrays of a round's (and the aggregate) data, one entry per state."""
+"""The arrays of a round's (and the aggregate) data, one entry per state (``obs``: a ``FramePairs``)."""
+
+
+class FramePairs:
+    """Observations stored with each camera frame once: ``frames`` (N, 3, 84, 84) uint8 and ``pairs`` (M, 2) the
+    indices of each observation's previous and current frame. ``self[idx]`` gives the observations themselves,
+    (len(idx), 6, 84, 84) uint8. Consecutive observations of an episode share a frame, so this holds about half the
+    bytes of the stacked observations: the aggregate data of a default DAgger run (~207k states) is ~4.4 GB instead
+    of ~8.8 GB, which lets two seed runs' stage 01 fit in memory at once."""
+
+    def __init__(self, frames: np.ndarray, pairs: np.ndarray):
+        self.frames, self.pairs = frames, np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+
+    @classmethod
+    def from_obs(cls, obs: list[np.ndarray]) -> FramePairs:
+        """From an episode's observations (each (6, 84, 84)): a frame equal to the last one stored is not stored
+        again."""
+        frames, pairs = [], []
+        for o in obs:
+            ids = []
+            for f in (o[:3], o[3:]):
+                if not frames or not np.array_equal(frames[-1], f):
+                    frames.append(f)
+                ids.append(len(frames) - 1)
+            pairs.append(ids)
+        return cls(np.stack(frames) if frames else np.zeros((0, 3, 84, 84), np.uint8), np.array(pairs, np.int64))
+
+    @classmethod
+    def concatenate(cls, parts: list[FramePairs]) -> FramePairs:
+        offsets = np.cumsum([0] + [len(p.frames) for p in parts[:-1]])
+        return cls(np.concatenate([p.frames for p in parts]),
+                   np.concatenate([p.pairs + off for p, off in zip(parts, offsets)]))
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def __getitem__(self, idx) -> np.ndarray:
+        p = self.pairs[idx]
+        return np.concatenate([self.frames[p[..., 0]], self.frames[p[..., 1]]], axis=-3)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.frames.nbytes + self.pairs.nbytes)
+
+
+def _concatenate(key: str, parts: list):
+    return FramePairs.concatenate(parts) if key == "obs" else np.concatenate(parts)
 
 
 def teacher(cfg: DaggerConfig) -> LaneFollower:
@@ -249,8 +231,8 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
     label (``driver``: the teacher, a ``LaneFollower``). ``perturb = (probability, steps, driver)``: each segment of
     ``steps`` steps is driven by ``driver`` with that probability (labels stay the teacher's); ``hazard`` (a
     ``colalib.sim.hazards.Hazard``, drawn from its own generator of the seed) stops the car ahead once. Returns obs
-    (T, 6, 84, 84) uint8, label (T,), following
-    (T,) bool (the car ahead limits the teacher's speed), and the episode's return, length and crash flag."""
+    (T observations as ``FramePairs``), label (T,), following (T,) bool (the car ahead limits the teacher's speed),
+    and the episode's return, length and crash flag."""
     from colalib.sim.env import make_env
 
     torch.set_num_threads(1)
@@ -279,7 +261,7 @@ def _episode(preset, mode: str, seed: int, steps: int, student: Actor | None, be
         labels.append(label)
         obs, r, done, _, info = env.step(action)
         total += r
-    return {"obs": np.stack(xs), "label": np.array(labels), "following": np.array(follow, bool),
+    return {"obs": FramePairs.from_obs(xs), "label": np.array(labels), "following": np.array(follow, bool),
             "return": total, "length": len(labels),
             "collided": bool(info["collided"])}
 
@@ -301,7 +283,7 @@ def record_round(preset, cfg: DaggerConfig, round_index: int, student: Actor | N
                                                     teacher(cfg), perturb, hazard) for mode, seed in jobs)
     n_val = max(1, int(round(cfg.val_fraction * len(eps)))) if len(eps) > 1 else 0
     val = set(np.random.default_rng([cfg.seed, round_index]).permutation(len(eps))[:n_val].tolist())
-    return {**{k: np.concatenate([e[k] for e in eps]) for k in DATA_KEYS[:-1]},
+    return {**{k: _concatenate(k, [e[k] for e in eps]) for k in DATA_KEYS[:-1]},
             "val": np.concatenate([np.full(e["length"], i in val) for i, e in enumerate(eps)]),
             "episodes": [{"mode": mode, "seed": seed, "return": e["return"], "length": e["length"],
                           "collided": e["collided"], "round": round_index} for (mode, seed), e in zip(jobs, eps)]}
@@ -411,7 +393,7 @@ def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True) -> 
     student, data, record = Actor(), None, {"rounds": []}
     for r in range(cfg.rounds + 1):
         new = record_round(preset, cfg, r, None if r == 0 else student, n_jobs)
-        data = new if data is None else {k: np.concatenate([data[k], new[k]]) for k in DATA_KEYS}
+        data = new if data is None else {k: _concatenate(k, [data[k], new[k]]) for k in DATA_KEYS}
         student, curve = fit(student, data, cfg, seed=cfg.seed * 1000 + r, progress=progress)
         record["rounds"].append({"round": r, "samples": int(len(data["label"])), "episodes": new["episodes"],
                                  "curve": curve})

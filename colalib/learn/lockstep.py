@@ -13,8 +13,8 @@ Why: one camera actor forward costs ~1.1 ms on one observation and ~0.6 ms per o
 ~2.4 ms for the env step (one process, this machine kind), so evaluating 30 episodes on 2 workers runs 1.5x as
 many env steps per second in lockstep (``benchmarks/eval_lockstep.py``, results/benchmarks/eval_lockstep.json).
 Stage 01's snapshot validation (snapshots x validation seeds x weathers, its largest evaluation) and its
-evaluation of the RL policies use it; the warm start's gate and temperature choice still run one episode at a
-time (``colalib.learn.temperature``: moving them changes the warm start's cache key).
+evaluation of the RL policies use it; ``colalib.sim.rollout.evaluate`` batches every lockstep agent the same way
+(``colalib.sim.agent.LockstepAgent``: the policies, COLA, Q-mix and the switch arms), with per-step records.
 """
 
 from __future__ import annotations

@@ -9,60 +9,28 @@ Order and warm starts (each documented in the module that trains it):
 2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a2c`` mode ``meta``), from the mode-agnostic warm start;
 3. ``theta_c``, ``theta_r``  actor-critic in the stationary cloudy / rainy mode (the specialists of Fig. poor), each
    from its own mode's expert (``WARM_STARTS``), trained under every objective of ``preset.specialist_objectives``
-   (files ``<name>_<objective>.pt`` beyond the first); stage 01 keeps the one chosen on the validation seeds
+   (files ``<name>_<objective>.pt`` but for the aligned one); stage 01 keeps the one chosen on the validation seeds
    (``colalib.learn.choice``, which this module does not import);
 4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy), from the mode-agnostic warm start;
 5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a2c`` mode ``maml``), from the mode-agnostic warm start;
 6. ``theta_aware`` (beyond the paper) actor-critic under dynamic weather from the mode-aware expert's warm start: a
    camera policy that may learn to see the rain, the reference arm of stage 03;
-7. ``D_z``         trajectories of theta_meta under z_c and z_r (``colalib.learn.dz.record``);
-8. ``Q_c``, ``Q_r``  Q functions of theta_c / theta_r on their own rollouts (``colalib.learn.qlearning``, cached by
-   ``colalib.learn.qmodels``).
+7. ``D_z`` (theta_meta's trajectories under z_c and z_r, ``colalib.learn.dz.record``); 8. ``Q_c``, ``Q_r`` (Q
+   functions of theta_c / theta_r on their own rollouts, ``colalib.learn.qlearning``, cached by ``qmodels``).
 
-Why each specialist starts from its own mode's expert: from one mode-agnostic teacher, RL with the KL term kept
-every policy near it (in the shipped runs before 2026-12-24 theta_c, theta_r and theta_meta drove within 0.02 of
-each other's speed in both weathers), so there was nothing for adaptation to recover. The meta family keeps the
-mode-agnostic start (the rule that is safe everywhere, not the best in either mode): the start the paper's meta
-learning assumes. ``Preset.teachers = "one"`` starts every model from the mode-agnostic warm start instead.
+Why each specialist starts from its own mode's expert: from one mode-agnostic teacher, RL with the KL term kept every
+policy near it (before 2026-12-24 theta_c, theta_r and theta_meta drove within 0.02 of each other's speed in both
+weathers): nothing for adaptation to recover. The meta family keeps the mode-agnostic start (safe everywhere, best in
+neither mode), the start the paper's meta learning assumes. ``Preset.teachers = "one"``: every model from it.
 
-RL runs 2 to 5 use the synchronous trainer (``colalib.learn.a2c``, ``preset.trainer = "a2c"``) on the aligned
+RL runs 2 to 6 use the synchronous trainer (``colalib.learn.a2c``, ``preset.trainer = "a2c"``) on the aligned
 training objective (``colalib.learn.objective``), each from a copy of the warm start: first the critic alone learns
 the warm start's returns (``critic_warmup_steps``), then actor and critic learn with a constant KL term toward the
 warm start (kickstarting). Each run keeps ``preset.snapshots`` snapshots; the one with the best mean return
 on validation seeds (``validation_seeds``, disjoint from every evaluation stream) in the model's own mode(s) is the
 model (``choose_snapshot``), and the choice is recorded in the model's info. ``preset.trainer = "a3c"`` trains with
-the paper's asynchronous A3C (``colalib.learn.a3c``) from the same warm start instead (no snapshots).
-
-What RL adds to the warm start, measured (the specialists' bars are not met yet): in the third full default run
-(7602ef1) theta_c's six snapshots returned 92.5-97.0 on the validation seeds (V 0.80-0.83, the warm start's) and
-theta_r's flipped between 16-17 and 99-100 (one crash in 10 or none). Probes, default preset, 20 validation seeds
-(``validation_seeds(preset, 20)``; the fast scripted driver returns 124.8 there, 0.9x of it is 112.3), snapshots
-by env steps: entropy weight 0.001: 87.2 / 94.4 / 95.6 at 50k / 100k / 150k; KL weight 0.02: 32.2 / 51.5 / 98.2
-(15 / 10 / 0 % crashes); from the dithered warm start (``dagger.TEACHER_DITHER``; 100k / 200k / 300k): cloudy 99.1 /
-101.7 / 101.4, rain -14.0 / -27.9 / -49.7 (15 / 20 / 25 % crashes); the same with 64-step returns: cloudy 96.8 /
-32.9 / 11.3 (0 / 10 / 15 %), rain -19.8 / -15.9 / -18.5 (15 % each); from the dithered fit unsharpened (T = 1;
-50k / 100k / 150k): cloudy 52.9 / 50.0 / 67.0 (10 / 10 / 5 %), rain -37.0 / -61.7 / -10.8 (20 / 25 / 15 %); with the
-asymmetric critic (``CRITIC_INPUT = "privileged"``): cloudy 57.7 / 101.2 / 87.0 (10 / 0 / 5 %), rain -28.7 / -73.9
-/ -11.8 (20 / 25 / 15 %). Those rain crashes are mostly two scenes: the 6th and 17th of the 20 seeds crashed every
-rain snapshot above, and they crash the warm start too (the gate of the fourth full run, same teacher and DAgger
-sizes: sampled, its student crashed on them and on the 20th of the 30 gate seeds), so RL inherits them. On 40 seeds
-of an unused stream (``spawn_seeds(seed, 40, 99)``: the fast driver returns 129.2 in cloudy there, bar 116.3; the
-slow one 81.0 in rain, bar 72.9) the warm start returned 102.1 / 104.2 (cloudy / rain, no crash) and the dithered
-runs' snapshots, camera critic: cloudy 110.6 (200k), 109.5
-(300k), rain 101.9 (300k, 1 crash, 113.8 without it); privileged critic: cloudy 112.3 (300k), rain 113.6 (100k),
-114.7 (300k), no crash. So RL does improve the warm start (faster, V 0.85 -> 0.89-0.91) and the 20 validation seeds
-held scenes both fail in; theta_r passes its bar on those 40 seeds and theta_c is at 0.85-0.87x of the fast
-driver. Over the 60 seeds the two critics differ within the noise (camera: 106.8 / 51.4 with 0 / 6 crashes;
-privileged: 103.9 / 72.5 with 1 / 3), so the paper's camera critic stays the default. PPO's clipped update
-(``A2CConfig.update = "ppo"``, 64-step rollouts, 4 epochs of 4 minibatches, clip 0.2, GAE 0.95; privileged critic;
-cloudy; 3322 s of training for 300k steps beside another probe, 2.6x the A2C probe's): validation 5.3 / 35.8 / 84.3
-at 100k / 200k / 300k (15 / 5 / 10 % crashes), on the 40 other seeds 96.8 (100k) and 107.0 (300k), no crash: slower
-than A2C (V 0.82-0.88), so it stays an option.
-
-Every number in the paragraph above was measured before ``ce3f88e``, whose fix of the gap to the car ahead
-(``colalib.sim.road.LoopRoad.front_gap``: a car past an arc's end came out behind the ego, and every scripted
-driver braked for it) changed the teacher's labels and raised the stage-00 drivers' returns on the evaluation seeds
-from 130.7 / 80.6 to 135.5 / 86.2 (fast in cloudy / slow), so the specialists' bars rose to 122.0 and 77.6.
+the paper's asynchronous A3C (``colalib.learn.a3c``) from the same warm start instead (no snapshots). What RL added
+to the one-teacher warm start before 2026-12-24, probe by probe: docs/history.md, "RL from the one-teacher warm start".
 
 A model file is reused only when its key (code of the modules it depends on, its configuration and its parents'
 keys) matches, so editing the code or the preset retrains exactly what changed. Model files store the weights in
@@ -83,18 +51,17 @@ from colalib.learn import temperature as sharpening
 from colalib.learn.modelfile import MODEL_CODE_EXCLUDE, half, load, make_key, model_key, rounded, save  # noqa: F401
 from colalib.learn.nets import Actor, Critic
 from colalib.pipeline import results
+from colalib.sim.weather import MODES, WEATHERS
 
 RL_MODELS = {"theta_meta": "meta", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "dynamic",
              "theta_maml": "maml", "theta_aware": "dynamic"}
 WARM_STARTS = {"theta_meta": "agnostic", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "agnostic",
                "theta_maml": "agnostic", "theta_aware": "aware"}
-"""The expert (``colalib.sim.experts.ROLES``) whose warm start each RL model starts from (``Preset.teachers =
-"experts"``)."""
-ROLE_WEATHERS = {"cloudy": ("cloudy",), "rainy": ("rainy",), "aware": ("dynamic",),
-                 "agnostic": ("cloudy", "rainy", "dynamic")}
+"""The expert (``colalib.sim.experts.ROLES``) whose warm start each RL model starts from (``teachers="experts"``)."""
+ROLE_WEATHERS = {**{m: (m,) for m in MODES}, "aware": ("dynamic",), "agnostic": WEATHERS}
 """The weathers each expert's DAgger data is recorded in: the one it is chosen in; the mode-agnostic rule, which
 every model of the meta family starts from, in all three."""
-ROLE_MODES = {"cloudy": ("cloudy",), "rainy": ("rainy",), "aware": ("dynamic",), "agnostic": ("cloudy", "rainy")}
+ROLE_MODES = {**ROLE_WEATHERS, "agnostic": MODES}
 """The weathers each warm start's temperature is chosen and its gate is run in."""
 FINE_TUNE_LR = (1e-5, 1e-6)
 """The legacy A3C option's learning rates (the paper's schedule from its second stage)."""
@@ -105,40 +72,19 @@ LR_ACTOR = 1e-4
 LR_CRITIC = 3e-4
 KL_COEF = 0.1
 """Kickstarting weight toward the warm start; with ``KL_ANNEAL`` > 0 it falls linearly to 0 over that share of the
-run. Chosen on the snapshot-validation seeds (theta_c in cloudy from the d10 DAgger student at T = 0.25, 150k
-steps, 5 snapshots on 10 validation seeds): at 0.5 the sharpened warm start did not move (validation return
-66.2 / 65.9 / 65.8 / 65.7 / 65.1, the same one crash in 10 at every snapshot), at 0.1 it did (65.4 / 63.9 / 65.2 /
-66.9 / 94.9, the last without a crash; training episodes reached V 0.91-0.97 in the last 30k steps). (From the
-unsharpened students of earlier probes, 0.5 was what kept RL from collapsing: ``KL_ANNEAL``.) Re-probed on the fixed env
-(0fc39dc; session 15, theta_c in cloudy from the shipped warm start, 140k of 300k steps, training episodes): with
-the term off and the trainer's default actor rate 2e-4, training episodes sped up from V 0.89-0.93 to V 0.99-1.02
-within 60k steps and crashed in 74 / 63 / 48 % of them per 30k steps (returns -419 / -302 / -144), where with 0.1 the
-same run's training episodes stayed at V 0.87-0.96, returns 107-125, no crash after 60k steps; so the term stays.
-At 0.03 (same run, 300k steps): validation 114.7 / 113.3 / 110.5 / 105.9 (1 crash in 30) / 115.9 / 113.9, V 0.89-0.91,
-vs 110.5-114.1 at 0.1: the weight is not what holds theta_c at the warm start's speed; 0.1 stays."""
+run. Chosen on the snapshot-validation seeds (theta_c in cloudy): at 0.5 the sharpened warm start did not move, at 0.1
+it did; without the term training episodes sped up and crashed in 48-74 % of them (probes: docs/history.md, "RL from
+the one-teacher warm start")."""
 KL_ANNEAL = 0.0
-"""0: constant. Chosen on validation seeds (theta_c in cloudy from the same warm start, 150k steps, 5 snapshots on 10
-validation seeds): annealed over 0.75 of the run, the runs collapsed once the term was gone (last snapshot -302,
-70 % crashes; theta_r in rain: -10 at V 0.02); constant, the last snapshot held 71 with no crash, the best one was
-the same (79.9 annealed, 78.7 constant)."""
+"""0: constant. Annealed over 0.75 of a 150k-step probe, the runs collapsed once the term was gone (theta_c's last
+snapshot -302 with 70 % crashes, theta_r's -10 at V 0.02); constant, they held (validation seeds)."""
 GAMMA = 0.99
 """Discount of the RL runs (the paper's A3C value)."""
 TEACHER_COEF = 0.0
 """Weight of the privileged teacher's cross-entropy on car-following states during RL (``A2CConfig.teacher_coef``).
-Probed once (``tools/teacher_ce_probe.py``, ``results/probes/teacher_ce_default-seed1_theta_c_0.5.json``): seed 1's
-theta_c, whose shipped model misses its bar by a rear-end crash, trained as here but with 0.5. No crash in any of its
-240 training episodes, its six snapshots' 180 validation episodes or 60 probe episodes (the shipped run: 3 of 60 on
-the same probe seeds, and crashes at three of its six snapshots), but slower (V 0.91 against 0.95), so its return on
-the probe seeds sits just above the bar's 0.9x of the 14 m/s driver. Seed 0's theta_c, the same probe
-(``teacher_ce_default_theta_c_0.5.json``): no crash in 60 (nor the shipped model), but slower at every snapshot (V
-0.81-0.91 on the validation seeds against the shipped run's 0.93-0.96) and on the probe seeds 129.0 against the
-shipped 141.4 (-12.4 [-17.7, -6.9]) and the driver's 147.2: 0.88x, below the bar (margin -3.5 [-9.2, +1.6]). The
-car-following term trades speed for safety, and at 0.5 costs seed 0's theta_c its bar. The one-sided variant
-(``teacher_states = "braking"``: only the following states whose label brakes) at seed 1, 0.5
-(``teacher_ce_default-seed1_theta_c_0.5_braking.json``): again no crash in 60 (shipped 3), again slower (V 0.88;
-115.7 against the driver's 131.2 on the probe seeds, 0.88x, margin -2.3 [-10.0, +4.4]). Of three probes two fall
-below the speed bar and one sits just above it: it stays 0, and the retrain relies on its warm starts (more DAgger
-data per round) for safety."""
+Three probes (``tools/teacher_ce_probe.py``, ``results/probes/teacher_ce_*.json``) at 0.5 removed the crashes but
+slowed the specialist, two of them below the speed bar, so it stays 0 (numbers: docs/history.md, "RL from the
+one-teacher warm start")."""
 CRITIC_INPUT = "camera"
 """What the RL runs' critic sees (``A2CConfig.critic_input``): ``camera`` (the paper's) or ``privileged`` (an
 asymmetric critic on the simulator state; the model file then holds a camera critic fitted afterwards on the chosen
@@ -304,8 +250,6 @@ def train_warmstart(preset, role: str = "agnostic", progress: bool = True) -> tu
 def model_modes(name: str) -> tuple[str, ...]:
     """The weathers a model is chosen (and gated) in: its own mode; both of Z for theta_meta; dynamic for the
     base policy and for unadapted theta_MAML."""
-    from colalib.sim.weather import MODES
-
     return {"meta": MODES, "maml": ("dynamic",)}.get(RL_MODELS[name], (RL_MODELS[name],))
 
 

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from colalib.learn.nets import Actor
+from colalib.sim.weather import MODES
 
 
 def sharpen(actor: Actor, temperature: float) -> Actor:
@@ -53,7 +54,7 @@ def pick_temperature(rows: list[dict]) -> float:
 
 
 def choose_temperature(preset, student: Actor, temperatures, seeds: list[int], n_jobs: int = 2,
-                       progress: bool = True, modes: tuple[str, ...] = ("cloudy", "rainy")) -> tuple[float, list[dict]]:
+                       progress: bool = True, modes: tuple[str, ...] = MODES) -> tuple[float, list[dict]]:
     """Evaluate ``sharpen(student, T)`` for every T of ``temperatures`` on ``seeds`` in each weather of ``modes``
     (sampled actions, as evaluation acts) and pick one (``pick_temperature``). Returns (T, one row per temperature
     and weather: episodes, mean return, crash rate, mean speed)."""

@@ -236,6 +236,7 @@ PRESETS: dict[str, Preset] = {
         critic_warmup_steps=32, snapshots=2, val_episodes=1, eval_episodes=3, dz_episodes=2, q_iterations=1,
         cola_episodes=2, cola_main_episodes=3, cola_val_episodes=1, oracle_rollouts=2, oracle_replan=10,
         all_params_episodes=1, all_params_horizon=6, expert_val_episodes=1, premise_episodes=3,
+        specialist_objectives=("aligned", "clip"),  # CI exercises the choice (the ablation trains both anyway)
     ),
     "default": Preset(
         name="default", horizon=1200, delta_t=1.0, n_npc=6,

@@ -1,9 +1,7 @@
 """The paper's claims, each tested on our result files: the paper's number, ours with a 95 % CI, and a verdict.
 
 Every test is a paired bootstrap over episodes (all methods of a stage share the episode seeds). The verdicts:
-
-- ``reproduced``: every part of the claim holds with its 95 % CI on the claimed side (e.g. the CI of a paired
-  difference above 0);
+- ``reproduced``: every part holds with its 95 % CI on the claimed side (e.g. a paired difference's CI above 0);
 - ``not reproduced``: some part holds the other way round with its CI on the far side;
 - ``inconclusive``: otherwise (some CI straddles the boundary);
 - ``untested (policies below bar: ...)``: the claim rests on trained policies (``RESTS_ON``) that miss their
@@ -12,8 +10,8 @@ Every test is a paired bootstrap over episodes (all methods of a stage share the
   ``headroom.csv`` (``colalib.report.headroom``) does not show the switch arm above theta_meta in dynamic weather
   (CI above 0): there a perfect mode estimate buys nothing measurable over not adapting.
 
-Nothing here is written by hand: ``claims(preset)`` reads ``results/<preset>/<stage>/`` and ``paper`` holds the
-paper's reported numbers (with where they are in the paper).
+Nothing here is written by hand: ``claims(preset)`` reads ``results/<preset>/<stage>/``; ``PAPER`` says where each
+claim is in the paper.
 
 ``claims([p0, p1, ...])`` pools runs (the training-seed study, ``colalib.report.seed_study``): the episodes of every
 run are concatenated, each run's episode seeds kept apart (``RUN_SEED_OFFSET``), so every paired bootstrap resamples
@@ -108,10 +106,9 @@ def _paired(frame: pd.DataFrame, key: str, value: str = "reward") -> dict:
     return {k: g.set_index("seed").loc[seeds, value].to_numpy() for k, g in frame.groupby(key)}
 
 
-def _pair(episodes: pd.DataFrame, a: str, b: str, key: str = "method", value: str = "reward"):
-    """(a's values, b's values) over the seeds both ran, in ``episodes``' order (stage 03's oracle and MAML run the
-    first of the main arms' seeds): the pairs of the stage's own paired-difference table."""
-    return tuple(_paired(episodes[episodes[key].isin([a, b])], key, value)[m] for m in (a, b))
+def _pair(episodes: pd.DataFrame, a: str, b: str, key: str = "method") -> tuple:
+    """(a's rewards, b's) over the seeds both ran (stage 03's oracle and MAML run the first of its seeds)."""
+    return tuple(_paired(episodes[episodes[key].isin([a, b])], key)[m] for m in (a, b))
 
 
 def _row(claim: str, key: str, ours: str, test: str, parts: list[str]) -> dict:
@@ -121,9 +118,8 @@ def _row(claim: str, key: str, ours: str, test: str, parts: list[str]) -> dict:
 
 def below_bar(competence: pd.DataFrame | None) -> set[str]:
     """The policies with a failed bar in a competence table (none when there is no table: an older run)."""
-    if competence is None or competence.empty:
-        return set()
-    return set(competence.loc[~competence["passed"].astype(bool), "policy"])
+    return set() if competence is None or competence.empty else \
+        set(competence.loc[~competence["passed"].astype(bool), "policy"])
 
 
 def judge(rows: pd.DataFrame, failing: set[str], headroom: bool = True) -> pd.DataFrame:
@@ -164,24 +160,19 @@ class _Runs:
                              "one preset at different root seeds")
         return values.pop()
 
+    def _tables(self, name: str) -> list[pd.DataFrame]:
+        """Each run's stage-01 table ``name`` (a run from before the table has none: it is not gated by it)."""
+        paths = [results.ROOT / "results" / p / "01_meta_training" / name for p in self.presets]
+        return [pd.read_csv(path) for path in paths if path.exists()]
+
     def failing(self) -> set[str]:
-        out = set()
-        for p in self.presets:
-            path = results.ROOT / "results" / p / "01_meta_training" / "competence.csv"
-            if path.exists():
-                out |= below_bar(pd.read_csv(results.require(p, "01_meta_training", "competence.csv")))
-        return out
+        return set().union(*(below_bar(t) for t in self._tables("competence.csv")))
 
     def headroom(self) -> bool:
-        """False when any run's headroom table lacks headroom (``headroom.has_headroom``); a run without the table
-        (from before it) is not gated."""
+        """False when any run's headroom table lacks headroom (``headroom.has_headroom``)."""
         from colalib.report.headroom import has_headroom
 
-        for p in self.presets:
-            path = results.ROOT / "results" / p / "01_meta_training" / "headroom.csv"
-            if path.exists() and has_headroom(pd.read_csv(path)) is False:
-                return False
-        return True
+        return all(has_headroom(t) is not False for t in self._tables("headroom.csv"))
 
 
 def claims(preset) -> pd.DataFrame:

@@ -25,6 +25,7 @@ from colalib.learn import dagger
 from colalib.learn.nets import Actor
 from colalib.pipeline.fingerprint import net_digest
 from colalib.report import stats
+from colalib.sim.weather import MODES
 
 
 def at_least(ret: float, ref: float, ratio: float) -> bool:
@@ -35,7 +36,7 @@ def at_least(ret: float, ref: float, ratio: float) -> bool:
 
 def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagger.DaggerConfig | None = None,
                     crash_margin: float = 0.05, return_ratio: float = 0.9, n_jobs: int = 2, cache_dir=None,
-                    modes: tuple[str, ...] = ("cloudy", "rainy")):
+                    modes: tuple[str, ...] = MODES):
     """The warm-start gate: the student (sampled actions, and greedy for the record) and the teacher on the same
     ``seeds`` in each weather of ``modes`` (horizon H). Returns (episodes DataFrame, one row per weather with the
     crash rates, mean returns, the paired return difference student - teacher with its 95 % CI, and ``passed``:
@@ -69,7 +70,7 @@ def warm_start_gate(preset, student: Actor, seeds: list[int], teacher_cfg: dagge
 
 
 def _episodes(preset, agents: dict, seeds: list[int], n_jobs: int, desc: str, horizon: int | None = None,
-              cache_dir=None, key: dict | None = None, modes: tuple[str, ...] = ("cloudy", "rainy")):
+              cache_dir=None, key: dict | None = None, modes: tuple[str, ...] = MODES):
     """Every agent on ``seeds`` in each weather of ``modes``: one DataFrame with columns ``agent`` and ``mode`` added.
 
     With ``cache_dir`` and ``key`` (what the agents are: the student's ``net_digest``, the teacher's config, the
@@ -113,7 +114,6 @@ def standing_car_table(preset, student: Actor, seeds: list[int], teacher_cfg: da
 
     from colalib.learn.agents import PolicyAgent
     from colalib.sim.hazards import HazardAgent
-    from colalib.sim.weather import MODES
 
     teacher_cfg = teacher_cfg or dagger.DaggerConfig()
     agents = {"teacher": HazardAgent(dagger.teacher(teacher_cfg), steps, hold),

@@ -13,6 +13,14 @@ the sanity baselines below. One episode is
 
 ``BaseAgent`` gives the no-op defaults, so an agent overrides only what it uses. Agents are pickled into the
 evaluation workers, so they hold plain data and torch modules, never an open env.
+
+A *lockstep* agent (``LockstepAgent``) also runs a batch of episodes at once, one network forward for all of them
+per step (``colalib.sim.rollout.run_lockstep``, which ``evaluate`` uses for such an agent): ``episode(seed)`` is one
+episode's own state (what ``reset`` keeps on the agent: its generator, belief, adapted parameters, and a ``trace``
+list for its diagnostics), and ``act_batch(states, obs, infos)`` the actions of the live episodes, each drawn as
+``act`` would draw it in that episode. A batched forward sums in another order than a one-image one, so an action
+can differ only where a draw falls within ~1e-7 of a boundary of the cumulative probabilities (tested: the same
+episodes).
 """
 
 from __future__ import annotations
@@ -35,6 +43,21 @@ class Agent(Protocol):
     def observe(self, reward: float) -> None: ...
 
     def diagnostics(self, t: int) -> dict: ...
+
+
+@runtime_checkable
+class LockstepAgent(Protocol):
+    """An agent that also acts for a batch of episodes at once (module docstring)."""
+
+    def episode(self, seed: int, env) -> dict: ...
+
+    def act_batch(self, states: list[dict], obs: list[np.ndarray], infos: list[dict]) -> list[int]: ...
+
+
+def can_lockstep(agent) -> bool:
+    """Whether ``agent`` runs batches of episodes: a ``LockstepAgent`` whose ``LOCKSTEP`` is not False (a subclass
+    whose episodes need what ``act_batch`` does not do, like MAML's per-step adaptation, opts out with it)."""
+    return isinstance(agent, LockstepAgent) and bool(getattr(agent, "LOCKSTEP", True))
 
 
 class BaseAgent:

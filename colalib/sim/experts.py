@@ -71,8 +71,9 @@ def validation_seeds(preset, n: int | None = None) -> list[int]:
     return spawn_seeds(preset.seed, preset.expert_val_episodes if n is None else n, EXPERT_VALIDATION_STREAM)
 
 
-def premise_seeds(preset, n: int | None = None) -> list[int]:
-    return spawn_seeds(preset.seed, preset.premise_episodes if n is None else n, PREMISE_SEED_STREAM)
+def premise_seeds(preset, n: int) -> list[int]:
+    """``n`` paired seeds of stage 00's premise table (``Preset.premise_episodes`` there)."""
+    return spawn_seeds(preset.seed, n, PREMISE_SEED_STREAM)
 
 
 def _drive(preset, weather: str, setting: dict, seeds, n_jobs: int, progress: bool) -> pd.DataFrame:
@@ -131,11 +132,10 @@ def chosen_experts(preset, cache_dir, n_jobs: int = 2, progress: bool = True) ->
     return chosen, table
 
 
-def premise(preset, experts: dict[str, dict], n_jobs: int = 2, progress: bool = True,
-            seeds: list[int] | None = None) -> pd.DataFrame:
-    """Every expert in every weather on the same seeds (default: the premise seeds): one row per (expert, weather,
-    episode)."""
-    seeds = premise_seeds(preset) if seeds is None else seeds
+def premise(preset, experts: dict[str, dict], seeds: list[int], n_jobs: int = 2,
+            progress: bool = True) -> pd.DataFrame:
+    """Every expert in every weather on the same ``seeds`` (stage 00: ``premise_seeds``): one row per (expert,
+    weather, episode)."""
     parts = [_drive(preset, weather, setting, seeds, n_jobs, progress).assign(expert=role, weather=weather)
              for role, setting in experts.items() for weather in WEATHERS]
     return pd.concat(parts, ignore_index=True)

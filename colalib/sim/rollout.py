@@ -18,6 +18,7 @@ once per task.
 from __future__ import annotations
 
 import collections
+import math
 import pickle
 import tempfile
 import time
@@ -28,7 +29,7 @@ import pandas as pd
 import torch
 
 from colalib.pipeline.parallel import default_backend, ray_init, split_tasks
-from colalib.sim.agent import Agent
+from colalib.sim.agent import Agent, can_lockstep
 
 TERMINAL_TERMS = ("f_smr", "f_cp", "f_dts", "collided", "out_of_lane")
 """The last step's info entries a trajectory keeps (the reward terms of the terminal step)."""
@@ -85,11 +86,7 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
         obs, r, done, _, info = env.step(a)
         agent.observe(r)
         if keep_steps:
-            last = agent.diagnostics(steps)
-            records.append({"t": steps, "action": a, "reward": r, "speed": info["speed"], "clouds": z_t[0],
-                            "rain": z_t[1], "puddles": z_t[2], "label": label_t, "out_of_lane": info["out_of_lane"],
-                            "collided": info["collided"], "belief": last.get("belief", np.nan),
-                            "step_scale": last.get("scale", np.nan), "kl": last.get("kl", np.nan)})
+            records.append(_step_record(steps, a, r, z_t, label_t, info, agent.diagnostics(steps)))
         total += r
         steps += 1
         speed += info["speed"]
@@ -108,6 +105,56 @@ def run_episode(env, agent, seed: int, keep_trajectory: bool = False, keep_steps
                 "z": np.stack(zs), "out_of_lane": np.array(out, bool),
                 "terminal": {k: info[k] for k in TERMINAL_TERMS if k in info}}
     return summary, traj, (records if keep_steps else None)
+
+
+LOCKSTEP_BATCH = 16
+"""Episodes a worker process steps in lockstep for a ``LockstepAgent`` (the batch of its forwards)."""
+
+
+def _step_record(t: int, a: int, r: float, z, label, info: dict, last: dict) -> dict:
+    """One step's record (``run_episode``'s ``keep_steps``): the action at s_t, its reward, z_t and the label of
+    s_t, the speed and lane flags after the step, and the agent's diagnostics of step t."""
+    return {"t": t, "action": a, "reward": r, "speed": info["speed"], "clouds": z[0], "rain": z[1], "puddles": z[2],
+            "label": label, "out_of_lane": info["out_of_lane"], "collided": info["collided"],
+            "belief": last.get("belief", np.nan), "step_scale": last.get("scale", np.nan),
+            "kl": last.get("kl", np.nan)}
+
+
+def run_lockstep(envs: list, agent, seeds: list[int], keep_steps: bool = False) -> list[tuple]:
+    """The episodes of ``seeds`` with a ``LockstepAgent``, ``len(envs)`` at a time in lockstep (an env whose episode
+    ends takes the next seed): ``run_episode``'s (summary, None, step records or None) per seed, in seed order."""
+    queue, live, out = [int(s) for s in seeds], {}, {}
+
+    def start(j):
+        seed = queue.pop(0)
+        obs, info = envs[j].reset(seed=seed)
+        live[j] = {"seed": seed, "state": agent.episode(seed, envs[j]), "obs": obs, "info": info, "reward": 0.0,
+                   "steps": 0, "speed": 0.0, "records": []}
+
+    for j in range(min(len(envs), len(queue))):
+        start(j)
+    while live:
+        idx = sorted(live)
+        eps = [live[j] for j in idx]
+        actions = agent.act_batch([e["state"] for e in eps], [e["obs"] for e in eps], [e["info"] for e in eps])
+        for j, e, a in zip(idx, eps, actions):
+            z, label = e["info"]["z"], e["info"]["label"]
+            e["obs"], r, done, _, info = envs[j].step(int(a))
+            if keep_steps:
+                trace = e["state"]["trace"]
+                last = trace[-1] if len(trace) == e["steps"] + 1 else {}
+                e["records"].append(_step_record(e["steps"], int(a), r, z, label, info, last))
+            e["info"] = info
+            e["reward"] += r
+            e["steps"] += 1
+            e["speed"] += info["speed"]
+            if done:
+                summary = episode_summary(e["seed"], e["reward"], e["steps"], e["speed"], info)
+                out[e["seed"]] = (summary, None, e["records"] if keep_steps else None)
+                del live[j]
+                if queue:
+                    start(j)
+    return [out[int(s)] for s in seeds]
 
 
 class _Slot:
@@ -137,6 +184,22 @@ def _worker_env(preset, mode, horizon, observe=True):
     return _ENV_SLOT.get((preset, mode, horizon, observe), lambda: make_env(preset, mode, **kwargs))
 
 
+_ENVS_SLOT = _Slot(on_evict=lambda envs: [env.close() for env in envs])
+"""Per worker process: the lockstep envs of the last (preset, mode, horizon, observe), grown as a call needs more."""
+
+
+def _worker_envs(preset, mode, horizon, observe, n: int) -> list:
+    """``n`` envs for lockstep episodes, kept across this worker's tasks (make_env takes ~0.2 s; every episode
+    resets its env from its own seed, so reuse changes no number)."""
+    envs = _ENVS_SLOT.get((preset, mode, horizon, observe), list)
+    while len(envs) < n:
+        from colalib.sim.env import make_env
+
+        kwargs = ({} if horizon is None else {"horizon": horizon}) | ({} if observe else {"observe": False})
+        envs.append(make_env(preset, mode, **kwargs))
+    return envs[:n]
+
+
 def _worker_agent(agent):
     if isinstance(agent, _AgentFile):
         return _AGENT_SLOT.get(agent.path, lambda: pickle.loads(Path(agent.path).read_bytes()))
@@ -150,13 +213,17 @@ class _AgentFile:
         self.path = path
 
 
-def _chunk(preset, mode, agent, seeds, keep, horizon, keep_steps=False, timed=False, observe=True):
-    """Run the episodes of ``seeds`` in this process. Episodes reset the env and the agent from their own seed,
-    so reusing both across tasks changes no number (tested)."""
+def _chunk(preset, mode, agent, seeds, keep, horizon, keep_steps=False, timed=False, observe=True, lockstep=0):
+    """Run the episodes of ``seeds`` in this process: one at a time, or with ``lockstep`` > 0 that many at a time
+    (``run_lockstep``). Episodes reset the env and the agent from their own seed, so reusing both across tasks
+    changes no number (tested)."""
     torch.set_num_threads(1)
-    env = _worker_env(preset, mode, horizon, observe)
     agent = _worker_agent(agent)
     agent.warm_up()  # one-time reads (D_z) before the first episode, outside its timer
+    if lockstep:
+        return run_lockstep(_worker_envs(preset, mode, horizon, observe, min(int(lockstep), len(seeds))), agent,
+                            seeds, keep_steps)
+    env = _worker_env(preset, mode, horizon, observe)
     return [run_episode(env, agent, s, keep, keep_steps, timed) for s in seeds]
 
 
@@ -202,7 +269,7 @@ def _run_ray(args_list, n_jobs, bar):
 def evaluate(preset, mode: str, agent: Agent, seeds: list[int], n_jobs: int = 2, keep_trajectories: bool = False,
              horizon: int | None = None, keep_steps: bool = False, backend: str | None = None,
              tasks_per_worker: int | None = None, progress: bool = True, desc: str | None = None, timed: bool = False,
-             observe: bool = True):
+             observe: bool = True, lockstep: int | None = None):
     """Run ``agent`` (a ``colalib.sim.agent.Agent``; copied into each worker process) on every seed in ``mode``.
     ``n_jobs``: parallel workers (joblib processes, or Ray tasks in flight). ``backend``: ``joblib`` | ``ray`` (default:
     ``default_backend()``). ``tasks_per_worker``: cut the seeds into about this many tasks per worker instead of one
@@ -210,6 +277,9 @@ def evaluate(preset, mode: str, agent: Agent, seeds: list[int], n_jobs: int = 2,
     ``progress``: a tqdm bar over episodes. ``timed``: each episode's wall ``seconds`` as a column (measured in the
     worker that ran it, after the agent's one-time ``warm_up``, if it has one). ``observe=False``: the env renders
     no camera (black observations, the same dynamics), for agents that read the simulator state (scripted drivers).
+    ``lockstep``: episodes per worker stepped at once (``run_lockstep``); default ``LOCKSTEP_BATCH`` for a
+    ``LockstepAgent`` (unless ``keep_trajectories`` or ``timed``, which run one episode at a time), 0 for one at a
+    time. Each worker then gets contiguous chunks of at most that many seeds.
 
     Returns (episodes DataFrame, trajectories or None), or with ``keep_steps`` (episodes, steps DataFrame).
     """
@@ -221,9 +291,19 @@ def evaluate(preset, mode: str, agent: Agent, seeds: list[int], n_jobs: int = 2,
                         f"{type(agent).__name__}; derive it from colalib.sim.agent.BaseAgent")
     if tasks_per_worker is not None and int(tasks_per_worker) < 1:
         raise ValueError(f"tasks_per_worker must be >= 1, got {tasks_per_worker!r}")
+    if lockstep is None:
+        lockstep = LOCKSTEP_BATCH if can_lockstep(agent) and not (keep_trajectories or timed) else 0
+    if lockstep and not can_lockstep(agent):
+        raise ValueError(f"lockstep={lockstep!r} needs an agent with episode and act_batch "
+                         f"(colalib.sim.agent.LockstepAgent); {type(agent).__name__} has not: use lockstep=0")
+    if lockstep and (keep_trajectories or timed):
+        raise ValueError("lockstep episodes keep no trajectories and no per-episode times: use lockstep=0")
     runners = {"joblib": _run_joblib, "ray": _run_ray}
+    if lockstep:  # as many chunks per worker as keep each within ``lockstep`` episodes
+        tasks_per_worker = math.ceil(len(seeds) / (int(n_jobs) * int(lockstep)))
     chunks = split_tasks(seeds, n_jobs, tasks_per_worker)
-    args = [(preset, mode, agent, c, keep_trajectories, horizon, keep_steps, timed, observe) for c in chunks]
+    args = [(preset, mode, agent, c, keep_trajectories, horizon, keep_steps, timed, observe, int(lockstep))
+            for c in chunks]
     name = desc or f"{type(agent).__name__} {mode}"
     with tqdm(total=len(seeds), desc=name, unit="episode", disable=not progress, leave=False,
               mininterval=5.0) as bar:

@@ -98,6 +98,15 @@ def block_scaling() -> str | None:
                   f"steps/s vs {ls['one_at_a_time_steps_per_s']} one episode at a time with `PolicyAgent` "
                   f"(**{ls['ratio']}x**), the same episodes (checked on every round); commit "
                   f"`{_commit(ls['provenance']['git_commit'])}`."]
+    arms = _load("results/benchmarks/eval_arms_lockstep.json")
+    if arms is not None:
+        lines += ["", f"Stage 03's arms in lockstep (`colalib.sim.rollout.run_lockstep`, each arm's `act_batch`; "
+                  f"`benchmarks/eval_arms_lockstep.py`: {arms['episodes']} dynamic-weather episodes of at most "
+                  f"{arms['horizon']} steps on {arms['workers']} workers, up to {arms['batch']} per worker) against "
+                  "the same arm one episode at a time, the same episodes (checked): " + "; ".join(
+                      f"{name} {a['lockstep_steps_per_s']} vs {a['one_at_a_time_steps_per_s']} env steps/s "
+                      f"(**{a['ratio']}x**)" for name, a in arms["arms"].items())
+                  + f"; commit `{_commit(arms['provenance']['git_commit'])}`."]
     return "\n".join(lines)
 
 

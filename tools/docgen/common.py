@@ -91,9 +91,9 @@ def _other_rl_files(p: dict) -> dict[str, tuple[dict, str]]:
 def _ratio(ratio: float) -> str:
     """A specialist's return ratio to its driver (``competence_table``), to 2 decimals, or to 3 where 2 would print
     the bar itself: 0.898 misses a 0.9x bar, and "0.90x" would not say so."""
-    from colalib.report.competence import DRIVER_RATIO
+    from colalib.report.competence import EXPERT_RATIO
 
-    return f"{ratio:.3f}x" if round(ratio, 2) == DRIVER_RATIO else f"{ratio:.2f}x"
+    return f"{ratio:.3f}x" if round(ratio, 2) == EXPERT_RATIO else f"{ratio:.2f}x"
 
 
 @functools.cache
