@@ -136,7 +136,8 @@ def test_pooled_recomputations_equal_the_stages_own_numbers(smoke_run):
     from colalib.pipeline import results
 
     steps = pd.read_parquet(results.require("smoke", "03_cola_vs_baselines", "steps.parquet"))
-    seeds = sorted(set(pd.read_csv(results.require("smoke", "03_cola_vs_baselines", "episodes.csv"))["seed"]))
+    episodes = pd.read_csv(results.require("smoke", "03_cola_vs_baselines", "episodes.csv"))
+    seeds = sorted(set(episodes.loc[episodes["method"] == "oracle", "seed"]))  # regret pairs with the oracle's
     H = json.loads(results.require("smoke", "03_cola_vs_baselines").read_text())["preset_fields"]["horizon"]
     rule = pd.read_csv(results.require("smoke", "03_cola_vs_baselines", "regret_rule.csv")).set_index("method")
     again = claims.pooled_regret_rule(steps, seeds, H)
