@@ -192,12 +192,13 @@ def with_kl(ep, st):
 
 main_dyn = episodes[(episodes["K"] == preset.cola_K) & (episodes["mode"] == "dynamic")]
 main_steps = up_steps[(up_steps["method"] == "COLA") & up_steps["seed"].isin(seeds)]
-sens = [with_kl(main_dyn, main_steps).assign(method="COLA", setting=f"{cfg_main.label()} (main)")]
+sens = []  # in the sweep's order: step 0, then the candidates, the main one among them
 for rule, size in [("fixed", 0.0), *preset.cola_steps]:
     cola_d = copy.copy(fast_by_K[preset.cola_K])
     cola_d.cfg = selection.candidate_config(cfg_main, rule, size)
-    if cola_d.cfg == cfg_main:
-        continue  # the main run, read from stage 03
+    if cola_d.cfg == cfg_main:  # the main run, read from stage 03
+        sens.append(with_kl(main_dyn, main_steps).assign(method="COLA", setting=f"{cfg_main.label()} (main)"))
+        continue
     setting = cola_d.cfg.label() + (" (= theta_meta)" if rule == "fixed" and size == 0 else "")
     ep, st = evaluate(preset, "dynamic", COLAAgent(cola_d, classifier, BayesFilter()), seeds, keep_steps=True,
                       desc=setting)

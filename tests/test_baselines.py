@@ -4,20 +4,13 @@ alone, and COLA acts then adapts."""
 import numpy as np
 import pytest
 import torch
+from fakes import FixedClassifier
 
 from colalib.adapt.baselines import COLAAgent, MAMLAgent, OracleAgent, QMixAgent
 from colalib.adapt.belief import BayesFilter, VanillaBelief
 from colalib.adapt.cola import COLAConfig, ExactCOLA
 from colalib.learn.nets import Actor, Critic, QNetwork
 from colalib.sim.env import DynamicWeatherDriving
-
-
-class FixedClassifier:
-    def __init__(self, p_rainy):
-        self.p = p_rainy
-
-    def predict_proba(self, frame):
-        return np.array([1 - self.p, self.p])
 
 
 def _obs(seed, n=1):

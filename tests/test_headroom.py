@@ -7,20 +7,13 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from fakes import FixedClassifier
 
 from colalib.adapt.baselines import SwitchAgent
 from colalib.learn.nets import Actor, sample_action
 from colalib.pipeline.config import get_preset
 
 SMOKE = get_preset("smoke")
-
-
-class FixedClassifier:
-    def __init__(self, p_rainy):
-        self.p = p_rainy
-
-    def predict_proba(self, frame):
-        return np.array([1 - self.p, self.p])
 
 
 def _actors():

@@ -38,6 +38,15 @@ from colalib.learn.qlearning import supported
 from colalib.sim.actions import N_ACTIONS
 
 
+def episode_belief(belief):
+    """A fresh copy of ``belief`` for one lockstep episode (``LockstepAgent.episode``); None stays None."""
+    if belief is None:
+        return None
+    belief = copy.deepcopy(belief)
+    belief.reset()
+    return belief
+
+
 class COLAAgent(PolicyAgent):
     def __init__(self, cola: COLABase, classifier, belief):
         self.cola, self.classifier, self.belief = cola, classifier, belief
@@ -67,10 +76,8 @@ class COLAAgent(PolicyAgent):
         return self.cola.cfg.params == "head"
 
     def episode(self, seed: int, env=None) -> dict:
-        belief = copy.deepcopy(self.belief)
-        belief.reset()
-        return {"gen": torch.Generator().manual_seed(int(seed)), "belief": belief, "t": 0, "head": None,
-                "trace": []}
+        return {"gen": torch.Generator().manual_seed(int(seed)), "belief": episode_belief(self.belief), "t": 0,
+                "head": None, "trace": []}
 
     @torch.no_grad()
     def act_batch(self, states: list[dict], obs, infos=None) -> list[int]:
@@ -117,22 +124,11 @@ class SwitchAgent(PolicyAgent):
             self.belief.reset()
 
     def act(self, obs, info=None) -> int:
-        if self.by == "label":
-            if info is None or "label" not in info:
-                raise ValueError("SwitchAgent(by='label') needs the env's info with the state's 'label'")
-            z, record = int(info["label"]), {}
-        else:
-            b = self.belief.update(self.classifier.predict_proba(obs[3:]))
-            z, record = int(b[1] > 0.5), {"belief": float(b[1])}
-        self.trace.append({**record, "mode": z})
-        return sample_action(self.actors[z], obs, self.gen)
+        """``act_batch`` on this episode alone (``reset``'s generator, belief and trace)."""
+        return self.act_batch([{"gen": self.gen, "belief": self.belief, "trace": self.trace}], [obs], [info])[0]
 
     def episode(self, seed: int, env=None) -> dict:
-        belief = None
-        if self.belief is not None:
-            belief = copy.deepcopy(self.belief)
-            belief.reset()
-        return {"gen": torch.Generator().manual_seed(int(seed)), "belief": belief, "trace": []}
+        return {"gen": torch.Generator().manual_seed(int(seed)), "belief": episode_belief(self.belief), "trace": []}
 
     @torch.no_grad()
     def act_batch(self, states: list[dict], obs, infos) -> list[int]:
@@ -145,6 +141,8 @@ class SwitchAgent(PolicyAgent):
                 modes.append(int(b[1] > 0.5))
                 records.append({"belief": float(b[1])})
         else:
+            if any(i is None or "label" not in i for i in infos):
+                raise ValueError("SwitchAgent(by='label') needs the env's info with the state's 'label'")
             modes, records = [int(i["label"]) for i in infos], [{} for _ in infos]
         x = preprocess(np.stack(obs))
         probs = torch.empty(len(obs), N_ACTIONS)
@@ -179,30 +177,12 @@ class QMixAgent(PolicyAgent):
         super().reset(seed, env)
         self.belief.reset()
 
-    @torch.no_grad()
-    def mixture(self, x: torch.Tensor, b) -> torch.Tensor:
-        """sum_z b(z) Q_z(x, .) at one preprocessed observation ``x`` (1, C, H, W)."""
-        return float(b[0]) * self.q[0](x)[0] + float(b[1]) * self.q[1](x)[0]
-
-    @torch.no_grad()
-    def support(self, x: torch.Tensor, b) -> torch.Tensor:
-        """The actions the argmax may take at ``x`` (bool, 18): every one without a threshold."""
-        if self.behaviours is None:
-            return torch.ones(N_ACTIONS, dtype=torch.bool)
-        probs = sum(float(w) * torch.softmax(a(x)[0], 0) for w, a in zip(b, self.behaviours))
-        return supported(probs, self.threshold)
-
     def act(self, obs, info=None) -> int:
-        b = self.belief.update(self.classifier.predict_proba(obs[3:]))
-        x = preprocess(obs)  # once per step: Q_c, Q_r and the behaviours read the same tensor
-        values, mask = self.mixture(x, b), self.support(x, b)
-        self.trace.append({"belief": float(b[1]), "supported": int(mask.sum())})
-        return int(values.masked_fill(~mask, -torch.inf).argmax())
+        """``act_batch`` on this episode alone (``reset``'s belief and trace)."""
+        return self.act_batch([{"belief": self.belief, "trace": self.trace}], [obs], [info])[0]
 
     def episode(self, seed: int, env=None) -> dict:
-        belief = copy.deepcopy(self.belief)
-        belief.reset()
-        return {"belief": belief, "trace": []}
+        return {"belief": episode_belief(self.belief), "trace": []}
 
     @torch.no_grad()
     def act_batch(self, states: list[dict], obs, infos=None) -> list[int]:

@@ -34,7 +34,8 @@ def candidate_config(base: COLAConfig, rule: str, size: float) -> COLAConfig:
 
 def choose_step(preset, fast, make_agent, seeds: list[int], progress: bool = True) -> tuple[COLAConfig, pd.DataFrame]:
     """Evaluate every candidate of ``preset.cola_steps`` on the validation ``seeds``; return the chosen config and
-    the table (one row per candidate: rule, size, mean return, crash rate, speed, chosen).
+    the table (one row per candidate: rule, size, mean return, crash rate, speed, the mean over episodes of the
+    per-step KL(pi(.|s_t; theta_t) || pi(.|s_t; theta)) (how far the rule moves theta_meta's policy), chosen).
 
     ``fast``: the precomputed ``FastCOLA`` (each candidate is a shallow copy with its own step fields; the
     precomputed arrays do not depend on them); ``make_agent(fast)``: the COLA agent around it (classifier and
@@ -45,11 +46,12 @@ def choose_step(preset, fast, make_agent, seeds: list[int], progress: bool = Tru
     for rule, size in preset.cola_steps:
         candidate = copy.copy(fast)  # shares the precomputed arrays
         candidate.cfg = candidate_config(base, rule, size)
-        ep, _ = evaluate(preset, "dynamic", make_agent(candidate), seeds, progress=progress,
-                         desc=f"COLA {candidate.cfg.label()} (validation)")
+        ep, st = evaluate(preset, "dynamic", make_agent(candidate), seeds, progress=progress, keep_steps=True,
+                          desc=f"COLA {candidate.cfg.label()} (validation)")
         rows.append({"step_rule": rule, "size": float(size), "label": candidate.cfg.label(),
                      "mean_return": float(ep["reward"].mean()), "crash_rate": float(ep["collided"].mean()),
-                     "mean_speed": float(ep["mean_speed"].mean()), "episodes": len(ep)})
+                     "mean_speed": float(ep["mean_speed"].mean()),
+                     "mean_kl": float(st.groupby("seed")["kl"].mean().mean()), "episodes": len(ep)})
     table = pd.DataFrame(rows)
     best = int(table["mean_return"].to_numpy().argmax())  # the first maximum: ties keep the earlier candidate
     table["chosen"] = table.index == best
