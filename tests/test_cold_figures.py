@@ -36,10 +36,15 @@ def test_segments_add_up_and_a_failing_one_is_recorded(tool, tmp_path, monkeypat
     on_disk = json.loads(path.read_text())
     assert on_disk["segments"][0]["finished"] is True and 0.3 <= on_disk["segments"][0]["seconds"] < 30
     assert 0 <= on_disk["segments"][0]["load_avg_1min_mean"] < 1000  # sampled at the ledger writes
+    # The peak resident memory of the processes working in the folder: a child holding 300 MB for a while is seen.
+    hold = "import time; b = bytearray(300 * 2**20); b[::4096] = b'x' * len(b[::4096]); time.sleep(0.6)"
+    cold.run_segment([sys.executable, "-c", hold], tmp_path, {}, ledger, path)
+    peak = json.loads(path.read_text())["segments"][1]["peak_rss_gib"]
+    assert 300 / 1024 <= peak < 2, peak
     with pytest.raises(subprocess.CalledProcessError):
         cold.run_segment([sys.executable, "-c", "raise SystemExit(3)"], tmp_path, {}, ledger, path)
     on_disk = json.loads(path.read_text())
-    assert [s["finished"] for s in on_disk["segments"]] == [True, False]
+    assert [s["finished"] for s in on_disk["segments"]] == [True, True, False]
 
 
 def test_adopt_copies_models_but_not_checkpoints(tool, tmp_path, monkeypatch):

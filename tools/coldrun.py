@@ -82,6 +82,19 @@ def clone_processes(clone: Path) -> list[int]:
     return pids
 
 
+def tree_rss_gib(pids: list[int]) -> float:
+    """The summed resident memory (VmRSS) of ``pids``, GiB: an upper bound of what they hold (pages shared between
+    them, e.g. torch's libraries in every worker, count once per process)."""
+    kib = 0
+    for pid in pids:
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+        except OSError:  # gone meanwhile
+            continue
+        kib += next((int(line.split()[1]) for line in status.splitlines() if line.startswith("VmRSS:")), 0)
+    return kib / 2**20
+
+
 def stop(clone: Path) -> list[int]:
     """End every process working in ``clone``: SIGTERM, then SIGKILL to those left after ``STOP_GRACE`` seconds.
     The script running the segment sees its `make figures` fail and records the segment as unfinished. Returns the
@@ -149,9 +162,11 @@ def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path:
     """Run ``cmd`` (`make figures`) as a new segment of the ledger, writing its elapsed wall time every
     ``LEDGER_EVERY`` seconds and when it ends, with the mean of the 1-minute load average sampled at those writes
     (above the run's own share, e.g. > ``cpus`` + 0.5, other work shared the machine and the segment's seconds are
-    not a clean measurement). A failing command raises after its segment is recorded."""
+    not a clean measurement) and the peak, over those samples, of the summed resident memory of the processes
+    working in ``cwd`` (``tree_rss_gib``; when it was seen: which stages shared the machine then). A failing command
+    raises after its segment is recorded."""
     segment = {"started_utc": _utc_now(), "seconds": 0.0, "finished": False,
-               "load_avg_1min_mean": None}
+               "load_avg_1min_mean": None, "peak_rss_gib": None, "peak_rss_utc": None}
     ledger["segments"].append(segment)
     start, loads = time.perf_counter(), []
     proc = subprocess.Popen(cmd, cwd=cwd, env=env)
@@ -162,6 +177,9 @@ def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path:
             segment["seconds"] = round(time.perf_counter() - start, 1)
             loads.append(os.getloadavg()[0])
             segment["load_avg_1min_mean"] = round(sum(loads) / len(loads), 2)
+            rss = round(tree_rss_gib(clone_processes(cwd)), 2)
+            if rss > (segment["peak_rss_gib"] or 0.0):
+                segment["peak_rss_gib"], segment["peak_rss_utc"] = rss, _utc_now()
             _write_json(ledger_path, ledger)
             continue
         segment["seconds"] = round(time.perf_counter() - start, 1)
