@@ -50,8 +50,9 @@ figures: setup
 	@echo "figures for preset $(PRESET) are in $(if $(filter default paper,$(PRESET)),paper_figures,results/$(PRESET)/figures)/"
 
 # Every stage again from scratch, trained models included. Both this and `figures` print the plan and stop when it is
-# predicted (from each stage's last recorded time) to take over 30 minutes, or holds a stage never timed here, unless
-# CONFIRM=1 (colalib.pipeline.runner.CONFIRM_MINUTES).
+# predicted (each stage's cold cost from the cost table, results/benchmarks/cost_table.json, else its last recorded
+# time) to take over 30 minutes, or holds a stage with no prediction, unless CONFIRM=1
+# (colalib.pipeline.runner.CONFIRM_MINUTES).
 reproduce: setup
 	$(PY) -m colalib.pipeline reproduce --preset $(PRESET) --jobs $(JOBS) $(if $(CONFIRM),--confirm,)
 	$(PY) tools/update_readme.py
@@ -60,7 +61,8 @@ status: setup
 	$(PY) -m colalib.pipeline status --preset $(PRESET)
 
 # What `make figures` would run, in its order, as <run>/<stage> (training-seed runs included), each with its predicted
-# time (the stage's last recorded wall time) and the total; runs nothing.
+# time (cold, from the cost table: colalib.pipeline.cost; else the stage's last recorded wall time) and the total;
+# runs nothing.
 plan: setup
 	$(PY) -m colalib.pipeline plan --preset $(PRESET)
 
@@ -109,6 +111,7 @@ bench: setup
 	$(PY) benchmarks/setup_install.py
 	$(PY) benchmarks/stage_keys.py
 	$(PY) benchmarks/clone_cost.py
+	$(PY) benchmarks/cost_table.py
 	$(PY) tools/update_readme.py
 
 # Regenerate environment.lock from requirements.in in a throw-away venv.

@@ -440,18 +440,20 @@ def test_a_long_or_untimed_plan_needs_confirmation(tmp_path):
     root = _fake_repo(tmp_path / "repo")
     pipe = _pipe(root)
     batches = runner.schedule(pipe)
-    assert runner.predicted(batches) == ({"smoke/s1": None, "smoke/s2": None, "smoke/s3": None}, 0)
+    never = (None, "never timed here")
+    assert runner.predicted(batches) == ({"smoke/s1": never, "smoke/s2": never, "smoke/s3": never}, 0)
     stop = runner.confirmation_needed(batches)
-    assert "3 stages never timed here" in stop and "smoke/s2: never timed here" in stop and "CONFIRM=1" in stop
+    assert "3 stages never timed here" in stop and "smoke/s2  (never timed here)" in stop and "CONFIRM=1" in stop
     for name, secs in (("s1", 600.0), ("s2", 900.0), ("s3", 300.0)):  # records of an earlier run (now stale)
         (root / "results" / "smoke" / name).mkdir(parents=True)
         (root / "results" / "smoke" / name / "stage.json").write_text(json.dumps({"seconds": secs, "key": "old"}))
     stages, total = runner.predicted(runner.schedule(_pipe(root)))
-    assert stages == {"smoke/s1": 600.0, "smoke/s2": 900.0, "smoke/s3": 300.0} and total == 1800.0
+    assert stages == {f"smoke/{n}": (secs, "last record") for n, secs in (("s1", 600.0), ("s2", 900.0), ("s3", 300.0))}
+    assert total == 1800.0
     assert runner.confirmation_needed(runner.schedule(_pipe(root)), max_minutes=30) is None  # exactly at the limit
     stop = runner.confirmation_needed(runner.schedule(_pipe(root)), max_minutes=29)
     assert stop.startswith("[stages] the plan (3 stages) would take long: predicted 0.5 h from the last records,")
-    assert "  smoke/s2: 15.0 min (last record)" in stop
+    assert "  smoke/s2  (15.0 min, last record)" in stop
 
 
 def test_make_figures_stops_before_a_long_plan_at_smoke(capsys, smoke_run):
@@ -461,7 +463,7 @@ def test_make_figures_stops_before_a_long_plan_at_smoke(capsys, smoke_run):
     before = sorted(p.name for p in models.iterdir())
     assert runner.main(["reproduce", "--preset", "smoke", "--confirm-minutes", "0.01"]) == 3
     out = capsys.readouterr().out
-    assert "the plan (9 stages) would take long" in out and "smoke/01_meta_training:" in out and "Nothing ran" in out
+    assert "the plan (9 stages) would take long" in out and "smoke/01_meta_training  (" in out and "Nothing ran" in out
     assert sorted(p.name for p in models.iterdir()) == before
     assert all(not smoke_run.problems(s) for s in STAGES)
     assert runner.main(["run", "--preset", "smoke", "--confirm-minutes", "0.01"]) == 0  # valid: nothing planned

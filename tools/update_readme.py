@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from docgen import bench, cola, headline, pipeline_doc, policies  # noqa: E402
+from docgen import bench, cola, cost, headline, pipeline_doc, policies  # noqa: E402
 from docgen.common import ROOT, write_blocks  # noqa: E402
 
 DOCUMENTS = {
@@ -29,7 +29,7 @@ DOCUMENTS = {
     "docs/claims.md": {"claims": cola.block_claims},
     "docs/belief.md": {"classifier": cola.block_classifier},
     "docs/pipeline.md": {"status": pipeline_doc.block_status, "stage-times": pipeline_doc.block_stage_times,
-                         "clone": pipeline_doc.block_clone},
+                         "cost-table": cost.block_cost_table, "clone": pipeline_doc.block_clone},
     "docs/benchmarks.md": {"bench": bench.block_bench},
     "docs/scale-out.md": {"paper-cost": bench.block_paper_cost, "scaling": bench.block_scaling},
     "docs/history.md": {"world-probe": policies.block_world_probe,

@@ -59,9 +59,9 @@ import torch
 from torch.nn import functional as F
 
 from colalib.learn.a2c_rollout import critic_batch, returns_of, rollout
-from colalib.learn.actor_critic import descend, learn_threads
+from colalib.learn.actor_critic import descend
 from colalib.learn.kickstart import TEACHER_STATES, kickstart_kl, kl_weight, teacher_term
-from colalib.learn.nets import Actor, Critic, StateCritic, preprocess, sample_actions
+from colalib.learn.nets import Actor, Critic, StateCritic, learn_threads, preprocess, sample_actions
 from colalib.learn.objective import OBJECTIVES
 from colalib.learn.vecenv import EnvSpec, VecEnv
 from colalib.pipeline import results

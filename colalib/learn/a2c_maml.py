@@ -16,9 +16,9 @@ from colalib.learn import maml
 from colalib.learn.a2c import _Run
 from colalib.learn.a2c_rollout import critic_batch, returns_of, rollout
 from colalib.learn.a2c_rollout import flat_group as _flat
-from colalib.learn.actor_critic import descend, learn_threads
+from colalib.learn.actor_critic import descend
 from colalib.learn.kickstart import kickstart_kl, kl_weight, teacher_term
-from colalib.learn.nets import preprocess, sample_actions
+from colalib.learn.nets import learn_threads, preprocess, sample_actions
 from colalib.learn.vecenv import VecEnv
 
 

@@ -27,9 +27,9 @@ from torch.nn import functional as F
 
 from colalib.learn.a2c import _Run
 from colalib.learn.a2c_rollout import bootstrap_values, critic_batch, rollout
-from colalib.learn.actor_critic import descend, gae_advantages, learn_threads
+from colalib.learn.actor_critic import descend, gae_advantages
 from colalib.learn.kickstart import kickstart_kl, kl_weight, teacher_term
-from colalib.learn.nets import preprocess, sample_actions
+from colalib.learn.nets import learn_threads, preprocess, sample_actions
 from colalib.learn.vecenv import VecEnv
 
 

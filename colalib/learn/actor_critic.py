@@ -293,21 +293,6 @@ class Worker:
         return finished
 
 
-class learn_threads:
-    """``n`` torch threads inside the block (the synchronous trainer's gradient step: its env workers wait
-    meanwhile)."""
-
-    def __init__(self, n: int):
-        self.n = int(n)
-
-    def __enter__(self):
-        self.before = torch.get_num_threads()
-        torch.set_num_threads(self.n)
-
-    def __exit__(self, *exc):
-        torch.set_num_threads(self.before)
-
-
 def descend(opt: torch.optim.Optimizer, net: nn.Module, loss: torch.Tensor | None, max_grad_norm: float) -> None:
     """One optimizer step of ``net`` on ``loss`` (None: on the gradients already in ``.grad``), its gradient norm
     clipped to ``max_grad_norm``."""

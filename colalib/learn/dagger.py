@@ -63,7 +63,8 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from colalib.learn.nets import Actor, sample_action
+from colalib.learn.framepairs import FramePairs
+from colalib.learn.nets import Actor, learn_threads, sample_action
 from colalib.sim.actions import N_ACTIONS
 from colalib.sim.hazards import Hazard, hazard_rng
 from colalib.sim.weather import WEATHERS
@@ -155,57 +156,21 @@ class DaggerConfig:
     """Steps the standing car waits once the ego is near it before it drives on (module docstring)."""
     augment: int = 0
     """Random shift of each training image by up to this many pixels (the same for both frames; 0: none)."""
+    fit_threads: int = 2
+    """torch threads of the fits (the recording workers are idle meanwhile, so the cores are free): 1.08 ms per
+    sample-epoch against 1.65 ms on one (``benchmarks/cost_table.py``'s fit). Results depend on it (float reduction
+    order); the same value gives the same bits."""
     seed: int = 0
 
     def __post_init__(self):
         if not self.weathers or any(w not in WEATHERS for w in self.weathers):
             raise ValueError(f"weathers={self.weathers!r}: use a non-empty tuple of {WEATHERS}")
+        if self.fit_threads < 1:
+            raise ValueError(f"fit_threads must be >= 1, got {self.fit_threads}")
 
 
 DATA_KEYS = ("obs", "label", "following", "val")
 """The arrays of a round's (and the aggregate) data, one entry per state (``obs``: a ``FramePairs``)."""
-
-
-class FramePairs:
-    """Observations stored with each camera frame once: ``frames`` (N, 3, 84, 84) uint8 and ``pairs`` (M, 2) the
-    indices of each observation's previous and current frame. ``self[idx]`` gives the observations themselves,
-    (len(idx), 6, 84, 84) uint8. Consecutive observations of an episode share a frame, so this holds about half the
-    bytes of the stacked observations: the aggregate data of a default DAgger run (~207k states) is ~4.4 GB instead
-    of ~8.8 GB, which lets two seed runs' stage 01 fit in memory at once."""
-
-    def __init__(self, frames: np.ndarray, pairs: np.ndarray):
-        self.frames, self.pairs = frames, np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-
-    @classmethod
-    def from_obs(cls, obs: list[np.ndarray]) -> FramePairs:
-        """From an episode's observations (each (6, 84, 84)): a frame equal to the last one stored is not stored
-        again."""
-        frames, pairs = [], []
-        for o in obs:
-            ids = []
-            for f in (o[:3], o[3:]):
-                if not frames or not np.array_equal(frames[-1], f):
-                    frames.append(f)
-                ids.append(len(frames) - 1)
-            pairs.append(ids)
-        return cls(np.stack(frames) if frames else np.zeros((0, 3, 84, 84), np.uint8), np.array(pairs, np.int64))
-
-    @classmethod
-    def concatenate(cls, parts: list[FramePairs]) -> FramePairs:
-        offsets = np.cumsum([0] + [len(p.frames) for p in parts[:-1]])
-        return cls(np.concatenate([p.frames for p in parts]),
-                   np.concatenate([p.pairs + off for p, off in zip(parts, offsets)]))
-
-    def __len__(self) -> int:
-        return len(self.pairs)
-
-    def __getitem__(self, idx) -> np.ndarray:
-        p = self.pairs[idx]
-        return np.concatenate([self.frames[p[..., 0]], self.frames[p[..., 1]]], axis=-3)
-
-    @property
-    def nbytes(self) -> int:
-        return int(self.frames.nbytes + self.pairs.nbytes)
 
 
 def _concatenate(key: str, parts: list):
@@ -328,8 +293,14 @@ def weighted_loss(logits: torch.Tensor, labels: torch.Tensor, sample_w: torch.Te
 
 
 def fit(actor: Actor, data: dict, cfg: DaggerConfig, seed: int, progress: bool = True) -> tuple[Actor, list[dict]]:
-    """Fit ``actor`` (a copy) by weighted cross-entropy (``weighted_loss``) until the held-out loss stops improving;
-    returns the best epoch's weights and the per-epoch curve (train and held-out loss and accuracy)."""
+    """Fit ``actor`` (a copy) by weighted cross-entropy (``weighted_loss``) until the held-out loss stops improving,
+    on ``cfg.fit_threads`` torch threads; returns the best epoch's weights and the per-epoch curve (train and held-out
+    loss and accuracy)."""
+    with learn_threads(cfg.fit_threads):
+        return _fit(actor, data, cfg, seed, progress)
+
+
+def _fit(actor: Actor, data: dict, cfg: DaggerConfig, seed: int, progress: bool) -> tuple[Actor, list[dict]]:
     from tqdm import tqdm
 
     actor = copy.deepcopy(actor).train()

@@ -19,18 +19,15 @@ Order and warm starts (each documented in the module that trains it):
    functions of theta_c / theta_r on their own rollouts, ``colalib.learn.qlearning``, cached by ``qmodels``).
 
 Why each specialist starts from its own mode's expert: from one mode-agnostic teacher, RL with the KL term kept every
-policy near it (before 2026-12-24 theta_c, theta_r and theta_meta drove within 0.02 of each other's speed in both
-weathers): nothing for adaptation to recover. The meta family keeps the mode-agnostic start (safe everywhere, best in
-neither mode), the start the paper's meta learning assumes. ``Preset.teachers = "one"``: every model from it.
+policy near it (docs/history.md). The meta family keeps the mode-agnostic start (safe everywhere, best in neither
+mode), the start the paper's meta learning assumes. ``Preset.teachers = "one"``: every model from it.
 
-RL runs 2 to 6 use the synchronous trainer (``colalib.learn.a2c``, ``preset.trainer = "a2c"``) on the aligned
-training objective (``colalib.learn.objective``), each from a copy of the warm start: first the critic alone learns
-the warm start's returns (``critic_warmup_steps``), then actor and critic learn with a constant KL term toward the
-warm start (kickstarting). Each run keeps ``preset.snapshots`` snapshots; the one with the best mean return
-on validation seeds (``validation_seeds``, disjoint from every evaluation stream) in the model's own mode(s) is the
-model (``choose_snapshot``), and the choice is recorded in the model's info. ``preset.trainer = "a3c"`` trains with
-the paper's asynchronous A3C (``colalib.learn.a3c``) from the same warm start instead (no snapshots). What RL added
-to the one-teacher warm start before 2026-12-24, probe by probe: docs/history.md, "RL from the one-teacher warm start".
+RL runs 2 to 6 use the synchronous trainer (``colalib.learn.a2c``; ``preset.trainer = "a3c"``: the paper's A3C, no
+snapshots) on the aligned objective (``colalib.learn.objective``), each from a copy of its warm start: the critic
+alone learns the warm start's returns first (``critic_warmup_steps``), then both learn with a KL term toward the warm
+start (kickstarting), for ``rl_budget``'s steps. Of its snapshots, the best mean return on validation seeds
+(``validation_seeds``, disjoint from every evaluation stream) in the model's own mode(s) is the model
+(``choose_snapshot``, recorded in its info).
 
 A model file is reused only when its key (code of the modules it depends on, its configuration and its parents'
 keys) matches, so editing the code or the preset retrains exactly what changed. Model files store the weights in
@@ -71,20 +68,16 @@ LR_ACTOR = 1e-4
 """Actor learning rate (half the trainer's default: the warm start is worth keeping)."""
 LR_CRITIC = 3e-4
 KL_COEF = 0.1
-"""Kickstarting weight toward the warm start; with ``KL_ANNEAL`` > 0 it falls linearly to 0 over that share of the
-run. Chosen on the snapshot-validation seeds (theta_c in cloudy): at 0.5 the sharpened warm start did not move, at 0.1
-it did; without the term training episodes sped up and crashed in 48-74 % of them (probes: docs/history.md, "RL from
-the one-teacher warm start")."""
+"""Kickstarting weight toward the warm start, constant (``KL_ANNEAL`` > 0: falling linearly to 0 over that share of
+the run). Chosen on the snapshot-validation seeds: at 0.5 the warm start did not move, without it training episodes
+crashed in 48-74 %; annealed, the runs collapsed once the term was gone (docs/history.md)."""
 KL_ANNEAL = 0.0
-"""0: constant. Annealed over 0.75 of a 150k-step probe, the runs collapsed once the term was gone (theta_c's last
-snapshot -302 with 70 % crashes, theta_r's -10 at V 0.02); constant, they held (validation seeds)."""
 GAMMA = 0.99
 """Discount of the RL runs (the paper's A3C value)."""
 TEACHER_COEF = 0.0
-"""Weight of the privileged teacher's cross-entropy on car-following states during RL (``A2CConfig.teacher_coef``).
-Three probes (``tools/teacher_ce_probe.py``, ``results/probes/teacher_ce_*.json``) at 0.5 removed the crashes but
-slowed the specialist, two of them below the speed bar, so it stays 0 (numbers: docs/history.md, "RL from the
-one-teacher warm start")."""
+"""Weight of the privileged teacher's cross-entropy on car-following states during RL (``A2CConfig.teacher_coef``):
+at 0.5 it removed the crashes but slowed the specialist below the speed bar in two of three probes
+(``tools/teacher_ce_probe.py``; docs/history.md)."""
 CRITIC_INPUT = "camera"
 """What the RL runs' critic sees (``A2CConfig.critic_input``): ``camera`` (the paper's) or ``privileged`` (an
 asymmetric critic on the simulator state; the model file then holds a camera critic fitted afterwards on the chosen
@@ -157,18 +150,26 @@ def _rl_seed(preset, name: str) -> int:
     return spawn_seeds(preset.seed, len(RL_MODELS), 5)[list(RL_MODELS).index(name)]
 
 
+def rl_budget(preset, name: str) -> tuple[int, int]:
+    """(env steps, snapshots) of a model's RL run: ``meta_steps`` (Algorithm 1, MAML); ``expert_rl_steps`` from its
+    own mode's expert, its snapshots as far apart as a full run's; else ``rl_steps``."""
+    if RL_MODELS[name] in a2c.BATCHED or warm_role(preset, name) == "agnostic":
+        return (preset.meta_steps if RL_MODELS[name] in a2c.BATCHED else preset.rl_steps), preset.snapshots
+    return preset.expert_rl_steps, max(1, round(preset.snapshots * preset.expert_rl_steps / preset.rl_steps))
+
+
 def a2c_config(preset, name: str) -> a2c.A2CConfig:
-    steps = preset.meta_steps if RL_MODELS[name] in a2c.BATCHED else preset.rl_steps
+    steps, snapshots = rl_budget(preset, name)
     return a2c.A2CConfig(mode=RL_MODELS[name], max_steps=steps, n_envs=preset.a2c_envs, workers=preset.a2c_workers,
                          gamma=GAMMA, lr_actor=LR_ACTOR, lr_critic=LR_CRITIC, kl_coef=KL_COEF,
                          teacher_coef=TEACHER_COEF, critic_input=CRITIC_INPUT,
                          kl_anneal_steps=int(KL_ANNEAL * steps), critic_warmup_steps=preset.critic_warmup_steps,
                          horizon=preset.horizon, delta_t=preset.delta_t, n_npc=preset.n_npc, world=preset.world,
-                         seed=_rl_seed(preset, name), snapshots=preset.snapshots)
+                         seed=_rl_seed(preset, name), snapshots=snapshots)
 
 
 def a3c_config(preset, name: str) -> a3c.A3CConfig:
-    steps = preset.meta_steps if RL_MODELS[name] in a2c.BATCHED else preset.rl_steps
+    steps, _ = rl_budget(preset, name)
     return a3c.A3CConfig(mode=RL_MODELS[name], max_steps=steps, max_episodes=preset.rl_max_episodes,
                          workers=preset.a3c_workers, horizon=preset.horizon, delta_t=preset.delta_t,
                          n_npc=preset.n_npc, world=preset.world, seed=_rl_seed(preset, name),

@@ -116,3 +116,18 @@ def sample_actions(actor: Actor, obs, generator: torch.Generator) -> list[int]:
     ``generator`` in row order."""
     probs = torch.softmax(actor(preprocess(obs)), 1)
     return [int(a) for a in torch.multinomial(probs, 1, generator=generator)[:, 0]]
+
+
+class learn_threads:
+    """``n`` torch threads inside the block (the synchronous trainer's gradient step, DAgger's fits: their env
+    workers wait meanwhile)."""
+
+    def __init__(self, n: int):
+        self.n = int(n)
+
+    def __enter__(self):
+        self.before = torch.get_num_threads()
+        torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        torch.set_num_threads(self.before)

@@ -89,6 +89,11 @@ class Preset:
     """Env steps of each single-mode RL run (theta_c, theta_r, theta_base, and the objective ablation's runs). Default
     300k: in a 150k-step probe of theta_c (KL weight 0.1) the best validation snapshot was the last one and the
     training returns were still rising (``colalib.learn.models.KL_COEF``)."""
+    expert_rl_steps: int
+    """Env steps of each RL run that starts from its own mode's expert (theta_c, theta_r, theta_aware and the
+    objective ablation's runs, ``teachers = "experts"``; ``rl_steps`` with ``teachers = "one"``). Default 100k: from
+    the experts' students, theta_c's six snapshots of a 300k run returned 229.9-234.7 (its student 234.1) and
+    theta_r's best was the first (50k; the last 147.3), on the snapshot-validation seeds at root seed 0."""
     rl_max_episodes: int | None
     """Also stop each A3C run after this many episodes (paper: 500); None: steps only (A3C only)."""
     a2c_envs: int
@@ -232,9 +237,9 @@ PRESETS: dict[str, Preset] = {
         cls_weak_subsets=("stationary",), warm_temperatures=(1.0, 0.5), temperature_episodes=1,
         belief_episodes=3,
         dagger_episodes=1, dagger_steps=40, dagger_rounds=1, dagger_max_epochs=1, gate_episodes=2,
-        a3c_workers=1, meta_steps=416, rl_steps=416, rl_max_episodes=None, a2c_envs=2, a2c_workers=0,
-        critic_warmup_steps=32, snapshots=2, val_episodes=1, eval_episodes=3, dz_episodes=2, q_iterations=1,
-        cola_episodes=2, cola_main_episodes=3, cola_val_episodes=1, oracle_rollouts=2, oracle_replan=10,
+        a3c_workers=1, meta_steps=416, rl_steps=416, expert_rl_steps=416, rl_max_episodes=None, a2c_envs=2,
+        a2c_workers=0, critic_warmup_steps=32, snapshots=2, val_episodes=1, eval_episodes=3, dz_episodes=2,
+        q_iterations=1, cola_episodes=2, cola_main_episodes=3, cola_val_episodes=1, oracle_rollouts=2, oracle_replan=10,
         all_params_episodes=1, all_params_horizon=6, expert_val_episodes=1, premise_episodes=3,
         specialist_objectives=("aligned", "clip"),  # CI exercises the choice (the ablation trains both anyway)
     ),
@@ -244,7 +249,8 @@ PRESETS: dict[str, Preset] = {
         cls_episodes_stationary=16, cls_episodes_dynamic=48, cls_steps=600, cls_frame_every=2, cls_epochs=6,
         belief_episodes=40,
         dagger_episodes=24, dagger_steps=600, dagger_rounds=4, dagger_max_epochs=12, gate_episodes=30,
-        a3c_workers=2, meta_steps=200_000, rl_steps=300_000, rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
+        a3c_workers=2, meta_steps=200_000, rl_steps=300_000, expert_rl_steps=100_000,
+        rl_max_episodes=None, a2c_envs=16, a2c_workers=2,
         critic_warmup_steps=20_000, snapshots=6, val_episodes=30, eval_episodes=20, dz_episodes=8, q_iterations=8,
         cola_episodes=20, cola_main_episodes=100, cola_val_episodes=8, oracle_rollouts=4, oracle_replan=5,
         all_params_episodes=2, all_params_horizon=30,
@@ -255,7 +261,8 @@ PRESETS: dict[str, Preset] = {
         cls_episodes_stationary=100, cls_episodes_dynamic=300, cls_steps=1200, cls_frame_every=2, cls_epochs=20,
         belief_episodes=500,
         dagger_episodes=30, dagger_steps=1200, dagger_rounds=6, dagger_max_epochs=30, gate_episodes=100,
-        a3c_workers=12, meta_steps=1_000_000, rl_steps=1_000_000, rl_max_episodes=500, a2c_envs=48, a2c_workers=12,
+        a3c_workers=12, meta_steps=1_000_000, rl_steps=1_000_000, expert_rl_steps=1_000_000,
+        rl_max_episodes=500, a2c_envs=48, a2c_workers=12,
         critic_warmup_steps=60_000, snapshots=10, val_episodes=30, eval_episodes=500, dz_episodes=50,
         q_iterations=20, temperature_episodes=50,
         cola_episodes=500, cola_main_episodes=500, cola_val_episodes=50, oracle_rollouts=8, oracle_replan=1,

@@ -11,8 +11,9 @@ leaves idle (stage 01's behaviour-cloning epochs and Q fits) instead of waiting 
 ``plan`` prints that order (``schedule``) as ``<run>/<stage>`` lines, each with its predicted time, and their total,
 without running anything; ``status`` says why each stage of the preset is valid or not.
 
-``run`` and ``reproduce`` first predict the plan's wall time from each stage's last record (``predicted``) and stop,
-printing the plan, when it is over ``CONFIRM_MINUTES`` or holds a stage that was never timed, unless ``--confirm``
+``run`` and ``reproduce`` first predict the plan's wall time (``predicted``: each stage's cold cost from the cost
+table, ``colalib.pipeline.cost``, where this machine has one, else its last record) and stop, printing the plan,
+when it is over ``CONFIRM_MINUTES`` or holds a stage with no prediction, unless ``--confirm``
 (`make figures CONFIRM=1`): after a code change that makes the shipped results stale, a newcomer's `make figures`
 would otherwise start hours of training unawares.
 
@@ -49,34 +50,62 @@ CONFIRM_MINUTES = 30.0
 """The predicted wall time above which ``run`` asks for ``--confirm``."""
 
 
-def predicted(batches: list[tuple[Pipeline, list[str]]]) -> tuple[dict[str, float | None], float]:
-    """Each scheduled stage's predicted wall seconds, as ``<run>/<stage>``: its last recorded time (the ``seconds`` of
-    its ``stage.json``, which stays until the stage runs again; None when it never ran here), and their sum, as if
-    one ran after the other. An estimate: two stages at a time overlap, and a stage resumed across sessions records
-    its last call only."""
-    out = {}
+def predicted(batches: list[tuple[Pipeline, list[str]]], rates: dict[str, float] | None = None
+              ) -> tuple[dict[str, tuple[float | None, str]], float]:
+    """Each scheduled stage's predicted wall seconds and where they come from, as ``<run>/<stage>``: with ``rates``
+    (the cost table, ``colalib.pipeline.cost.load_rates``) its cold cost from the preset's sizes; else its last
+    recorded time (the ``seconds`` of its ``stage.json``, which stays until the stage runs again); else None. And
+    their sum, as if one ran after the other. An estimate: two stages at a time overlap, a stage whose models are
+    cached costs less than cold, and a stage resumed across sessions records its last call only."""
+    from colalib.pipeline import cost
+
+    cold, out = {}, {}
     for p, names in batches:
+        if rates is not None and p.preset.name not in cold:
+            cold[p.preset.name] = {ph.stage: 0.0 for ph in cost.phases(p.preset)}
+            for ph in cost.phases(p.preset):
+                cold[p.preset.name][ph.stage] += ph.count * rates[ph.unit]
         for n in names:
             record = p.stage_dir(n) / "stage.json"
-            out[f"{p.preset.name}/{n}"] = json.loads(record.read_text()).get("seconds") if record.exists() else None
-    return out, sum(v for v in out.values() if v is not None)
+            secs = json.loads(record.read_text()).get("seconds") if record.exists() else None
+            if n in cold.get(p.preset.name, {}):
+                out[f"{p.preset.name}/{n}"] = (cold[p.preset.name][n], "cost table")
+            else:
+                out[f"{p.preset.name}/{n}"] = (secs, "last record" if secs is not None else "never timed here")
+    return out, sum(v for v, _ in out.values() if v is not None)
 
 
-def _predicted_total(stages: dict[str, float | None], total: float) -> str:
+def cost_rates() -> dict[str, float] | None:
+    """The cost table's rates (``colalib.pipeline.cost.RATES_FILE``), None when this machine has none."""
+    from colalib.pipeline import cost
+
+    try:
+        return cost.load_rates()
+    except (FileNotFoundError, ValueError):
+        return None
+
+
+def _line(name: str, secs: float | None, source: str) -> str:
+    return f"{name}  ({'never timed here' if secs is None else f'{secs / 60:.1f} min, {source}'})"
+
+
+def _predicted_total(stages: dict[str, tuple[float | None, str]], total: float) -> str:
     """``predicted``'s total as ``plan`` and the confirmation print it."""
-    unknown = sum(v is None for v in stages.values())
-    return f"predicted {total / 3600:.1f} h from the last records" + (
+    unknown = sum(v is None for v, _ in stages.values())
+    plural = {"cost table": "cost table", "last record": "last records"}
+    sources = sorted({plural[src] for v, src in stages.values() if v is not None}) or ["last records"]
+    return f"predicted {total / 3600:.1f} h from the {' and '.join(sources)}" + (
         f" (+ {unknown} stages never timed here)" if unknown else "")
 
 
-def confirmation_needed(batches, max_minutes: float = CONFIRM_MINUTES) -> str | None:
-    """Why the plan needs ``--confirm`` (its predicted time is over ``max_minutes``, or a stage has no record), with
-    the plan and each stage's prediction; None when it may run."""
-    stages, total = predicted(batches)
-    if None not in stages.values() and total <= max_minutes * 60:
+def confirmation_needed(batches, max_minutes: float = CONFIRM_MINUTES, rates: dict[str, float] | None = None
+                        ) -> str | None:
+    """Why the plan needs ``--confirm`` (its predicted time is over ``max_minutes``, or a stage has no prediction),
+    with the plan and each stage's prediction; None when it may run."""
+    stages, total = predicted(batches, rates)
+    if all(v is not None for v, _ in stages.values()) and total <= max_minutes * 60:
         return None
-    lines = [f"  {k}: {'never timed here' if v is None else f'{v / 60:.1f} min (last record)'}"
-             for k, v in stages.items()]
+    lines = ["  " + _line(k, v, src) for k, (v, src) in stages.items()]
     return (f"[stages] the plan ({len(stages)} stages) would take long: {_predicted_total(stages, total)}, over the "
             f"{max_minutes:g} min that run without asking:\n" + "\n".join(lines) + "\nNothing ran. Run it with "
             "`make figures CONFIRM=1` (`python -m colalib.pipeline run --confirm`), or see `make status` for why the "
@@ -237,14 +266,14 @@ def main(argv=None) -> int:
             print(f"{row['stage']:24s} {state}{extra}")
         return 0
     if args.command == "plan":
-        stages, total = predicted(schedule(pipe, args.stages))
-        for name, secs in stages.items():
-            print(f"{name}  ({'never timed here' if secs is None else f'{secs / 60:.1f} min, last record'})")
+        stages, total = predicted(schedule(pipe, args.stages), cost_rates())
+        for name, (secs, source) in stages.items():
+            print(_line(name, secs, source))
         print(_predicted_total(stages, total) if stages else "nothing to run")
         return 0
     force = args.command == "reproduce"
     batches = schedule(pipe, args.stages, force)  # decided once: the confirmation and the run read the same plan
-    if not args.confirm and (stop := confirmation_needed(batches, args.confirm_minutes)):
+    if not args.confirm and (stop := confirmation_needed(batches, args.confirm_minutes, cost_rates())):
         print(stop)
         return 3
     if args.command == "reproduce":  # from scratch: trained models too

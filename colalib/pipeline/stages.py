@@ -73,9 +73,10 @@ def _code_cells(notebook: Path) -> list[str]:
     return ["".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code"]
 
 
-NOT_INPUTS = ("colalib.pipeline.stages", "colalib.pipeline.runner", "colalib.pipeline.__main__")
-"""Modules a notebook reaches that are not inputs of its results: the stage graph and the runner decide whether
-a stage runs (and a notebook asks them whether to load shipped results), never what a stage computes."""
+NOT_INPUTS = ("colalib.pipeline.stages", "colalib.pipeline.runner", "colalib.pipeline.__main__",
+              "colalib.pipeline.cost")
+"""Modules a notebook reaches that are not inputs of its results: the stage graph, the runner and the cost table decide
+whether a stage runs (and a notebook asks them whether to load shipped results), never what a stage computes."""
 
 
 _CLOSURES: dict[tuple, list[str]] = {}

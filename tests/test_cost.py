@@ -1,0 +1,125 @@
+"""The cost table: phases counted by hand from a preset, predictions as count x rate, the RL budget of the models
+that start from their own expert, the runner's plan from the table, and the smoke prediction against the smoke run's
+measured stage times."""
+
+import dataclasses
+import json
+
+import pytest
+
+from colalib.learn import models
+from colalib.pipeline import cost, runner
+from colalib.pipeline.config import get_preset
+from colalib.pipeline.stages import STAGES, Pipeline
+
+DEFAULT = get_preset("default")
+SMOKE_TOLERANCE = 0.5
+"""The smoke prediction may be off by this share of a stage's measured time (issue 59)."""
+
+
+def _phase(table, stage, name):
+    (ph,) = [p for p in table if p.stage == stage and p.name == name]
+    return ph
+
+
+def test_phases_count_the_presets_work_by_hand():
+    p = DEFAULT
+    table = cost.phases(p)
+    assert {ph.stage for ph in table} == set(STAGES) and all(ph.unit in cost.UNITS for ph in table)
+    # DAgger of the cloudy expert: (rounds + 1) rounds of episodes x steps in its one weather ...
+    assert _phase(table, "01_meta_training", "DAgger cloudy: recorded states").count == 5 * 24 * 600
+    # ... and of the mode-agnostic rule in all three; round k fits k + 1 rounds' training states FIT_EPOCHS times.
+    assert _phase(table, "01_meta_training", "DAgger agnostic: recorded states").count == 5 * 24 * 3 * 600
+    fits = _phase(table, "01_meta_training", "DAgger agnostic: fits").count
+    assert fits == pytest.approx(24 * 3 * 600 * (1 + 2 + 3 + 4 + 5) * cost.FIT_EPOCHS * 0.85)
+    # RL: the expert-started models on expert_rl_steps, the meta family on its own budgets.
+    assert _phase(table, "01_meta_training", "RL theta_c").count == p.expert_rl_steps == 100_000
+    assert _phase(table, "01_meta_training", "RL theta_aware").count == p.expert_rl_steps
+    assert _phase(table, "01_meta_training", "RL theta_base").count == p.rl_steps
+    assert _phase(table, "01_meta_training", "RL theta_meta").unit == "meta_step"
+    assert _phase(table, "01_meta_training", "RL theta_meta").count == p.meta_steps
+    # snapshot choice: snapshots x validation episodes x the model's modes x H (theta_meta: both modes of Z)
+    assert _phase(table, "01_meta_training", "snapshot choice theta_meta").count == 6 * 30 * 2 * 1200
+    assert _phase(table, "01_meta_training", "snapshot choice theta_c").count == 2 * 30 * 1 * 1200
+    # root seed 0 runs the objective ablation (clip and sign for both specialists); a seed run does not.
+    assert any(ph.name == "RL theta_r (sign)" for ph in table)
+    assert not any("(sign)" in ph.name for ph in cost.phases(get_preset("default-seed1")))
+    # stage 03: the main arms on cola_main_episodes, MAML and the oracle on cola_episodes
+    assert _phase(table, "03_cola_vs_baselines", "COLA").count == 100 * 1200
+    assert _phase(table, "03_cola_vs_baselines", "oracle").count == 20 * 1200
+    assert _phase(table, "03_cola_vs_baselines", "switch, switch (belief)").count == 2 * 100 * 1200
+
+
+def test_predict_multiplies_counts_by_rates_for_every_run():
+    rates = {unit: 0.0 for unit in cost.UNITS} | {"a2c_step": 1e-3, "stage": 10.0}
+    table = cost.predict(DEFAULT, rates)
+    assert set(table["run"]) == {"default", "default-seed1", "default-seed2"}
+    seed0 = table[table["run"] == "default"]
+    a2c_steps = seed0.loc[seed0["unit"] == "a2c_step", "count"].sum()
+    assert seed0["seconds"].sum() == pytest.approx(a2c_steps * 1e-3 + 9 * 10.0)  # nine stages' fixed cost
+    assert "08_seed_study" not in set(table.loc[table["run"] == "default-seed1", "stage"])
+    stages = cost.stage_seconds(DEFAULT, rates)
+    assert stages["default/07_report"] == 10.0 and len(stages) == 9 + 8 + 8
+
+
+def test_rl_budget_of_expert_started_models():
+    assert models.rl_budget(DEFAULT, "theta_c") == (100_000, 2)  # 6 snapshots per 300k: one per 50k
+    assert models.rl_budget(DEFAULT, "theta_aware") == (100_000, 2)
+    assert models.rl_budget(DEFAULT, "theta_base") == (300_000, 6)
+    assert models.rl_budget(DEFAULT, "theta_meta") == (200_000, 6)
+    one = dataclasses.replace(DEFAULT, teachers="one")  # every model from the mode-agnostic warm start
+    assert models.rl_budget(one, "theta_c") == (300_000, 6)
+    assert models.a2c_config(DEFAULT, "theta_r").max_steps == 100_000
+    assert models.a2c_config(DEFAULT, "theta_r").snapshots == 2
+
+
+def test_the_plan_predicts_real_stages_from_the_cost_table(tmp_path):
+    rates = {unit: 1e-4 for unit in cost.UNITS}
+    pipe = Pipeline("smoke", root=tmp_path)
+    batches = [(pipe, ["02_classifier", "03_cola_vs_baselines"])]
+    stages, total = runner.predicted(batches, rates)
+    want = cost.stage_seconds(get_preset("smoke"), rates)
+    assert stages == {f"smoke/{n}": (want[f"smoke/{n}"], "cost table") for n in ("02_classifier",
+                                                                                "03_cola_vs_baselines")}
+    assert total == pytest.approx(sum(v for v, _ in stages.values()))
+    stop = runner.confirmation_needed(batches, max_minutes=total / 60 / 2, rates=rates)
+    assert "from the cost table" in stop and "smoke/03_cola_vs_baselines  (" in stop
+
+
+def test_load_rates_names_the_fix(tmp_path):
+    with pytest.raises(FileNotFoundError, match="benchmarks/cost_table.py"):
+        cost.load_rates(tmp_path / "none.json")
+    (tmp_path / "part.json").write_text(json.dumps({"rates": {"stage": 1.0}}))
+    with pytest.raises(ValueError, match="no rate for"):
+        cost.load_rates(tmp_path / "part.json")
+
+
+def _ran_cold(stage_dir) -> bool:
+    """Whether a stage's record is of a cold run: False for stage 01 loading its models from the cache (its warm
+    starts then took less time than their files record for their training)."""
+    if stage_dir.name != "01_meta_training":
+        return True
+    params = json.loads((stage_dir / "manifest.json").read_text())["params"]
+    return params["seconds"]["warm_start_and_gate"] >= sum(w["seconds"] for w in params["warmstarts"].values())
+
+
+def test_the_smoke_prediction_is_within_half_of_the_smoke_run(smoke_run):
+    """The smoke stages' predicted cold time (this machine's cost table; one stage after the other) within
+    SMOKE_TOLERANCE of the smoke run's measured wall time, first start to last end of its stage records (``make
+    test`` runs two stages at a time on the 2 cores, which a serial prediction matches where both are busy)."""
+    from datetime import datetime
+
+    dirs = [smoke_run.stage_dir(s) for s in STAGES]
+    if not _ran_cold(dirs[1]):
+        pytest.skip("the smoke run's stage 01 loaded its models from the cache (a fresh clone's make test runs cold)")
+    spans = []
+    for d in dirs:
+        record = json.loads((d / "stage.json").read_text())
+        end = datetime.fromisoformat(record["finished_utc"].replace("Z", "+00:00")).timestamp()
+        spans.append((end - record["seconds"], end, record["seconds"]))
+    measured = max(e for _, e, _ in spans) - min(s for s, _, _ in spans)
+    want = cost.stage_seconds(get_preset("smoke"), cost.load_rates())
+    predicted = sum(want[f"smoke/{s}"] for s in STAGES)
+    table = {s: (round(want[f"smoke/{s}"]), round(secs)) for s, (_, _, secs) in zip(STAGES, spans)}
+    assert abs(predicted - measured) <= SMOKE_TOLERANCE * measured, (
+        f"predicted {predicted:.0f} s, measured {measured:.0f} s; per stage (predicted, measured): {table}")
