@@ -104,22 +104,15 @@ def _ran_cold(stage_dir) -> bool:
 
 
 def test_the_smoke_prediction_is_within_half_of_the_smoke_run(smoke_run):
-    """The smoke stages' predicted cold time (this machine's cost table; one stage after the other) within
-    SMOKE_TOLERANCE of the smoke run's measured wall time, first start to last end of its stage records (``make
-    test`` runs two stages at a time on the 2 cores, which a serial prediction matches where both are busy)."""
-    from datetime import datetime
-
-    dirs = [smoke_run.stage_dir(s) for s in STAGES]
-    if not _ran_cold(dirs[1]):
+    """The smoke stages' predicted cold time (this machine's cost table, one stage after the other) within
+    SMOKE_TOLERANCE of the sum of the smoke run's measured stage times (its ``stage.json`` records)."""
+    dirs = {s: smoke_run.stage_dir(s) for s in STAGES}
+    if not _ran_cold(dirs["01_meta_training"]):
         pytest.skip("the smoke run's stage 01 loaded its models from the cache (a fresh clone's make test runs cold)")
-    spans = []
-    for d in dirs:
-        record = json.loads((d / "stage.json").read_text())
-        end = datetime.fromisoformat(record["finished_utc"].replace("Z", "+00:00")).timestamp()
-        spans.append((end - record["seconds"], end, record["seconds"]))
-    measured = max(e for _, e, _ in spans) - min(s for s, _, _ in spans)
+    measured = {s: json.loads((d / "stage.json").read_text())["seconds"] for s, d in dirs.items()}
     want = cost.stage_seconds(get_preset("smoke"), cost.load_rates())
     predicted = sum(want[f"smoke/{s}"] for s in STAGES)
-    table = {s: (round(want[f"smoke/{s}"]), round(secs)) for s, (_, _, secs) in zip(STAGES, spans)}
-    assert abs(predicted - measured) <= SMOKE_TOLERANCE * measured, (
-        f"predicted {predicted:.0f} s, measured {measured:.0f} s; per stage (predicted, measured): {table}")
+    table = {s: (round(want[f"smoke/{s}"]), round(measured[s])) for s in STAGES}
+    assert abs(predicted - sum(measured.values())) <= SMOKE_TOLERANCE * sum(measured.values()), (
+        f"predicted {predicted:.0f} s, measured {sum(measured.values()):.0f} s; per stage (predicted, measured): "
+        f"{table}")
