@@ -21,7 +21,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import torch
 
@@ -30,26 +29,21 @@ from colalib.adapt.belief import BayesFilter
 from colalib.adapt.cola import COLAConfig, FastCOLA
 from colalib.learn.classifier import WeatherClassifier
 from colalib.learn.nets import Actor, Critic, QNetwork
-from colalib.learn.trajectories import DzStore, write_episode, write_index
 from colalib.pipeline import results
 from colalib.pipeline.config import get_preset
 from colalib.pipeline.seeding import cola_seeds
 from colalib.sim.rollout import LOCKSTEP_BATCH, evaluate
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cost_table import synthetic_store  # noqa: E402  (a D_z of theta's size per step, random frames)
+
 
 def arms(horizon: int, root: Path) -> dict:
-    rng = np.random.default_rng(0)
-    for mode in ("cloudy", "rainy"):
-        for i in range(4):
-            T = horizon + 20
-            write_episode(root, mode, i, rng.integers(0, 256, (T + 1, 3, 84, 84), dtype=np.uint8),
-                          rng.integers(0, 18, T), rng.normal(0.3, 0.5, T), rng.uniform(0, 80, (T + 1, 3)),
-                          rng.normal(0.01, 0.02, T))
-    write_index(root)
+    store = synthetic_store(root, horizon)
     torch.manual_seed(0)
     meta, critic, pi_c, pi_r = Actor().eval(), Critic().eval(), Actor().eval(), Actor().eval()
     classifier = WeatherClassifier().eval()
-    fast = FastCOLA(meta, DzStore(root), COLAConfig(K=10, step_rule="fixed", step_size=10.0), critic)
+    fast = FastCOLA(meta, store, COLAConfig(K=10, step_rule="fixed", step_size=10.0), critic)
     fast.precompute(horizon, progress=False)
     return {"COLA": COLAAgent(fast, classifier, BayesFilter()),
             "Q-mix": QMixAgent(QNetwork(), QNetwork(), classifier, BayesFilter(), behaviours=(pi_c, pi_r),
