@@ -45,7 +45,7 @@ $(STAMP): environment.lock pyproject.toml
 # or one of its outputs' sha256 no longer matches its record (colalib/pipeline/stages.py). Executed copies go to
 # results/<preset>/notebooks/.
 figures: setup
-	$(PY) -m colalib.pipeline run --preset $(PRESET) --jobs $(JOBS) $(if $(CONFIRM),--confirm,)
+	$(PY) -m colalib.report.plan run --preset $(PRESET) --jobs $(JOBS) $(if $(CONFIRM),--confirm,)
 	$(PY) tools/update_readme.py
 	@echo "figures for preset $(PRESET) are in $(if $(filter default paper,$(PRESET)),paper_figures,results/$(PRESET)/figures)/"
 
@@ -54,17 +54,17 @@ figures: setup
 # time) to take over 30 minutes, or holds a stage with no prediction, unless CONFIRM=1
 # (colalib.pipeline.runner.CONFIRM_MINUTES).
 reproduce: setup
-	$(PY) -m colalib.pipeline reproduce --preset $(PRESET) --jobs $(JOBS) $(if $(CONFIRM),--confirm,)
+	$(PY) -m colalib.report.plan reproduce --preset $(PRESET) --jobs $(JOBS) $(if $(CONFIRM),--confirm,)
 	$(PY) tools/update_readme.py
 
 status: setup
 	$(PY) -m colalib.pipeline status --preset $(PRESET)
 
 # What `make figures` would run, in its order, as <run>/<stage> (training-seed runs included), each with its predicted
-# time (cold, from the cost table: colalib.pipeline.cost; else the stage's last recorded wall time) and the total;
+# time (cold, from the cost table: colalib.report.cost; else the stage's last recorded wall time) and the total;
 # runs nothing.
 plan: setup
-	$(PY) -m colalib.pipeline plan --preset $(PRESET)
+	$(PY) -m colalib.report.plan plan --preset $(PRESET)
 
 # The smoke stages, with the tests that do not need their results running beside them (niced, so they take the
 # cores the stages leave idle), then the tests that do and nbval (`-m after_smoke`: tests/conftest.py), in

@@ -1,4 +1,4 @@
-"""The cost table's rates: seconds per unit of every kind of work the stages do (``colalib.pipeline.cost.UNITS``), on
+"""The cost table's rates: seconds per unit of every kind of work the stages do (``colalib.report.cost.UNITS``), on
 this machine, at the default preset's settings (its nets, traffic and trainers; short horizons).
 
 Each unit runs the stages' own code at two sizes in this process (evaluation and recording on the stages' 2 worker
@@ -35,9 +35,10 @@ from colalib.learn.modelfile import load
 from colalib.learn.nets import Actor, Critic, QNetwork
 from colalib.learn.qlearning import QConfig, fit_q
 from colalib.learn.trajectories import DzStore, write_episode, write_index
-from colalib.pipeline import cost, results
+from colalib.pipeline import results
 from colalib.pipeline.config import get_preset
 from colalib.pipeline.seeding import cola_seeds
+from colalib.report import cost
 from colalib.sim.experts import driver, family
 from colalib.sim.rollout import evaluate
 

@@ -8,9 +8,10 @@ import json
 import pytest
 
 from colalib.learn import models
-from colalib.pipeline import cost, runner
+from colalib.pipeline import runner
 from colalib.pipeline.config import get_preset
 from colalib.pipeline.stages import STAGES, Pipeline
+from colalib.report import cost
 
 DEFAULT = get_preset("default")
 SMOKE_TOLERANCE = 0.5
@@ -77,13 +78,24 @@ def test_the_plan_predicts_real_stages_from_the_cost_table(tmp_path):
     rates = {unit: 1e-4 for unit in cost.UNITS}
     pipe = Pipeline("smoke", root=tmp_path)
     batches = [(pipe, ["02_classifier", "03_cola_vs_baselines"])]
-    stages, total = runner.predicted(batches, rates)
+    cold = lambda preset: cost.run_stage_seconds(preset, rates)  # noqa: E731 (what colalib.report.plan passes)
+    stages, total = runner.predicted(batches, cold)
     want = cost.stage_seconds(get_preset("smoke"), rates)
     assert stages == {f"smoke/{n}": (want[f"smoke/{n}"], "cost table") for n in ("02_classifier",
                                                                                 "03_cola_vs_baselines")}
     assert total == pytest.approx(sum(v for v, _ in stages.values()))
-    stop = runner.confirmation_needed(batches, max_minutes=total / 60 / 2, rates=rates)
+    stop = runner.confirmation_needed(batches, max_minutes=total / 60 / 2, cold=cold)
     assert "from the cost table" in stop and "smoke/03_cola_vs_baselines  (" in stop
+
+
+def test_the_plan_command_reads_this_machines_cost_table(tmp_path, capsys):
+    from colalib.report import plan
+
+    assert plan.cold_cost(tmp_path / "none.json") is None
+    assert "predicting from the stages' last records" in capsys.readouterr().err
+    (tmp_path / "rates.json").write_text(json.dumps({"rates": {unit: 1e-4 for unit in cost.UNITS}}))
+    got = plan.cold_cost(tmp_path / "rates.json")(get_preset("smoke"))
+    assert got == cost.run_stage_seconds(get_preset("smoke"), {unit: 1e-4 for unit in cost.UNITS})
 
 
 def test_load_rates_names_the_fix(tmp_path):

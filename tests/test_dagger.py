@@ -205,7 +205,15 @@ def test_fit_stops_on_the_held_out_loss_and_keeps_the_best_epoch():
             "following": np.arange(n) % 3 == 0,
             "val": np.arange(n) % 4 == 0}  # random labels: the held-out loss soon stops improving
     cfg = dagger.DaggerConfig(max_epochs=8, patience=2, batch_size=32, lr=1e-3)
+    threads = torch.get_num_threads()
     actor, curve = dagger.fit(Actor(), data, cfg, seed=0, progress=False)
+    assert torch.get_num_threads() == threads  # fit_threads only inside the fit
+    init, once = Actor(), dagger.replace(cfg, max_epochs=1)  # one epoch on one thread and on two: the same fit
+    one, _ = dagger.fit(init, data, dagger.replace(once, fit_threads=1), seed=0, progress=False)
+    two, _ = dagger.fit(init, data, once, seed=0, progress=False)
+    torch.testing.assert_close(_flat(one), _flat(two), rtol=1e-3, atol=1e-5)  # but for the float reduction order
+    with pytest.raises(ValueError, match="fit_threads must be >= 1"):
+        dagger.DaggerConfig(fit_threads=0)
     losses = [c["val_loss"] for c in curve]
     assert len(curve) < cfg.max_epochs  # stopped early
     best = int(np.argmin(losses))

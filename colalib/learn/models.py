@@ -30,9 +30,8 @@ start (kickstarting), for ``rl_budget``'s steps. Of its snapshots, the best mean
 (``choose_snapshot``, recorded in its info).
 
 A model file is reused only when its key (code of the modules it depends on, its configuration and its parents'
-keys) matches, so editing the code or the preset retrains exactly what changed. Model files store the weights in
-float16 (half the bytes, so a preset's models fit in git) and every use of a model reads its file, so every number
-comes from the rounded weights; snapshots are rounded the same way before they are validated.
+keys) matches. Model files store the weights in float16 (half the bytes, so a preset's models fit in git) and every
+use of a model reads its file, so every number comes from the rounded weights (snapshots too, before validation).
 """
 
 from __future__ import annotations

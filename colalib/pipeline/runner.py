@@ -11,9 +11,10 @@ leaves idle (stage 01's behaviour-cloning epochs and Q fits) instead of waiting 
 ``plan`` prints that order (``schedule``) as ``<run>/<stage>`` lines, each with its predicted time, and their total,
 without running anything; ``status`` says why each stage of the preset is valid or not.
 
-``run`` and ``reproduce`` first predict the plan's wall time (``predicted``: each stage's cold cost from the cost
-table, ``colalib.pipeline.cost``, where this machine has one, else its last record) and stop, printing the plan,
-when it is over ``CONFIRM_MINUTES`` or holds a stage with no prediction, unless ``--confirm``
+``run`` and ``reproduce`` first predict the plan's wall time (``predicted``: each stage's last record, or, through
+``python -m colalib.report.plan``, which `make` calls, its cold cost from the cost table where this machine has one)
+and stop, printing the plan, when it is over ``CONFIRM_MINUTES`` or holds a stage with no prediction, unless
+``--confirm``
 (`make figures CONFIRM=1`): after a code change that makes the shipped results stale, a newcomer's `make figures`
 would otherwise start hours of training unawares.
 
@@ -32,6 +33,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from colalib.pipeline import results
@@ -50,39 +52,25 @@ CONFIRM_MINUTES = 30.0
 """The predicted wall time above which ``run`` asks for ``--confirm``."""
 
 
-def predicted(batches: list[tuple[Pipeline, list[str]]], rates: dict[str, float] | None = None
+def predicted(batches: list[tuple[Pipeline, list[str]]], cold: Callable | None = None
               ) -> tuple[dict[str, tuple[float | None, str]], float]:
-    """Each scheduled stage's predicted wall seconds and where they come from, as ``<run>/<stage>``: with ``rates``
-    (the cost table, ``colalib.pipeline.cost.load_rates``) its cold cost from the preset's sizes; else its last
-    recorded time (the ``seconds`` of its ``stage.json``, which stays until the stage runs again); else None. And
-    their sum, as if one ran after the other. An estimate: two stages at a time overlap, a stage whose models are
+    """Each scheduled stage's predicted wall seconds and where they come from, as ``<run>/<stage>``: with ``cold`` (a
+    preset -> {stage: seconds} of its cold cost, the cost table's ``colalib.report.cost.stage_costs``) that; else its
+    last recorded time (the ``seconds`` of its ``stage.json``, which stays until the stage runs again); else None.
+    And their sum, as if one ran after the other. An estimate: two stages at a time overlap, a stage whose models are
     cached costs less than cold, and a stage resumed across sessions records its last call only."""
-    from colalib.pipeline import cost
-
-    cold, out = {}, {}
+    costs, out = {}, {}
     for p, names in batches:
-        if rates is not None and p.preset.name not in cold:
-            cold[p.preset.name] = {ph.stage: 0.0 for ph in cost.phases(p.preset)}
-            for ph in cost.phases(p.preset):
-                cold[p.preset.name][ph.stage] += ph.count * rates[ph.unit]
+        if cold is not None and p.preset.name not in costs:
+            costs[p.preset.name] = cold(p.preset)
         for n in names:
             record = p.stage_dir(n) / "stage.json"
             secs = json.loads(record.read_text()).get("seconds") if record.exists() else None
-            if n in cold.get(p.preset.name, {}):
-                out[f"{p.preset.name}/{n}"] = (cold[p.preset.name][n], "cost table")
+            if n in costs.get(p.preset.name, {}):
+                out[f"{p.preset.name}/{n}"] = (costs[p.preset.name][n], "cost table")
             else:
                 out[f"{p.preset.name}/{n}"] = (secs, "last record" if secs is not None else "never timed here")
     return out, sum(v for v, _ in out.values() if v is not None)
-
-
-def cost_rates() -> dict[str, float] | None:
-    """The cost table's rates (``colalib.pipeline.cost.RATES_FILE``), None when this machine has none."""
-    from colalib.pipeline import cost
-
-    try:
-        return cost.load_rates()
-    except (FileNotFoundError, ValueError):
-        return None
 
 
 def _line(name: str, secs: float | None, source: str) -> str:
@@ -98,11 +86,10 @@ def _predicted_total(stages: dict[str, tuple[float | None, str]], total: float) 
         f" (+ {unknown} stages never timed here)" if unknown else "")
 
 
-def confirmation_needed(batches, max_minutes: float = CONFIRM_MINUTES, rates: dict[str, float] | None = None
-                        ) -> str | None:
+def confirmation_needed(batches, max_minutes: float = CONFIRM_MINUTES, cold: Callable | None = None) -> str | None:
     """Why the plan needs ``--confirm`` (its predicted time is over ``max_minutes``, or a stage has no prediction),
-    with the plan and each stage's prediction; None when it may run."""
-    stages, total = predicted(batches, rates)
+    with the plan and each stage's prediction (``predicted``); None when it may run."""
+    stages, total = predicted(batches, cold)
     if all(v is not None for v, _ in stages.values()) and total <= max_minutes * 60:
         return None
     lines = ["  " + _line(k, v, src) for k, (v, src) in stages.items()]
@@ -248,7 +235,9 @@ def _run_stages(todo: list[tuple[Pipeline, str, set[RunStage]]], jobs: int, log)
     return times
 
 
-def main(argv=None) -> int:
+def main(argv=None, cold: Callable | None = None) -> int:
+    """The command line; ``cold``: ``predicted``'s cold-cost function (``python -m colalib.report.plan`` passes the
+    cost table's)."""
     p = argparse.ArgumentParser(prog="python -m colalib.pipeline", description=__doc__.splitlines()[0])
     p.add_argument("command", choices=("run", "status", "plan", "reproduce"))
     p.add_argument("--preset", default="default")
@@ -266,14 +255,14 @@ def main(argv=None) -> int:
             print(f"{row['stage']:24s} {state}{extra}")
         return 0
     if args.command == "plan":
-        stages, total = predicted(schedule(pipe, args.stages), cost_rates())
+        stages, total = predicted(schedule(pipe, args.stages), cold)
         for name, (secs, source) in stages.items():
             print(_line(name, secs, source))
         print(_predicted_total(stages, total) if stages else "nothing to run")
         return 0
     force = args.command == "reproduce"
     batches = schedule(pipe, args.stages, force)  # decided once: the confirmation and the run read the same plan
-    if not args.confirm and (stop := confirmation_needed(batches, args.confirm_minutes, cost_rates())):
+    if not args.confirm and (stop := confirmation_needed(batches, args.confirm_minutes, cold)):
         print(stop)
         return 3
     if args.command == "reproduce":  # from scratch: trained models too

@@ -74,7 +74,7 @@ def _code_cells(notebook: Path) -> list[str]:
 
 
 NOT_INPUTS = ("colalib.pipeline.stages", "colalib.pipeline.runner", "colalib.pipeline.__main__",
-              "colalib.pipeline.cost")
+              "colalib.report.cost", "colalib.report.plan")
 """Modules a notebook reaches that are not inputs of its results: the stage graph, the runner and the cost table decide
 whether a stage runs (and a notebook asks them whether to load shipped results), never what a stage computes."""
 

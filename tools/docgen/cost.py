@@ -1,5 +1,5 @@
 """The ``cost-table`` block of ``docs/pipeline.md``: each default run's stages predicted cold from the cost table
-(``colalib.pipeline.cost``, rates from ``results/benchmarks/cost_table.json``), beside each stage's last measured
+(``colalib.report.cost``, rates from ``results/benchmarks/cost_table.json``), beside each stage's last measured
 time, and the largest phases."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ def block_cost_table() -> str | None:
     if table is None:
         return None
     sys.path.insert(0, str(ROOT))
-    from colalib.pipeline import cost
     from colalib.pipeline.config import get_preset
+    from colalib.report import cost
 
     rates = table["rates"]
     pred = cost.predict(get_preset("default"), rates)

@@ -7,8 +7,9 @@ bound), trainer env steps, fit sample-epochs, precomputed steps and fixed costs 
 writes; an ``evaluate`` call's workers and envs). ``predict(preset, rates)`` multiplies by ``rates`` (seconds per
 unit; ``UNITS`` names them), measured on this machine by ``benchmarks/cost_table.py`` into
 ``results/benchmarks/cost_table.json`` (``load_rates``): each unit from the same code at two sizes (the slope is
-the rate, the intercept goes to ``call``), so no stage record enters a prediction. ``make plan`` prints it beside
-each stage's last record. Not an input of any stage (``stages.NOT_INPUTS``)."""
+the rate, the intercept goes to ``call``), so no stage record enters a prediction. ``make plan`` and the
+confirmation of ``make figures`` print it (``colalib.report.plan``). Not an input of any stage
+(``stages.NOT_INPUTS``)."""
 
 from __future__ import annotations
 
@@ -211,6 +212,14 @@ def predict(preset, rates: dict[str, float]):
     rows = [{"run": run, "stage": ph.stage, "phase": ph.name, "unit": ph.unit, "count": ph.count,
              "seconds": ph.count * rates[ph.unit]} for run, table in run_phases(preset).items() for ph in table]
     return pd.DataFrame(rows)
+
+
+def run_stage_seconds(preset, rates: dict[str, float]) -> dict[str, float]:
+    """Predicted cold seconds of each stage of ``preset``'s own run, by stage name."""
+    out: dict[str, float] = {}
+    for ph in phases(preset):
+        out[ph.stage] = out.get(ph.stage, 0.0) + ph.count * rates[ph.unit]
+    return out
 
 
 def stage_seconds(preset, rates: dict[str, float]) -> dict[str, float]:
