@@ -117,14 +117,15 @@ def _ran_cold(stage_dir) -> bool:
 
 def test_the_smoke_prediction_is_within_half_of_the_smoke_run(smoke_run):
     """The smoke stages' predicted cold time (this machine's cost table, one stage after the other) within
-    SMOKE_TOLERANCE of the sum of the smoke run's measured stage times (its ``stage.json`` records)."""
+    SMOKE_TOLERANCE of the sum of the smoke run's measured stage times (its ``stage.json`` records), on a machine
+    doing nothing but ``make test`` (measured: 475 s idle, 712 s beside the unit tests, against 519 s predicted; beside
+    a default run on the same 2 cores it took 1515 s, and this fails, as it should: the rates are an idle machine's)."""
     dirs = {s: smoke_run.stage_dir(s) for s in STAGES}
     if not _ran_cold(dirs["01_meta_training"]):
         pytest.skip("the smoke run's stage 01 loaded its models from the cache (a fresh clone's make test runs cold)")
     measured = {s: json.loads((d / "stage.json").read_text())["seconds"] for s, d in dirs.items()}
     want = cost.stage_seconds(get_preset("smoke"), cost.load_rates())
-    predicted = sum(want[f"smoke/{s}"] for s in STAGES)
-    table = {s: (round(want[f"smoke/{s}"]), round(measured[s])) for s in STAGES}
-    assert abs(predicted - sum(measured.values())) <= SMOKE_TOLERANCE * sum(measured.values()), (
-        f"predicted {predicted:.0f} s, measured {sum(measured.values()):.0f} s; per stage (predicted, measured): "
-        f"{table}")
+    predicted, total = sum(want[f"smoke/{s}"] for s in STAGES), sum(measured.values())
+    per_stage = {s: (round(want[f"smoke/{s}"]), round(measured[s])) for s in STAGES}
+    assert abs(predicted - total) <= SMOKE_TOLERANCE * total, (
+        f"predicted {predicted:.0f} s, measured {total:.0f} s; per stage (predicted, measured): {per_stage}")
