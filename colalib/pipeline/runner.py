@@ -55,7 +55,7 @@ CONFIRM_MINUTES = 30.0
 def predicted(batches: list[tuple[Pipeline, list[str]]], cold: Callable | None = None
               ) -> tuple[dict[str, tuple[float | None, str]], float]:
     """Each scheduled stage's predicted wall seconds and where they come from, as ``<run>/<stage>``: with ``cold`` (a
-    preset -> {stage: seconds} of its cold cost, the cost table's ``colalib.report.cost.stage_costs``) that; else its
+    preset -> {stage: seconds} of its cold cost, the cost table's, ``colalib.report.plan.cold_cost``) that; else its
     last recorded time (the ``seconds`` of its ``stage.json``, which stays until the stage runs again); else None.
     And their sum, as if one ran after the other. An estimate: two stages at a time overlap, a stage whose models are
     cached costs less than cold, and a stage resumed across sessions records its last call only."""
@@ -64,12 +64,12 @@ def predicted(batches: list[tuple[Pipeline, list[str]]], cold: Callable | None =
         if cold is not None and p.preset.name not in costs:
             costs[p.preset.name] = cold(p.preset)
         for n in names:
-            record = p.stage_dir(n) / "stage.json"
-            secs = json.loads(record.read_text()).get("seconds") if record.exists() else None
             if n in costs.get(p.preset.name, {}):
                 out[f"{p.preset.name}/{n}"] = (costs[p.preset.name][n], "cost table")
-            else:
-                out[f"{p.preset.name}/{n}"] = (secs, "last record" if secs is not None else "never timed here")
+                continue
+            record = p.stage_dir(n) / "stage.json"
+            secs = json.loads(record.read_text()).get("seconds") if record.exists() else None
+            out[f"{p.preset.name}/{n}"] = (secs, "last record" if secs is not None else "never timed here")
     return out, sum(v for v, _ in out.values() if v is not None)
 
 

@@ -81,6 +81,7 @@ def _roles(p) -> list[str]:
 
 def _stage01(p, ablation: bool) -> list[tuple]:
     from colalib.learn import dagger, models
+    from colalib.learn.choice import SPECIALISTS
     from colalib.learn.objective import OBJECTIVES
 
     H, out, calls = p.horizon, [], 0
@@ -96,10 +97,10 @@ def _stage01(p, ablation: bool) -> list[tuple]:
         out.append((f"gate {role} (student, teacher)", "camera_step", _steps(2 * p.gate_episodes * modes, H)))
         calls += rounds * weathers + len(p.warm_temperatures) * modes + 2 * modes
     out.append(("standing car (agnostic)", "camera_step", _steps(2 * 2 * p.gate_episodes, p.dagger_steps)))
-    runs = [(n, "aligned") for n in models.RL_MODELS if n not in ("theta_c", "theta_r")]
-    runs += [(n, o) for o in p.specialist_objectives for n in ("theta_c", "theta_r")]
+    runs = [(n, "aligned") for n in models.RL_MODELS if n not in SPECIALISTS]
+    runs += [(n, o) for o in p.specialist_objectives for n in SPECIALISTS]
     if ablation:
-        runs += [(n, o) for o in OBJECTIVES if o not in p.specialist_objectives for n in ("theta_c", "theta_r")]
+        runs += [(n, o) for o in OBJECTIVES if o not in p.specialist_objectives for n in SPECIALISTS]
     for name, objective in runs:
         steps, snapshots = models.rl_budget(p, name)
         unit = {"meta": "meta_step", "maml": "maml_train_step"}.get(models.RL_MODELS[name], "a2c_step")
@@ -111,7 +112,7 @@ def _stage01(p, ablation: bool) -> list[tuple]:
     n_cells = 7 * 2 + 9
     out.append(("evaluation cells", "camera_step", _steps(n_cells * p.eval_episodes, H)))
     if ablation:
-        n_abl = 2 * (len(OBJECTIVES) - 1)
+        n_abl = len(SPECIALISTS) * (len(OBJECTIVES) - 1)
         out.append(("objective ablation evaluation", "camera_step", _steps(n_abl * 2 * p.eval_episodes, H)))
         calls += n_abl * 2
     out.append(("Q_c, Q_r fits (side by side)", "q_iteration", float(p.q_iterations)))
