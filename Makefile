@@ -18,7 +18,7 @@ export MKL_NUM_THREADS := 1
 export MPLBACKEND := Agg
 export PYDEVD_DISABLE_FILE_VALIDATION := 1
 
-.PHONY: setup test unit figures reproduce status plan lab lint bench lock reference clean distclean
+.PHONY: setup test unit figures reproduce status plan progress lab lint bench lock reference clean distclean
 
 setup: $(STAMP)
 
@@ -65,6 +65,11 @@ status: setup
 # runs nothing.
 plan: setup
 	$(PY) -m colalib.report.plan plan --preset $(PRESET)
+
+# Where each executing stage of $(PRESET) and its training-seed runs is: its cell, the heading above it, the cell's
+# last printed line (papermill shows a notebook's output only when the stage ends). Another shell, while figures runs.
+progress: setup
+	$(PY) -m colalib.pipeline progress --preset $(PRESET)
 
 # The smoke stages, with the tests that do not need their results running beside them (niced, so they take the
 # cores the stages leave idle), then the tests that do and nbval (`-m after_smoke`: tests/conftest.py), in

@@ -205,8 +205,9 @@ def test_the_command_line_takes_stages_after_the_options(capsys):
 
 
 def test_stage_killed_mid_run_leaves_nothing_trusted_then_reruns(tmp_path):
-    """SIGTERM to the runner while a stage sleeps: no record, no manifest, no executed notebook, the kernel is
-    gone; the next run finishes; a truncated output is then detected by its hash and recomputed."""
+    """SIGTERM to the runner while a stage sleeps (``progress`` shows it in its last cell): no record, no
+    manifest, no executed notebook, the kernel is gone; the next run finishes; a truncated output is then detected
+    by its hash and recomputed."""
     root = _fake_repo(tmp_path)
     code = ("import sys; from pathlib import Path; from colalib.pipeline import runner; "
             "from colalib.pipeline.stages import Pipeline, Stage; "
@@ -217,6 +218,7 @@ def test_stage_killed_mid_run_leaves_nothing_trusted_then_reruns(tmp_path):
     while not (root / "started_s1").exists():
         assert time.time() < deadline and proc.poll() is None, "the fake stage never started"
         time.sleep(0.2)
+    assert runner.progress(_pipe(root))[0].startswith("smoke/s1: cell 3 of 3, written ")  # papermill's own file
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=30) != 0
     time.sleep(1.0)
@@ -478,3 +480,31 @@ def test_plan_prints_each_stage_with_its_prediction_and_the_total(capsys, tmp_pa
     assert capsys.readouterr().out.splitlines() == [
         "smoke/s1  (1.5 min, last record)", "smoke/s2  (never timed here)", "smoke/s3  (never timed here)",
         "predicted 0.0 h from the last records (+ 2 stages never timed here)"]
+
+
+def test_progress_shows_the_running_cell_under_its_heading_and_what_it_printed_last(tmp_path):
+    """``progress`` reads the partial notebooks of the run and of its training-seed runs: the running code cell
+    (counted among code cells), the heading above it, the age of the file and the cell's last printed line (a tqdm
+    bar's latest redraw); a notebook between cells says how many are done; a half-written file is skipped."""
+    pipe = Pipeline("default", root=tmp_path, stages=FAKE_STAGES)
+    nb = nbformat.v4.new_notebook()
+    done, running, pending = (nbformat.v4.new_code_cell(src) for src in ("PRESET = 'default'", "x = 1", "y = 2"))
+    done.metadata["papermill"], pending.metadata["papermill"] = {"status": "completed"}, {"status": "pending"}
+    running.metadata["papermill"] = {"status": "running"}
+    running.outputs = [nbformat.v4.new_output("stream", name="stderr", text="fit:   0%|\rfit:  50%| 5/10\r")]
+    nb.cells = [nbformat.v4.new_markdown_cell("# Stage one"), done,
+                nbformat.v4.new_markdown_cell("## Warm starts: DAgger\n\nThe students."), running, pending]
+    part = runner._part(pipe, "s1")
+    part.parent.mkdir(parents=True)
+    nbformat.write(nb, part)
+    os.utime(part, (1000.0, 1000.0))
+    pending.metadata["papermill"], running.metadata["papermill"] = {"status": "completed"}, {"status": "completed"}
+    seed_part = runner._part(Pipeline("default-seed1", root=tmp_path, stages=FAKE_STAGES), "s2")
+    seed_part.parent.mkdir(parents=True)
+    nbformat.write(nb, seed_part)
+    os.utime(seed_part, (1000.0, 1000.0))
+    runner._part(pipe, "s3").write_text('{"cells": [')  # caught mid-write
+    assert runner.progress(pipe, now=1100.0) == [
+        "default/s1: cell 2 of 3 (Warm starts: DAgger), written 100 s ago: fit:  50%| 5/10",
+        "default-seed1/s2: between cells, 3 of 3 done, written 100 s ago"]
+    assert runner.progress(Pipeline("smoke", root=tmp_path, stages=FAKE_STAGES)) == []

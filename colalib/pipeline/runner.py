@@ -1,4 +1,4 @@
-"""The stage runner and its command line: ``python -m colalib.pipeline run|status|plan|reproduce``.
+"""The stage runner and its command line: ``python -m colalib.pipeline run|status|plan|reproduce|progress``.
 
 ``run --preset P [--jobs N]`` (what ``make figures`` calls, with N = 2) executes the planned stages
 (``colalib.pipeline.stages.Pipeline.plan``) with papermill, up to N at a time, each once its upstream stages are
@@ -9,7 +9,9 @@ slots: a free slot takes the first ready stage in ``schedule`` order (this prese
 seed run's), so a seed run's stages that wait for nothing of this preset's fill the core that one of its stages
 leaves idle (stage 01's behaviour-cloning epochs and Q fits) instead of waiting for this preset's last stage.
 ``plan`` prints that order (``schedule``) as ``<run>/<stage>`` lines, each with its predicted time, and their total,
-without running anything; ``status`` says why each stage of the preset is valid or not.
+without running anything; ``status`` says why each stage of the preset is valid or not; ``progress`` shows where
+each executing stage of the preset and of its training-seed runs is (``progress``: papermill keeps a notebook's
+cell outputs to itself until the stage ends).
 
 ``run`` and ``reproduce`` first predict the plan's wall time (``predicted``: each stage's last record, or, through
 ``python -m colalib.report.plan``, which `make` calls, its cold cost from the cost table where this machine has one)
@@ -37,7 +39,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from colalib.pipeline import results
-from colalib.pipeline.stages import Pipeline
+from colalib.pipeline.stages import STUDY_SEEDS, Pipeline
 
 # papermill's command line, started without the IRI-syntax checker that jsonschema imports on papermill's way to
 # nbformat: rfc3987_syntax compiles a Lark grammar at import, 1.7 s of papermill's 2.4 s import (python -X
@@ -99,13 +101,64 @@ def confirmation_needed(batches, max_minutes: float = CONFIRM_MINUTES, cold: Cal
             "stages are stale.")
 
 
+def _part(pipe: Pipeline, name: str) -> Path:
+    """The partial notebook papermill writes while stage ``name`` runs (renamed to ``executed`` when it succeeds)."""
+    out = pipe.executed(name)
+    return out.with_name(f".{out.name}.part.ipynb")
+
+
+def _last_line(cell: dict) -> str:
+    """The last non-blank line a cell printed (a tqdm bar's latest state: its redraws are split at carriage
+    returns), or ''."""
+    text = "".join("".join(o["text"]) if isinstance(o.get("text"), list) else o.get("text", "")
+                   for o in cell.get("outputs", []) if o.get("output_type") == "stream")
+    lines = [line.strip() for line in text.replace("\r", "\n").splitlines() if line.strip()]
+    return lines[-1] if lines else ""
+
+
+def progress(pipe: Pipeline, now: float | None = None) -> list[str]:
+    """One line per stage of this run and of its training-seed runs (``STUDY_SEEDS``) with a partial notebook: the
+    code cell papermill is on (of how many) under the heading of the text cell above it, when the partial notebook
+    was last written (papermill rewrites it as cells print, every 30 s at most; a stage killed half-way leaves one
+    behind, whose age then only grows) and the last line the cell printed. Reads the partial notebooks only."""
+    now = time.time() if now is None else now
+    runs = [pipe] + [Pipeline(f"{pipe.preset.name}-seed{k}", pipe.root, pipe.stages)
+                     for k in STUDY_SEEDS.get(pipe.preset.name, ())]
+    lines = []
+    for run_pipe in runs:
+        for name in run_pipe.stages:
+            part = _part(run_pipe, name)
+            try:
+                cells = json.loads(part.read_text())["cells"]
+                age = now - part.stat().st_mtime
+            except (FileNotFoundError, json.JSONDecodeError, KeyError):  # none, or caught mid-write
+                continue
+            heading, code, running = "", [], None
+            for cell in cells:
+                if cell["cell_type"] == "markdown" and running is None:
+                    heading = next((x.strip("# ").strip() for x in "".join(cell["source"]).splitlines()
+                                    if x.strip()), "")
+                elif cell["cell_type"] == "code":
+                    code.append(cell)
+                    if running is None and cell.get("metadata", {}).get("papermill", {}).get("status") == "running":
+                        running = (len(code), heading, _last_line(cell))
+            if running is None:
+                done = sum(c.get("metadata", {}).get("papermill", {}).get("status") == "completed" for c in code)
+                where, last = f"between cells, {done} of {len(code)} done", ""
+            else:
+                where = f"cell {running[0]} of {len(code)}" + (f" ({running[1][:60]})" if running[1] else "")
+                last = running[2]
+            lines.append(f"{run_pipe.preset.name}/{name}: {where}, written {age:.0f} s ago"
+                         + (f": {last}" if last else ""))
+    return lines
+
+
 def _start(pipe: Pipeline, name: str, log=print) -> tuple[subprocess.Popen, Path, float]:
     """Launch one notebook with papermill in its own process group; its old record goes first."""
     for stale in (pipe.stage_dir(name) / "stage.json", pipe.stage_dir(name) / "manifest.json"):
         stale.unlink(missing_ok=True)
-    out = pipe.executed(name)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    part = out.with_name(f".{out.name}.part.ipynb")
+    part = _part(pipe, name)
+    part.parent.mkdir(parents=True, exist_ok=True)
     cmd = [*PAPERMILL, "--no-progress-bar", str(pipe.notebook(name)), str(part),
            "-p", "PRESET", pipe.preset.name, "-p", "RECOMPUTE", "True", "-k", "python3", "--cwd", str(pipe.root)]
     log(f"[stages] {pipe.preset.name}/{name}: running")
@@ -239,7 +292,7 @@ def main(argv=None, cold: Callable | None = None) -> int:
     """The command line; ``cold``: ``predicted``'s cold-cost function (``python -m colalib.report.plan`` passes the
     cost table's)."""
     p = argparse.ArgumentParser(prog="python -m colalib.pipeline", description=__doc__.splitlines()[0])
-    p.add_argument("command", choices=("run", "status", "plan", "reproduce"))
+    p.add_argument("command", choices=("run", "status", "plan", "reproduce", "progress"))
     p.add_argument("--preset", default="default")
     p.add_argument("--jobs", type=int, default=1, help="stages run at the same time (each uses its own workers)")
     p.add_argument("stages", nargs="*", help="target stages (default: all)")
@@ -253,6 +306,9 @@ def main(argv=None, cold: Callable | None = None) -> int:
             state = "valid" if not row["problems"] else "; ".join(row["problems"])
             extra = f" (not here: {', '.join(row['missing_artifacts'])})" if row["missing_artifacts"] else ""
             print(f"{row['stage']:24s} {state}{extra}")
+        return 0
+    if args.command == "progress":
+        print("\n".join(progress(pipe)) or f"no stage of {args.preset} (or its training-seed runs) is executing")
         return 0
     if args.command == "plan":
         stages, total = predicted(schedule(pipe, args.stages), cold)
