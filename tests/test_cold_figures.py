@@ -47,7 +47,7 @@ def test_segments_add_up_and_a_failing_one_is_recorded(tool, tmp_path, monkeypat
     assert [s["finished"] for s in on_disk["segments"]] == [True, True, False]
 
 
-def test_adopt_copies_models_but_not_checkpoints(tool, tmp_path, monkeypatch):
+def test_adopt_copies_models_but_not_checkpoints_or_partial_notebooks(tool, tmp_path, monkeypatch):
     cold = tool("cold_figures")
     clone, here = tmp_path / "clone", tmp_path / "here"
     for folder in ("default", "default-seed1"):
@@ -57,6 +57,9 @@ def test_adopt_copies_models_but_not_checkpoints(tool, tmp_path, monkeypatch):
         (models / "theta_c.0123.ckpt").write_text("checkpoint")
         (clone / "results" / folder / "01_meta_training").mkdir()
         (clone / "results" / folder / "01_meta_training" / "competence.csv").write_text("new")
+        (clone / "results" / folder / "notebooks").mkdir()
+        (clone / "results" / folder / "notebooks" / "00_environment.ipynb").write_text("executed")
+        (clone / "results" / folder / "notebooks" / ".01_meta_training.ipynb.part.ipynb").write_text("in progress")
     (clone / "paper_figures").mkdir()
     (clone / "paper_figures" / "claims.md").write_text("new claims")
     (here / "results" / "default" / "01_meta_training").mkdir(parents=True)
@@ -67,6 +70,7 @@ def test_adopt_copies_models_but_not_checkpoints(tool, tmp_path, monkeypatch):
         assert (here / "results" / folder / "models" / "theta_meta.pt").read_text() == f"new {folder}"
         assert not (here / "results" / folder / "models" / "theta_c.0123.ckpt").exists()
         assert (here / "results" / folder / "01_meta_training" / "competence.csv").read_text() == "new"
+        assert [f.name for f in (here / "results" / folder / "notebooks").iterdir()] == ["00_environment.ipynb"]
     assert not (here / "results" / "default" / "01_meta_training" / "stale.csv").exists()  # a stage is replaced
     assert not (here / "results" / "default-seed2").exists()  # a folder the run did not write is left alone
     assert (here / "paper_figures" / "claims.md").read_text() == "new claims"

@@ -39,8 +39,9 @@ to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what
 one notebook reruns that stage and its dependants only, never stage 01. An edited clone's results are never adopted.
 
 With ``--adopt`` it then copies the clone's results (``results/<preset>/`` and each training-seed run's folder,
-models included, training checkpoints not; for default and paper also ``paper_figures/``) into this checkout, so the
-shipped results are exactly those of the measured run (``.gitignore`` decides which model files git ships).
+models included, training checkpoints and partial notebooks not; for default and paper also ``paper_figures/``) into
+this checkout, so the shipped results are exactly those of the measured run (``.gitignore`` decides which model
+files git ships).
 """
 
 from __future__ import annotations
@@ -187,8 +188,8 @@ def run_folders(python: Path, clone: Path, preset: str) -> list[str]:
 
 
 def adopt(clone: Path, folders: list[str], preset: str) -> None:
-    """Copy the clone's result folders (models without training checkpoints) and, for default and paper, its
-    ``paper_figures/`` into this checkout."""
+    """Copy the clone's result folders (models without training checkpoints, notebooks without the partial one of
+    a stage in progress) and, for default and paper, its ``paper_figures/`` into this checkout."""
     for folder in folders:
         src, dst = clone / "results" / folder, ROOT / "results" / folder
         if not src.exists():
@@ -199,7 +200,7 @@ def adopt(clone: Path, folders: list[str], preset: str) -> None:
             if target.exists():
                 shutil.rmtree(target) if target.is_dir() else target.unlink()
             if item.is_dir():
-                shutil.copytree(item, target, ignore=shutil.ignore_patterns("*.ckpt", ".*.tmp*"))
+                shutil.copytree(item, target, ignore=shutil.ignore_patterns("*.ckpt", ".*.tmp*", "*.part.ipynb"))
             else:
                 shutil.copy2(item, target)
     if preset in ("default", "paper"):  # results.figure_dir: the others keep theirs in results/<preset>/
