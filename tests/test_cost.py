@@ -1,10 +1,11 @@
 """The cost table: phases counted by hand from a preset, predictions as count x rate, the RL budget of the models
-that start from their own expert, the runner's plan from the table, and the smoke prediction against the smoke run's
-measured stage times."""
+that start from their own expert, the runner's plan from the table, the episodes it counts against those the smoke
+notebooks drove, and the smoke prediction against the smoke run's measured stage times."""
 
 import dataclasses
 import json
 
+import pandas as pd
 import pytest
 
 from colalib.learn import models
@@ -129,3 +130,47 @@ def test_the_smoke_prediction_is_within_half_of_the_smoke_run(smoke_run):
     per_stage = {s: (round(want[f"smoke/{s}"]), round(measured[s])) for s in STAGES}
     assert abs(predicted - total) <= SMOKE_TOLERANCE * total, (
         f"predicted {predicted:.0f} s, measured {total:.0f} s; per stage (predicted, measured): {per_stage}")
+
+
+def test_the_cost_tables_episodes_are_those_the_smoke_notebooks_drove(smoke_run):
+    """Every evaluation phase that leaves an episode table counts the episodes the smoke notebooks wrote there (less
+    the rows a stage reads from an upstream one), times the horizon they ran: the table's counts mirror the
+    notebooks' loops, so a notebook that drives more or fewer episodes than the table counts fails here."""
+    p = get_preset("smoke")
+    table = {(ph.stage, ph.name): ph.count for ph in cost.phases(p)}
+
+    def rows(stage, name, keep=lambda df: slice(None)):
+        df = pd.read_csv(smoke_run.stage_dir(stage) / name)
+        return len(df[keep(df)])
+
+    def summed(stage, name):  # a table of one row per candidate with its episodes
+        return pd.read_csv(smoke_run.stage_dir(stage) / name)["episodes"].sum()
+
+    H, s00, s01, s03, s05 = p.horizon, "00_environment", "01_meta_training", "03_cola_vs_baselines", "05_k_tradeoff"
+    arms = {"COLA": ["COLA"], "meta, base, aware": ["meta", "base", "aware"], "Q-mix": ["Q-mix"],
+            "switch, switch (belief)": ["switch", "switch (belief)"], "MAML": ["MAML"], "oracle": ["oracle"]}
+    not_main = lambda method: lambda df: (df["method"] == method) & ~df["setting"].str.contains("(main)", regex=False)  # noqa: E731
+    want = {
+        (s00, "mode check (fast, slow drivers)"): rows(s00, "mode_check.csv") * p.check_horizon,
+        (s00, "experts' choice"): summed(s00, "expert_validation.csv") * H,
+        (s00, "premise table"): rows(s00, "premise_episodes.csv") * H,
+        (s01, "evaluation cells"): rows(s01, "evaluation_episodes.csv") * H,
+        (s01, "objective ablation evaluation"): rows(s01, "objective_ablation_episodes.csv",
+                                                     lambda df: ~df["chosen"]) * H,
+        (s01, "standing car (agnostic)"): rows(s01, "warm_start_standing_car_episodes.csv") * p.dagger_steps,
+        (s03, "step choice (validation)"): summed(s03, "step_choice.csv") * H,
+        **{(s03, arm): rows(s03, "episodes.csv", lambda df, m=methods: df["method"].isin(m)) * H
+           for arm, methods in arms.items()},
+        ("04_filter_ablation", "filters x classifiers (the main one read from stage 03)"): rows(
+            "04_filter_ablation", "episodes.csv",
+            lambda df: (df["filter"] != "Bayesian filter") | (df["classifier"] != "full")) * H,
+        (s05, "K x weather"): rows(s05, "episodes.csv", lambda df: df["source"] == 5) * H,
+        (s05, "step sweep"): rows(s05, "sensitivity_episodes.csv", not_main("COLA")) * H,
+        (s05, "MAML alphas"): rows(s05, "sensitivity_episodes.csv", not_main("MAML")) * H,
+        ("06_knowledge_transfer", "variants x weather"): rows("06_knowledge_transfer", "episodes.csv") * H,
+    }
+    assert {k: (table[k], n) for k, n in want.items() if table[k] != n} == {}  # (counted, driven) where they differ
+    gate = sum(c for (stage, name), c in table.items() if stage == s01 and name.startswith("gate "))
+    assert gate == rows(s01, "warm_start_gate_episodes.csv") * H
+    params = table[(s05, "all vs head parameters")] + table[(s05, "all vs head parameters: the fast path")]
+    assert params == rows(s05, "params_episodes.csv") * p.all_params_horizon

@@ -94,8 +94,9 @@ def _stage01(p, ablation: bool) -> list[tuple]:
         out.append((f"DAgger {role}: fits", "fit_sample_epoch", float(per_round * epochs * rounds * (rounds + 1) / 2)))
         out.append((f"temperature {role}", "camera_step",
                     _steps(len(p.warm_temperatures) * p.temperature_episodes * modes, H)))
-        out.append((f"gate {role} (student, teacher)", "camera_step", _steps(2 * p.gate_episodes * modes, H)))
-        calls += rounds * weathers + len(p.warm_temperatures) * modes + 2 * modes
+        out.append((f"gate {role} (student sampled and greedy, teacher)", "camera_step",
+                    _steps(3 * p.gate_episodes * modes, H)))
+        calls += rounds * weathers + len(p.warm_temperatures) * modes + 3 * modes
     out.append(("standing car (agnostic)", "camera_step", _steps(2 * 2 * p.gate_episodes, p.dagger_steps)))
     runs = [(n, "aligned") for n in models.RL_MODELS if n not in SPECIALISTS]
     runs += [(n, o) for o in p.specialist_objectives for n in SPECIALISTS]
@@ -112,9 +113,9 @@ def _stage01(p, ablation: bool) -> list[tuple]:
     n_cells = 7 * 2 + 9
     out.append(("evaluation cells", "camera_step", _steps(n_cells * p.eval_episodes, H)))
     if ablation:
-        n_abl = len(SPECIALISTS) * (len(OBJECTIVES) - 1)
-        out.append(("objective ablation evaluation", "camera_step", _steps(n_abl * 2 * p.eval_episodes, H)))
-        calls += n_abl * 2
+        n_abl = len(SPECIALISTS) * (len(OBJECTIVES) - 1)  # each in its own weather; the chosen one's are above
+        out.append(("objective ablation evaluation", "camera_step", _steps(n_abl * p.eval_episodes, H)))
+        calls += n_abl
     out.append(("Q_c, Q_r fits (side by side)", "q_iteration", float(p.q_iterations)))
     out.append(("D_z record", "camera_step", _steps(2 * p.dz_episodes, H)))
     out.append(("calls", "call", float(calls + n_cells + 2)))
@@ -155,6 +156,7 @@ def _stage05(p) -> list[tuple]:
     return [("precompute other K", "precompute_step", float(H * (k - 1))),
             ("K x weather", "cola_step", _steps((3 * k - 1) * n, H)),
             ("all vs head parameters", "exact_step", _steps(2 * p.all_params_episodes, p.all_params_horizon)),
+            ("all vs head parameters: the fast path", "cola_step", _steps(p.all_params_episodes, p.all_params_horizon)),
             ("step sweep", "cola_step", _steps(len(p.cola_steps) * n, H)),
             ("MAML alphas", "maml_step", _steps(len(p.sens_maml_alpha) * n, H)),
             ("calls", "call", float(3 * k + 3 + len(p.cola_steps) + len(p.sens_maml_alpha)))]
