@@ -24,9 +24,10 @@ Without ``--workdir`` the clone is a temporary folder, removed at the end unless
 A machine is not kept between sessions for sure (nothing outside the repository survives a new one), so a run that
 outlasts several sessions is carried in the repository itself. ``--stop`` ends every process working in the clone
 (its ``make figures``; the segment is recorded as unfinished), and ``--park`` then copies the clone's results into
-this checkout, as ``--adopt`` does (the finished stages' records and outputs, and stage 01's model files that
-``.gitignore`` ships: the warm start, each finished RL run; a training checkpoint is not kept, so an RL run or a DAgger
-phase in progress restarts), with the ledger as ``PARKED``; commit both. Started on a machine without DIR, the run
+this checkout, as ``--adopt`` does (the finished stages' records and outputs; of the model files, git ships only
+those ``.gitignore`` names, the ones later stages load, and stage 01's evaluation caches: a stage 01 in progress
+keeps its warm starts, students, finished RL runs and checkpoints in the clone only, so a resume in DIR goes on from
+them and one on a new machine trains them again), with the ledger as ``PARKED``; commit both. Started on a machine without DIR, the run
 goes on from the parked ledger in a fresh clone of HEAD, which holds the parked results: the pipeline skips every
 stage they make valid and reuses every model file whose key still matches. The resume's setup is recorded apart
 (``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a HEAD whose stage
