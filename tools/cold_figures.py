@@ -27,12 +27,13 @@ outlasts several sessions is carried in the repository itself. ``--stop`` ends e
 this checkout, as ``--adopt`` does (the finished stages' records and outputs; of the model files, git ships only
 those ``.gitignore`` names, the ones later stages load, and stage 01's evaluation caches: a stage 01 in progress
 keeps its warm starts, students, finished RL runs and checkpoints in the clone only, so a resume in DIR goes on from
-them and one on a new machine trains them again), with the ledger as ``PARKED``; commit both. Started on a machine without DIR, the run
-goes on from the parked ledger in a fresh clone of HEAD, which holds the parked results: the pipeline skips every
-stage they make valid and reuses every model file whose key still matches. The resume's setup is recorded apart
-(``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a HEAD whose stage
-keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes ``PARKED``.
-``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say (``note``); the README prints it.
+them and one on a new machine trains them again), with the ledger as ``PARKED``; commit both. Started on a machine
+without DIR, the run goes on from the parked ledger in a fresh clone of HEAD, which holds the parked results: the
+pipeline skips every stage they make valid and reuses every model file whose key still matches. The resume's setup
+is recorded apart (``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a
+HEAD whose stage keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes
+``PARKED``. ``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say (``note``); the README
+prints it.
 
 With ``--edit NAME`` (a stage notebook, e.g. ``05_k_tradeoff``) it first adds a code cell that computes nothing
 to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what ``make plan`` then says would run
