@@ -149,7 +149,9 @@ def test_the_cost_tables_episodes_are_those_the_smoke_notebooks_drove(smoke_run)
     H, s00, s01, s03, s05 = p.horizon, "00_environment", "01_meta_training", "03_cola_vs_baselines", "05_k_tradeoff"
     arms = {"COLA": ["COLA"], "meta, base, aware": ["meta", "base", "aware"], "Q-mix": ["Q-mix"],
             "switch, switch (belief)": ["switch", "switch (belief)"], "MAML": ["MAML"], "oracle": ["oracle"]}
-    not_main = lambda method: lambda df: (df["method"] == method) & ~df["setting"].str.contains("(main)", regex=False)  # noqa: E731
+    def not_main(method):  # stage 05's sensitivity rows it drove itself (the main setting's are stage 03's)
+        return lambda df: (df["method"] == method) & ~df["setting"].str.contains("(main)", regex=False)
+
     want = {
         (s00, "mode check (fast, slow drivers)"): rows(s00, "mode_check.csv") * p.check_horizon,
         (s00, "experts' choice"): summed(s00, "expert_validation.csv") * H,

@@ -39,7 +39,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from colalib.pipeline import results
-from colalib.pipeline.stages import STUDY_SEEDS, Pipeline
+from colalib.pipeline.stages import Pipeline
 
 # papermill's command line, started without the IRI-syntax checker that jsonschema imports on papermill's way to
 # nbformat: rfc3987_syntax compiles a Lark grammar at import, 1.7 s of papermill's 2.4 s import (python -X
@@ -116,16 +116,20 @@ def _last_line(cell: dict) -> str:
     return lines[-1] if lines else ""
 
 
+def _status(cell: dict) -> str | None:
+    """papermill's state of a code cell: pending, running or completed."""
+    return cell.get("metadata", {}).get("papermill", {}).get("status")
+
+
 def progress(pipe: Pipeline, now: float | None = None) -> list[str]:
-    """One line per stage of this run and of its training-seed runs (``STUDY_SEEDS``) with a partial notebook: the
-    code cell papermill is on (of how many) under the heading of the text cell above it, when the partial notebook
-    was last written (papermill rewrites it as cells print, every 30 s at most; a stage killed half-way leaves one
-    behind, whose age then only grows) and the last line the cell printed. Reads the partial notebooks only."""
+    """One line per stage of this run and of its training-seed runs (``study_pipelines``) with a partial notebook:
+    the code cell papermill is on (of how many) under the heading of the text cell above it, when the partial
+    notebook was last written (papermill rewrites it as cells print, every 30 s at most; a stage killed half-way
+    leaves one behind, whose age then only grows) and the last line the cell printed. Reads the partial notebooks
+    only."""
     now = time.time() if now is None else now
-    runs = [pipe] + [Pipeline(f"{pipe.preset.name}-seed{k}", pipe.root, pipe.stages)
-                     for k in STUDY_SEEDS.get(pipe.preset.name, ())]
     lines = []
-    for run_pipe in runs:
+    for run_pipe in [pipe, *pipe.study_pipelines()]:
         for name in run_pipe.stages:
             part = _part(run_pipe, name)
             try:
@@ -133,21 +137,17 @@ def progress(pipe: Pipeline, now: float | None = None) -> list[str]:
                 age = now - part.stat().st_mtime
             except (FileNotFoundError, json.JSONDecodeError, KeyError):  # none, or caught mid-write
                 continue
-            heading, code, running = "", [], None
-            for cell in cells:
-                if cell["cell_type"] == "markdown" and running is None:
-                    heading = next((x.strip("# ").strip() for x in "".join(cell["source"]).splitlines()
-                                    if x.strip()), "")
-                elif cell["cell_type"] == "code":
-                    code.append(cell)
-                    if running is None and cell.get("metadata", {}).get("papermill", {}).get("status") == "running":
-                        running = (len(code), heading, _last_line(cell))
+            code = [c for c in cells if c["cell_type"] == "code"]
+            running = next((c for c in code if _status(c) == "running"), None)
             if running is None:
-                done = sum(c.get("metadata", {}).get("papermill", {}).get("status") == "completed" for c in code)
+                done = sum(_status(c) == "completed" for c in code)
                 where, last = f"between cells, {done} of {len(code)} done", ""
             else:
-                where = f"cell {running[0]} of {len(code)}" + (f" ({running[1][:60]})" if running[1] else "")
-                last = running[2]
+                above = [c for c in cells[:cells.index(running)] if c["cell_type"] == "markdown"]
+                heading = next((x.strip("# ").strip() for x in "".join(above[-1]["source"]).splitlines()
+                                if x.strip()), "") if above else ""
+                where = f"cell {code.index(running) + 1} of {len(code)}" + (f" ({heading[:60]})" if heading else "")
+                last = _last_line(running)
             lines.append(f"{run_pipe.preset.name}/{name}: {where}, written {age:.0f} s ago"
                          + (f": {last}" if last else ""))
     return lines

@@ -135,13 +135,15 @@ class Pipeline:
             raise ValueError(f"unknown stage {name!r}; choose from {list(self.stages)}")
         return self.stages[name]
 
-    def seed_pipelines(self, name: str) -> list[Pipeline]:
-        """The training-seed runs whose ``seed_runs`` stage stage ``name`` reads (``STUDY_SEEDS``; none for a
-        stage without ``seed_runs``)."""
-        if self.stage(name).seed_runs is None:
-            return []
+    def study_pipelines(self) -> list[Pipeline]:
+        """The preset's training-seed runs (``STUDY_SEEDS``; none for smoke), as pipelines on the same root."""
         return [Pipeline(f"{self.preset.name}-seed{k}", self.root, self.stages)
                 for k in STUDY_SEEDS.get(self.preset.name, ())]
+
+    def seed_pipelines(self, name: str) -> list[Pipeline]:
+        """The training-seed runs whose ``seed_runs`` stage stage ``name`` reads (``study_pipelines``; none for a
+        stage without ``seed_runs``)."""
+        return [] if self.stage(name).seed_runs is None else self.study_pipelines()
 
     def notebook(self, name: str) -> Path:
         return self.root / "notebooks" / f"{name}.ipynb"
