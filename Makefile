@@ -77,9 +77,10 @@ progress: setup
 # marked `spread` on either). nbval re-executes each smoke notebook loading the smoke run's results and compares its
 # NBVAL_CHECK_OUTPUT cells with the committed reference (tests/reference/smoke.json, tools/smoke_reference.py), and
 # the digest of results/smoke/ with the one before it ran. The stages' log is printed when they end. --durations
-# lists the slowest tests, so every CI log says where its time went.
+# lists the slowest tests and -rs why each skipped test skipped (a stale shipped default stage), so every CI log says
+# where its time went and what it did not check.
 TEST_WORKERS ?= 2
-PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=15
+PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=15 -rs
 test: setup
 	@start=$$(date +%s); log=$$(mktemp); commit=$$(git describe --always --dirty --abbrev=12 2>/dev/null || echo unknown); \
 	( $(PY) -m colalib.pipeline run --preset smoke --jobs $(JOBS) --confirm && $(PY) tools/smoke_reference.py prepare ) \
