@@ -369,13 +369,18 @@ def test_the_first_screen_warns_while_shipped_stages_are_stale_and_names_the_par
     warn = mod._headline_preface(["01_meta_training", "08_seed_study"], 9, None)
     assert warn.startswith("**Not yet the results of this code**: 2 of 9 shipped default stages are stale "
                            "(01_meta_training, 08_seed_study;")
-    assert "under way" not in warn
+    assert "under way" not in warn and "carried between sessions" not in warn
     run = {"segments": [{"seconds": 5400.0}, {"seconds": 1800.0}],
            "parks": [{"commit": "a" * 40}, {"commit": "b" * 40}]}
     assert (f"under way, carried between sessions in the repository (`{mod.PARKED_RUN}`): 2 segments, 2.0 h of run "
             f"time so far, parked last at `{'b' * 12}`;") in mod._headline_preface(["08_seed_study"], 9, run)
     one = {"segments": [{"seconds": 900.0}], "parks": [{"commit": "c" * 40}]}
     assert ": 1 segment, 0.2 h of run time" in mod._headline_preface(["08_seed_study"], 9, one)
+    assert "Its note" not in mod._headline_preface(["08_seed_study"], 9, one)
+    noted = {**run, "notes": [{"after_segment": 1, "text": "old."}, {"after_segment": 2, "text": "Stopped at a bar."}]}
+    assert mod._headline_preface(["08_seed_study"], 9, noted).endswith(
+        "the valid rows of that block. Its note after segment 2: Stopped at a bar.")
+    assert "Its note" not in mod._headline_preface(["08_seed_study"], 9, {**run, "notes": noted["notes"][:1]})
     monkeypatch.setattr(mod, "_stale_default_stages", lambda: ["08_seed_study"])
     head = mod.block_headline()
     assert head.startswith("**Not yet the results of this code**: 1 of 9 shipped default stages is stale ")

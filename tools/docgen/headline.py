@@ -24,7 +24,8 @@ def _stale_default_stages() -> list[str]:
 
 def _headline_preface(stale: list[str], n_stages: int, run: dict | None) -> str | None:
     """The warning above the first screen while shipped stages are stale for the code (``stale`` of ``n_stages``),
-    and the state of the parked run (``run``, ``PARKED_RUN``) that will replace them; None when all are valid."""
+    and the state of the parked run (``run``, ``PARKED_RUN``) that will replace them, with the note left after its
+    last segment (``tools/cold_figures.py --note``); None when all are valid."""
     if not stale:
         return None
     text = (f"**Not yet the results of this code**: {len(stale)} of {n_stages} shipped default stages "
@@ -37,6 +38,9 @@ def _headline_preface(stale: list[str], n_stages: int, run: dict | None) -> str 
                  f"(`{PARKED_RUN}`): {n} segment{'s' * (n != 1)}, {hours:.1f} h of run time so far, parked last "
                  f"at `{_commit(run['parks'][-1]['commit'])}`; the stages it has finished are the valid rows of that "
                  "block.")
+        last = [note for note in run.get("notes", []) if note.get("after_segment") == n]
+        if last:  # what the stopped segment's records cannot say, e.g. why the run stopped (``--note``)
+            text += f" Its note after segment {n}: {last[-1]['text']}"
     return text
 
 
