@@ -311,3 +311,8 @@ def test_note_goes_into_the_stopped_runs_ledger_and_the_park_carries_it(tool, tm
         proc.kill()
         proc.wait()
     assert len(json.loads((work / "cold_run.json").read_text())["notes"]) == 1
+    with pytest.raises(SystemExit, match="use it with --note TEXT"):
+        cold.main(["--workdir", str(work), "--halted"])
+    cold.main(["--workdir", str(work), "--note", "stopped at a bar", "--halted"])
+    last = json.loads((work / "cold_run.json").read_text())["notes"][-1]
+    assert (last["text"], last["halted"]) == ("stopped at a bar", True)

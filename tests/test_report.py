@@ -381,6 +381,10 @@ def test_the_first_screen_warns_while_shipped_stages_are_stale_and_names_the_par
     assert mod._headline_preface(["08_seed_study"], 9, noted).endswith(
         "the valid rows of that block. Its note after segment 2: Stopped at a bar.")
     assert "Its note" not in mod._headline_preface(["08_seed_study"], 9, {**run, "notes": noted["notes"][:1]})
+    halted = {**run, "notes": [{"after_segment": 2, "text": "Bar X not met.", "halted": True}]}
+    warn = mod._headline_preface(["08_seed_study"], 9, halted)
+    assert "was started and is halted after segment 2, carried between sessions" in warn and "under way" not in warn
+    assert warn.endswith("the valid rows of that block. Why it halted: Bar X not met.")
     monkeypatch.setattr(mod, "_stale_default_stages", lambda: ["08_seed_study"])
     head = mod.block_headline()
     assert head.startswith("**Not yet the results of this code**: 1 of 9 shipped default stages is stale ")

@@ -191,3 +191,30 @@ def test_paired_ratio_against_a_loop_over_the_same_resamples():
     assert (got["ci_lo"], got["ci_hi"]) == pytest.approx(tuple(np.quantile(ratios, [0.025, 0.975])), rel=1e-9)
     with pytest.raises(ValueError, match="paired samples"):
         stats.paired_ratio([1.0], [1.0, 2.0])
+
+
+def test_the_label_switch_acts_as_the_driver_of_the_true_label():
+    from colalib.sim.agent import ConstantAgent
+    from colalib.sim.switch import LabelSwitch
+
+    env = DynamicWeatherDriving(mode="dynamic", horizon=40)
+    switch = LabelSwitch(ConstantAgent(3), ConstantAgent(7))
+    obs, info = env.reset(seed=5)
+    switch.reset(5, env)
+    assert [switch.act(obs, {**info, "label": lab}) for lab in (0, 1, 1, 0)] == [3, 7, 7, 3]
+    with pytest.raises(ValueError, match="reads the true label"):
+        switch.act(obs)
+
+
+def test_the_mode_region_grid_holds_the_weathers_of_the_schedule(tool):
+    probe = tool("mode_region_probe")
+    t = np.arange(0, 4000) * 0.25
+    for w0 in (-150.0, -60.0, 20.0, 99.0):
+        w, d = weather.W(t, w0, 1.0), weather.d_offset(t, w0, 1.0)
+        got = np.stack([probe.z_of(a, b) for a, b in zip(w, d)])
+        np.testing.assert_allclose(got, weather.mode_at(t, w0, 1.0))
+    rows = probe.grid()
+    assert len({tuple(r["z"]) for r in rows}) == len(rows)  # each weather once
+    assert {r["label"] for r in rows} == {0, 1}
+    for r in rows:
+        assert r["label"] == weather.label(r["z"]) and r["wetness"] == weather.wetness(r["z"])

@@ -32,8 +32,8 @@ without DIR, the run goes on from the parked ledger in a fresh clone of HEAD, wh
 pipeline skips every stage they make valid and reuses every model file whose key still matches. The resume's setup
 is recorded apart (``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a
 HEAD whose stage keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes
-``PARKED``. ``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say (``note``); the README
-prints it.
+``PARKED``. ``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say (``note``; with
+``--halted``: the run stopped on purpose and waits for a code change); the README prints it.
 
 With ``--edit NAME`` (a stage notebook, e.g. ``05_k_tradeoff``) it first adds a code cell that computes nothing
 to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what ``make plan`` then says would run
@@ -151,16 +151,17 @@ def park(work: Path, python: Path, preset: str) -> None:
     print(f"parked the run of {work} in {PARKED} and results/: commit them")
 
 
-def note(work: Path, text: str) -> None:
+def note(work: Path, text: str, halted: bool = False) -> None:
     """Add ``text`` to the ledger of the stopped run in ``work`` (``notes``, with the number of segments it follows):
-    what the run's records cannot say themselves, e.g. stages a second runner ran in the same clone. The README's
-    record of the run prints the notes. Refuses while a process still works in the clone (its script rewrites the
-    ledger)."""
+    what the run's records cannot say themselves, e.g. stages a second runner ran in the same clone. ``halted``: the
+    run was stopped on purpose (e.g. at a bar its models did not meet) and waits for a code change; the README's
+    headline then says so. Numbers belong in the files the text points at, not in it. The README's record of the
+    run prints the notes. Refuses while a process still works in the clone (its script rewrites the ledger)."""
     if not text.strip():
         raise SystemExit("--note needs a text, e.g. --note 'segment 2: ...'")
     ledger = _stopped_ledger(work)
     ledger.setdefault("notes", []).append({"after_segment": len(ledger["segments"]), "text": text.strip(),
-                                           "utc": _utc_now()})
+                                           "utc": _utc_now(), **({"halted": True} if halted else {})})
     _write_json(work / "cold_run.json", ledger)
 
 
@@ -233,10 +234,15 @@ def main(argv=None) -> int:
     p.add_argument("--note", metavar="TEXT", default=None,
                    help="add TEXT to a stopped run's ledger (after --stop, before --park): what its records cannot "
                         "say, e.g. stages a second runner ran in the clone; the README's record prints it")
+    p.add_argument("--halted", action="store_true",
+                   help="with --note: the run was stopped on purpose (e.g. at a bar its models did not meet) and "
+                        "waits for a code change; the README's headline says so")
     p.add_argument("--park", action="store_true",
                    help="copy a stopped run's results and ledger into this checkout (commit them), so that the run "
                         "goes on from them on another machine")
     args = p.parse_args(argv)
+    if args.halted and args.note is None:
+        raise SystemExit("--halted marks a note: use it with --note TEXT")
     if args.stop or args.park or args.note is not None:
         if args.workdir is None or not (args.workdir / "cold_run.json").exists():
             raise SystemExit("--stop, --note and --park need the --workdir DIR of a run (DIR/cold_run.json)")
@@ -244,7 +250,7 @@ def main(argv=None) -> int:
         if args.stop:
             print(f"stopped {len(stop(work / 'repo'))} processes in {work / 'repo'}")
         if args.note is not None:
-            note(work, args.note)
+            note(work, args.note, args.halted)
         if args.park:
             park(work, work / "repo" / ".venv" / "bin" / "python", args.preset)
         return 0

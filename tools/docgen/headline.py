@@ -34,13 +34,15 @@ def _headline_preface(stale: list[str], n_stages: int, run: dict | None) -> str 
             "below are the shipped run's, made at the commits that block names.")
     if run is not None:
         hours, n = sum(s["seconds"] for s in run["segments"]) / 3600, len(run["segments"])
-        text += (f" A full default run of this code is under way, carried between sessions in the repository "
+        last = [note for note in run.get("notes", []) if note.get("after_segment") == n]
+        halted = bool(last) and bool(last[-1].get("halted"))  # ``--note TEXT --halted``: stopped on purpose
+        state = (f"was started and is halted after segment {n}" if halted else "is under way")
+        text += (f" A full default run of this code {state}, carried between sessions in the repository "
                  f"(`{PARKED_RUN}`): {n} segment{'s' * (n != 1)}, {hours:.1f} h of run time so far, parked last "
                  f"at `{_commit(run['parks'][-1]['commit'])}`; the stages it has finished are the valid rows of that "
                  "block.")
-        last = [note for note in run.get("notes", []) if note.get("after_segment") == n]
         if last:  # what the stopped segment's records cannot say, e.g. why the run stopped (``--note``)
-            text += f" Its note after segment {n}: {last[-1]['text']}"
+            text += f" {'Why it halted' if halted else f'Its note after segment {n}'}: {last[-1]['text']}"
     return text
 
 
