@@ -49,19 +49,19 @@ ABLATION = SEED_SUFFIX.match(preset.name) is None
 # %% [markdown]
 # ## Warm starts: DAgger from each privileged mode expert, and their gates
 #
-# Each expert's teacher (`dagger.expert_teacher`: the expert's target speed and curve limit with label rules two
-# camera frames can show) is distilled in the weathers its expert was chosen in (`models.ROLE_WEATHERS`). Round 0
+# Each expert's teacher (`dagger.expert_teacher`: the expert's target speed and curve limit with label rules two camera
+# frames can show) is distilled in its weathers (`models.role_weathers`: a specialist's in its mode's region). Round 0
 # clones the teacher's own episodes; in each later round the student drives and the teacher labels every state it
 # visits. The gate compares student and teacher on the same validation seeds in each weather the student is meant for
-# (`models.ROLE_MODES`): the student's crash rate within 5 points of the teacher's and its mean return at least 0.9x
-# the teacher's, with sampled actions. The warm start is the fitted student with its logits divided by the
-# temperature chosen on the temperature seeds (`colalib.learn.temperature.sharpen`), disjoint from the gate's.
+# (`models.role_modes`): the student's crash rate within 5 points of the teacher's and its mean return at least 0.9x the
+# teacher's, with sampled actions. The warm start is the fitted student with its logits divided by the temperature
+# chosen on the temperature seeds (`colalib.learn.temperature.sharpen`), disjoint from the gate's.
 
 # %%
 # %%compute
 t0 = time.perf_counter()
 experts = models.experts(preset)
-roles = list(dict.fromkeys(models.warm_role(preset, n) for n in models.RL_MODELS))
+roles = list(dict.fromkeys(models.warm_role(preset, n, experts) for n in models.RL_MODELS))
 warm = {role: models.train_warmstart(preset, role) for role in roles}
 rounds, temperatures, gates, gate_eps = [], [], [], []
 for role, (actor, _, info) in warm.items():
@@ -74,7 +74,7 @@ for role, (actor, _, info) in warm.items():
     # The gate's and the standing-car episodes are kept beside the models (keyed by the student's weights, the
     # teacher, the seeds and the code), so that this stage restarted in a later session does not drive them again.
     eps, gate = competence.warm_start_gate(preset, actor, gate_seeds, models.dagger_config(preset, role),
-                                           cache_dir=models.model_dir(preset), modes=models.ROLE_MODES[role])
+                                           cache_dir=models.model_dir(preset), modes=models.role_modes(preset, role))
     gates.append(gate.assign(role=role, teacher=experts[role]["name"]))
     gate_eps.append(eps.assign(role=role))
 results.write_csv(out / "warm_start_rounds.csv", pd.DataFrame(rounds).drop(columns=["epoch"]))
@@ -301,7 +301,7 @@ warmstarts = {role: {"key": i["key"], "seconds": i["seconds"], "samples": i["sam
                       "gate_passed": {r.mode: bool(r.passed) for r in gate[gate["role"] == role].itertuples()}}
               for role, (_, _, i) in warm.items()}
 stage.finish({
-    "models": {n: {"key": i["key"], "trainer": i["trainer"], "warm_start": models.warm_role(preset, n),
+    "models": {n: {"key": i["key"], "trainer": i["trainer"], "warm_start": models.warm_role(preset, n, experts),
                    "objective": i["config"]["objective"],
                    "file": models.model_file(n, i["config"]["objective"]), "episodes": len(i["curve"]),
                    "seconds": i["seconds"], "config": i["config"], "snapshot": i.get("snapshot"),

@@ -208,6 +208,37 @@ def test_an_experts_dagger_teacher_keeps_its_speed_and_curve_limit_and_records_i
     assert models.ROLE_WEATHERS["cloudy"] == ("cloudy",) and len(models.ROLE_WEATHERS["agnostic"]) == 3
     assert {models.WARM_STARTS[n] for n in ("theta_meta", "theta_base", "theta_maml")} == {"agnostic"}
     assert (models.WARM_STARTS["theta_c"], models.WARM_STARTS["theta_r"]) == ("cloudy", "rainy")
+    dagger.DaggerConfig(weathers=("cloudy_region",))  # a mode's region is a weather DAgger records in
+
+
+def test_the_specialists_train_in_their_regions_and_theta_r_starts_from_the_same_drivers_student():
+    import dataclasses
+
+    from colalib.learn import models
+
+    p = get_preset("smoke")
+    paper = dataclasses.replace(p, specialist_weathers="stationary")
+    assert (models.rl_mode(p, "theta_c"), models.rl_mode(p, "theta_r")) == ("cloudy_region", "rainy_region")
+    assert (models.rl_mode(paper, "theta_c"), models.rl_mode(paper, "theta_r")) == ("cloudy", "rainy")
+    assert {models.rl_mode(p, n) for n in ("theta_meta", "theta_base", "theta_maml", "theta_aware")} == {
+        "meta", "dynamic", "maml"}
+    assert models.role_weathers(p, "cloudy") == ("cloudy_region",) and models.role_weathers(paper, "cloudy") == (
+        "cloudy",)
+    assert models.role_modes(p, "rainy") == ("rainy_region",) and models.role_modes(p, "agnostic") == (
+        "cloudy", "rainy")
+    assert models.role_weathers(p, "agnostic") == ("cloudy", "rainy", "dynamic")
+    assert models.model_modes(p, "theta_c") == ("cloudy_region",) and models.model_modes(p, "theta_meta") == (
+        "cloudy", "rainy")
+    wet = {"name": "17 m/s, curves at 0.9 x wet grip", "target_speed": 17.0, "curve_accel": 3.97}
+    experts = {"rainy": wet, "agnostic": {**wet, "name": "another name"}, "cloudy": {}, "aware": {}}
+    assert models.warm_role(p, "theta_r", experts) == "agnostic"  # the same driver: its student on more states
+    assert models.warm_role(p, "theta_r", {**experts, "agnostic": {**wet, "target_speed": 14.0}}) == "rainy"
+    assert models.warm_role(p, "theta_r") == "rainy" and models.warm_role(p, "theta_c", experts) == "cloudy"
+    assert models.warm_role(dataclasses.replace(p, teachers="one"), "theta_c") == "agnostic"
+    # the budget follows the nominal role: theta_r from the mode-agnostic student keeps the expert-started budget
+    assert models.rl_budget(p, "theta_r")[0] == p.expert_rl_steps
+    with pytest.raises(ValueError, match="specialist_weathers"):
+        dataclasses.replace(p, specialist_weathers="regional")
 
 
 def test_record_round_records_only_the_configured_weathers_on_the_same_seeds(monkeypatch):

@@ -176,7 +176,7 @@ def test_snapshot_choice_takes_the_best_mean_validation_return_over_the_models_m
     assert rows[1]["mean_reward"] == 11.0 and rows[2]["steps"] == 200
     assert {tuple(s) for _, s in calls} == {tuple(models.validation_seeds(TINY))}
     best, _ = models.choose_snapshot(TINY, "theta_c", snaps[:2])
-    assert best == 1 and calls[-1][0] == "cloudy"
+    assert best == 1 and calls[-1][0] == models.rl_mode(TINY, "theta_c") == "cloudy_region"  # its training weather
 
 
 def test_a_run_killed_in_its_second_model_keeps_the_first(tmp_results, monkeypatch):

@@ -124,3 +124,36 @@ def test_effect_strengths():
     assert s_r > 0.8 and 0.6 < s_p < 0.7 and s_c == pytest.approx(80 / 90)
     assert weather.wetness(weather.Z_CLOUDY) == 0.0 and weather.wetness(weather.Z_RAINY) == 1.0
     assert weather.visibility_m(weather.Z_RAINY) < 0.2 * weather.visibility_m(weather.Z_CLOUDY)
+
+
+def _schedule_region_mass(want: int) -> tuple[float, float]:
+    """Dense reference of a region's draws off the mode: over a fine grid of W in [-150, W_MAX] and both lags,
+    the share of the region's weathers that are clear (z = 0) and the mean wetness of the region's weathers."""
+    w = np.linspace(weather.W0_RANGE[0], weather.W_MAX, 200_001)
+    zs = np.concatenate([np.stack([np.clip(w + 40, 0, 90), np.clip(w, 0, 80), np.clip(w + d, 0, 75)], -1)
+                         for d in (-10.0, 90.0)])
+    zs = zs[weather.label(zs) == want]
+    wet = 0.6 * zs[:, 1] / 30 + 0.4 * zs[:, 2] / 50
+    return float(np.all(zs == 0, axis=1).mean()), float(np.clip(wet, 0, 1).mean())
+
+
+@pytest.mark.parametrize("region", list(weather.REGIONS))
+def test_a_regions_weathers_are_its_mode_half_the_time_else_the_schedules_under_its_label(region):
+    want = weather.REGIONS[region]
+    mode = weather.Z_RAINY if want else weather.Z_CLOUDY
+    rng = np.random.default_rng(3)
+    zs = np.stack([weather.region_z(region, rng) for _ in range(6000)])
+    assert np.all(weather.label(zs) == want)
+    at_mode = np.all(zs == mode, axis=1)
+    assert abs(at_mode.mean() - weather.REGION_MODE_SHARE) < 0.03  # binomial sd 0.0065
+    off = zs[~at_mode]
+    clear, wet = _schedule_region_mass(want)
+    n = len(off)
+    assert abs(np.all(off == 0, axis=1).mean() - clear) < 4 * np.sqrt(clear * (1 - clear) / n) + 1e-9
+    assert abs(np.mean([weather.wetness(z) for z in off]) - wet) < 0.03
+    assert np.all(weather.label(off) == want) and len({tuple(z) for z in off}) > 100  # a spread, not one point
+
+
+def test_an_unknown_region_names_the_choices():
+    with pytest.raises(ValueError, match="cloudy_region"):
+        weather.region_z("foggy_region", np.random.default_rng(0))

@@ -218,3 +218,25 @@ def test_the_mode_region_grid_holds_the_weathers_of_the_schedule(tool):
     assert {r["label"] for r in rows} == {0, 1}
     for r in rows:
         assert r["label"] == weather.label(r["z"]) and r["wetness"] == weather.wetness(r["z"])
+
+
+@pytest.mark.parametrize("region", list(weather.REGIONS))
+def test_a_region_env_holds_one_weather_of_its_label_per_episode(region):
+    env = DynamicWeatherDriving(mode=region, horizon=30, observe=False)
+    seen = set()
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        z0 = env.z_at(0)
+        for _ in range(5):
+            _, _, done, _, info = env.step(0)
+        np.testing.assert_array_equal(env.z_at(env.t), z0)  # stationary within the episode
+        assert info["label"] == weather.REGIONS[region] and env.grip() == pytest.approx(
+            MU_DRY - (MU_DRY - env.mu_wet) * weather.wetness(z0))
+        seen.add(tuple(z0))
+    assert len(seen) > 2  # the weathers differ between episodes
+    _, info = env.reset(seed=4)
+    z4 = env.z_at(0)
+    env.reset(seed=4)
+    np.testing.assert_array_equal(env.z_at(0), z4)  # a function of the seed
+    with pytest.raises(ValueError, match="rainy_region"):
+        DynamicWeatherDriving(mode="rain_region")

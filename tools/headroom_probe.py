@@ -2,6 +2,7 @@
 seeds.
 
     python tools/headroom_probe.py [--preset default] [--seeds 30] [--models theta_c theta_r theta_meta]
+                                   [--start theta_r=warmstart] [--reuse theta_meta]
 
 Trains (or loads: the same files and keys as stage 01, under ``results/<preset>/models/``) the named RL models from
 their warm starts (``colalib.learn.models.WARM_STARTS``), then drives them, the switch arm (theta_c while the true
@@ -11,6 +12,11 @@ and states the headroom issue's bars there: theta_c in cloudy and theta_r in rai
 (``competence.competence_table``), theta_c against theta_r in rain (crash rate and speed), and, with theta_meta,
 the headroom table (``headroom.headroom_table``: switch - meta in dynamic weather). The results are written after
 the specialists and again after theta_meta, so a probe stopped in between keeps its first half.
+
+``--start NAME=FILE`` starts NAME's RL run from the model file ``FILE.pt`` of the models folder (e.g. a warm start
+made by an earlier commit whose configuration is the same) instead of its own warm start; ``--reuse NAME`` drives
+NAME's file as it is, untrained (e.g. a model whose training the probed change does not touch). Both are recorded in
+the output's parameters.
 
 Writes ``results/probes/headroom_<preset>.json`` (per cell the mean return, crash rate and speed, the competence
 rows, the headroom rows, the RL models' snapshot choice and seconds, with provenance).
@@ -31,6 +37,9 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="default")
     p.add_argument("--seeds", type=int, default=30)
     p.add_argument("--models", nargs="+", default=["theta_c", "theta_r", "theta_meta"])
+    p.add_argument("--start", nargs="*", default=[], metavar="NAME=FILE",
+                   help="start NAME's RL from models/FILE.pt instead of its own warm start")
+    p.add_argument("--reuse", nargs="*", default=[], metavar="NAME", help="drive models/NAME.pt untrained")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", type=Path, default=ROOT / "results" / "probes")
     args = p.parse_args(argv)
@@ -43,12 +52,16 @@ def main(argv=None) -> int:
     from colalib.adapt.baselines import SwitchAgent
     from colalib.learn import models
     from colalib.learn.lockstep import evaluate_policy
+    from colalib.learn.modelfile import load
     from colalib.pipeline import results
     from colalib.pipeline.config import get_preset
     from colalib.report import competence, headroom, stats
     from colalib.sim.experts import driver
     from colalib.sim.rollout import evaluate
 
+    starts = dict(s.split("=", 1) for s in args.start)
+    if bad := [n for n in [*starts, *args.reuse] if n not in args.models]:
+        raise SystemExit(f"--start / --reuse name models not probed: {bad}; add them to --models {args.models}")
     t0 = time.perf_counter()
     preset = get_preset(args.preset)
     seeds = probe_seeds(preset, args.seeds)
@@ -100,7 +113,15 @@ def main(argv=None) -> int:
         names = [n for n in phase if n in args.models]
         if not names:
             continue
-        trained.update(models.train_models(preset, [(n, "aligned") for n in names]))
+        for n in names:
+            if n in args.reuse:
+                trained[n] = models.load_actor_critic(preset, n)
+            elif n in starts:
+                actor, critic, info = models.load_actor_critic(preset, starts[n])
+                key = load(models.model_dir(preset) / f"{starts[n]}.pt")["key"]
+                start = (actor, critic, {**info, "key": key})
+                trained.update(models.train_models(preset, [(n, "aligned")], init=start))
+        trained.update(models.train_models(preset, [(n, "aligned") for n in names if n not in trained]))
         for n in names:
             info = trained[n][2]
             record[n] = {k: info.get(k) for k in ("key", "seconds", "snapshot", "snapshot_steps")}

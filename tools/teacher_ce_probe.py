@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     from colalib.sim.rollout import evaluate
 
     torch.set_num_threads(1)
-    preset, (mode,) = get_preset(args.preset), models.model_modes(args.model)
+    preset, mode = get_preset(args.preset), models.RL_MODELS[args.model]  # its competence bar's weather
     where = "" if args.states == "following" else f"_{args.states}"  # the first probes' names stay
     stem = f"teacher_ce_{preset.name}_{args.model}_{args.coef:g}{where}"
     ckpt = args.checkpoint or args.out / f"{stem}.ckpt"

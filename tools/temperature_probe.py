@@ -29,7 +29,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBED = ("theta_base", "theta_c", "theta_maml", "theta_r")
-"""The RL models judged in one weather (``models.model_modes``), which this probe can sharpen and evaluate."""
+"""The RL models judged in one weather (``models.RL_MODELS``), which this probe can sharpen and evaluate."""
 
 
 def probe_seeds(preset, n: int) -> list[int]:
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
         if set(have["seed"]) >= set(seeds):
             continue
         actor, _, _ = models.load_actor_critic(preset, model)
-        (mode,) = models.model_modes(model)
+        mode = models.RL_MODELS[model]  # the stationary mode its competence bar is in
         t0 = time.perf_counter()
         ep = evaluate_policy(preset, mode, sharpen(actor, t), seeds, n_jobs=args.jobs, desc=f"{run} {model} T={t:g}")
         ep = ep.assign(run=run, model=model, temperature=t, mode=mode)

@@ -66,11 +66,11 @@ from colalib.learn.objective import OBJECTIVES
 from colalib.learn.vecenv import EnvSpec, VecEnv
 from colalib.pipeline import results
 from colalib.pipeline.seeding import keyed_seed
-from colalib.sim.weather import MODES, WEATHERS
+from colalib.sim.weather import MODES, REGIONS, WEATHERS
 
 BATCHED = ("meta", "maml")
 """Modes whose envs are split evenly over the modes of Z."""
-A2C_MODES = (*WEATHERS, *BATCHED)
+A2C_MODES = (*WEATHERS, *REGIONS, *BATCHED)
 CRITIC_INPUTS = ("camera", "privileged")
 UPDATES = ("a2c", "ppo")
 

@@ -3,14 +3,15 @@
 Order and warm starts (each documented in the module that trains it):
 
 1. the warm starts: each privileged mode expert of ``colalib.sim.experts`` (chosen on its validation seeds, the
-   choice shared with stage 00) distilled into the camera actor by DAgger (``colalib.learn.dagger``) in the weathers
-   it is chosen in (``ROLE_WEATHERS``), and gated against its teacher on validation seeds by stage 01's notebook:
+   choice shared with stage 00) distilled into the camera actor by DAgger (``colalib.learn.dagger``) in its weathers
+   (``colalib.learn.roles.role_weathers``), and gated against its teacher on validation seeds by stage 01's notebook:
    ``warmstart`` (the best mode-agnostic rule), ``warmstart_cloudy``, ``warmstart_rainy``, ``warmstart_aware``;
 2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a2c`` mode ``meta``), from the mode-agnostic warm start;
-3. ``theta_c``, ``theta_r``  actor-critic in the stationary cloudy / rainy mode (the specialists of Fig. poor), each
-   from its own mode's expert (``WARM_STARTS``), trained under every objective of ``preset.specialist_objectives``
-   (files ``<name>_<objective>.pt`` but for the aligned one); stage 01 keeps the one chosen on the validation seeds
-   (``colalib.learn.choice``, which this module does not import);
+3. ``theta_c``, ``theta_r``  actor-critic in the cloudy / rainy mode's region (the specialists of Fig. poor; the paper's
+   stationary modes with ``Preset.specialist_weathers = "stationary"``; ``colalib.learn.roles``), each from its own
+   mode's expert (``WARM_STARTS``; theta_r from the mode-agnostic one when it is the same driver), trained under every
+   objective of ``preset.specialist_objectives`` (files ``<name>_<objective>.pt`` but for the aligned one); stage 01
+   keeps the one chosen on the validation seeds (``colalib.learn.choice``, which this module does not import);
 4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy), from the mode-agnostic warm start;
 5. ``theta_maml``  first-order MAML over {z_c, z_r} (``a2c`` mode ``maml``), from the mode-agnostic warm start;
 6. ``theta_aware`` (beyond the paper) actor-critic under dynamic weather from the mode-aware expert's warm start: a
@@ -46,19 +47,21 @@ from colalib.learn import a2c, a3c, dagger
 from colalib.learn import temperature as sharpening
 from colalib.learn.modelfile import MODEL_CODE_EXCLUDE, half, load, make_key, model_key, rounded, save  # noqa: F401
 from colalib.learn.nets import Actor, Critic
+from colalib.learn.roles import (  # noqa: F401
+    RL_MODELS,
+    ROLE_MODES,
+    ROLE_WEATHERS,
+    WARM_STARTS,
+    check_name,
+    check_role,
+    model_modes,
+    rl_mode,
+    role_modes,
+    role_weathers,
+    warm_role,
+)
 from colalib.pipeline import results
-from colalib.sim.weather import MODES, WEATHERS
 
-RL_MODELS = {"theta_meta": "meta", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "dynamic",
-             "theta_maml": "maml", "theta_aware": "dynamic"}
-WARM_STARTS = {"theta_meta": "agnostic", "theta_c": "cloudy", "theta_r": "rainy", "theta_base": "agnostic",
-               "theta_maml": "agnostic", "theta_aware": "aware"}
-"""The expert (``colalib.sim.experts.ROLES``) whose warm start each RL model starts from (``teachers="experts"``)."""
-ROLE_WEATHERS = {**{m: (m,) for m in MODES}, "aware": ("dynamic",), "agnostic": WEATHERS}
-"""The weathers each expert's DAgger data is recorded in: the one it is chosen in; the mode-agnostic rule, which
-every model of the meta family starts from, in all three."""
-ROLE_MODES = {**ROLE_WEATHERS, "agnostic": MODES}
-"""The weathers each warm start's temperature is chosen and its gate is run in."""
 FINE_TUNE_LR = (1e-5, 1e-6)
 """The legacy A3C option's learning rates (the paper's schedule from its second stage)."""
 
@@ -109,30 +112,20 @@ def experts(preset) -> dict[str, dict]:
     return chosen_experts(preset, model_dir(preset))[0]
 
 
-def warm_role(preset, name: str) -> str:
-    """The expert whose warm start the RL model ``name`` starts from."""
-    _check_name(name)
-    return WARM_STARTS[name] if preset.teachers == "experts" else "agnostic"
-
-
-def _check_role(role: str) -> None:
-    if role not in ROLE_WEATHERS:
-        raise ValueError(f"unknown expert role {role!r}; one of {sorted(ROLE_WEATHERS)}")
-
-
 def warm_file(role: str, kind: str = "warmstart") -> str:
     """The file stem of a role's warm start (``kind = "warmstart"``) or fitted student (``"dagger_student"``): the
     mode-agnostic one's without a suffix."""
-    _check_role(role)
+    check_role(role)
     return kind if role == "agnostic" else f"{kind}_{role}"
 
 
 def dagger_config(preset, role: str = "agnostic") -> dagger.DaggerConfig:
-    """DAgger from the ``role`` expert's teacher (``dagger.expert_teacher``) in its ``ROLE_WEATHERS``."""
-    _check_role(role)
+    """DAgger from the ``role`` expert's teacher (``dagger.expert_teacher``) in its weathers (``role_weathers``)."""
+    check_role(role)
     return dagger.DaggerConfig(episodes_per_mode=preset.dagger_episodes, steps=preset.dagger_steps,
                                rounds=preset.dagger_rounds, max_epochs=preset.dagger_max_epochs, seed=preset.seed,
-                               weathers=ROLE_WEATHERS[role], teacher=dagger.expert_teacher(experts(preset)[role]))
+                               weathers=role_weathers(preset, role),
+                               teacher=dagger.expert_teacher(experts(preset)[role]))
 
 
 def validation_seeds(preset, n: int | None = None) -> list[int]:
@@ -159,7 +152,8 @@ def rl_budget(preset, name: str) -> tuple[int, int]:
 
 def a2c_config(preset, name: str) -> a2c.A2CConfig:
     steps, snapshots = rl_budget(preset, name)
-    return a2c.A2CConfig(mode=RL_MODELS[name], max_steps=steps, n_envs=preset.a2c_envs, workers=preset.a2c_workers,
+    return a2c.A2CConfig(mode=rl_mode(preset, name), max_steps=steps, n_envs=preset.a2c_envs,
+                         workers=preset.a2c_workers,
                          gamma=GAMMA, lr_actor=LR_ACTOR, lr_critic=LR_CRITIC, kl_coef=KL_COEF,
                          teacher_coef=TEACHER_COEF, critic_input=CRITIC_INPUT,
                          kl_anneal_steps=int(KL_ANNEAL * steps), critic_warmup_steps=preset.critic_warmup_steps,
@@ -169,7 +163,7 @@ def a2c_config(preset, name: str) -> a2c.A2CConfig:
 
 def a3c_config(preset, name: str) -> a3c.A3CConfig:
     steps, _ = rl_budget(preset, name)
-    return a3c.A3CConfig(mode=RL_MODELS[name], max_steps=steps, max_episodes=preset.rl_max_episodes,
+    return a3c.A3CConfig(mode=rl_mode(preset, name), max_steps=steps, max_episodes=preset.rl_max_episodes,
                          workers=preset.a3c_workers, horizon=preset.horizon, delta_t=preset.delta_t,
                          n_npc=preset.n_npc, world=preset.world, seed=_rl_seed(preset, name),
                          lr_schedule=FINE_TUNE_LR)
@@ -223,22 +217,23 @@ def warmstart_key(preset, role: str = "agnostic") -> str:
     """The key of a role's warm start (its student's key, the candidate temperatures and their seeds), computed
     without loading or training anything."""
     return model_key(preset, warm_file(role), (dagger.__name__, sharpening.__name__), student_key(preset, role),
-                     list(preset.warm_temperatures), temperature_seeds(preset), list(ROLE_MODES[role]))
+                     list(preset.warm_temperatures), temperature_seeds(preset), list(role_modes(preset, role)))
 
 
 def train_warmstart(preset, role: str = "agnostic", progress: bool = True) -> tuple[Actor, Critic, dict]:
     """A role's warm start: its DAgger student (``train_student``) sharpened by the temperature chosen on the
-    temperature seeds in ``ROLE_MODES[role]`` (``sharpening.choose_temperature`` over ``preset.warm_temperatures``).
-    The critic in the file is an untrained one of the run's seed: each RL run fits its own critic first. Its info
-    adds ``temperature`` and ``temperature_rows`` (every candidate's validation numbers) to the student's. A current
-    warm-start file is used as it is: the student is neither loaded nor trained (``student_key``)."""
+    temperature seeds in ``role_modes(preset, role)`` (``sharpening.choose_temperature`` over
+    ``preset.warm_temperatures``). The critic in the file is an untrained one of the run's seed: each RL run fits its
+    own critic first. Its info adds ``temperature`` and ``temperature_rows`` (every candidate's validation numbers) to
+    the student's. A current warm-start file is used as it is: the student is neither loaded nor trained
+    (``student_key``)."""
     seeds, key = temperature_seeds(preset), warmstart_key(preset, role)
     path = model_dir(preset) / f"{warm_file(role)}.pt"
     if load(path, key) is None:
         student, sinfo = train_student(preset, role, progress)
         t0 = time.perf_counter()
         temperature, rows = sharpening.choose_temperature(preset, student, preset.warm_temperatures, seeds,
-                                                          modes=ROLE_MODES[role], progress=progress)
+                                                          modes=role_modes(preset, role), progress=progress)
         torch.manual_seed(preset.seed)
         info = {**sinfo, "key": key, "student_key": sinfo["key"], "temperature": temperature,
                 "temperature_rows": rows, "temperature_seeds": seeds,
@@ -247,17 +242,11 @@ def train_warmstart(preset, role: str = "agnostic", progress: bool = True) -> tu
     return load_actor_critic(preset, warm_file(role))
 
 
-def model_modes(name: str) -> tuple[str, ...]:
-    """The weathers a model is chosen (and gated) in: its own mode; both of Z for theta_meta; dynamic for the
-    base policy and for unadapted theta_MAML."""
-    return {"meta": MODES, "maml": ("dynamic",)}.get(RL_MODELS[name], (RL_MODELS[name],))
-
-
 def choose_snapshot(preset, name: str, snapshots: list[dict], n_jobs: int = 2,
                     progress: bool = True) -> tuple[int, list[dict]]:
-    """The snapshot with the best mean return over ``model_modes(name)`` on the validation seeds (sampled actions,
-    as evaluation acts; episodes in lockstep, ``colalib.learn.lockstep``). Returns (its index, one row per snapshot
-    and mode: steps, mean return, crash rate)."""
+    """The snapshot with the best mean return over ``model_modes(preset, name)`` on the validation seeds (sampled
+    actions, as evaluation acts; episodes in lockstep, ``colalib.learn.lockstep``). Returns (its index, one row per
+    snapshot and mode: steps, mean return, crash rate)."""
     from colalib.learn.lockstep import evaluate_policy
 
     seeds, rows, score = validation_seeds(preset), [], []
@@ -265,7 +254,7 @@ def choose_snapshot(preset, name: str, snapshots: list[dict], n_jobs: int = 2,
         actor = Actor()
         actor.load_state_dict(snap["actor"])
         per_mode = []
-        for mode in model_modes(name):
+        for mode in model_modes(preset, name):
             df = evaluate_policy(preset, mode, actor.eval(), seeds, n_jobs=n_jobs, progress=progress,
                                  desc=f"validate {name} {i + 1}/{len(snapshots)} {mode}")
             per_mode.append(float(df["reward"].mean()))
@@ -288,14 +277,9 @@ def model_file(name: str, objective: str = "aligned") -> str:
     return name if objective == "aligned" else f"{name}_{objective}"
 
 
-def _check_name(name: str) -> None:
-    if name not in RL_MODELS:
-        raise ValueError(f"unknown RL model {name!r}; one of {sorted(RL_MODELS)}")
-
-
 def _rl_plan(preset, name: str, objective: str, init_key: str):
     """(config, cache key, file stem) of one RL model."""
-    _check_name(name)
+    check_name(name)
     if objective != "aligned" and preset.trainer != "a2c":
         raise ValueError(f"the objective ablation ({objective!r}) needs trainer 'a2c', the preset has "
                          f"{preset.trainer!r}")
@@ -358,10 +342,12 @@ def train_models(preset, runs: list[tuple[str, str]], init: tuple[Actor, Critic,
     from colalib.pipeline.parallel import default_backend, run_jobs
 
     for name, _ in runs:
-        _check_name(name)
+        check_name(name)
     backend = backend or default_backend()
+    chosen = experts(preset) if init is None and preset.teachers == "experts" else None
+
     def role(name):
-        return None if init is not None else warm_role(preset, name)
+        return None if init is not None else warm_role(preset, name, chosen)
 
     plans = {}  # file stem -> (name, objective, cache key)
     for name, obj in runs:

@@ -170,6 +170,10 @@ class Preset:
     """Where the RL models start (``colalib.learn.models.WARM_STARTS``): ``experts`` (each specialist from its mode's
     expert, the mode-aware policy from the mode-aware expert, the meta family from the best mode-agnostic rule) or
     ``one`` (every model from the mode-agnostic rule's warm start, as the runs before 2026-12-24)."""
+    specialist_weathers: str = "regions"
+    """Where theta_c and theta_r are distilled and trained (``colalib.learn.roles``): ``regions`` (each in its mode's
+    region, ``colalib.sim.weather.REGIONS``: half the episodes in the mode, half in the weathers W(t) visits under its
+    label; a deviation, measured there) or ``stationary`` (the paper's: in z_c and z_r only)."""
     world: str = "premise"
     """The world's setting (``WORLDS``): traffic speeds and the wet road's grip (every stage's env)."""
     expert_val_episodes: int = 10
@@ -185,6 +189,9 @@ class Preset:
             raise ValueError(f"preset {self.name!r}: unknown world {self.world!r}; use one of {sorted(WORLDS)}")
         if self.teachers not in ("experts", "one"):
             raise ValueError(f"preset {self.name!r}: unknown teachers {self.teachers!r}; use 'experts' or 'one'")
+        if self.specialist_weathers not in ("regions", "stationary"):
+            raise ValueError(f"preset {self.name!r}: unknown specialist_weathers {self.specialist_weathers!r}; use "
+                             "'regions' or 'stationary' (the paper's)")
         if self.trainer not in ("a2c", "a3c"):
             raise ValueError(f"preset {self.name!r}: unknown trainer {self.trainer!r}; use 'a2c' or 'a3c'")
         if not self.warm_temperatures or not all(t > 0 for t in self.warm_temperatures):

@@ -76,7 +76,7 @@ def _stage00(p) -> list[tuple]:
 def _roles(p) -> list[str]:
     from colalib.learn import models
 
-    return list(dict.fromkeys(models.warm_role(p, n) for n in models.RL_MODELS))
+    return list(dict.fromkeys(models.warm_role(p, n) for n in models.RL_MODELS))  # an upper bound (``warm_role``)
 
 
 def _stage01(p, ablation: bool) -> list[tuple]:
@@ -86,7 +86,7 @@ def _stage01(p, ablation: bool) -> list[tuple]:
 
     H, out, calls = p.horizon, [], 0
     for role in _roles(p):
-        weathers, modes = len(models.ROLE_WEATHERS[role]), len(models.ROLE_MODES[role])
+        weathers, modes = len(models.role_weathers(p, role)), len(models.role_modes(p, role))
         per_round, rounds = p.dagger_episodes * weathers * p.dagger_steps, p.dagger_rounds + 1
         out.append((f"DAgger {role}: recorded states", "dagger_state", float(rounds * per_round)))
         held_out = dagger.DaggerConfig.val_fraction  # round k fits the first k + 1 rounds' states less these
@@ -108,8 +108,8 @@ def _stage01(p, ablation: bool) -> list[tuple]:
         label = name if objective == "aligned" else f"{name} ({objective})"
         out.append((f"RL {label}", unit, float(steps)))  # the critic's warm-up steps are among them
         out.append((f"snapshot choice {label}", "camera_step",
-                    _steps(snapshots * p.val_episodes * len(models.model_modes(name)), H)))
-        calls += snapshots * len(models.model_modes(name))
+                    _steps(snapshots * p.val_episodes * len(models.model_modes(p, name)), H)))
+        calls += snapshots * len(models.model_modes(p, name))
     n_cells = 7 * 2 + 9
     out.append(("evaluation cells", "camera_step", _steps(n_cells * p.eval_episodes, H)))
     if ablation:

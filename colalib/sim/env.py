@@ -70,7 +70,7 @@ from colalib.sim.reward import f_cp, f_dts, f_smr
 from colalib.sim.road import LoopRoad
 from colalib.sim.track import LANE_WIDTH, N_LANES, TRAVEL_LANE, Track, get_track
 from colalib.sim.vehicles import MU_DRY, EgoVehicle, TrafficVehicle
-from colalib.sim.weather import WEATHERS
+from colalib.sim.weather import REGIONS, WEATHERS
 
 DT = 0.05
 """Seconds per step (20 Hz, the paper's frame interval)."""
@@ -104,7 +104,8 @@ class DynamicWeatherDriving(gym.Env):
     ):
         """
         Args:
-            mode: "cloudy" (CARLA CloudyNoon), "rainy" (MidRainyNoon), "dynamic" (the paper's W(t)) or a
+            mode: "cloudy" (CARLA CloudyNoon), "rainy" (MidRainyNoon), "dynamic" (the paper's W(t)), a mode's
+                region ("cloudy_region", "rainy_region": a stationary z per episode, ``weather.region_z``) or a
                 fixed z = [clouds, rain, puddles].
             horizon: H, steps per episode (paper: 1200).
             delta_t: weather update interval dT in seconds (dynamic mode).
@@ -117,8 +118,8 @@ class DynamicWeatherDriving(gym.Env):
         """
         super().__init__()
         if isinstance(mode, str):
-            if mode not in WEATHERS:
-                raise ValueError(f"unknown weather mode {mode!r}; use one of {WEATHERS} or a z = "
+            if mode not in WEATHERS and mode not in REGIONS:
+                raise ValueError(f"unknown weather mode {mode!r}; use one of {WEATHERS + tuple(REGIONS)} or a z = "
                                  "[clouds, rain, puddles]")
             self.mode = mode
             self.fixed_z = {"cloudy": weather.Z_CLOUDY, "rainy": weather.Z_RAINY}.get(mode)
@@ -172,6 +173,8 @@ class DynamicWeatherDriving(gym.Env):
         options = options or {}
         rng = self.np_random
         self.w0 = float(options["w0"]) if "w0" in options else weather.sample_w0(rng)
+        if self.mode in REGIONS:  # this episode's stationary z of the region
+            self.fixed_z = weather.region_z(self.mode, rng)
         # z_t for the whole episode at once (the same numbers as one t at a time: elementwise IEEE operations).
         self._z_table = (None if self.fixed_z is not None else
                          weather.mode_at(np.arange(self.horizon + 2) * DT, self.w0, self.delta_t))

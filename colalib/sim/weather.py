@@ -41,10 +41,19 @@ MODES = ("cloudy", "rainy")
 """Z_hat = {z_c, z_r}, the modes the policies are trained in and the belief ranges over (index 0 = z_c, 1 = z_r,
 as ``label``). Defined once: D_z, the belief, Algorithm 1 and the figures read it."""
 WEATHERS = (*MODES, "dynamic")
-"""The env's ``mode`` choices: one stationary mode, or z(t) following W(t)."""
+"""The env's ``mode`` choices: one stationary mode, or z(t) following W(t) (and the ``REGIONS``)."""
+REGIONS = {"cloudy_region": 0, "rainy_region": 1}
+"""A mode's region (beyond the paper), an env ``mode`` with its label: per episode a stationary z, with probability
+``REGION_MODE_SHARE`` the mode itself, else drawn from the weathers W(t) visits under the mode's label
+(``region_z``). The specialists' training weather (``colalib.learn.roles``): trained on z_c and z_r alone, they met
+under W(t) weathers of their label they had never seen (``tools/mode_region_probe.py``)."""
+REGION_MODE_SHARE = 0.5
+"""Share of a region's episodes in the mode's own stationary z."""
 
 W0_RANGE = (-150.0, 100.0)
 """W(0) is drawn uniformly from this interval (paper)."""
+W_MAX = 25.0 / 12.0 * 125.0 - 150.0
+"""The largest W(t) of the schedule (k >= 1): 110.4."""
 Z_MAX = np.array([90.0, 80.0, 75.0])
 """Upper clips of clouds, rain and puddles."""
 
@@ -92,6 +101,22 @@ def mode_at(t, w0: float, delta_t: float) -> np.ndarray:
     return np.stack(
         [np.clip(w + 40.0, 0.0, 90.0), np.clip(w, 0.0, 80.0), np.clip(w + d, 0.0, 75.0)], axis=-1
     )
+
+
+def region_z(region: str, rng: np.random.Generator) -> np.ndarray:
+    """One episode's z of a mode's region (``REGIONS``): the mode's z with probability ``REGION_MODE_SHARE``, else
+    z(W, d) of the schedule with W ~ U[-150, W_MAX] (W(t) sweeps that range at a constant rate) and d = -10 or 90
+    with equal odds (W rises half the time), redrawn until its label is the region's."""
+    if region not in REGIONS:
+        raise ValueError(f"unknown region {region!r}; use one of {tuple(REGIONS)}")
+    want = REGIONS[region]
+    if rng.random() < REGION_MODE_SHARE:
+        return (Z_RAINY if want else Z_CLOUDY).copy()
+    while True:
+        w, d = rng.uniform(W0_RANGE[0], W_MAX), (-10.0, 90.0)[int(rng.integers(2))]
+        z = np.array([np.clip(w + 40.0, 0.0, 90.0), np.clip(w, 0.0, 80.0), np.clip(w + d, 0.0, 75.0)])
+        if label(z) == want:
+            return z
 
 
 def label(z) -> np.ndarray | int:
