@@ -140,8 +140,10 @@ display(Markdown(
 # Privileged scripted drivers only (`colalib.sim.experts`): for each weather the best setting of one small family
 # (target speed x curve limit) on validation seeds, the mode-aware expert whose curve limit follows the road's true
 # grip mu(z(t)), and the best single rule for every weather (mode-agnostic). Then each of them drives in each weather
-# on the same premise seeds. The bars are the world issue's: the cloudy expert crashes in rain, the rain expert is
-# slow in cloudy weather, the mode-aware expert beats the best single rule in dynamic weather.
+# on the same premise seeds, and in dynamic weather the switch of the cloudy and the rain expert by the true label.
+# The bars are the world issue's: the cloudy expert crashes in rain, the rain expert is slow in cloudy weather, the
+# mode-aware expert beats the best single rule in dynamic weather; and the switch by the paper's label beats it too
+# (the label is worth knowing, so the specialists' switch of stage 01 has something to gain).
 
 # %%
 # %%compute

@@ -137,9 +137,9 @@ def test_the_experts_are_chosen_on_validation_seeds_only(monkeypatch):
     preset = get_preset("default")
     seen = []
 
-    def fake_drive(preset, weather, setting, seeds, n_jobs, progress):
+    def fake_drive(preset, weather, agent, seeds, n_jobs, progress, name):
         seen.extend(seeds)
-        return pd.DataFrame({"seed": seeds, "reward": setting["target_speed"] + 0.0 * np.arange(len(seeds)),
+        return pd.DataFrame({"seed": seeds, "reward": agent.target_speed + 0.0 * np.arange(len(seeds)),
                              "collided": False, "mean_speed": 1.0})
 
     monkeypatch.setattr(experts, "_drive", fake_drive)
@@ -164,8 +164,12 @@ def test_premise_bars_by_hand():
              ("rainy", "cloudy"): [(140.0, False, 1.1), (168.0, False, 1.1)],
              ("rainy", "rainy"): [(150.0, False, 1.1), (150.0, False, 1.1)],
              ("aware", "dynamic"): [(180.0, False, 1.2), (190.0, False, 1.2)],
-             ("agnostic", "dynamic"): [(150.0, False, 1.1), (160.0, False, 1.1)]}
+             ("agnostic", "dynamic"): [(150.0, False, 1.1), (160.0, False, 1.1)],
+             ("switch", "dynamic"): [(170.0, False, 1.2), (172.0, False, 1.2)]}
     bars = premise.premise_bars(_episodes(cells)).set_index("comparison")
+    label = bars.loc["switch of the cloudy and rain experts by the true label - mode-agnostic expert, dynamic: return "
+                     "(paired)"]
+    assert (label["value"], label["ci_lo"], label["ci_hi"]) == (16.0, 12.0, 20.0) and label["met"]
     assert bars.loc["cloudy expert in rain: crash rate", "value"] == 0.5
     assert bars.loc["cloudy expert in rain: crash rate", "met"]
     assert bars.loc["rain expert in cloudy: return / cloudy expert's (paired)", "value"] == pytest.approx(154 / 210)

@@ -84,10 +84,11 @@ def fig_premise(table):
     width = 0.8 / len(experts)
     for ax, col, label in ((axes[0], "return", "mean return"), (axes[1], "speed", "mean speed V")):
         for j, role in enumerate(experts):
-            rows = table[table["expert"] == role].set_index("weather").loc[weathers]
+            rows = table[table["expert"] == role].set_index("weather").reindex(weathers)  # the switch: dynamic only
             x = np.arange(len(weathers)) + (j - (len(experts) - 1) / 2) * width
             err = np.vstack([rows[col] - rows[f"{col}_ci_lo"], rows[f"{col}_ci_hi"] - rows[col]])
-            ax.bar(x, rows[col], width, yerr=err, capsize=2, label=f"{role} expert")
+            ax.bar(x, rows[col], width, yerr=err, capsize=2, label=f"{role} expert" if role != "switch" else
+                   "switch of the cloudy / rain experts by label")
         ax.axhline(0, color="k", lw=0.5)
         ax.set_xticks(np.arange(len(weathers)), weathers)
         ax.set_ylabel(f"{label} (95 % CI)")

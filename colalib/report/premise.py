@@ -30,7 +30,9 @@ def _cell(episodes: pd.DataFrame, role: str, weather: str, col: str) -> np.ndarr
 
 def premise_bars(episodes: pd.DataFrame) -> pd.DataFrame:
     """The world issue's bars on the premise episodes: each comparison, its value with the 95 % CI (paired over the
-    seeds where two cells are compared), the bar, and whether it is met."""
+    seeds where two cells are compared), the bar, and whether it is met. The switch's bar asks that the mode label
+    itself is worth knowing (issue 56's headroom needs it: the switch arm of the specialists can only gain what the
+    switch of their experts gains)."""
     def summary(x):
         s = stats.summarize(x)
         return s["mean"], s["ci_lo"], s["ci_hi"]
@@ -50,7 +52,10 @@ def premise_bars(episodes: pd.DataFrame) -> pd.DataFrame:
              ">= 1.15", lambda v, lo, hi: v >= 1.15),
             ("mode-aware - mode-agnostic expert, dynamic: return (paired)", summary(ret("aware", "dynamic")
                                                                                     - ret("agnostic", "dynamic")),
-             "CI above 0", lambda v, lo, hi: lo > 0)]
+             "CI above 0", lambda v, lo, hi: lo > 0),
+            ("switch of the cloudy and rain experts by the true label - mode-agnostic expert, dynamic: return "
+             "(paired)", summary(ret("switch", "dynamic") - ret("agnostic", "dynamic")), "CI above 0",
+             lambda v, lo, hi: lo > 0)]
     for role, weather in (("cloudy", "cloudy"), ("rainy", "rainy"), ("aware", "dynamic")):
         rows.append((f"{role} expert in its own weather ({weather}): crash rate", summary(crash(role, weather)),
                      "<= 0.05", lambda v, lo, hi: v <= 0.05))

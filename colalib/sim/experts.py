@@ -76,9 +76,9 @@ def premise_seeds(preset, n: int) -> list[int]:
     return spawn_seeds(preset.seed, n, PREMISE_SEED_STREAM)
 
 
-def _drive(preset, weather: str, setting: dict, seeds, n_jobs: int, progress: bool) -> pd.DataFrame:
-    episodes, _ = evaluate(preset, weather, driver(setting), seeds, n_jobs=n_jobs, observe=False, progress=progress,
-                           desc=f"{setting['name']} {weather}")
+def _drive(preset, weather: str, agent, seeds, n_jobs: int, progress: bool, name: str) -> pd.DataFrame:
+    episodes, _ = evaluate(preset, weather, agent, seeds, n_jobs=n_jobs, observe=False, progress=progress,
+                           desc=f"{name} {weather}")
     return episodes
 
 
@@ -90,7 +90,7 @@ def choose_experts(preset, n_jobs: int = 2, progress: bool = True) -> tuple[dict
         settings = family(role, preset.world)
         scores = []
         for setting in settings:
-            ep = _drive(preset, weather, setting, seeds, n_jobs, progress)
+            ep = _drive(preset, weather, driver(setting), seeds, n_jobs, progress, setting["name"])
             scores.append(float(ep["reward"].mean()))
             rows.append({"role": role, "weather": weather, "setting": setting["name"], "episodes": len(ep),
                          "mean_return": scores[-1], "crash_rate": float(ep["collided"].mean()),
@@ -134,8 +134,14 @@ def chosen_experts(preset, cache_dir, n_jobs: int = 2, progress: bool = True) ->
 
 def premise(preset, experts: dict[str, dict], seeds: list[int], n_jobs: int = 2,
             progress: bool = True) -> pd.DataFrame:
-    """Every expert in every weather on the same ``seeds`` (stage 00: ``premise_seeds``): one row per (expert,
-    weather, episode)."""
-    parts = [_drive(preset, weather, setting, seeds, n_jobs, progress).assign(expert=role, weather=weather)
-             for role, setting in experts.items() for weather in WEATHERS]
+    """Every expert in every weather on the same ``seeds`` (stage 00: ``premise_seeds``), and in dynamic weather the
+    ``switch`` of the cloudy and the rain expert by the true label (``colalib.sim.switch.LabelSwitch``: what perfect
+    knowledge of the paper's mode label buys privileged drivers): one row per (expert, weather, episode)."""
+    from colalib.sim.switch import LabelSwitch
+
+    parts = [_drive(preset, weather, driver(setting), seeds, n_jobs, progress, setting["name"]).assign(
+        expert=role, weather=weather) for role, setting in experts.items() for weather in WEATHERS]
+    switch = LabelSwitch(driver(experts["cloudy"]), driver(experts["rainy"]))
+    parts.append(_drive(preset, "dynamic", switch, seeds, n_jobs, progress, "switch by label").assign(
+        expert="switch", weather="dynamic"))
     return pd.concat(parts, ignore_index=True)
