@@ -281,3 +281,11 @@ def test_the_experts_choice_is_computed_once_and_recomputed_when_its_inputs_chan
     assert calls == [1]
     experts.chosen_experts(dataclasses.replace(SMOKE, expert_val_episodes=2), tmp_path)
     assert calls == [1, 2]
+
+
+def test_the_headroom_probe_refuses_to_start_or_reuse_a_model_it_does_not_probe(tool):
+    probe = tool("headroom_probe")
+    with pytest.raises(SystemExit, match=r"not probed: \['theta_meta'\]"):
+        probe.main(["--preset", "smoke", "--models", "theta_c", "--reuse", "theta_meta"])
+    with pytest.raises(SystemExit, match=r"not probed: \['theta_r'\]"):
+        probe.main(["--preset", "smoke", "--models", "theta_c", "--start", "theta_r=warmstart"])

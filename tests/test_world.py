@@ -244,3 +244,20 @@ def test_a_region_env_holds_one_weather_of_its_label_per_episode(region):
     np.testing.assert_array_equal(env.z_at(0), z4)  # a function of the seed
     with pytest.raises(ValueError, match="rainy_region"):
         DynamicWeatherDriving(mode="rain_region")
+
+
+def test_the_mode_region_probe_goes_on_from_its_own_file_only(tool, tmp_path):
+    import argparse
+    import json
+
+    probe = tool("mode_region_probe")
+    preset = get_preset("smoke")
+    args = argparse.Namespace(seeds=4, learned=["theta_c"])
+    path = tmp_path / "mode_region_smoke.json"
+    assert probe.resumed(path, preset, args) == ([], {})
+    kept = {"cells": [{"policy": "theta_c", "z": [0.0, 0.0, 0.0]}], "crashes": {"switch": []},
+            "provenance": {"params": {"preset": "smoke", "seeds": 4, "learned": ["theta_c"]}}}
+    path.write_text(json.dumps(kept))
+    assert probe.resumed(path, preset, args) == (kept["cells"], kept["crashes"])
+    with pytest.raises(SystemExit, match="holds another probe"):
+        probe.resumed(path, preset, argparse.Namespace(seeds=30, learned=["theta_c"]))

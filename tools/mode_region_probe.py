@@ -17,12 +17,14 @@ with ``--switch`` also the learned switch arm (theta_c / theta_r by label) with,
 crash, its label and its distance from its own mode, and the steps since the last label change.
 
 Writes ``results/probes/mode_region_<preset>.json`` (per cell the mean return, crash rate and speed; the crash
-records; provenance).
+records; provenance) after each weather; a probe run again with the same preset, seeds and models goes on from it
+(``resumed``), so a stopped probe keeps what it measured.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -77,6 +79,18 @@ def crash_records(steps) -> list[dict]:
     return rows
 
 
+def resumed(path: Path, preset, args) -> tuple[list[dict], dict]:
+    """The cells and crash records of an earlier run of the same probe (preset, seeds and learned models) at
+    ``path``, which this run goes on from; empty when there is none."""
+    if not path.exists():
+        return [], {}
+    kept = json.loads(path.read_text())
+    same = {k: kept["provenance"]["params"].get(k) for k in ("preset", "seeds", "learned")}
+    if same != {"preset": preset.name, "seeds": args.seeds, "learned": list(args.learned)}:
+        raise SystemExit(f"{path} holds another probe ({same}); pass another --out or remove it")
+    return kept["cells"], kept["crashes"]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="default")
@@ -106,7 +120,12 @@ def main(argv=None) -> int:
     seeds = probe_seeds(preset, args.seeds)
     experts = models.experts(preset)
     learned = {n: models.load_actor_critic(preset, n)[0] for n in args.learned}
-    cells, crashes = [], {}
+    path = args.out / f"mode_region_{preset.name}.json"
+    cells, crashes = resumed(path, preset, args)
+    done = {(c["policy"], json.dumps(c["z"])) for c in cells}
+
+    def todo(name, row) -> bool:
+        return (name, json.dumps(row["z"])) not in done
 
     def record(name, weather_row, df):
         cells.append({"policy": name, **weather_row, "episodes": len(df), "mean_return": float(df["reward"].mean()),
@@ -117,11 +136,13 @@ def main(argv=None) -> int:
     switch = LabelSwitch(driver(experts["cloudy"]), driver(experts["rainy"]))
     for name, agent in (("expert_switch", switch), ("expert_aware", driver(experts["aware"])),
                         ("expert_agnostic", driver(experts["agnostic"]))):
+        if not todo(name, dynamic):
+            continue
         eps, steps = evaluate(preset, "dynamic", agent, seeds, n_jobs=args.jobs, observe=False, keep_steps=True,
                               desc=name)
         record(name, dynamic, eps)
         crashes[name] = crash_records(steps)
-    if args.switch:
+    if args.switch and todo("switch", dynamic):
         agent = SwitchAgent(learned["theta_c"], learned["theta_r"])
         eps, steps = evaluate(preset, "dynamic", agent, seeds, n_jobs=args.jobs, keep_steps=True, desc="switch")
         record("switch", dynamic, eps)
@@ -129,15 +150,17 @@ def main(argv=None) -> int:
     for row in grid():
         z = tuple(float(v) for v in row["z"])  # hashable: the workers cache their env by (preset, mode, ...)
         for role in ("cloudy", "rainy"):
-            record(f"expert_{role}", row, evaluate(preset, z, driver(experts[role]), seeds, n_jobs=args.jobs,
-                                                   observe=False, desc=f"expert_{role} {row['z']}")[0])
+            if todo(f"expert_{role}", row):
+                record(f"expert_{role}", row, evaluate(preset, z, driver(experts[role]), seeds, n_jobs=args.jobs,
+                                                       observe=False, desc=f"expert_{role} {row['z']}")[0])
         for name, actor in learned.items():
-            record(name, row, evaluate_policy(preset, z, actor, seeds, n_jobs=args.jobs, desc=f"{name} {row['z']}"))
+            if todo(name, row):
+                record(name, row, evaluate_policy(preset, z, actor, seeds, n_jobs=args.jobs, desc=f"{name} {row['z']}"))
         out = {"experts": experts, "cells": cells, "crashes": crashes, "probe_seeds": seeds}
         params = {**vars(args), "out": str(args.out)}
         args.out.mkdir(parents=True, exist_ok=True)
-        results.write_json(args.out / f"mode_region_{preset.name}.json",
-                           {**out, "provenance": results.provenance(preset, params, seeds, time.perf_counter() - t0)})
+        results.write_json(path, {**out, "provenance": results.provenance(preset, params, seeds,
+                                                                          time.perf_counter() - t0)})
     print(pd.DataFrame(cells).drop(columns=["d"]).round(3).to_string(index=False))
     return 0
 
