@@ -56,7 +56,8 @@ def test_teacher_ce_probe_trains_chooses_and_compares_on_the_probe_seeds_and_res
     assert mod.main(args) == 0
     out = json.loads((tmp_path / "teacher_ce_smoke_theta_c_0.5.json").read_text())
     preset = get_preset("smoke")
-    assert len(out["validation"]) == preset.snapshots and {r["mode"] for r in out["validation"]} == {"cloudy"}
+    # its snapshots are chosen as stage 01 chooses theta_c's: in its training weather, the cloudy mode's region
+    assert len(out["validation"]) == preset.snapshots and {r["mode"] for r in out["validation"]} == {"cloudy_region"}
     assert out["probe_seeds"] == tool("temperature_probe").probe_seeds(preset, 2) and out["driver_mps"] == 14.0
     assert set(out["policies"]) == {"probe", "shipped", "driver"}
     pol = out["policies"]

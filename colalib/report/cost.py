@@ -67,9 +67,10 @@ def _stage00(p) -> list[tuple]:
     out.append(("mode check (fast, slow drivers)", "script_step", _steps(2 * 2 * p.check_episodes, p.check_horizon)))
     n_val = sum(len(family(role, p.world)) for role in ROLES)
     out.append(("experts' choice", "script_step", _steps(n_val * p.expert_val_episodes, H)))
-    out.append(("premise table", "script_step", _steps(len(ROLES) * 3 * p.premise_episodes, H)))
+    # every expert in every weather, and the experts' switch by label in dynamic weather
+    out.append(("premise table", "script_step", _steps((len(ROLES) * 3 + 1) * p.premise_episodes, H)))
     out.append(("figure episode", "camera_step", float(H)))
-    out.append(("calls", "call", float(n_val + len(ROLES) * 3 + 4)))
+    out.append(("calls", "call", float(n_val + len(ROLES) * 3 + 5)))
     return out
 
 
