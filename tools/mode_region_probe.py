@@ -91,12 +91,23 @@ def resumed(path: Path, preset, args) -> tuple[list[dict], dict]:
     return kept["cells"], kept["crashes"]
 
 
+def write(path: Path, preset, args, out: dict, t0: float) -> None:
+    from colalib.pipeline import results
+
+    params = {**vars(args), "out": str(args.out)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    results.write_json(path, {**out, "provenance": results.provenance(preset, params, out["probe_seeds"],
+                                                                      time.perf_counter() - t0)})
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="default")
     p.add_argument("--seeds", type=int, default=30)
     p.add_argument("--learned", nargs="*", default=[])
     p.add_argument("--switch", action="store_true", help="also the learned switch arm (theta_c / theta_r by label)")
+    p.add_argument("--grid", action=argparse.BooleanOptionalAction, default=True,
+                   help="the stationary weathers of W(t)'s path (--no-grid: dynamic weather only)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", type=Path, default=ROOT / "results" / "probes")
     args = p.parse_args(argv)
@@ -109,7 +120,6 @@ def main(argv=None) -> int:
     from colalib.adapt.baselines import SwitchAgent
     from colalib.learn import models
     from colalib.learn.lockstep import evaluate_policy
-    from colalib.pipeline import results
     from colalib.pipeline.config import get_preset
     from colalib.sim.experts import driver
     from colalib.sim.rollout import evaluate
@@ -147,7 +157,7 @@ def main(argv=None) -> int:
         eps, steps = evaluate(preset, "dynamic", agent, seeds, n_jobs=args.jobs, keep_steps=True, desc="switch")
         record("switch", dynamic, eps)
         crashes["switch"] = crash_records(steps)
-    for row in grid():
+    for row in grid() if args.grid else []:
         z = tuple(float(v) for v in row["z"])  # hashable: the workers cache their env by (preset, mode, ...)
         for role in ("cloudy", "rainy"):
             if todo(f"expert_{role}", row):
@@ -156,11 +166,8 @@ def main(argv=None) -> int:
         for name, actor in learned.items():
             if todo(name, row):
                 record(name, row, evaluate_policy(preset, z, actor, seeds, n_jobs=args.jobs, desc=f"{name} {row['z']}"))
-        out = {"experts": experts, "cells": cells, "crashes": crashes, "probe_seeds": seeds}
-        params = {**vars(args), "out": str(args.out)}
-        args.out.mkdir(parents=True, exist_ok=True)
-        results.write_json(path, {**out, "provenance": results.provenance(preset, params, seeds,
-                                                                          time.perf_counter() - t0)})
+        write(path, preset, args, {"experts": experts, "cells": cells, "crashes": crashes, "probe_seeds": seeds}, t0)
+    write(path, preset, args, {"experts": experts, "cells": cells, "crashes": crashes, "probe_seeds": seeds}, t0)
     print(pd.DataFrame(cells).drop(columns=["d"]).round(3).to_string(index=False))
     return 0
 
