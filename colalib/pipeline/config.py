@@ -25,10 +25,13 @@ class World:
     """The IDM cars' start and target speeds are each drawn from U(lo, hi) m/s; no car changes lanes."""
     mu_wet: float = 0.45
     """Tyre grip (a share of g) on a fully wet road, for cornering and braking (1.0 on a dry road)."""
+    wetness: str = "rain"
+    """How the road's wetness follows the weather z (``colalib.sim.weather.wetness``'s ``model``)."""
 
 
 WORLDS: dict[str, World] = {
     "premise": World(traffic_mps=(12.0, 18.0)),
+    "label_grip": World(traffic_mps=(12.0, 18.0), wetness="mode"),
     "capped": World(traffic_mps=(6.0, 10.0)),
 }
 """``premise``: the world calibrated to the paper's premise with privileged scripted drivers (``colalib.sim.env``'s

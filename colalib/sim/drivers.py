@@ -84,7 +84,7 @@ def privileged_state(env) -> np.ndarray:
     h = float(env.horizon)
     return np.array([v / 10.0, min(gap, SENSING_M) / SENSING_M if seen else 1.0, vf / 10.0, float(seen),
                      (v - vf) / 10.0 if seen else 0.0, margin, lat / LANE_WIDTH, heading_err, 10.0 * curvature,
-                     weather.wetness(z * weather.Z_MAX), *z, env.t / h, env.n_out / h, env.n_slow / h,
+                     env.wetness(), *z, env.t / h, env.n_out / h, env.n_slow / h,
                      float(ego.sliding)], dtype=np.float32)
 
 

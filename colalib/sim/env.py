@@ -139,6 +139,7 @@ class DynamicWeatherDriving(gym.Env):
             raise ValueError(f"unknown world {world!r}; use one of {sorted(WORLDS)} (colalib.pipeline.config.WORLDS)")
         self.world, self.observe = world, bool(observe)
         self.traffic_mps, self.mu_wet = WORLDS[world].traffic_mps, WORLDS[world].mu_wet
+        self.wetness_model = WORLDS[world].wetness
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.horizon, self.delta_t, self.n_npc = int(horizon), float(delta_t), int(n_npc)
@@ -162,10 +163,14 @@ class DynamicWeatherDriving(gym.Env):
             return table[t].copy()
         return weather.mode_at(t * DT, self.w0, self.delta_t)
 
+    def wetness(self, t: int | None = None) -> float:
+        """The road's wetness at step ``t`` (default: now): ``weather.wetness(z(t))`` by the world's model."""
+        return weather.wetness(self.z_at(self.t if t is None else t), self.wetness_model)
+
     def grip(self, t: int | None = None) -> float:
         """The road's true tyre grip mu(z(t)) at step ``t`` (default: now), a share of g: ``MU_DRY - (MU_DRY -
         mu_wet) * wetness(z(t))``. It limits the next step's cornering and braking; privileged drivers may read it."""
-        return MU_DRY - (MU_DRY - self.mu_wet) * weather.wetness(self.z_at(self.t if t is None else t))
+        return MU_DRY - (MU_DRY - self.mu_wet) * self.wetness(t)
 
     # -- gymnasium API -------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -147,10 +147,36 @@ def intensities(z) -> tuple[float, float, float]:
     )
 
 
-def wetness(z) -> float:
-    """Road wetness in [0, 1] (drives the grip model of the env): 1 at Z_RAINY, 0 when dry."""
-    _, r, p = (float(v) for v in np.asarray(z, dtype=np.float64))
-    return float(np.clip(0.6 * r / 30.0 + 0.4 * p / 50.0, 0.0, 1.0))
+def mode_coordinate(z) -> np.ndarray | float:
+    """Where z lies along the segment from z_c (0) to z_r (1): its projection ``(z - z_c) . (z_r - z_c) / |z_r -
+    z_c|^2`` (``(30 rain + 50 puddles) / 3400``; the modes share their clouds). ``label`` is 1 exactly where it
+    exceeds 1/2: the label boundary is the plane half way between the modes. z: (..., 3)."""
+    z = np.asarray(z, dtype=np.float64)
+    if z.shape[-1] != 3:
+        raise ValueError(f"z must end in 3 entries [clouds, rain, puddles], got shape {z.shape}")
+    axis = Z_RAINY - Z_CLOUDY
+    out = (z - Z_CLOUDY) @ axis / float(axis @ axis)
+    return float(out) if out.ndim == 0 else out
+
+
+WETNESS_MODELS = ("rain", "mode")
+"""How the road's wetness follows z (``wetness``; a world's ``World.wetness``)."""
+
+
+def wetness(z, model: str = "rain") -> float:
+    """Road wetness in [0, 1] (drives the grip model of the env): 0 at z_c, 1 at z_r and beyond, by ``model``:
+
+    - ``rain``: ``0.6 rain / 30 + 0.4 puddles / 50``, clipped (the worlds of the runs until 2026-12-24). It weighs
+      rain where the label weighs puddles, so cloudy-labelled weathers of W(t) reach wetness 0.69;
+    - ``mode``: ``2 c - 1``, clipped, with c the ``mode_coordinate``: the road is dry wherever the label is cloudy and
+      wets linearly from the label boundary to z_r, so grip follows the side of the boundary z is on.
+    """
+    if model == "rain":
+        _, r, p = (float(v) for v in np.asarray(z, dtype=np.float64))
+        return float(np.clip(0.6 * r / 30.0 + 0.4 * p / 50.0, 0.0, 1.0))
+    if model == "mode":
+        return float(np.clip(2.0 * mode_coordinate(z) - 1.0, 0.0, 1.0))
+    raise ValueError(f"unknown wetness model {model!r}; use one of {WETNESS_MODELS}")
 
 
 def visibility_m(z) -> float:
