@@ -126,6 +126,40 @@ def test_effect_strengths():
     assert weather.visibility_m(weather.Z_RAINY) < 0.2 * weather.visibility_m(weather.Z_CLOUDY)
 
 
+def test_z_of_is_the_schedules_z_elementwise():
+    """Against a hand-written loop over scalars: clouds W + 40, rain W, puddles W + d, each clipped."""
+    rng = np.random.default_rng(0)
+    w, d = rng.uniform(-160, 120, 500), rng.choice([-10.0, 90.0], 500)
+    want = np.array([[min(max(a + 40, 0), 90), min(max(a, 0), 80), min(max(a + b, 0), 75)] for a, b in zip(w, d)])
+    np.testing.assert_array_equal(weather.z_of(w, d), want)
+    assert weather.z_of(20.0, -10.0).tolist() == [60.0, 20.0, 10.0]
+
+
+def test_the_mode_coordinate_projects_on_the_segment_between_the_modes_and_splits_it_at_the_label():
+    assert weather.mode_coordinate(weather.Z_CLOUDY) == 0.0 and weather.mode_coordinate(weather.Z_RAINY) == 1.0
+    assert weather.mode_coordinate([0.0, 17.0, 0.0]) == pytest.approx(30 * 17 / 3400)  # hand: (30 r + 50 p) / 3400
+    zs = np.random.default_rng(1).uniform(0, 1, (4000, 3)) * weather.Z_MAX
+    np.testing.assert_array_equal(weather.mode_coordinate(zs) > 0.5, weather.label(zs) == 1)
+    with pytest.raises(ValueError, match="3 entries"):
+        weather.mode_coordinate([1.0, 2.0])
+
+
+def test_the_mode_wetness_is_dry_under_the_cloudy_label_and_ramps_to_one_at_z_r():
+    zs = np.random.default_rng(2).uniform(0, 1, (3000, 3)) * weather.Z_MAX
+    wet = np.array([weather.wetness(z, "mode") for z in zs])
+    c = weather.mode_coordinate(zs)
+    assert np.all(wet[weather.label(zs) == 0] == 0.0)
+    np.testing.assert_allclose(wet, np.clip(2 * c - 1, 0, 1), rtol=0, atol=1e-12)
+    mid = 0.5 * (weather.Z_CLOUDY + weather.Z_RAINY)  # on the boundary: dry; three quarters of the way: half wet
+    assert weather.wetness(mid, "mode") == pytest.approx(0.0, abs=1e-12)
+    assert weather.wetness(0.25 * weather.Z_CLOUDY + 0.75 * weather.Z_RAINY, "mode") == pytest.approx(0.5)
+    assert weather.wetness(weather.Z_RAINY, "mode") == 1.0 and weather.wetness(weather.Z_MAX, "mode") == 1.0
+    # the rain model of the earlier worlds, by hand at W(t)'s cloudy-labelled (67, 27, 17): 0.6 27/30 + 0.4 17/50
+    assert weather.wetness([67.0, 27.0, 17.0]) == pytest.approx(0.676) and weather.label([67.0, 27.0, 17.0]) == 0
+    with pytest.raises(ValueError, match="'rain', 'mode'"):
+        weather.wetness(weather.Z_RAINY, "puddles")
+
+
 def _schedule_region_mass(want: int) -> tuple[float, float]:
     """Dense reference of a region's draws off the mode: over a fine grid of W in [-150, W_MAX] and both lags,
     the share of the region's weathers that are clear (z = 0) and the mean wetness of the region's weathers."""

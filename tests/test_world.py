@@ -210,18 +210,28 @@ def test_the_label_switch_acts_as_the_driver_of_the_true_label():
         switch.act(obs)
 
 
-def test_the_mode_region_grid_holds_the_weathers_of_the_schedule(tool):
+def test_the_worlds_wetness_model_sets_the_grip_and_the_critics_wetness():
+    """At W(t)'s cloudy-labelled (67, 27, 17): the rain model's road is wet (0.676 by hand), the mode model's dry."""
+    from colalib.sim.drivers import PRIVILEGED_FEATURES, privileged_state
+
+    z = (67.0, 27.0, 17.0)
+    for name, wet in (("premise", 0.676), ("label_grip", 0.0)):
+        env = DynamicWeatherDriving(mode=z, horizon=20, n_npc=0, observe=False, world=name)
+        env.reset(seed=0)
+        assert env.wetness() == pytest.approx(wet) and weather.label(z) == 0
+        assert env.grip() == pytest.approx(MU_DRY - (MU_DRY - WORLDS[name].mu_wet) * wet)
+        assert privileged_state(env)[PRIVILEGED_FEATURES.index("wetness")] == pytest.approx(wet)
+
+
+@pytest.mark.parametrize("world", sorted(WORLDS))
+def test_the_mode_region_grid_holds_the_weathers_of_the_schedule(tool, world):
     probe = tool("mode_region_probe")
-    t = np.arange(0, 4000) * 0.25
-    for w0 in (-150.0, -60.0, 20.0, 99.0):
-        w, d = weather.W(t, w0, 1.0), weather.d_offset(t, w0, 1.0)
-        got = np.stack([probe.z_of(a, b) for a, b in zip(w, d)])
-        np.testing.assert_allclose(got, weather.mode_at(t, w0, 1.0))
-    rows = probe.grid()
+    rows = probe.grid(world)
     assert len({tuple(r["z"]) for r in rows}) == len(rows)  # each weather once
     assert {r["label"] for r in rows} == {0, 1}
     for r in rows:
-        assert r["label"] == weather.label(r["z"]) and r["wetness"] == weather.wetness(r["z"])
+        assert r["z"] == weather.z_of(r["W"], r["d"]).tolist()
+        assert r["label"] == weather.label(r["z"]) and r["wetness"] == weather.wetness(r["z"], WORLDS[world].wetness)
 
 
 @pytest.mark.parametrize("region", list(weather.REGIONS))
@@ -235,7 +245,7 @@ def test_a_region_env_holds_one_weather_of_its_label_per_episode(region):
             _, _, done, _, info = env.step(0)
         np.testing.assert_array_equal(env.z_at(env.t), z0)  # stationary within the episode
         assert info["label"] == weather.REGIONS[region] and env.grip() == pytest.approx(
-            MU_DRY - (MU_DRY - env.mu_wet) * weather.wetness(z0))
+            MU_DRY - (MU_DRY - env.mu_wet) * weather.wetness(z0, WORLDS[env.world].wetness))
         seen.add(tuple(z0))
     assert len(seen) > 2  # the weathers differ between episodes
     _, info = env.reset(seed=4)

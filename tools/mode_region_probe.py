@@ -36,29 +36,27 @@ W_GRID = (-150.0, -90.0, -70.0, -60.0, -50.0, -30.0, 0.0, 10.0, 20.0, 30.0, 40.0
 """W values of the stationary grid: the clear end, both sides of the label boundary for either lag, the rain end."""
 
 
-def z_of(w: float, d: float) -> np.ndarray:
-    """The schedule's z for a weather driver value W and puddle lag d (``colalib.sim.weather.mode_at``)."""
-    return np.array([np.clip(w + 40.0, 0.0, 90.0), np.clip(w, 0.0, 80.0), np.clip(w + d, 0.0, 75.0)])
-
-
-def grid() -> list[dict]:
-    """The distinct weathers of the grid, with label and wetness."""
+def grid(world: str) -> list[dict]:
+    """The distinct weathers of the grid, with label and wetness (the ``world``'s model)."""
+    from colalib.pipeline.config import WORLDS
     from colalib.sim import weather
 
     out, seen = [], set()
     for d in (-10.0, 90.0):
         for w in W_GRID:
-            z = z_of(w, d)
+            z = weather.z_of(w, d)
             if tuple(z) in seen:
                 continue
             seen.add(tuple(z))
             out.append({"W": w, "d": d, "z": z.tolist(), "label": int(weather.label(z)),
-                        "wetness": float(weather.wetness(z))})
+                        "wetness": float(weather.wetness(z, WORLDS[world].wetness))})
     return out
 
 
-def crash_records(steps) -> list[dict]:
-    """Per crashed episode of a ``keep_steps`` table: when, in what weather and under which label it crashed."""
+def crash_records(steps, world: str) -> list[dict]:
+    """Per crashed episode of a ``keep_steps`` table: when, in what weather (wetness by the ``world``'s model) and
+    under which label it crashed."""
+    from colalib.pipeline.config import WORLDS
     from colalib.sim import weather
 
     rows = []
@@ -73,7 +71,8 @@ def crash_records(steps) -> list[dict]:
         prev = changes[changes <= t]
         mode = weather.Z_RAINY if lab[t] else weather.Z_CLOUDY
         rows.append({"seed": int(seed), "t": t, "label": int(lab[t]), "z": z.tolist(),
-                     "wetness": float(weather.wetness(z)), "distance_to_own_mode": float(np.linalg.norm(z - mode)),
+                     "wetness": float(weather.wetness(z, WORLDS[world].wetness)),
+                     "distance_to_own_mode": float(np.linalg.norm(z - mode)),
                      "steps_since_label_change": int(t - prev[-1]) if len(prev) else None,
                      "speed": float(g["speed"].to_numpy()[t])})
     return rows
@@ -151,13 +150,13 @@ def main(argv=None) -> int:
         eps, steps = evaluate(preset, "dynamic", agent, seeds, n_jobs=args.jobs, observe=False, keep_steps=True,
                               desc=name)
         record(name, dynamic, eps)
-        crashes[name] = crash_records(steps)
+        crashes[name] = crash_records(steps, preset.world)
     if args.switch and todo("switch", dynamic):
         agent = SwitchAgent(learned["theta_c"], learned["theta_r"])
         eps, steps = evaluate(preset, "dynamic", agent, seeds, n_jobs=args.jobs, keep_steps=True, desc="switch")
         record("switch", dynamic, eps)
-        crashes["switch"] = crash_records(steps)
-    for row in grid() if args.grid else []:
+        crashes["switch"] = crash_records(steps, preset.world)
+    for row in grid(preset.world) if args.grid else []:
         z = tuple(float(v) for v in row["z"])  # hashable: the workers cache their env by (preset, mode, ...)
         for role in ("cloudy", "rainy"):
             if todo(f"expert_{role}", row):

@@ -65,12 +65,13 @@ from colalib.learn.nets import Actor, Critic, StateCritic, learn_threads, prepro
 from colalib.learn.objective import OBJECTIVES
 from colalib.learn.vecenv import EnvSpec, VecEnv
 from colalib.pipeline import results
+from colalib.pipeline.config import DEFAULT_WORLD
 from colalib.pipeline.seeding import keyed_seed
-from colalib.sim.weather import MODES, REGIONS, WEATHERS
+from colalib.sim.weather import ENV_MODES, MODES
 
 BATCHED = ("meta", "maml")
 """Modes whose envs are split evenly over the modes of Z."""
-A2C_MODES = (*WEATHERS, *REGIONS, *BATCHED)
+A2C_MODES = (*ENV_MODES, *BATCHED)
 CRITIC_INPUTS = ("camera", "privileged")
 UPDATES = ("a2c", "ppo")
 
@@ -124,7 +125,7 @@ class A2CConfig:
     horizon: int = 1200
     delta_t: float = 1.0
     n_npc: int = 6
-    world: str = "premise"
+    world: str = DEFAULT_WORLD
     """The world's setting (``colalib.pipeline.config.WORLDS``)."""
     seed: int = 0
     checkpoint_every: int = 50

@@ -26,7 +26,7 @@ from colalib.learn.actor_critic import A3CConfig, LrPlateau, SharedAdam, Worker
 from colalib.learn.meta import BATCH_MODES
 from colalib.learn.nets import Actor, Critic
 from colalib.pipeline import results
-from colalib.sim.weather import REGIONS, WEATHERS
+from colalib.sim.weather import ENV_MODES
 
 __all__ = ["A3CConfig", "train"]
 
@@ -68,8 +68,8 @@ def train(cfg: A3CConfig, checkpoint: Path | None = None, init: tuple[Actor, Cri
     """
     if cfg.workers < 1:
         raise ValueError(f"workers must be >= 1, got {cfg.workers}")
-    if cfg.mode not in WEATHERS + tuple(REGIONS) + BATCH_MODES:
-        raise ValueError(f"unknown training mode {cfg.mode!r}; use one of {WEATHERS + tuple(REGIONS) + BATCH_MODES}")
+    if cfg.mode not in ENV_MODES + BATCH_MODES:
+        raise ValueError(f"unknown training mode {cfg.mode!r}; use one of {ENV_MODES + BATCH_MODES}")
     if cfg.workers == 1:
         return _train_inline(cfg, checkpoint, init, progress, stop_after_updates, env_factory)
     if env_factory is not None:

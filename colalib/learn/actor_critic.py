@@ -29,6 +29,7 @@ from torch.nn import functional as F
 
 from colalib.learn import maml, meta
 from colalib.learn.nets import Actor, Critic, preprocess
+from colalib.pipeline.config import DEFAULT_WORLD
 from colalib.pipeline.seeding import keyed_seed
 
 
@@ -57,7 +58,7 @@ class A3CConfig:
     horizon: int = 1200
     delta_t: float = 1.0
     n_npc: int = 6
-    world: str = "premise"
+    world: str = DEFAULT_WORLD
     seed: int = 0
     checkpoint_every_s: float = 60.0
     maml_alpha: float = 0.01

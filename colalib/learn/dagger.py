@@ -67,7 +67,7 @@ from colalib.learn.framepairs import FramePairs
 from colalib.learn.nets import Actor, learn_threads, sample_action
 from colalib.sim.actions import N_ACTIONS
 from colalib.sim.hazards import Hazard, hazard_rng
-from colalib.sim.weather import REGIONS, WEATHERS
+from colalib.sim.weather import ENV_MODES, WEATHERS
 
 if TYPE_CHECKING:
     from colalib.sim.drivers import LaneFollower
@@ -164,8 +164,8 @@ class DaggerConfig:
     seed: int = 0
 
     def __post_init__(self):
-        if not self.weathers or any(w not in WEATHERS + tuple(REGIONS) for w in self.weathers):
-            raise ValueError(f"weathers={self.weathers!r}: use a non-empty tuple of {WEATHERS + tuple(REGIONS)}")
+        if not self.weathers or any(w not in ENV_MODES for w in self.weathers):
+            raise ValueError(f"weathers={self.weathers!r}: use a non-empty tuple of {ENV_MODES}")
         if self.fit_threads < 1:
             raise ValueError(f"fit_threads must be >= 1, got {self.fit_threads}")
 
@@ -239,7 +239,7 @@ def record_round(preset, cfg: DaggerConfig, round_index: int, student: Actor | N
 
     from colalib.pipeline.seeding import spawn_seeds
     beta = 1.0 if student is None else cfg.beta0 ** round_index
-    jobs = [(mode, seed) for m, mode in enumerate(WEATHERS + tuple(REGIONS)) if mode in cfg.weathers
+    jobs = [(mode, seed) for m, mode in enumerate(ENV_MODES) if mode in cfg.weathers
             for seed in spawn_seeds(cfg.seed, cfg.episodes_per_mode, 11, round_index, m)]
     perturb = (cfg.perturb, cfg.perturb_steps, reckless(cfg)) if cfg.perturb > 0 else None
     hazard = Hazard(cfg.hazard, cfg.steps, cfg.hazard_hold) if cfg.hazard > 0 else None

@@ -26,8 +26,6 @@ ROLE_WEATHERS = {**{m: (m,) for m in MODES}, "aware": ("dynamic",), "agnostic": 
 is chosen in; the mode-agnostic rule, which every model of the meta family starts from, in all three."""
 ROLE_MODES = {**ROLE_WEATHERS, "agnostic": MODES}
 """The weathers each warm start's temperature is chosen and its gate is run in (``role_modes``)."""
-SPECIALIST_WEATHERS = ("regions", "stationary")
-"""``Preset.specialist_weathers`` choices."""
 REGION_OF = {mode: region for region, mode in zip(REGIONS, MODES)}
 """A mode's region: cloudy -> cloudy_region, rainy -> rainy_region."""
 
@@ -43,18 +41,21 @@ def rl_mode(preset, name: str) -> str:
     return _regional(preset, RL_MODELS[name])
 
 
+def _role(preset, role: str, table: dict) -> tuple[str, ...]:
+    check_role(role)
+    return tuple(_regional(preset, w) for w in table[role]) if role in MODES else table[role]
+
+
 def role_weathers(preset, role: str) -> tuple[str, ...]:
     """The weathers a role's DAgger data is recorded in (``ROLE_WEATHERS``; a mode expert's region under
     ``regions``)."""
-    check_role(role)
-    return tuple(_regional(preset, w) for w in ROLE_WEATHERS[role]) if role in MODES else ROLE_WEATHERS[role]
+    return _role(preset, role, ROLE_WEATHERS)
 
 
 def role_modes(preset, role: str) -> tuple[str, ...]:
     """The weathers a role's warm start is sharpened and gated in (``ROLE_MODES``; a mode expert's region under
     ``regions``)."""
-    check_role(role)
-    return tuple(_regional(preset, w) for w in ROLE_MODES[role]) if role in MODES else ROLE_MODES[role]
+    return _role(preset, role, ROLE_MODES)
 
 
 def model_modes(preset, name: str) -> tuple[str, ...]:

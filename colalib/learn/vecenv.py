@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from colalib.pipeline.config import DEFAULT_WORLD
+
 if TYPE_CHECKING:
     from colalib.sim.drivers import LaneFollower
 
@@ -33,7 +35,7 @@ class EnvSpec:
     state ``VecEnv.labels`` returns (``colalib.learn.dagger.default_teacher``). Its dithered throttle's draw in each
     state is seeded by (episode seed, step), so a label does not depend on which labels were asked for before it (a
     replayed env gives the same ones)."""
-    world: str = "premise"
+    world: str = DEFAULT_WORLD
     """The world's setting (``colalib.pipeline.config.WORLDS``)."""
 
 

@@ -34,9 +34,13 @@ WORLDS: dict[str, World] = {
     "label_grip": World(traffic_mps=(12.0, 18.0), wetness="mode"),
     "capped": World(traffic_mps=(6.0, 10.0)),
 }
-"""``premise``: the world calibrated to the paper's premise with privileged scripted drivers (``colalib.sim.env``'s
-docstring, stage 00's premise table). ``capped``: the world of the runs shipped until 2026-12-23, whose slow traffic
-capped every competent driver near 10 m/s in every weather."""
+"""``label_grip``: the world calibrated to the paper's premise with privileged scripted drivers (``colalib.sim.env``'s
+docstring, stage 00's premise table): ``premise``'s traffic, and a road that is dry wherever the label is cloudy and
+wets from the label boundary to z_r (``weather.wetness``'s ``mode``). ``premise``: the runs shipped until 2026-12-24,
+whose wetness followed rain, so W(t) reached wetness 0.69 under the cloudy label. ``capped``: the runs shipped until
+2026-12-23, whose slow traffic capped every competent driver near 10 m/s in every weather."""
+DEFAULT_WORLD = "label_grip"
+"""The world of every preset and of the env by default."""
 
 
 @dataclass(frozen=True)
@@ -177,7 +181,7 @@ class Preset:
     """Where theta_c and theta_r are distilled and trained (``colalib.learn.roles``): ``regions`` (each in its mode's
     region, ``colalib.sim.weather.REGIONS``: half the episodes in the mode, half in the weathers W(t) visits under its
     label; a deviation, measured there) or ``stationary`` (the paper's: in z_c and z_r only)."""
-    world: str = "premise"
+    world: str = DEFAULT_WORLD
     """The world's setting (``WORLDS``): traffic speeds and the wet road's grip (every stage's env)."""
     expert_val_episodes: int = 10
     """Validation episodes per setting of the experts' family and weather (stage 00's expert choice; seeds disjoint

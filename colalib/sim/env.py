@@ -62,7 +62,7 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
-from colalib.pipeline.config import WORLDS
+from colalib.pipeline.config import DEFAULT_WORLD, WORLDS
 from colalib.sim import weather
 from colalib.sim.actions import ACTIONS
 from colalib.sim.camera import Camera, render
@@ -70,7 +70,7 @@ from colalib.sim.reward import f_cp, f_dts, f_smr
 from colalib.sim.road import LoopRoad
 from colalib.sim.track import LANE_WIDTH, N_LANES, TRAVEL_LANE, Track, get_track
 from colalib.sim.vehicles import MU_DRY, EgoVehicle, TrafficVehicle
-from colalib.sim.weather import REGIONS, WEATHERS
+from colalib.sim.weather import ENV_MODES, REGIONS
 
 DT = 0.05
 """Seconds per step (20 Hz, the paper's frame interval)."""
@@ -99,7 +99,7 @@ class DynamicWeatherDriving(gym.Env):
         dts_formula: str = "code",
         render_mode: str | None = None,
         render_size: int = 320,
-        world: str = "premise",
+        world: str = DEFAULT_WORLD,
         observe: bool = True,
     ):
         """
@@ -118,8 +118,8 @@ class DynamicWeatherDriving(gym.Env):
         """
         super().__init__()
         if isinstance(mode, str):
-            if mode not in WEATHERS and mode not in REGIONS:
-                raise ValueError(f"unknown weather mode {mode!r}; use one of {WEATHERS + tuple(REGIONS)} or a z = "
+            if mode not in ENV_MODES:
+                raise ValueError(f"unknown weather mode {mode!r}; use one of {ENV_MODES} or a z = "
                                  "[clouds, rain, puddles]")
             self.mode = mode
             self.fixed_z = {"cloudy": weather.Z_CLOUDY, "rainy": weather.Z_RAINY}.get(mode)

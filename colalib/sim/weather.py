@@ -49,6 +49,8 @@ REGIONS = {"cloudy_region": 0, "rainy_region": 1}
 under W(t) weathers of their label they had never seen (``tools/mode_region_probe.py``)."""
 REGION_MODE_SHARE = 0.5
 """Share of a region's episodes in the mode's own stationary z."""
+ENV_MODES = (*WEATHERS, *REGIONS)
+"""Every named weather ``mode`` of the env (it also takes a fixed z)."""
 
 W0_RANGE = (-150.0, 100.0)
 """W(0) is drawn uniformly from this interval (paper)."""
@@ -94,13 +96,16 @@ def d_offset(t, w0: float, delta_t: float) -> np.ndarray:
     return np.where(rising, -10.0, 90.0)
 
 
+def z_of(w, d) -> np.ndarray:
+    """The schedule's z = [clouds, rain, puddles] for weather-driver values ``w`` and puddle lags ``d`` (broadcast);
+    shape ``broadcast(w, d).shape + (3,)``."""
+    w, d = np.broadcast_arrays(np.asarray(w, dtype=np.float64), np.asarray(d, dtype=np.float64))
+    return np.stack([np.clip(w + 40.0, 0.0, 90.0), np.clip(w, 0.0, 80.0), np.clip(w + d, 0.0, 75.0)], axis=-1)
+
+
 def mode_at(t, w0: float, delta_t: float) -> np.ndarray:
     """z(t) = [clouds, rain, puddles]; shape ``t.shape + (3,)``."""
-    w = W(t, w0, delta_t)
-    d = d_offset(t, w0, delta_t)
-    return np.stack(
-        [np.clip(w + 40.0, 0.0, 90.0), np.clip(w, 0.0, 80.0), np.clip(w + d, 0.0, 75.0)], axis=-1
-    )
+    return z_of(W(t, w0, delta_t), d_offset(t, w0, delta_t))
 
 
 def region_z(region: str, rng: np.random.Generator) -> np.ndarray:
@@ -114,7 +119,7 @@ def region_z(region: str, rng: np.random.Generator) -> np.ndarray:
         return (Z_RAINY if want else Z_CLOUDY).copy()
     while True:
         w, d = rng.uniform(W0_RANGE[0], W_MAX), (-10.0, 90.0)[int(rng.integers(2))]
-        z = np.array([np.clip(w + 40.0, 0.0, 90.0), np.clip(w, 0.0, 80.0), np.clip(w + d, 0.0, 75.0)])
+        z = z_of(w, d)
         if label(z) == want:
             return z
 
