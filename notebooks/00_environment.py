@@ -94,7 +94,7 @@ Image(filename=str(out / "episode.gif"))
 #
 # Two scripted lane followers with privileged state: *fast* keeps a good cloudy-weather speed, *slow* drives at a
 # speed that is safe on a wet road. Both see the same episode seeds (same start, same traffic) in each weather.
-# In the rain, lower grip (wetness from rain and puddles) makes the fast driver under-steer out of bends.
+# In the rain, lower grip (the road is fully wet at MidRainyNoon) makes the fast driver under-steer out of bends.
 
 # %%
 # %%compute

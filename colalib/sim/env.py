@@ -23,19 +23,24 @@ bend under-steers and drifts out of its lane. Leaving the road by more than ``BA
 The world (``colalib.pipeline.config.WORLDS``, the preset's ``world``)
 ---------------------------------------------------------------------
 The hidden mode acts on the camera and on the road's grip ``mu``, which caps both the cornering and the braking
-deceleration: at full wetness (``World.mu_wet`` = 0.45) a 30 m bend allows sqrt(0.45 g 30) = 11.5 m/s (dry: 17.2)
-and a full brake from 14 m/s stops in 22.2 m (dry, where the brake's 8 m/s^2 limits it: 12.3 m; both tested
-against v^2 / (2 a)). The traffic is 6 IDM cars whose start and target speeds are drawn from ``World.traffic_mps``;
-they never change lanes, and the ego keeps its lane. ``premise`` (U(12, 18) m/s) replaced ``capped`` (U(6, 10)),
-the world of the runs shipped until 2026-12-23: there the traffic capped every competent driver near 10 m/s in every
-weather, so one rain-safe rule was within 2-10 % of the best privileged driver everywhere and there was nothing to
-adapt to. The choice was made with privileged scripted drivers only (``colalib.sim.experts``; ``tools/world_probe.py``
-on calibration seeds): at U(10, 16) the cloudy expert's mean speed was 1.146x the rain expert's (bar 1.15), at
-U(12, 18) it was 1.168x with every other premise bar met (``docs/history.md``); stage 00's premise table measures it.
-Drivable from the camera: the rain expert (target 17 m/s) tops out at 13.7 m/s, the bends capping it (6 validation
-episodes), and a full brake from 13.7 m/s on the wet road stops in 21.3 m, inside the rain's visibility
-(``weather.visibility_m(Z_RAINY)`` = 29.5 m), where a car 21 m ahead is 5.6 x 4.2 px of the 80 px frame at 49 % of
-its contrast (focal 60 px); in cloudy weather the visibility is 235 m, beyond the camera's 90 m range.
+deceleration. The road's wetness follows z by the world's model (``World.wetness``, ``weather.wetness``): in
+``label_grip`` it is 0 wherever the label is cloudy and grows from the label boundary to 1 at z_r, so each mode's
+expert drives every weather of its label on the grip of its own mode. Under ``premise``'s ``rain`` model (the runs
+until 2026-12-24), which weighs rain where the label weighs puddles, W(t) reached wetness 0.69 under the cloudy
+label, and the specialists' switch crashed there (``docs/history.md``). At full wetness (``World.mu_wet`` = 0.45) a
+30 m bend allows sqrt(0.45 g 30) = 11.5 m/s (dry: 17.2) and a full brake from 14 m/s stops in 22.2 m (dry, where the
+brake's 8 m/s^2 limits it: 12.3 m; both tested against v^2 / (2 a)). The traffic is 6 IDM cars whose start and
+target speeds are drawn from ``World.traffic_mps``; they never change lanes, and the ego keeps its lane. The traffic
+of ``premise`` and ``label_grip`` (U(12, 18) m/s) replaced ``capped``'s (U(6, 10)), the world of the runs shipped
+until 2026-12-23: there the traffic capped every competent driver near 10 m/s in every weather, so one rain-safe rule
+was within 2-10 % of the best privileged driver everywhere and there was nothing to adapt to. Both choices were made
+with privileged scripted drivers only (``colalib.sim.experts``; ``tools/world_probe.py`` on calibration seeds, the
+wetness on the probe seeds of the validation stream): at U(10, 16) the cloudy expert's mean speed was 1.146x the rain
+expert's (bar 1.15), at U(12, 18) it was 1.168x with every other premise bar met (``docs/history.md``); stage 00's
+premise table measures it. Drivable from the camera: the rain expert (target 17 m/s) tops out at 13.7 m/s, the bends
+capping it (6 validation episodes), and a full brake from 13.7 m/s on the wet road stops in 21.3 m, inside the rain's
+visibility (``weather.visibility_m(Z_RAINY)`` = 29.5 m), where a car 21 m ahead is 5.6 x 4.2 px of the 80 px frame at
+49 % of its contrast (focal 60 px); in cloudy weather the visibility is 235 m, beyond the camera's 90 m range.
 
 Rewards (paper, Appendix "Experiment Setup")
 --------------------------------------------
