@@ -1,6 +1,7 @@
 """The DAgger warm start: teacher labels, loss weights, the stopping rule, determinism and the gate's rule."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ import torch
 
 from colalib.learn import dagger, temperature
 from colalib.learn.nets import Actor
+from colalib.pipeline import results
 from colalib.pipeline.config import get_preset
 from colalib.sim.actions import N_ACTIONS
 
@@ -231,6 +233,29 @@ def test_train_is_deterministic_and_aggregates_rounds():
     assert [r["round"] for r in rec["rounds"]] == [0, 1]
     assert rec["rounds"][1]["samples"] > rec["rounds"][0]["samples"]
     assert {e["mode"] for e in rec["rounds"][0]["episodes"]} == {"cloudy", "rainy", "dynamic"}
+
+
+def _plain(record: dict) -> list:
+    """A record's rounds as JSON data, without their wall seconds."""
+    return [{k: v for k, v in r.items() if k != "seconds"}
+            for r in json.loads(json.dumps(record["rounds"], default=results._jsonable))]
+
+
+def test_train_killed_after_a_round_resumes_to_the_bits_of_an_uninterrupted_run(tmp_path):
+    cfg = dagger.DaggerConfig(episodes_per_mode=1, steps=10, rounds=2, max_epochs=2, patience=1, batch_size=16,
+                              weathers=("cloudy", "rainy"))
+    ref, ref_rec = dagger.train(SMOKE, cfg, n_jobs=1, progress=False)
+    ckpt = tmp_path / "student.ckpt"
+    part, part_rec = dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt, stop_after_rounds=1)
+    assert [r["round"] for r in part_rec["rounds"]] == [0]
+    assert sorted(p.name for p in ckpt.iterdir()) == ["round_0.npz", "state.pt"]
+    torch.manual_seed(123)  # the resumed run restores torch's generator from the checkpoint
+    again, rec = dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt)
+    assert torch.equal(_flat(again), _flat(ref))
+    assert _plain(rec) == _plain(ref_rec)
+    assert [r["round"] for r in rec["rounds"]] == [0, 1, 2] and all(r["seconds"] > 0 for r in rec["rounds"])
+    done, _ = dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt)  # every round on disk: no work
+    assert torch.equal(_flat(done), _flat(ref))
 
 
 def test_gate_applies_its_rule_on_paired_seeds():

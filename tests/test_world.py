@@ -82,6 +82,14 @@ def test_the_world_sets_the_traffic_speeds_and_the_wet_grip():
     assert isinstance(WORLDS["capped"], World) and WORLDS["capped"].traffic_mps == (6.0, 10.0)
 
 
+def test_a_world_with_an_unknown_wetness_model_fails_when_the_env_is_built(monkeypatch):
+    import colalib.sim.env as env_module
+
+    monkeypatch.setitem(env_module.WORLDS, "soaked", World(traffic_mps=(12.0, 18.0), wetness="soaked"))
+    with pytest.raises(ValueError, match="world 'soaked' has wetness model 'soaked'; use one of"):
+        DynamicWeatherDriving(world="soaked")
+
+
 def test_without_the_camera_the_episode_is_the_same():
     """``observe=False`` renders nothing (black observations) and changes no step of the dynamics or the reward."""
     from colalib.sim.drivers import LaneFollower

@@ -56,7 +56,10 @@ teacher and its student did after them: [docs/history.md](../../docs/history.md)
 from __future__ import annotations
 
 import copy
+import json
+import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -356,15 +359,62 @@ def evaluate_fit(actor: Actor, data: dict, idx: np.ndarray, weights: torch.Tenso
             "val_following_accuracy": follow_hits / n_follow if n_follow else float("nan")}
 
 
-def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True) -> tuple[Actor, dict]:
+def _save_round(ckpt: Path, r: int, new: dict, student: Actor, record: dict) -> None:
+    """Round ``r``'s own data (``round_<r>.npz``), then the state after its fit (``state.pt``: the round, the
+    student, the record as JSON, torch's generator): the state names the last round whose data is on disk."""
+    from colalib.pipeline import results
+
+    ckpt.mkdir(parents=True, exist_ok=True)
+    with results.atomic_path(ckpt / f"round_{r}.npz") as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, frames=new["obs"].frames, pairs=new["obs"].pairs,
+                     **{k: new[k] for k in DATA_KEYS if k != "obs"})
+    with results.atomic_path(ckpt / "state.pt") as tmp:
+        torch.save({"round": r, "student": student.state_dict(),
+                    "record": json.dumps(record, default=results._jsonable), "torch_rng": torch.get_rng_state()}, tmp)
+
+
+def _load_rounds(ckpt: Path) -> tuple[int, Actor, dict, dict] | None:
+    """The last finished round, its student, the record and the aggregate data of rounds 0..that round, or None."""
+    if not (ckpt / "state.pt").exists():
+        return None
+    state = torch.load(ckpt / "state.pt", weights_only=True)
+    parts = []
+    for r in range(state["round"] + 1):
+        with np.load(ckpt / f"round_{r}.npz") as f:
+            parts.append({"obs": FramePairs(f["frames"], f["pairs"]), **{k: f[k] for k in DATA_KEYS if k != "obs"}})
+    student = Actor()
+    student.load_state_dict(state["student"])
+    torch.set_rng_state(state["torch_rng"])
+    data = {k: _concatenate(k, [p[k] for p in parts]) for k in DATA_KEYS}
+    return state["round"], student.eval(), json.loads(state["record"]), data
+
+
+def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True, checkpoint: Path | None = None,
+          stop_after_rounds: int | None = None) -> tuple[Actor, dict]:
     """Round 0 (behaviour cloning of the teacher's episodes) and ``cfg.rounds`` DAgger rounds on the aggregate data.
-    Returns the student and a record: every round's episodes (the executing policy's returns) and fit curve."""
+    Returns the student and a record: every round's episodes (the executing policy's returns), fit curve and wall
+    seconds.
+
+    ``checkpoint``: a folder (never another configuration's) that each finished round is saved to and a killed
+    run resumes from, ending with the bits of an uninterrupted run (tested): a default student takes about an
+    hour, longer than is left of many sessions. ``stop_after_rounds`` ends this call early (a simulated kill in
+    tests) and returns the student so far."""
     torch.manual_seed(cfg.seed)
-    student, data, record = Actor(), None, {"rounds": []}
-    for r in range(cfg.rounds + 1):
+    student, data, record, first = Actor(), None, {"rounds": []}, 0
+    resumed = _load_rounds(Path(checkpoint)) if checkpoint is not None else None
+    if resumed is not None:
+        last, student, record, data = resumed
+        first = last + 1
+    for r in range(first, cfg.rounds + 1):
+        if stop_after_rounds is not None and r - first >= stop_after_rounds:
+            break
+        t0 = time.perf_counter()
         new = record_round(preset, cfg, r, None if r == 0 else student, n_jobs)
         data = new if data is None else {k: _concatenate(k, [data[k], new[k]]) for k in DATA_KEYS}
         student, curve = fit(student, data, cfg, seed=cfg.seed * 1000 + r, progress=progress)
         record["rounds"].append({"round": r, "samples": int(len(data["label"])), "episodes": new["episodes"],
-                                 "curve": curve})
+                                 "curve": curve, "seconds": time.perf_counter() - t0})
+        if checkpoint is not None:
+            _save_round(Path(checkpoint), r, new, student, record)
     return student, record

@@ -38,6 +38,7 @@ use of a model reads its file, so every number comes from the rounded weights (s
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import time
 from pathlib import Path
 
@@ -201,12 +202,13 @@ def train_student(preset, role: str = "agnostic", progress: bool = True) -> tupl
     key, path = student_key(preset, role), model_dir(preset) / f"{warm_file(role, 'dagger_student')}.pt"
     state = load(path, key)
     if state is None:
-        t0 = time.perf_counter()
         cfg = dagger_config(preset, role)
-        actor, record = dagger.train(preset, cfg, progress=progress)
+        ckpt = path.with_name(f"{path.stem}.{key}.ckpt")  # a folder of rounds; never resumes another key's run
+        actor, record = dagger.train(preset, cfg, progress=progress, checkpoint=ckpt)
         info = {"key": key, "role": role, "rounds": record["rounds"], "samples": record["rounds"][-1]["samples"],
-                "seconds": time.perf_counter() - t0, "config": dataclasses.asdict(cfg)}
+                "seconds": sum(r["seconds"] for r in record["rounds"]), "config": dataclasses.asdict(cfg)}
         save(path, key, info, actor=actor)
+        shutil.rmtree(ckpt, ignore_errors=True)
         state = load(path, key)
     actor = Actor()
     actor.load_state_dict(state["actor"])

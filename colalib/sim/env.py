@@ -145,6 +145,9 @@ class DynamicWeatherDriving(gym.Env):
         self.world, self.observe = world, bool(observe)
         self.traffic_mps, self.mu_wet = WORLDS[world].traffic_mps, WORLDS[world].mu_wet
         self.wetness_model = WORLDS[world].wetness
+        if self.wetness_model not in weather.WETNESS_MODELS:
+            raise ValueError(f"world {world!r} has wetness model {self.wetness_model!r}; use one of "
+                             f"{weather.WETNESS_MODELS} (colalib.sim.weather.wetness)")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.horizon, self.delta_t, self.n_npc = int(horizon), float(delta_t), int(n_npc)
