@@ -148,10 +148,15 @@ class Preset:
     evaluation seeds, ``seeding.cola_validation_seeds``)."""
     cola_K: int = 10
     """Lookahead horizon K of the main results."""
-    cola_steps: tuple[tuple[str, float], ...] = (("fixed", 0.1), ("fixed", 1.0), ("fixed", 10.0),
-                                                 ("trust_region", 0.01), ("trust_region", 0.05))
+    cola_steps: tuple[tuple[str, float], ...] = (("fixed", 0.1), ("fixed", 1.0), ("fixed", 10.0), ("fixed", 30.0),
+                                                 ("fixed", 100.0), ("trust_region", 0.01), ("trust_region", 0.05),
+                                                 ("trust_region", 0.2))
     """COLA's candidate step rules (rule, size): alpha of the fixed step or delta of the trust region. Stage 03 keeps
-    the best on validation seeds; stage 05 reports all of them and step 0 (= theta_meta) on the evaluation seeds."""
+    the best on validation seeds; stage 05 reports all of them and step 0 (= theta_meta) on the evaluation seeds.
+    The sweep reaches steps that break the policy: on 8 validation seeds of stage 03's stream (a default theta_meta
+    of the previous world, ``results/probes/step_sweep_56``) alpha 10 moved the mean per-step KL to 0.39 nats and the
+    speed by -0.005 [-0.007, -0.002], alpha 100 to 7.2 nats, -0.11 and 6 crashes in 8 (30 lies between); delta 0.05
+    by 0.028 nats and no measurable speed, delta 0.2 by 0.12 nats and -0.003 [-0.005, -0.001]."""
     k_values: tuple[int, ...] = (5, 10, 20)
     """Lookahead horizons of Table K (stage 05)."""
     all_params_episodes: int = 2
