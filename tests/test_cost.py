@@ -82,8 +82,9 @@ def test_the_plan_predicts_real_stages_from_the_cost_table(tmp_path):
     cold = lambda preset: cost.run_stage_seconds(preset, rates)  # noqa: E731 (what colalib.report.plan passes)
     stages, total = runner.predicted(batches, cold)
     want = cost.stage_seconds(get_preset("smoke"), rates)
-    assert stages == {f"smoke/{n}": (want[f"smoke/{n}"], "cost table") for n in ("02_classifier",
-                                                                                "03_cola_vs_baselines")}
+    names = ("02_classifier", "03_cola_vs_baselines")  # the two sums add the phases in their own order
+    assert sorted(stages) == [f"smoke/{n}" for n in names] and {v[1] for v in stages.values()} == {"cost table"}
+    assert [stages[f"smoke/{n}"][0] for n in names] == pytest.approx([want[f"smoke/{n}"] for n in names], rel=1e-12)
     assert total == pytest.approx(sum(v for v, _ in stages.values()))
     stop = runner.confirmation_needed(batches, max_minutes=total / 60 / 2, cold=cold)
     assert "from the cost table" in stop and "smoke/03_cola_vs_baselines  (" in stop

@@ -7,51 +7,36 @@ mistakes lead to (closing fast on a car, drifting out of the lane), which the te
 
 Design choices, each from what a throw-away prototype measured (see the policy issue):
 
-- **Teachers that cruise on their feed-forward throttle** (``TEACHER_CRUISE_GAIN = 0``; measured with the first
-  teacher, ``TEACHER_MPS``: one target speed in every weather): the labels are then a function of what the camera
-  shows. With stage 00's speed feedback (0.5 per m/s of speed error) most free-road throttle labels said "a little
-  faster or slower than 10 m/s", which two 84 x 84 frames show poorly (in fog hardly at all): a student trained on them
-  (30 validation seeds) drove at 0.79 / 0.20 of full speed vs the teacher's 0.85 in cloudy / rainy weather, its
-  expected throttle 0.09 where the teacher's labels averaged 0.61. The feed-forward throttle alone settles at the
-  target speed by the car's dynamics, in every weather. A target speed drawn per episode is invisible in the image,
-  and its brake labels ("faster than this episode's hidden target") taught the student to brake at random. Every
-  teacher now is a mode expert with these label rules (``expert_teacher``; which model learns from which:
-  ``colalib.learn.models.WARM_STARTS``): from one mode-agnostic teacher RL never separated theta_c from theta_r.
-  ``default_teacher`` drives at 13 m/s, speeds up after a slowdown (``TEACHER_UP_GAIN``) and slows for arcs below
-  the wet grip (``TEACHER_CURVE_ACCEL``).
+- **Teachers that cruise on their feed-forward throttle** (``TEACHER_CRUISE_GAIN = 0``): the labels are then a
+  function of what the camera shows; labels from speed feedback ("a little faster or slower than 10 m/s", which two
+  frames show poorly) gave a student at 0.79 / 0.20 of full speed against the teacher's 0.85 (docs/history.md, "The
+  DAgger module's design probes"). Every teacher is a mode expert with these label rules (``expert_teacher``; who
+  learns from whom: ``colalib.learn.models.WARM_STARTS``). ``default_teacher`` drives at 13 m/s, speeds up after a
+  slowdown (``TEACHER_UP_GAIN``) and slows for arcs below the wet grip (``TEACHER_CURVE_ACCEL``).
 - **Throttle labels that leave RL something to explore** (``TEACHER_DITHER``, ``LaneFollower.dither``): with
   nearest rounding no free-road label ever had a throttle above 0.5, so the student gave the faster actions no mass
   and RL could not discover driving faster; a dithered teacher rounds its throttle stochastically between the two
   levels that bracket it (probes: docs/history.md, "The warm start").
 - **Standing cars in the data** (``hazard``, ``colalib.sim.hazards``): every crash of the first full default run's
-  student was a rear-end collision with a standing or crawling car the teacher braked for at 19-20 m and the student
-  at ~8 m; in ``hazard`` of the recorded episodes a car out of sight stands in the travel lane until the ego has
-  waited ``hazard_hold`` steps behind it (probes: docs/history.md, "The warm start").
+  student was a rear-end collision with a standing car the teacher braked for at 19-20 m and the student at ~8 m; in
+  ``hazard`` of the episodes a car stands in the lane until the ego has waited ``hazard_hold`` steps behind it.
 - **Car-following states weighted, labels not**: a state's cross-entropy counts ``follow_weight`` times when the
   car ahead limits the teacher's speed; a weight on states keeps the loss's minimiser (the teacher's action mix),
-  where class weights (``balance``, an option) bias the sampled actions; 1 (no weighting) measured best (probes:
-  docs/history.md, "The warm start").
+  where class weights (``balance``, an option) bias the sampled actions; 1 (no weighting) measured best.
 - **Each fit converges**: Adam until the held-out cross-entropy (split by episode) stalls for ``patience`` epochs,
   keeping the best epoch; each round starts from the previous round's weights.
 - **Rounds mix** ``beta_r = beta0^r``: round r executes the teacher's action w.p. beta_r, else the student's sample.
   Round 0: the teacher drives, with ``epsilon`` random actions for recovery states.
 - **Perturbed segments** (``perturb``; the noise injection of DART, Laskey et al. 2017, in the form of a driver):
   each segment of ``perturb_steps`` steps is driven, with probability ``perturb``, by a reckless lane follower that
-  closes on the car ahead while the teacher still labels every state, so the student sees a car a few metres ahead
-  (probes: docs/history.md, "The warm start").
-- **Data per round**: each fit stops after its first epoch on the aggregate data, so the fits are data-limited.
-  16 instead of 8 episodes per weather per round: 0 % / 0 % crashes, return ratio 0.82 / 0.86 (cloudy / rainy)
-  instead of 0 % / 3.3 % and 0.81 / 0.61, for 1833 s of training instead of ~1000. At 16 the full runs at
-  ``3f46ca1`` failed the gate in rain at seed 2 (0.78x, one crash in 30); 24 (this preset's ``dagger_episodes``;
-  a clone of ``edf703b`` with only this size changed, 207,439 states, 4580 s beside two probes) passed there:
-  1.02x / 0.96x, no crash, T = 0.6 chosen (``results/probes/dagger_episodes_24_default-seed2.json``).
+  closes on the car ahead while the teacher still labels every state, so the student sees a car a few metres ahead.
+- **Data per round** (``episodes_per_mode``; the preset's ``dagger_episodes`` = 24): 16 failed the gate in rain at
+  one seed where 24 passed (``results/probes/dagger_episodes_24_default-seed2.json``; docs/history.md).
 - **No image augmentation by default** (``augment``, DrQ's random shift, an option): a shift moves the lane
   markings the steering labels follow; with ``augment = 4`` the student drove at V 0.35 / 0.45, not 0.73 / 0.68.
 - **A sharper policy than the fit**: the warm start is the fitted student at a temperature chosen on validation
   seeds (``colalib.learn.temperature``), gated seed by seed (``colalib.report.competence.warm_start_gate``).
-
-The probes above were measured before two env fixes (the gap to the car ahead, traffic IDM's gap); what the
-teacher and its student did after them: [docs/history.md](../../docs/history.md), "The warm start"."""
+What the teacher and its student did after the env's later fixes: docs/history.md, "The warm start"."""
 
 from __future__ import annotations
 
@@ -76,18 +61,14 @@ if TYPE_CHECKING:
     from colalib.sim.drivers import LaneFollower
 
 TEACHER_MPS = 13.0
-"""The first teacher's target speed in m/s (``default_teacher``, the same in every weather, with the one-sided
-feedback ``TEACHER_UP_GAIN`` and the curve limit ``TEACHER_CURVE_ACCEL``), chosen by what its students reached on the
-30 snapshot-validation seeds; the probes (11 and 13 m/s, with and without the feedback and the curve limit) are in
-docs/history.md, "The warm start"."""
+"""The first teacher's target speed in m/s (``default_teacher``, every weather), chosen by what its students reached
+on the 30 snapshot-validation seeds (11 and 13 m/s, with and without feedback and curve limit: docs/history.md)."""
 TEACHER_CRUISE_GAIN = 0.0
 """The teacher cruises on its feed-forward throttle (``LaneFollower.cruise_gain``; module docstring)."""
 TEACHER_UP_GAIN = 0.5
-"""One-sided free-road speed feedback (``LaneFollower.up_gain``, band 1 m/s); its probes: docs/history.md, "The
-warm start"."""
+"""One-sided free-road speed feedback (``LaneFollower.up_gain``, band 1 m/s; probes: docs/history.md)."""
 TEACHER_CURVE_ACCEL = 4.0
-"""The teacher's curve limit (``LaneFollower.curve_accel``, m/s^2, 0.9 of the wet grip; 0 = off); its probes:
-docs/history.md, "The warm start"."""
+"""The teacher's curve limit (``LaneFollower.curve_accel``, m/s^2, 0.9 of the wet grip; 0 = off)."""
 TEACHER_GAP_RULE = "time_gap"
 """The teacher keeps stage 00's time gap to the car ahead (``LaneFollower.gap_rule``; module docstring)."""
 TEACHER_DITHER = True
@@ -161,9 +142,8 @@ class DaggerConfig:
     augment: int = 0
     """Random shift of each training image by up to this many pixels (the same for both frames; 0: none)."""
     fit_threads: int = 2
-    """torch threads of the fits (the recording workers are idle meanwhile, so the cores are free): 1.08 ms per
-    sample-epoch against 1.65 ms on one (``benchmarks/cost_table.py``'s fit). Results depend on it (float reduction
-    order); the same value gives the same bits."""
+    """torch threads of the fits (the recording workers idle meanwhile): 1.08 ms per sample-epoch against 1.65 ms on
+    one (``benchmarks/cost_table.py``'s fit). Results depend on it (float reduction order), bits on the value."""
     seed: int = 0
 
     def __post_init__(self):
@@ -375,7 +355,7 @@ def _save_round(ckpt: Path, r: int, new: dict, student: Actor, record: dict) -> 
 
 
 def _load_rounds(ckpt: Path) -> tuple[int, Actor, dict, dict] | None:
-    """The last finished round, its student, the record and the aggregate data of rounds 0..that round, or None."""
+    """The last finished round, its student, the record and the data of rounds 0 to it (None: no round saved)."""
     if not (ckpt / "state.pt").exists():
         return None
     state = torch.load(ckpt / "state.pt", weights_only=True)
@@ -396,10 +376,9 @@ def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True, che
     Returns the student and a record: every round's episodes (the executing policy's returns), fit curve and wall
     seconds.
 
-    ``checkpoint``: a folder (never another configuration's) that each finished round is saved to and a killed
-    run resumes from, ending with the bits of an uninterrupted run (tested): a default student takes about an
-    hour, longer than is left of many sessions. ``stop_after_rounds`` ends this call early (a simulated kill in
-    tests) and returns the student so far."""
+    ``checkpoint``: a folder (never another configuration's) each finished round is saved to and a killed run
+    resumes from, with the bits of an uninterrupted run (tested): a default student can outlast what is left of a
+    session. ``stop_after_rounds`` ends this call early (a simulated kill in tests)."""
     torch.manual_seed(cfg.seed)
     student, data, record, first = Actor(), None, {"rounds": []}, 0
     resumed = _load_rounds(Path(checkpoint)) if checkpoint is not None else None
