@@ -8,7 +8,7 @@ import json
 import pytest
 
 RUN = "default-seed1"
-VALID = {"00_environment": [], "01_meta_training": []}
+VALID = {s: [] for s in ("00_environment", "01_meta_training", "03_cola_vs_baselines", "05_k_tradeoff")}
 
 
 def _write(path, rows):
@@ -89,14 +89,16 @@ def test_a_bar_fails_where_its_file_says_so_and_only_that_bar(tool, tmp_path, re
     assert [b for b, v in ok.items() if not v] == [bar]
 
 
-def test_a_stale_stage_a_missing_file_and_a_file_of_older_code_fail(tool, tmp_path):
+def test_a_stale_stage_its_bars_a_missing_file_and_a_file_of_older_code_fail(tool, tmp_path):
     res = passing_run(tmp_path)
     (res / "01_meta_training/headroom.csv").unlink()
     _write(res / "05_k_tradeoff/sensitivity.csv", [{"method": "COLA", "setting": "fixed alpha=1"}])  # no moves_speed
-    bars = tool("rerun_bars").run_bars(tmp_path, RUN, {**VALID, "02_classifier": ["no record"]})
+    bars = tool("rerun_bars").run_bars(tmp_path, RUN, {**VALID, "03_cola_vs_baselines": ["no record"]})
     failed = {bar: value for bar, value, ok in bars if not ok}
     assert failed == {
-        "stage records valid for this code": "2 of 3 valid (stale: 02_classifier)",
+        "stage records valid for this code": "3 of 4 valid (stale: 03_cola_vs_baselines)",
+        "stage 03's main arms: >= 100 paired episodes":
+            "fewest 100 (3 arms; MAML 20, oracle 20) (from a stage not valid for this code)",
         "switch - theta_meta in dynamic weather: CI above 0":
             f"missing (or lacks a column): results/{RUN}/01_meta_training/headroom.csv",
         "a COLA step moves theta_meta's speed (CI excludes 0)":
@@ -153,7 +155,7 @@ def test_an_edit_record_beyond_the_dependants_or_off_its_plan_fails(tool, tmp_pa
 
 def test_the_smoke_runs_files_hold_every_column_the_bars_read(tool, smoke_run):
     """The bars read the stages' files as the stages write them now (a renamed column would read as missing)."""
-    bars = tool("rerun_bars").run_bars(smoke_run.root, "smoke", {s: [] for s in VALID})
+    bars = tool("rerun_bars").run_bars(smoke_run.root, "smoke", VALID)
     assert not [value for _, value, _ in bars if value.startswith("missing")], bars
 
 

@@ -16,7 +16,8 @@ bars on the benchmark records of ``tools/cold_figures.py``:
 - editing notebook 05 ran stage 05 and its dependants only, as planned (``make_figures_edit_05_k_tradeoff.json``);
   both records count only when made at a commit whose stage keys are this checkout's.
 
-Nothing is computed here but the comparison each bar names; every CI, rate and count is copied from its file.
+Nothing is computed here but the comparison each bar names; every CI, rate and count is copied from its file. A
+bar read from a stage that is not valid for this checkout's code fails (the file is an older code's result).
 Prints markdown (what the rerun issue's note quotes); the exit code is 1 when a bar fails.
 """
 
@@ -60,77 +61,76 @@ def _ci(row: dict, value: str = "difference") -> str:
 
 
 def run_bars(root: Path, run: str, problems: dict[str, list[str]]) -> list[tuple[str, str, bool]]:
-    """(bar, value, met) for one training-seed run; ``problems`` is each stage's list from ``Pipeline.status``."""
+    """(bar, value, met) for one training-seed run; ``problems`` is each stage's list from ``Pipeline.status``. A bar
+    read from a stage that is not valid for this code fails, its value marked so (the file is an older code's)."""
     res = root / "results" / run
-    bars = []
     stale = [s for s, p in problems.items() if p]
-    bars.append(("stage records valid for this code",
-                 f"{len(problems) - len(stale)} of {len(problems)} valid" + (f" (stale: {', '.join(stale)})"
-                                                                             if stale else ""), not stale))
+    bars = [("stage records valid for this code", f"{len(problems) - len(stale)} of {len(problems)} valid"
+             + (f" (stale: {', '.join(stale)})" if stale else ""), not stale)]
 
-    def missing(bar: str, rel: str) -> None:
-        bars.append((bar, f"missing (or lacks a column): results/{run}/{rel}", False))
+    def add(rel: str, bar: str, value: str | None, ok: bool = False) -> None:
+        stage = rel.split("/", 1)[0]
+        if value is None:
+            value = f"missing (or lacks a column): results/{run}/{rel}"
+        elif problems.get(stage, ["not checked"]):
+            value, ok = f"{value} (from a stage not valid for this code)", False
+        bars.append((bar, value, ok))
 
-    rel = "00_environment/premise_bars.csv"
+    rel, bar = "00_environment/premise_bars.csv", "premise bars of stage 00"
     if (rows := read_csv(res / rel, ("comparison", "met"))) is None:
-        missing("premise bars of stage 00", rel)
+        add(rel, bar, None)
     else:
         unmet = [r["comparison"] for r in rows if not _true(r["met"])]
-        bars.append(("premise bars of stage 00", f"{len(rows) - len(unmet)} of {len(rows)} met"
-                     + (f" (unmet: {'; '.join(unmet)})" if unmet else ""), bool(rows) and not unmet))
+        add(rel, bar, f"{len(rows) - len(unmet)} of {len(rows)} met" + (f" (unmet: {'; '.join(unmet)})" if unmet
+                                                                        else ""), bool(rows) and not unmet)
 
     rel = "01_meta_training/competence.csv"
     rows = read_csv(res / rel, ("policy", "mode", "ratio", "reference", "crash_rate", "crash_limit", "passed"))
     for policy, mode in (("theta_c", "cloudy"), ("theta_r", "rainy")):
         bar = f"{policy} competent in {mode}"
-        row = next((r for r in rows or () if (r["policy"], r["mode"]) == (policy, mode)), None)
-        if row is None:
-            missing(bar, rel)
+        if (row := next((r for r in rows or () if (r["policy"], r["mode"]) == (policy, mode)), None)) is None:
+            add(rel, bar, None)
             continue
         ratio = f"{float(row['ratio']):.3f}x {row['reference']}" if row["ratio"] else f"vs {row['reference']}"
-        bars.append((bar, f"return {ratio}, crash rate {float(row['crash_rate']):.2f} "
-                          f"(limit {float(row['crash_limit']):.2f})", _true(row["passed"])))
+        add(rel, bar, f"return {ratio}, crash rate {float(row['crash_rate']):.2f} "
+                      f"(limit {float(row['crash_limit']):.2f})", _true(row["passed"]))
 
     rel, bar = "01_meta_training/headroom.csv", "switch - theta_meta in dynamic weather: CI above 0"
     rows = read_csv(res / rel, ("mode", "policy", "difference", "ci_lo", "ci_hi", "episodes", "above_zero"))
-    row = next((r for r in rows or () if (r["mode"], r["policy"]) == ("dynamic", "switch")), None)
-    if row is None:
-        missing(bar, rel)
+    if (row := next((r for r in rows or () if (r["mode"], r["policy"]) == ("dynamic", "switch")), None)) is None:
+        add(rel, bar, None)
     else:
-        bars.append((bar, f"{_ci(row)} over {row['episodes']} episodes", _true(row["above_zero"])))
+        add(rel, bar, f"{_ci(row)} over {row['episodes']} episodes", _true(row["above_zero"]))
 
     rel, bar = "01_meta_training/evaluation_summary.csv", "theta_c crashes more often in rain than theta_r"
-    rows = read_csv(res / rel, ("policy", "mode", "crash_rate", "mean_speed"))
-    cells = {(r["policy"], r["mode"]): r for r in rows or ()}
-    c, r = cells.get(("theta_c", "rainy")), cells.get(("theta_r", "rainy"))
-    if c is None or r is None:
-        missing(bar, rel)
+    cells = {(r["policy"], r["mode"]): r for r in read_csv(res / rel, ("policy", "mode", "crash_rate", "mean_speed"))
+             or ()}
+    if (c := cells.get(("theta_c", "rainy"))) is None or (r := cells.get(("theta_r", "rainy"))) is None:
+        add(rel, bar, None)
     else:
-        bars.append((bar, f"crash rate {float(c['crash_rate']):.2f} vs {float(r['crash_rate']):.2f}, mean speed V "
-                          f"{float(c['mean_speed']):.3f} vs {float(r['mean_speed']):.3f}",
-                     float(c["crash_rate"]) > float(r["crash_rate"])))
+        add(rel, bar, f"crash rate {float(c['crash_rate']):.2f} vs {float(r['crash_rate']):.2f}, mean speed V "
+                      f"{float(c['mean_speed']):.3f} vs {float(r['mean_speed']):.3f}",
+            float(c["crash_rate"]) > float(r["crash_rate"]))
 
     rel, bar = "03_cola_vs_baselines/summary.csv", f"stage 03's main arms: >= {MIN_MAIN_PAIRS} paired episodes"
     if (rows := read_csv(res / rel, ("method", "n"))) is None:
-        missing(bar, rel)
+        add(rel, bar, None)
     else:
         main = {x["method"]: int(x["n"]) for x in rows if x["method"] not in FEWER_ARMS}
         fewer = ", ".join(f"{x['method']} {x['n']}" for x in rows if x["method"] in FEWER_ARMS)
         short = [m for m, n in main.items() if n < MIN_MAIN_PAIRS]
-        bars.append((bar, f"fewest {min(main.values(), default=0)} ({len(main)} arms"
-                          + (f"; short: {', '.join(short)}" if short else "") + f"; {fewer})",
-                     bool(main) and not short))
+        add(rel, bar, f"fewest {min(main.values(), default=0)} ({len(main)} arms"
+                      + (f"; short: {', '.join(short)}" if short else "") + f"; {fewer})", bool(main) and not short)
 
     rel, bar = "05_k_tradeoff/sensitivity.csv", "a COLA step moves theta_meta's speed (CI excludes 0)"
     cols = ("method", "setting", "moves_speed", "speed_minus_unadapted", "speed_diff_ci_lo", "speed_diff_ci_hi")
     if (rows := read_csv(res / rel, cols)) is None:
-        missing(bar, rel)
+        add(rel, bar, None)
     else:
         moved = [x for x in rows if x["method"] == "COLA" and _true(x["moves_speed"])]
-        value = "; ".join(f"{x['setting']}: {float(x['speed_minus_unadapted']):+.3f} "
-                          f"[{float(x['speed_diff_ci_lo']):+.3f}, {float(x['speed_diff_ci_hi']):+.3f}]"
-                          for x in moved)
-        bars.append((bar, value or "no step size", bool(moved)))
+        add(rel, bar, "; ".join(f"{x['setting']}: {float(x['speed_minus_unadapted']):+.3f} "
+                                f"[{float(x['speed_diff_ci_lo']):+.3f}, {float(x['speed_diff_ci_hi']):+.3f}]"
+                                for x in moved) or "no step size", bool(moved))
     return bars
 
 
