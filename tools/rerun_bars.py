@@ -33,6 +33,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from coldrun import stage_keys  # noqa: E402
 
 MIN_MAIN_PAIRS = 100
 """Paired episodes of each of stage 03's main arms (issue 56: enough to see a 3 % effect)."""
@@ -135,15 +138,12 @@ def run_bars(root: Path, run: str, problems: dict[str, list[str]]) -> list[tuple
 
 
 def stage_keys_at(commit: str, preset: str) -> dict[str, str]:
-    """Every stage key of ``preset`` in the code of ``commit`` (a temporary worktree; keys read by this Python)."""
-    from colalib.pipeline.stages import STAGES, Pipeline
-
+    """Every stage key of ``preset`` in the code of ``commit`` (``coldrun.stage_keys`` on a temporary worktree)."""
     with tempfile.TemporaryDirectory() as tmp:
         tree = Path(tmp) / "tree"
         subprocess.run(["git", "worktree", "add", "--detach", "-q", str(tree), commit], cwd=ROOT, check=True)
         try:
-            p = Pipeline(preset, root=tree)
-            return {n: p.key(n) for n in STAGES}
+            return stage_keys(Path(sys.executable), tree, preset)
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=True)
 
@@ -154,7 +154,7 @@ def record_bars(root: Path, preset: str, keys_now: dict[str, str], keys_at=stage
     from colalib.pipeline.stages import STAGES
 
     bench = root / "results" / "benchmarks"
-    bars = []
+    bars, keys = [], {}  # keys by commit: the two records are often made at one commit
     for name, bar in (("make_figures_noop.json", f"fresh clone's `make figures` a no-op in < {NOOP_SECONDS:.0f} s"),
                       (f"make_figures_edit_{EDITED}.json", f"editing notebook {EDITED[:2]} reruns it and its "
                                                            "dependants only")):
@@ -163,7 +163,9 @@ def record_bars(root: Path, preset: str, keys_now: dict[str, str], keys_at=stage
             bars.append((bar, f"missing: results/benchmarks/{name}", False))
             continue
         rec = json.loads(path.read_text())
-        same = keys_at(rec["commit"], preset) == keys_now
+        if rec["commit"] not in keys:
+            keys[rec["commit"]] = keys_at(rec["commit"], preset)
+        same = keys[rec["commit"]] == keys_now
         where = f"at `{rec['commit'][:12]}` ({'this code' if same else 'other stage keys than this code'})"
         ran = rec.get("stages_run") or []
         if name.startswith("make_figures_noop"):
