@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -224,26 +225,82 @@ def test_park_carries_a_stopped_run_into_the_checkout_and_a_new_machine_goes_on_
     cold.park(work, Path(sys.executable), "default")
     assert (here / "results/default/00_environment/stage.json").read_text() == '{"seconds": 1.0}'
     assert (here / "results/default/models/warmstart.pt").read_text() == "weights"
-    assert not (here / "results/default/models/theta_c.0123.ckpt").exists()  # checkpoints stay behind
+    assert not (here / "results/default/models/theta_c.0123.ckpt").exists()  # checkpoints are carried apart
     parked = cold.parked_ledger("default", None)
     assert parked["parks"] == [{"commit": "a" * 40, "after_segment": 1, "utc": parked["parks"][0]["utc"],
-                                "stage_keys": {"00_environment": "k0", "01_meta_training": "k1"}}]
+                                "stage_keys": {"00_environment": "k0", "01_meta_training": "k1"},
+                                "carried": ["default"]}]
     assert json.loads((work / "cold_run.json").read_text()) == parked  # the kept machine's ledger knows it too
     assert cold.parked_ledger("default", "05_k_tradeoff") is None  # an --edit run starts its own
     with pytest.raises(SystemExit, match="at preset 'default', not 'smoke'"):
         cold.parked_ledger("smoke", None)
     # On the new machine, HEAD (which holds the parked results) goes on with the same keys...
-    cold.unpark(parked, "b" * 40, {"00_environment": "k0", "01_meta_training": "k1"}, advance_ok=False)
+    cold.unpark(parked, tmp_path / "new", "b" * 40, {"00_environment": "k0", "01_meta_training": "k1"},
+                advance_ok=False)
     assert parked["commit"] == "b" * 40 and parked["setup_seconds"] == 9.0
     assert parked["commits"] == [{"commit": "a" * 40, "from_segment": 0},
-                                 {"commit": "b" * 40, "from_segment": 1, "unparked": True}]
+                                 {"commit": "b" * 40, "from_segment": 1, "unparked": True, "restored": []}]
     # ...and one that changed a stage's key needs --advance.
     with pytest.raises(SystemExit, match=r"changed the stage keys of \['01_meta_training'\]"):
-        cold.unpark(cold.parked_ledger("default", None), "c" * 40, {"00_environment": "k0",
+        cold.unpark(cold.parked_ledger("default", None), tmp_path / "new", "c" * 40, {"00_environment": "k0",
                                                                     "01_meta_training": "new"}, advance_ok=False)
-    cold.unpark(again := cold.parked_ledger("default", None), "c" * 40,
+    cold.unpark(again := cold.parked_ledger("default", None), tmp_path / "new", "c" * 40,
                 {"00_environment": "k0", "01_meta_training": "new"}, advance_ok=True)
     assert again["commit"] == "c" * 40
+
+
+def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool, tmp_path, monkeypatch):
+    cold = tool("cold_figures")
+    work, here = _parked_run(cold, tmp_path, monkeypatch, {})
+    clone = work / "repo"
+    # default's stage 01 is in progress: a student, a DAgger round folder and an RL checkpoint are on disk;
+    # default-seed1's stage 01 finished in this run (its record is new since the run began).
+    rounds = clone / "results/default/models/dagger_student.k.ckpt"
+    rounds.mkdir()
+    (rounds / "round_0.npz").write_text("frames")
+    (clone / "results/default/models/.theta_r.pt.tmp1").write_text("half written")
+    (clone / "results/default/models/evaluations").mkdir()
+    (clone / "results/default/models/evaluations/gate.k.json").write_text("{}")
+    seed1 = clone / "results/default-seed1"
+    (seed1 / "01_meta_training").mkdir(parents=True)
+    (seed1 / "01_meta_training/stage.json").write_text('{"seconds": 5.0}')
+    (seed1 / "models").mkdir()
+    (seed1 / "models/warmstart.pt").write_text("seed 1 weights")
+    ledger = json.loads((work / "cold_run.json").read_text())
+    ledger["records_before"] = {}
+    (work / "cold_run.json").write_text(json.dumps(ledger))
+    (here / cold.CARRIED / "default-seed2" / "models").mkdir(parents=True)  # an earlier park's, now stale
+    cold.park(work, Path(sys.executable), "default")
+    carried = here / cold.CARRIED
+    assert sorted(p.relative_to(carried).as_posix() for p in carried.rglob("*") if p.is_file()) == [
+        "default/models/dagger_student.k.ckpt/round_0.npz", "default/models/theta_c.0123.ckpt",
+        "default/models/warmstart.pt"]  # not a file being written, nor the shipped evaluations
+    assert cold.parked_ledger("default", None)["parks"][-1]["carried"] == ["default"]
+    # A new machine's fresh clone of HEAD holds the carried folder: restore puts its files back where they were.
+    fresh = tmp_path / "fresh"
+    shutil.copytree(here, fresh)
+    parked = cold.parked_ledger("default", None)
+    cold.unpark(parked, fresh, "b" * 40, {}, advance_ok=False)
+    assert parked["commits"][-1]["restored"] == ["default"]
+    assert (fresh / "results/default/models/theta_c.0123.ckpt").read_text() == "checkpoint"
+    assert (fresh / "results/default/models/dagger_student.k.ckpt/round_0.npz").read_text() == "frames"
+    assert (fresh / "results/default/models/warmstart.pt").read_text() == "weights"
+    assert cold.restore(tmp_path / "empty") == []
+    # The run's end adopts its results and removes what the parks left.
+    cold.settle(clone, ["default", "default-seed1"], "default")
+    assert not (here / cold.PARKED).exists() and not carried.exists()
+    assert (here / "results/default-seed1/01_meta_training/stage.json").read_text() == '{"seconds": 5.0}'
+
+
+def test_git_ships_the_carried_model_files(tmp_path):
+    """``.gitignore`` keeps stage 01's intermediate files out of ``results/<run>/models/`` but not out of the park's
+    ``results/parked/<run>/models/``."""
+    root = Path(__file__).resolve().parents[1]
+    paths = ["results/parked/default/models/theta_c.0123.ckpt", "results/parked/default/models/warmstart.pt",
+             "results/parked/default-seed1/models/dagger_student.k.ckpt/round_0.npz",
+             "results/default/models/warmstart.pt"]
+    out = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=root, capture_output=True, text=True)
+    assert out.stdout.split() == ["results/default/models/warmstart.pt"], out
 
 
 def test_park_refuses_while_the_run_still_works_in_the_clone(tool, tmp_path, monkeypatch):

@@ -70,8 +70,10 @@ def test_tracked_model_files_are_those_downstream_stages_load_and_fit_the_limit(
     clone_cost = iu.module_from_spec(spec)
     spec.loader.exec_module(clone_cost)
     assert clone_cost.tracked_bytes(results.ROOT)["models"] <= MODEL_BYTES_LIMIT
-    tracked = subprocess.run(["git", "ls-files", "results/*/models/*.pt"], cwd=results.ROOT, capture_output=True,
-                             text=True, check=True).stdout.split()
+    # ":(glob)": a * stays inside one folder, so a parked run's carried files (results/parked/<run>/models/, which
+    # tools/cold_figures.py --park commits while a stage 01 is in progress and the run's end removes) are not these.
+    tracked = subprocess.run(["git", "ls-files", ":(glob)results/*/models/*.pt"], cwd=results.ROOT,
+                             capture_output=True, text=True, check=True).stdout.split()
     loaded = {a for s in STAGES.values() for a in s.artifacts}
     assert tracked and {t.split("/", 2)[2] for t in tracked} <= loaded, sorted(tracked)
 

@@ -25,15 +25,16 @@ A machine is not kept between sessions for sure (nothing outside the repository 
 outlasts several sessions is carried in the repository itself. ``--stop`` ends every process working in the clone
 (its ``make figures``; the segment is recorded as unfinished), and ``--park`` then copies the clone's results into
 this checkout, as ``--adopt`` does (the finished stages' records and outputs; of the model files, git ships only
-those ``.gitignore`` names, the ones later stages load, and stage 01's evaluation caches: a stage 01 in progress
-keeps its warm starts, students, finished RL runs and checkpoints in the clone only, so a resume in DIR goes on from
-them and one on a new machine trains them again), with the ledger as ``PARKED``; commit both. Started on a machine
-without DIR, the run goes on from the parked ledger in a fresh clone of HEAD, which holds the parked results: the
-pipeline skips every stage they make valid and reuses every model file whose key still matches. The resume's setup
+those ``.gitignore`` names, the ones later stages load, and stage 01's evaluation caches), with the ledger as
+``PARKED``, and the whole model folder of a run whose stage 01 is in progress (its students, DAgger rounds, warm
+starts, finished RL runs and checkpoints) under ``CARRIED``; commit them. Started on a machine without DIR, the run
+goes on from the parked ledger in a fresh clone of HEAD, which holds the parked results: the carried model files go
+back into their folders, the pipeline skips every stage the results make valid and reuses every model file whose
+key still matches (a stage 01 in progress goes on from its last saved round or checkpoint). The resume's setup
 is recorded apart (``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a
 HEAD whose stage keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes
-``PARKED``. ``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say (``note``; with
-``--halted``: the run stopped on purpose and waits for a code change); the README prints it.
+``PARKED`` and ``CARRIED``. ``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say
+(``note``; with ``--halted``: the run stopped on purpose and waits for a code change); the README prints it.
 
 With ``--edit NAME`` (a stage notebook, e.g. ``05_k_tradeoff``) it first adds a code cell that computes nothing
 to ``notebooks/NAME.ipynb`` in the clone (once; ``edit_notebook``), records what ``make plan`` then says would run
@@ -82,6 +83,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PARKED = Path("results/benchmarks/cold_run.json")
 """Where ``--park`` leaves the ledger of a stopped run in this checkout (committed beside the results it copies), and
 where a run started without its workdir looks for one to go on from."""
+CARRIED = Path("results/parked")
+"""Where ``--park`` leaves the model files of a stage 01 in progress (``carry``); the run's end removes it."""
 
 
 def open_ledger(work: Path, commit: str, preset: str) -> dict:
@@ -113,17 +116,19 @@ def parked_ledger(preset: str, edit: str | None) -> dict | None:
     return ledger
 
 
-def unpark(ledger: dict, commit: str, keys_now: dict[str, str], advance_ok: bool) -> None:
-    """Continue a parked run at ``commit`` (a fresh clone of HEAD, which holds the parked results): refuse when
-    HEAD's stage keys ``keys_now`` differ from those at the park and ``advance_ok`` is False; else record the commit
-    in ``commits`` with the segment it starts at."""
+def unpark(ledger: dict, clone: Path, commit: str, keys_now: dict[str, str], advance_ok: bool) -> None:
+    """Continue a parked run at ``commit`` in ``clone`` (a fresh clone of HEAD, which holds the parked results):
+    refuse when HEAD's stage keys ``keys_now`` differ from those at the park and ``advance_ok`` is False; else put
+    the carried model files back (``restore``) and record the commit in ``commits`` with the segment it starts at
+    and the folders restored."""
     at_park = ledger["parks"][-1]["stage_keys"]
     if keys_now != at_park and not advance_ok:
         changed = sorted(k for k in set(at_park) | set(keys_now) if at_park.get(k) != keys_now.get(k))
         raise SystemExit(f"HEAD {commit[:12]} changed the stage keys of {changed} since the run was parked at "
                          f"{ledger['parks'][-1]['commit'][:12]}: pass --advance to rerun what changed")
     ledger.setdefault("commits", [{"commit": ledger["commit"], "from_segment": 0}])
-    ledger["commits"].append({"commit": commit, "from_segment": len(ledger["segments"]), "unparked": True})
+    ledger["commits"].append({"commit": commit, "from_segment": len(ledger["segments"]), "unparked": True,
+                              "restored": restore(clone)})
     ledger["commit"] = commit
 
 
@@ -144,11 +149,50 @@ def park(work: Path, python: Path, preset: str) -> None:
     ledger.setdefault("parks", []).append({
         "commit": ledger["commit"], "after_segment": len(ledger["segments"]),
         "utc": _utc_now(), "stage_keys": stage_keys(python, clone, preset)})
-    adopt(clone, run_folders(python, clone, preset), preset)
+    folders = run_folders(python, clone, preset)
+    adopt(clone, folders, preset)
+    ledger["parks"][-1]["carried"] = carry(clone, folders, ledger)
     (ROOT / PARKED).parent.mkdir(parents=True, exist_ok=True)
     _write_json(ROOT / PARKED, ledger)
     _write_json(work / "cold_run.json", ledger)
     print(f"parked the run of {work} in {PARKED} and results/: commit them")
+
+
+def carry(clone: Path, folders: list[str], ledger: dict) -> list[str]:
+    """Copy into ``CARRIED`` (replacing what an earlier park left there) the model folder of every run whose stage
+    01 is in progress (its record unchanged since the run began): its students, DAgger rounds, warm starts, finished
+    RL models and training checkpoints, none of which git ships from ``models/``, so that a new machine goes on from
+    them (``restore``) instead of training them again (a default stage 01 outlasts a session). Returns the folders
+    carried."""
+    shutil.rmtree(ROOT / CARRIED, ignore_errors=True)
+    ran = set(_stages_run(ledger, stage_records(clone, folders)) or ())
+    carried = []
+    for folder in folders:
+        models = clone / "results" / folder / "models"
+        if f"{folder}/01_meta_training" in ran or not models.is_dir():
+            continue
+        shutil.copytree(models, ROOT / CARRIED / folder / "models",
+                        ignore=shutil.ignore_patterns(".*.tmp*", "evaluations"))  # evaluations/ ships as it is
+        carried.append(folder)
+    return carried
+
+
+def restore(clone: Path) -> list[str]:
+    """Copy a parked run's carried model files (``carry``) from a fresh clone of HEAD into its result folders, where
+    the pipeline reuses each whose key still matches its configuration and code. Returns the folders restored."""
+    restored = []
+    for models in sorted((clone / CARRIED).glob("*/models")):
+        shutil.copytree(models, clone / "results" / models.parent.name / "models", dirs_exist_ok=True)
+        restored.append(models.parent.name)
+    return restored
+
+
+def settle(clone: Path, folders: list[str], preset: str) -> None:
+    """The run is over (its record is written): adopt its results and remove what its parks left in this checkout
+    (``PARKED``, ``CARRIED``: every stage 01 they carried has finished)."""
+    adopt(clone, folders, preset)
+    (ROOT / PARKED).unlink(missing_ok=True)
+    shutil.rmtree(ROOT / CARRIED, ignore_errors=True)
 
 
 def note(work: Path, text: str, halted: bool = False) -> None:
@@ -274,7 +318,7 @@ def main(argv=None) -> int:
         parked = parked_ledger(args.preset, args.edit)
         if parked is not None:  # go on with the run parked in this checkout, on this new machine
             parked.setdefault("resume_setup_seconds", []).append(_setup(clone, env))
-            unpark(parked, commit, stage_keys(python, clone, args.preset), args.advance)
+            unpark(parked, clone, commit, stage_keys(python, clone, args.preset), args.advance)
             ledger = parked
         _write_json(ledger_path, ledger)
     if _git(clone, "rev-parse", "HEAD") != ledger["commit"]:
@@ -327,8 +371,7 @@ def main(argv=None) -> int:
     _write_json(bench / args.record, out)
     print(json.dumps(out, indent=2))
     if args.adopt:
-        adopt(clone, folders, args.preset)
-        (ROOT / PARKED).unlink(missing_ok=True)  # the run is over: its record is args.record
+        settle(clone, folders, args.preset)
     if args.keep or args.workdir:
         print(f"clone kept at {clone}")
     else:
