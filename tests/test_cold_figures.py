@@ -229,7 +229,7 @@ def test_park_carries_a_stopped_run_into_the_checkout_and_a_new_machine_goes_on_
     parked = cold.parked_ledger("default", None)
     assert parked["parks"] == [{"commit": "a" * 40, "after_segment": 1, "utc": parked["parks"][0]["utc"],
                                 "stage_keys": {"00_environment": "k0", "01_meta_training": "k1"},
-                                "carried": ["default"]}]
+                                "carried": {"default": []}}]
     assert json.loads((work / "cold_run.json").read_text()) == parked  # the kept machine's ledger knows it too
     assert cold.parked_ledger("default", "05_k_tradeoff") is None  # an --edit run starts its own
     with pytest.raises(SystemExit, match="at preset 'default', not 'smoke'"):
@@ -270,12 +270,17 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
     ledger["records_before"] = {}
     (work / "cold_run.json").write_text(json.dumps(ledger))
     (here / cold.CARRIED / "default-seed2" / "models").mkdir(parents=True)  # an earlier park's, now stale
+    monkeypatch.setattr(cold, "CARRY_FILE_MB", 1)
+    (clone / "results/default/models/huge.pt").write_bytes(b"x" * 2**20)
     cold.park(work, Path(sys.executable), "default")
     carried = here / cold.CARRIED
     assert sorted(p.relative_to(carried).as_posix() for p in carried.rglob("*") if p.is_file()) == [
-        "default/models/dagger_student.k.ckpt/round_0.npz", "default/models/theta_c.0123.ckpt",
-        "default/models/warmstart.pt"]  # not a file being written, nor the shipped evaluations
-    assert cold.parked_ledger("default", None)["parks"][-1]["carried"] == ["default"]
+        "default/models/theta_c.0123.ckpt", "default/models/warmstart.pt"]
+    assert not (carried / "default-seed2").exists() and not (carried / "default-seed1").exists()
+    # Neither a file being written, nor the shipped evaluations, nor a DAgger student's rounds nor a file too big
+    # for git; the last two are named in the ledger.
+    assert cold.parked_ledger("default", None)["parks"][-1]["carried"] == {
+        "default": ["dagger_student.k.ckpt", "huge.pt"]}
     # A new machine's fresh clone of HEAD holds the carried folder: restore puts its files back where they were.
     fresh = tmp_path / "fresh"
     shutil.copytree(here, fresh)
@@ -283,7 +288,6 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
     cold.unpark(parked, fresh, "b" * 40, {}, advance_ok=False)
     assert parked["commits"][-1]["restored"] == ["default"]
     assert (fresh / "results/default/models/theta_c.0123.ckpt").read_text() == "checkpoint"
-    assert (fresh / "results/default/models/dagger_student.k.ckpt/round_0.npz").read_text() == "frames"
     assert (fresh / "results/default/models/warmstart.pt").read_text() == "weights"
     assert cold.restore(tmp_path / "empty") == []
     # The run's end adopts its results and removes what the parks left.
