@@ -253,11 +253,13 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
     cold = tool("cold_figures")
     work, here = _parked_run(cold, tmp_path, monkeypatch, {})
     clone = work / "repo"
-    # default's stage 01 is in progress: a student, a DAgger round folder and an RL checkpoint are on disk;
+    # default's stage 01 is in progress: a warm start, a DAgger round folder and an RL checkpoint are on disk;
     # default-seed1's stage 01 finished in this run (its record is new since the run began).
     rounds = clone / "results/default/models/dagger_student.k.ckpt"
     rounds.mkdir()
     (rounds / "round_0.npz").write_text("frames")
+    (rounds / "student_0.pt").write_text("round 0's student")
+    (rounds / "state.pt").write_text("state")
     (clone / "results/default/models/.theta_r.pt.tmp1").write_text("half written")
     (clone / "results/default/models/evaluations").mkdir()
     (clone / "results/default/models/evaluations/gate.k.json").write_text("{}")
@@ -275,12 +277,13 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
     cold.park(work, Path(sys.executable), "default")
     carried = here / cold.CARRIED
     assert sorted(p.relative_to(carried).as_posix() for p in carried.rglob("*") if p.is_file()) == [
+        "default/models/dagger_student.k.ckpt/state.pt", "default/models/dagger_student.k.ckpt/student_0.pt",
         "default/models/theta_c.0123.ckpt", "default/models/warmstart.pt"]
     assert not (carried / "default-seed2").exists() and not (carried / "default-seed1").exists()
-    # Neither a file being written, nor the shipped evaluations, nor a DAgger student's rounds nor a file too big
-    # for git; the last two are named in the ledger.
+    # Neither a file being written, nor the shipped evaluations, nor a DAgger round's frames nor a file too big for
+    # git; the last two are named in the ledger.
     assert cold.parked_ledger("default", None)["parks"][-1]["carried"] == {
-        "default": ["dagger_student.k.ckpt", "huge.pt"]}
+        "default": ["dagger_student.k.ckpt/round_0.npz", "huge.pt"]}
     # A new machine's fresh clone of HEAD holds the carried folder: restore puts its files back where they were.
     fresh = tmp_path / "fresh"
     shutil.copytree(here, fresh)
@@ -289,6 +292,7 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
     assert parked["commits"][-1]["restored"] == ["default"]
     assert (fresh / "results/default/models/theta_c.0123.ckpt").read_text() == "checkpoint"
     assert (fresh / "results/default/models/warmstart.pt").read_text() == "weights"
+    assert (fresh / "results/default/models/dagger_student.k.ckpt/student_0.pt").read_text() == "round 0's student"
     assert cold.restore(tmp_path / "empty") == []
     # The run's end adopts its results and removes what the parks left.
     cold.settle(clone, ["default", "default-seed1"], "default")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from colalib.learn import dagger, temperature
+from colalib.learn import dagger, dagger_rounds, temperature
 from colalib.learn.nets import Actor
 from colalib.pipeline import results
 from colalib.pipeline.config import get_preset
@@ -248,14 +248,53 @@ def test_train_killed_after_a_round_resumes_to_the_bits_of_an_uninterrupted_run(
     ckpt = tmp_path / "student.ckpt"
     part, part_rec = dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt, stop_after_rounds=1)
     assert [r["round"] for r in part_rec["rounds"]] == [0]
-    assert sorted(p.name for p in ckpt.iterdir()) == ["round_0.npz", "state.pt"]
+    assert sorted(p.name for p in ckpt.iterdir()) == ["round_0.npz", "state.pt", "student_0.pt"]
     torch.manual_seed(123)  # the resumed run restores torch's generator from the checkpoint
     again, rec = dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt)
     assert torch.equal(_flat(again), _flat(ref))
-    assert _plain(rec) == _plain(ref_rec)
+    assert _plain(rec) == _plain(ref_rec) and "rerecorded" not in rec
     assert [r["round"] for r in rec["rounds"]] == [0, 1, 2] and all(r["seconds"] > 0 for r in rec["rounds"])
     done, _ = dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt)  # every round on disk: no work
     assert torch.equal(_flat(done), _flat(ref))
+
+
+def test_a_resume_without_the_frames_records_the_rounds_again_to_the_same_bits(tmp_path):
+    """What a park carries to a new machine (``tools/cold_figures.py``): each round's student and the state, not its
+    frames. The resume records rounds 0 and 1 again (with the teacher, then the student after round 0) and, on this
+    machine, ends with the bits of an uninterrupted run."""
+    cfg = dagger.DaggerConfig(episodes_per_mode=1, steps=10, rounds=2, max_epochs=2, patience=1, batch_size=16,
+                              weathers=("cloudy", "rainy"))
+    ref, ref_rec = dagger.train(SMOKE, cfg, n_jobs=1, progress=False)
+    ckpt = tmp_path / "student.ckpt"
+    dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt, stop_after_rounds=2)
+    saved = {r: dagger_rounds.load_data(ckpt, r) for r in (0, 1)}
+    for r in (0, 1):
+        (ckpt / f"round_{r}.npz").unlink()
+    again, rec = dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt)
+    assert torch.equal(_flat(again), _flat(ref))
+    assert _plain(rec) == _plain(ref_rec)
+    assert rec["rerecorded"] == [{"round": 0, "same_episodes": True}, {"round": 1, "same_episodes": True}]
+    for r in (0, 1):  # recorded again and saved: the same arrays
+        back = dagger_rounds.load_data(ckpt, r)
+        assert np.array_equal(back["obs"].frames, saved[r]["obs"].frames)
+        assert all(np.array_equal(back[k], saved[r][k]) for k in dagger_rounds.ARRAYS)
+
+
+def test_a_rerecorded_round_whose_episodes_differ_is_named(tmp_path):
+    """On another machine's floats a round's episodes may differ from the record's: ``load`` says so."""
+    cfg = dagger.DaggerConfig(episodes_per_mode=1, steps=10, rounds=1, max_epochs=1, patience=1, batch_size=16,
+                              weathers=("cloudy",))
+    ckpt = tmp_path / "student.ckpt"
+    dagger.train(SMOKE, cfg, n_jobs=1, progress=False, checkpoint=ckpt, stop_after_rounds=1)
+    (ckpt / "round_0.npz").unlink()
+
+    def shifted(r, executing):
+        new = dagger.record_round(SMOKE, cfg, r, executing, 1)
+        return {**new, "episodes": [{**e, "return": e["return"] + 1.0} for e in new["episodes"]]}
+
+    last, _, record, parts, _ = dagger_rounds.load(ckpt, shifted)
+    assert last == 0 and record["rerecorded"] == [{"round": 0, "same_episodes": False}]
+    assert len(parts) == 1 and len(parts[0]["label"]) == record["rounds"][0]["samples"]
 
 
 def test_gate_applies_its_rule_on_paired_seeds():

@@ -27,11 +27,11 @@ outlasts several sessions is carried in the repository itself. ``--stop`` ends e
 this checkout, as ``--adopt`` does (the finished stages' records and outputs; of the model files, git ships only
 those ``.gitignore`` names, the ones later stages load, and stage 01's evaluation caches), with the ledger as
 ``PARKED``, and the model files of a run whose stage 01 is in progress (its students, warm starts, finished RL
-runs and checkpoints; not a DAgger student's saved rounds, ~1 GB each) under ``CARRIED``; commit them. Started on a
-machine without DIR, the run goes on from the parked ledger in a fresh clone of HEAD, which holds the parked
+runs and checkpoints, a DAgger student's saved rounds without their frames) under ``CARRIED``; commit them. Started
+on a machine without DIR, the run goes on from the parked ledger in a fresh clone of HEAD, which holds the parked
 results: the carried model files go back into their folders, the pipeline skips every stage the results make valid
-and reuses every model file whose key still matches (an RL run goes on from its last checkpoint; a DAgger student in
-progress starts again). The resume's setup
+and reuses every model file whose key still matches (an RL run goes on from its last checkpoint, a DAgger student
+from its last finished round, recording the earlier rounds' episodes again). The resume's setup
 is recorded apart (``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a
 HEAD whose stage keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes
 ``PARKED`` and ``CARRIED``. ``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say
@@ -87,7 +87,8 @@ where a run started without its workdir looks for one to go on from."""
 CARRIED = Path("results/parked")
 """Where ``--park`` leaves the model files of a stage 01 in progress (``carry``); the run's end removes it."""
 CARRY_FILE_MB = 50
-"""The largest file ``carry`` commits (an RL checkpoint is ~20 MB; git hosts refuse files over 100 MB)."""
+"""The largest file ``carry`` commits (an RL checkpoint or a round's student is under 20 MB; git hosts refuse files
+over 100 MB)."""
 
 
 def open_ledger(work: Path, commit: str, preset: str) -> dict:
@@ -163,12 +164,12 @@ def park(work: Path, python: Path, preset: str) -> None:
 
 def carry(clone: Path, folders: list[str], ledger: dict) -> dict[str, list[str]]:
     """Copy into ``CARRIED`` (replacing what an earlier park left there) the model files of every run whose stage
-    01 is in progress (its record unchanged since the run began): its students, warm starts, finished RL models and
-    training checkpoints, none of which git ships from ``models/``, so that a new machine goes on from them
-    (``restore``) instead of training them again (a default stage 01 outlasts a session). Only files at the folder's
-    top, each under ``CARRY_FILE_MB``: a DAgger student's saved rounds (a folder of frames, ~1 GB a round at
-    default) and the evaluation caches (shipped as they are) stay behind. Returns, per folder carried, the files
-    left behind."""
+    01 is in progress (its record unchanged since the run began): its students, warm starts, finished RL models,
+    training checkpoints and a DAgger student's saved rounds without their frames (``colalib.learn.dagger_rounds``
+    records those again), none of which git ships from ``models/``, so that a new machine goes on from them
+    (``restore``) instead of training them again (a default stage 01 outlasts a session). Not the evaluation caches
+    (shipped as they are), nor a round's frames (``*.npz``, ~0.9 GB a round at default), nor a file over
+    ``CARRY_FILE_MB``. Returns, per folder carried, the files left behind (relative to ``models/``)."""
     shutil.rmtree(ROOT / CARRIED, ignore_errors=True)
     ran = set(_stages_run(ledger, stage_records(clone, folders)) or ())
     carried = {}
@@ -176,15 +177,16 @@ def carry(clone: Path, folders: list[str], ledger: dict) -> dict[str, list[str]]
         models = clone / "results" / folder / "models"
         if f"{folder}/01_meta_training" in ran or not models.is_dir():
             continue
-        (ROOT / CARRIED / folder / "models").mkdir(parents=True)
         carried[folder] = []
-        for item in sorted(models.iterdir()):
-            if item.name.startswith(".") or item.name == "evaluations":
+        for item in sorted(p for p in models.rglob("*") if p.is_file()):
+            rel = item.relative_to(models)
+            if rel.parts[0] == "evaluations" or any(part.startswith(".") for part in rel.parts):
                 continue
-            if item.is_file() and item.stat().st_size < CARRY_FILE_MB * 2**20:
-                shutil.copy2(item, ROOT / CARRIED / folder / "models" / item.name)
-            else:
-                carried[folder].append(item.name)
+            if item.suffix == ".npz" or item.stat().st_size >= CARRY_FILE_MB * 2**20:
+                carried[folder].append(rel.as_posix())
+                continue
+            (ROOT / CARRIED / folder / "models" / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(item, ROOT / CARRIED / folder / "models" / rel)
     return carried
 
 

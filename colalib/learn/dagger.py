@@ -41,7 +41,6 @@ What the teacher and its student did after the env's later fixes: docs/history.m
 from __future__ import annotations
 
 import copy
-import json
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -51,6 +50,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from colalib.learn import dagger_rounds
 from colalib.learn.framepairs import FramePairs
 from colalib.learn.nets import Actor, learn_threads, sample_action
 from colalib.sim.actions import N_ACTIONS
@@ -339,37 +339,6 @@ def evaluate_fit(actor: Actor, data: dict, idx: np.ndarray, weights: torch.Tenso
             "val_following_accuracy": follow_hits / n_follow if n_follow else float("nan")}
 
 
-def _save_round(ckpt: Path, r: int, new: dict, student: Actor, record: dict) -> None:
-    """Round ``r``'s own data (``round_<r>.npz``), then the state after its fit (``state.pt``: the round, the
-    student, the record as JSON, torch's generator): the state names the last round whose data is on disk."""
-    from colalib.pipeline import results
-
-    ckpt.mkdir(parents=True, exist_ok=True)
-    with results.atomic_path(ckpt / f"round_{r}.npz") as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, frames=new["obs"].frames, pairs=new["obs"].pairs,
-                     **{k: new[k] for k in DATA_KEYS if k != "obs"})
-    with results.atomic_path(ckpt / "state.pt") as tmp:
-        torch.save({"round": r, "student": student.state_dict(),
-                    "record": json.dumps(record, default=results._jsonable), "torch_rng": torch.get_rng_state()}, tmp)
-
-
-def _load_rounds(ckpt: Path) -> tuple[int, Actor, dict, dict] | None:
-    """The last finished round, its student, the record and the data of rounds 0 to it (None: no round saved)."""
-    if not (ckpt / "state.pt").exists():
-        return None
-    state = torch.load(ckpt / "state.pt", weights_only=True)
-    parts = []
-    for r in range(state["round"] + 1):
-        with np.load(ckpt / f"round_{r}.npz") as f:
-            parts.append({"obs": FramePairs(f["frames"], f["pairs"]), **{k: f[k] for k in DATA_KEYS if k != "obs"}})
-    student = Actor()
-    student.load_state_dict(state["student"])
-    torch.set_rng_state(state["torch_rng"])
-    data = {k: _concatenate(k, [p[k] for p in parts]) for k in DATA_KEYS}
-    return state["round"], student.eval(), json.loads(state["record"]), data
-
-
 def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True, checkpoint: Path | None = None,
           stop_after_rounds: int | None = None) -> tuple[Actor, dict]:
     """Round 0 (behaviour cloning of the teacher's episodes) and ``cfg.rounds`` DAgger rounds on the aggregate data.
@@ -377,13 +346,17 @@ def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True, che
     seconds.
 
     ``checkpoint``: a folder (never another configuration's) each finished round is saved to and a killed run
-    resumes from, with the bits of an uninterrupted run (tested): a default student can outlast what is left of a
-    session. ``stop_after_rounds`` ends this call early (a simulated kill in tests)."""
+    resumes from (``dagger_rounds``; a round whose frames are missing is recorded again), with the bits of an
+    uninterrupted run on the same machine (tested): a default student can outlast what is left of a session.
+    ``stop_after_rounds`` ends this call early (a simulated kill in tests)."""
     torch.manual_seed(cfg.seed)
     student, data, record, first = Actor(), None, {"rounds": []}, 0
-    resumed = _load_rounds(Path(checkpoint)) if checkpoint is not None else None
+    resumed = None if checkpoint is None else dagger_rounds.load(
+        Path(checkpoint), lambda r, executing: record_round(preset, cfg, r, executing, n_jobs))
     if resumed is not None:
-        last, student, record, data = resumed
+        last, student, record, parts, torch_rng = resumed
+        data = {k: _concatenate(k, [p[k] for p in parts]) for k in DATA_KEYS}
+        torch.set_rng_state(torch_rng)
         first = last + 1
     for r in range(first, cfg.rounds + 1):
         if stop_after_rounds is not None and r - first >= stop_after_rounds:
@@ -395,5 +368,5 @@ def train(preset, cfg: DaggerConfig, n_jobs: int = 2, progress: bool = True, che
         record["rounds"].append({"round": r, "samples": int(len(data["label"])), "episodes": new["episodes"],
                                  "curve": curve, "seconds": time.perf_counter() - t0})
         if checkpoint is not None:
-            _save_round(Path(checkpoint), r, new, student, record)
+            dagger_rounds.save(Path(checkpoint), r, new, student, record)
     return student, record

@@ -198,7 +198,7 @@ def student_key(preset, role: str = "agnostic") -> str:
 
 def train_student(preset, role: str = "agnostic", progress: bool = True) -> tuple[Actor, dict]:
     """A role's fitted DAgger student (trained or loaded from ``dagger_student[_<role>].pt``) and its info (rounds,
-    samples, seconds, config, key)."""
+    samples, seconds, config, key; ``rerecorded``: rounds a resume recorded again, ``dagger_rounds``)."""
     key, path = student_key(preset, role), model_dir(preset) / f"{warm_file(role, 'dagger_student')}.pt"
     state = load(path, key)
     if state is None:
@@ -206,7 +206,8 @@ def train_student(preset, role: str = "agnostic", progress: bool = True) -> tupl
         ckpt = path.with_name(f"{path.stem}.{key}.ckpt")  # a folder of rounds; never resumes another key's run
         actor, record = dagger.train(preset, cfg, progress=progress, checkpoint=ckpt)
         info = {"key": key, "role": role, "rounds": record["rounds"], "samples": record["rounds"][-1]["samples"],
-                "seconds": sum(r["seconds"] for r in record["rounds"]), "config": dataclasses.asdict(cfg)}
+                "seconds": sum(r["seconds"] for r in record["rounds"]), "config": dataclasses.asdict(cfg),
+                "rerecorded": record.get("rerecorded", [])}
         save(path, key, info, actor=actor)
         shutil.rmtree(ckpt, ignore_errors=True)
         state = load(path, key)
