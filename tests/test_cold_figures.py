@@ -212,6 +212,8 @@ def _parked_run(cold, tmp_path, monkeypatch, keys):
     ledger["segments"].append({"seconds": 100.0, "finished": False})
     (work / "cold_run.json").write_text(json.dumps(ledger))
     here.mkdir()
+    subprocess.run(["git", "init", "-q", str(here)], check=True)  # a checkout with the project's .gitignore
+    shutil.copy(Path(__file__).resolve().parents[1] / ".gitignore", here / ".gitignore")
     monkeypatch.setattr(cold, "ROOT", here)
     monkeypatch.setattr(cold, "stage_keys", lambda python, root, preset: dict(keys))
     monkeypatch.setattr(cold, "run_folders", lambda python, clone, preset: ["default", "default-seed1"])
@@ -263,6 +265,7 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
     (clone / "results/default/models/.theta_r.pt.tmp1").write_text("half written")
     (clone / "results/default/models/evaluations").mkdir()
     (clone / "results/default/models/evaluations/gate.k.json").write_text("{}")
+    (clone / "results/default/models/theta_meta.pt").write_text("shipped weights")
     seed1 = clone / "results/default-seed1"
     (seed1 / "01_meta_training").mkdir(parents=True)
     (seed1 / "01_meta_training/stage.json").write_text('{"seconds": 5.0}')
@@ -280,8 +283,9 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
         "default/models/dagger_student.k.ckpt/state.pt", "default/models/dagger_student.k.ckpt/student_0.pt",
         "default/models/theta_c.0123.ckpt", "default/models/warmstart.pt"]
     assert not (carried / "default-seed2").exists() and not (carried / "default-seed1").exists()
-    # Neither a file being written, nor the shipped evaluations, nor a DAgger round's frames nor a file too big for
-    # git; the last two are named in the ledger.
+    # Neither what git ships from models/ (the evaluations, theta_meta.pt: adopted), nor a file being written, nor
+    # a DAgger round's frames nor a file too big for git; the last two are named in the ledger.
+    assert (here / "results/default/models/theta_meta.pt").read_text() == "shipped weights"
     assert cold.parked_ledger("default", None)["parks"][-1]["carried"] == {
         "default": ["dagger_student.k.ckpt/round_0.npz", "huge.pt"]}
     # A new machine's fresh clone of HEAD holds the carried folder: restore puts its files back where they were.

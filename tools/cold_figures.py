@@ -26,14 +26,14 @@ outlasts several sessions is carried in the repository itself. ``--stop`` ends e
 (its ``make figures``; the segment is recorded as unfinished), and ``--park`` then copies the clone's results into
 this checkout, as ``--adopt`` does (the finished stages' records and outputs; of the model files, git ships only
 those ``.gitignore`` names, the ones later stages load, and stage 01's evaluation caches), with the ledger as
-``PARKED``, and the model files of a run whose stage 01 is in progress (its students, warm starts, finished RL
-runs and checkpoints, a DAgger student's saved rounds without their frames) under ``CARRIED``; commit them. Started
-on a machine without DIR, the run goes on from the parked ledger in a fresh clone of HEAD, which holds the parked
-results: the carried model files go back into their folders, the pipeline skips every stage the results make valid
-and reuses every model file whose key still matches (an RL run goes on from its last checkpoint, a DAgger student
-from its last finished round, recording the earlier rounds' episodes again). The resume's setup
-is recorded apart (``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a
-HEAD whose stage keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes
+``PARKED``, and the unshipped model files of a run whose stage 01 is in progress (students, warm starts, RL runs
+and checkpoints, a DAgger student's rounds without their frames) under ``CARRIED``; commit them. Started on a
+machine without DIR, the run goes on from the parked ledger in a fresh clone of HEAD, which holds the parked
+results: the carried files go back into their folders, the pipeline skips every stage the results make valid and
+reuses every model file whose key still matches (an RL run goes on from its last checkpoint, a DAgger student from
+its last round, recording the earlier rounds' episodes again). The resume's setup is recorded apart
+(``resume_setup_seconds``, not a researcher's cost), its commit in ``commits`` (``unparked``), and a HEAD whose stage
+keys differ from those at the park needs ``--advance``. The run's end with ``--adopt`` removes
 ``PARKED`` and ``CARRIED``. ``--note TEXT`` (after ``--stop``) adds to the ledger what its records cannot say
 (``note``; with ``--halted``: the run stopped on purpose and waits for a code change); the README prints it.
 
@@ -78,6 +78,7 @@ from coldrun import (  # noqa: E402
     stage_records,
     stage_seconds,
     stop,
+    unshipped,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -87,8 +88,7 @@ where a run started without its workdir looks for one to go on from."""
 CARRIED = Path("results/parked")
 """Where ``--park`` leaves the model files of a stage 01 in progress (``carry``); the run's end removes it."""
 CARRY_FILE_MB = 50
-"""The largest file ``carry`` commits (an RL checkpoint or a round's student is under 20 MB; git hosts refuse files
-over 100 MB)."""
+"""The largest file ``carry`` commits (RL checkpoints, students: < 20 MB; git hosts refuse files over 100 MB)."""
 
 
 def open_ledger(work: Path, commit: str, preset: str) -> dict:
@@ -163,13 +163,11 @@ def park(work: Path, python: Path, preset: str) -> None:
 
 
 def carry(clone: Path, folders: list[str], ledger: dict) -> dict[str, list[str]]:
-    """Copy into ``CARRIED`` (replacing what an earlier park left there) the model files of every run whose stage
-    01 is in progress (its record unchanged since the run began): its students, warm starts, finished RL models,
-    training checkpoints and a DAgger student's saved rounds without their frames (``colalib.learn.dagger_rounds``
-    records those again), none of which git ships from ``models/``, so that a new machine goes on from them
-    (``restore``) instead of training them again (a default stage 01 outlasts a session). Not the evaluation caches
-    (shipped as they are), nor a round's frames (``*.npz``, ~0.9 GB a round at default), nor a file over
-    ``CARRY_FILE_MB``. Returns, per folder carried, the files left behind (relative to ``models/``)."""
+    """Copy into ``CARRIED`` (replacing an earlier park's) the model files ``.gitignore`` keeps out of git (``adopt``
+    took the rest) of every run whose stage 01 is in progress (record unchanged since the run began), for a new
+    machine to go on from (``restore``): students, warm starts, RL runs and checkpoints, a DAgger student's rounds
+    (``colalib.learn.dagger_rounds`` records their frames again). Not a file being written, a round's frames
+    (``*.npz``, ~0.9 GB at default) nor a file over ``CARRY_FILE_MB``. Returns, per run, the files left behind."""
     shutil.rmtree(ROOT / CARRIED, ignore_errors=True)
     ran = set(_stages_run(ledger, stage_records(clone, folders)) or ())
     carried = {}
@@ -177,22 +175,21 @@ def carry(clone: Path, folders: list[str], ledger: dict) -> dict[str, list[str]]
         models = clone / "results" / folder / "models"
         if f"{folder}/01_meta_training" in ran or not models.is_dir():
             continue
+        files = [p.relative_to(models) for p in sorted(models.rglob("*"))
+                 if p.is_file() and not any(part.startswith(".") for part in p.relative_to(models).parts)]
         carried[folder] = []
-        for item in sorted(p for p in models.rglob("*") if p.is_file()):
-            rel = item.relative_to(models)
-            if rel.parts[0] == "evaluations" or any(part.startswith(".") for part in rel.parts):
-                continue
-            if item.suffix == ".npz" or item.stat().st_size >= CARRY_FILE_MB * 2**20:
+        for rel in unshipped(ROOT, f"results/{folder}/models", files):
+            if rel.suffix == ".npz" or (models / rel).stat().st_size >= CARRY_FILE_MB * 2**20:
                 carried[folder].append(rel.as_posix())
                 continue
             (ROOT / CARRIED / folder / "models" / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(item, ROOT / CARRIED / folder / "models" / rel)
+            shutil.copy2(models / rel, ROOT / CARRIED / folder / "models" / rel)
     return carried
 
 
 def restore(clone: Path) -> list[str]:
-    """Copy a parked run's carried model files (``carry``) from a fresh clone of HEAD into its result folders, where
-    the pipeline reuses each whose key still matches its configuration and code. Returns the folders restored."""
+    """Copy the carried model files (``carry``) in a fresh clone of HEAD into its result folders, where the pipeline
+    reuses each whose key still matches. Returns the folders restored."""
     restored = []
     for models in sorted((clone / CARRIED).glob("*/models")):
         shutil.copytree(models, clone / "results" / models.parent.name / "models", dirs_exist_ok=True)
@@ -201,8 +198,7 @@ def restore(clone: Path) -> list[str]:
 
 
 def settle(clone: Path, folders: list[str], preset: str) -> None:
-    """The run is over (its record is written): adopt its results and remove what its parks left in this checkout
-    (``PARKED``, ``CARRIED``: every stage 01 they carried has finished)."""
+    """The run is over: adopt its results and remove what its parks left here (``PARKED``, ``CARRIED``)."""
     adopt(clone, folders, preset)
     (ROOT / PARKED).unlink(missing_ok=True)
     shutil.rmtree(ROOT / CARRIED, ignore_errors=True)

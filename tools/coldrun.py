@@ -53,6 +53,18 @@ def _git(cwd: Path, *args: str) -> str:
     return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
 
 
+def unshipped(root: Path, folder: str, files: list[Path]) -> list[Path]:
+    """Those of ``files`` (relative to ``folder`` of the checkout ``root``) that its ``.gitignore`` keeps out of
+    git."""
+    paths = [f"{folder}/{f.as_posix()}" for f in files]
+    out = subprocess.run(["git", "check-ignore", "--no-index", "--stdin"], cwd=root, input="\n".join(paths),
+                         capture_output=True, text=True)
+    if out.returncode not in (0, 1):  # 1: none is ignored
+        raise SystemExit(f"git check-ignore failed in {root} (not a git checkout?): {out.stderr.strip()}")
+    ignored = set(out.stdout.splitlines())
+    return [f for f, path in zip(files, paths) if path in ignored]
+
+
 def _utc_now() -> str:
     """Now, as the ledger and the record write it: ``2026-12-21T20:20:40Z``."""
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
