@@ -10,6 +10,11 @@ from pathlib import Path
 
 import pytest
 
+RL_CKPT = "theta_c.0123456789abcdef.ckpt"
+"""An RL checkpoint of a key the checkout resumes (``live_checkpoints``)."""
+ROUNDS, OLD_ROUNDS = "dagger_student.aaaaaaaaaaaaaaaa.ckpt", "dagger_student.bbbbbbbbbbbbbbbb.ckpt"
+"""A DAgger student's round folder of that key, and one of another key."""
+
 
 def test_ledger_resumes_its_own_run_and_refuses_another_preset(tool, tmp_path):
     cold = tool("cold_figures")
@@ -55,7 +60,7 @@ def test_adopt_copies_models_but_not_checkpoints_or_partial_notebooks(tool, tmp_
         models = clone / "results" / folder / "models"
         models.mkdir(parents=True)
         (models / "theta_meta.pt").write_text(f"new {folder}")
-        (models / "theta_c.0123.ckpt").write_text("checkpoint")
+        (models / RL_CKPT).write_text("checkpoint")
         (clone / "results" / folder / "01_meta_training").mkdir()
         (clone / "results" / folder / "01_meta_training" / "competence.csv").write_text("new")
         (clone / "results" / folder / "notebooks").mkdir()
@@ -69,7 +74,7 @@ def test_adopt_copies_models_but_not_checkpoints_or_partial_notebooks(tool, tmp_
     cold.adopt(clone, ["default", "default-seed1", "default-seed2"], "default")
     for folder in ("default", "default-seed1"):
         assert (here / "results" / folder / "models" / "theta_meta.pt").read_text() == f"new {folder}"
-        assert not (here / "results" / folder / "models" / "theta_c.0123.ckpt").exists()
+        assert not (here / "results" / folder / "models" / RL_CKPT).exists()
         assert (here / "results" / folder / "01_meta_training" / "competence.csv").read_text() == "new"
         assert [f.name for f in (here / "results" / folder / "notebooks").iterdir()] == ["00_environment.ipynb"]
     assert not (here / "results" / "default" / "01_meta_training" / "stale.csv").exists()  # a stage is replaced
@@ -207,7 +212,7 @@ def _parked_run(cold, tmp_path, monkeypatch, keys):
     (stage / "stage.json").write_text('{"seconds": 1.0}')
     (work / "repo" / "results" / "default" / "models").mkdir()
     (work / "repo" / "results" / "default" / "models" / "warmstart.pt").write_text("weights")
-    (work / "repo" / "results" / "default" / "models" / "theta_c.0123.ckpt").write_text("checkpoint")
+    (work / "repo" / "results" / "default" / "models" / RL_CKPT).write_text("checkpoint")
     (work / "repo" / "paper_figures").mkdir()
     ledger["segments"].append({"seconds": 100.0, "finished": False})
     (work / "cold_run.json").write_text(json.dumps(ledger))
@@ -217,6 +222,8 @@ def _parked_run(cold, tmp_path, monkeypatch, keys):
     monkeypatch.setattr(cold, "ROOT", here)
     monkeypatch.setattr(cold, "stage_keys", lambda python, root, preset: dict(keys))
     monkeypatch.setattr(cold, "run_folders", lambda python, clone, preset: ["default", "default-seed1"])
+    monkeypatch.setattr(cold, "live_checkpoints", lambda python, clone, runs: {
+        "default": {RL_CKPT[:-5], ROUNDS[:-5]}, "default-seed1": set()})
     return work, here
 
 
@@ -227,7 +234,7 @@ def test_park_carries_a_stopped_run_into_the_checkout_and_a_new_machine_goes_on_
     cold.park(work, Path(sys.executable), "default")
     assert (here / "results/default/00_environment/stage.json").read_text() == '{"seconds": 1.0}'
     assert (here / "results/default/models/warmstart.pt").read_text() == "weights"
-    assert not (here / "results/default/models/theta_c.0123.ckpt").exists()  # checkpoints are carried apart
+    assert not (here / f"results/default/models/{RL_CKPT}").exists()  # checkpoints are carried apart
     parked = cold.parked_ledger("default", None)
     assert parked["parks"] == [{"commit": "a" * 40, "after_segment": 1, "utc": parked["parks"][0]["utc"],
                                 "stage_keys": {"00_environment": "k0", "01_meta_training": "k1"},
@@ -257,11 +264,14 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
     clone = work / "repo"
     # default's stage 01 is in progress: a warm start, a DAgger round folder and an RL checkpoint are on disk;
     # default-seed1's stage 01 finished in this run (its record is new since the run began).
-    rounds = clone / "results/default/models/dagger_student.k.ckpt"
+    rounds = clone / f"results/default/models/{ROUNDS}"
     rounds.mkdir()
     (rounds / "round_0.npz").write_text("frames")
     (rounds / "student_0.pt").write_text("round 0's student")
     (rounds / "state.pt").write_text("state")
+    stale = clone / f"results/default/models/{OLD_ROUNDS}"  # another key's rounds (an --advance's)
+    stale.mkdir()
+    (stale / "student_0.pt").write_text("another key's student")
     (clone / "results/default/models/.theta_r.pt.tmp1").write_text("half written")
     (clone / "results/default/models/evaluations").mkdir()
     (clone / "results/default/models/evaluations/gate.k.json").write_text("{}")
@@ -280,23 +290,23 @@ def test_park_carries_a_stage_01_in_progress_and_a_new_machine_restores_it(tool,
     cold.park(work, Path(sys.executable), "default")
     carried = here / cold.CARRIED
     assert sorted(p.relative_to(carried).as_posix() for p in carried.rglob("*") if p.is_file()) == [
-        "default/models/dagger_student.k.ckpt/state.pt", "default/models/dagger_student.k.ckpt/student_0.pt",
-        "default/models/theta_c.0123.ckpt", "default/models/warmstart.pt"]
+        f"default/models/{ROUNDS}/state.pt", f"default/models/{ROUNDS}/student_0.pt",
+        f"default/models/{RL_CKPT}", "default/models/warmstart.pt"]
     assert not (carried / "default-seed2").exists() and not (carried / "default-seed1").exists()
     # Neither what git ships from models/ (the evaluations, theta_meta.pt: adopted), nor a file being written, nor
-    # a DAgger round's frames nor a file too big for git; the last two are named in the ledger.
+    # a DAgger round's frames, a file too big for git or another key's checkpoint; the last three are named.
     assert (here / "results/default/models/theta_meta.pt").read_text() == "shipped weights"
     assert cold.parked_ledger("default", None)["parks"][-1]["carried"] == {
-        "default": ["dagger_student.k.ckpt/round_0.npz", "huge.pt"]}
+        "default": [f"{ROUNDS}/round_0.npz", f"{OLD_ROUNDS}/student_0.pt", "huge.pt"]}
     # A new machine's fresh clone of HEAD holds the carried folder: restore puts its files back where they were.
     fresh = tmp_path / "fresh"
     shutil.copytree(here, fresh)
     parked = cold.parked_ledger("default", None)
     cold.unpark(parked, fresh, "b" * 40, {}, advance_ok=False)
     assert parked["commits"][-1]["restored"] == ["default"]
-    assert (fresh / "results/default/models/theta_c.0123.ckpt").read_text() == "checkpoint"
+    assert (fresh / f"results/default/models/{RL_CKPT}").read_text() == "checkpoint"
     assert (fresh / "results/default/models/warmstart.pt").read_text() == "weights"
-    assert (fresh / "results/default/models/dagger_student.k.ckpt/student_0.pt").read_text() == "round 0's student"
+    assert (fresh / f"results/default/models/{ROUNDS}/student_0.pt").read_text() == "round 0's student"
     assert cold.restore(tmp_path / "empty") == []
     # The run's end adopts its results and removes what the parks left.
     cold.settle(clone, ["default", "default-seed1"], "default")
@@ -308,8 +318,8 @@ def test_git_ships_the_carried_model_files(tmp_path):
     """``.gitignore`` keeps stage 01's intermediate files out of ``results/<run>/models/`` but not out of the park's
     ``results/parked/<run>/models/``."""
     root = Path(__file__).resolve().parents[1]
-    paths = ["results/parked/default/models/theta_c.0123.ckpt", "results/parked/default/models/warmstart.pt",
-             "results/parked/default-seed1/models/dagger_student.k.ckpt/round_0.npz",
+    paths = [f"results/parked/default/models/{RL_CKPT}", "results/parked/default/models/warmstart.pt",
+             f"results/parked/default-seed1/models/{ROUNDS}/round_0.npz",
              "results/default/models/warmstart.pt"]
     out = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=root, capture_output=True, text=True)
     assert out.stdout.split() == ["results/default/models/warmstart.pt"], out
@@ -385,3 +395,23 @@ def test_note_goes_into_the_stopped_runs_ledger_and_the_park_carries_it(tool, tm
     cold.main(["--workdir", str(work), "--note", "stopped at a bar", "--halted"])
     last = json.loads((work / "cold_run.json").read_text())["notes"][-1]
     assert (last["text"], last["halted"]) == ("stopped at a bar", True)
+
+
+def test_live_checkpoints_names_the_checkpoints_the_pipeline_would_resume(tool):
+    """The clone-side code of ``coldrun.live_checkpoints`` (a string run by the clone's Python) names the DAgger
+    students' round folders and the RL checkpoints ``colalib.learn.models`` writes, from the same key functions."""
+    from colalib.learn import models, roles
+    from colalib.pipeline.config import get_preset
+
+    root = Path(__file__).resolve().parents[1]
+    live = tool("coldrun").live_checkpoints(Path(sys.executable), root, ["smoke", "default-seed1"])
+    for run in ("smoke", "default-seed1"):
+        preset = get_preset(run)
+        expected = {f"{models.warm_file(r, 'dagger_student')}.{models.student_key(preset, r)}"
+                    for r in roles.ROLE_WEATHERS}
+        for name in roles.RL_MODELS:
+            _, key, stem = models._rl_plan(preset, name, "aligned", models.warmstart_key(preset, roles.warm_role(
+                preset, name)))
+            expected.add(f"{stem}.{key}")
+        assert expected <= live[run] and all(tool("cold_figures").CHECKPOINT.match(f"{n}.ckpt") for n in live[run])
+    assert live["smoke"].isdisjoint(live["default-seed1"])

@@ -54,6 +54,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -72,6 +73,7 @@ from coldrun import (  # noqa: E402
     _write_json,
     clone_processes,
     edit_notebook,
+    live_checkpoints,
     planned,
     run_segment,
     stage_keys,
@@ -87,6 +89,8 @@ PARKED = Path("results/benchmarks/cold_run.json")
 where a run started without its workdir looks for one to go on from."""
 CARRIED = Path("results/parked")
 """Where ``--park`` leaves the model files of a stage 01 in progress (``carry``); the run's end removes it."""
+CHECKPOINT = re.compile(r"^([A-Za-z_]+\.[0-9a-f]{16})\.")
+"""A training checkpoint's name (``colalib.learn.models``): ``<stem>.<key>.ckpt`` (a file, or a DAgger round folder)."""
 CARRY_FILE_MB = 50
 """The largest file ``carry`` commits (RL checkpoints, students: < 20 MB; git hosts refuse files over 100 MB)."""
 
@@ -155,19 +159,21 @@ def park(work: Path, python: Path, preset: str) -> None:
         "utc": _utc_now(), "stage_keys": stage_keys(python, clone, preset)})
     folders = run_folders(python, clone, preset)
     adopt(clone, folders, preset)
-    ledger["parks"][-1]["carried"] = carry(clone, folders, ledger)  # folder: what stayed behind
+    live = live_checkpoints(python, clone, folders)
+    ledger["parks"][-1]["carried"] = carry(clone, folders, ledger, live)  # folder: what stayed behind
     (ROOT / PARKED).parent.mkdir(parents=True, exist_ok=True)
     _write_json(ROOT / PARKED, ledger)
     _write_json(work / "cold_run.json", ledger)
     print(f"parked the run of {work} in {PARKED} and results/: commit them")
 
 
-def carry(clone: Path, folders: list[str], ledger: dict) -> dict[str, list[str]]:
+def carry(clone: Path, folders: list[str], ledger: dict, live: dict[str, set[str]]) -> dict[str, list[str]]:
     """Copy into ``CARRIED`` (replacing an earlier park's) the model files ``.gitignore`` keeps out of git (``adopt``
     took the rest) of every run whose stage 01 is in progress (record unchanged since the run began), for a new
     machine to go on from (``restore``): students, warm starts, RL runs and checkpoints, a DAgger student's rounds
     (``colalib.learn.dagger_rounds`` records their frames again). Not a file being written, a round's frames
-    (``*.npz``, ~0.9 GB at default) nor a file over ``CARRY_FILE_MB``. Returns, per run, the files left behind."""
+    (``*.npz``, ~0.9 GB at default), a file over ``CARRY_FILE_MB``, nor a checkpoint ``<stem>.<key>.*`` whose
+    prefix is not in the run's ``live`` (``live_checkpoints``). Returns, per run, the files left behind."""
     shutil.rmtree(ROOT / CARRIED, ignore_errors=True)
     ran = set(_stages_run(ledger, stage_records(clone, folders)) or ())
     carried = {}
@@ -179,7 +185,8 @@ def carry(clone: Path, folders: list[str], ledger: dict) -> dict[str, list[str]]
                  if p.is_file() and not any(part.startswith(".") for part in p.relative_to(models).parts)]
         carried[folder] = []
         for rel in unshipped(ROOT, f"results/{folder}/models", files):
-            if rel.suffix == ".npz" or (models / rel).stat().st_size >= CARRY_FILE_MB * 2**20:
+            stale = (m := CHECKPOINT.match(rel.parts[0])) is not None and m[1] not in live[folder]
+            if stale or rel.suffix == ".npz" or (models / rel).stat().st_size >= CARRY_FILE_MB * 2**20:
                 carried[folder].append(rel.as_posix())
                 continue
             (ROOT / CARRIED / folder / "models" / rel).parent.mkdir(parents=True, exist_ok=True)

@@ -158,6 +158,37 @@ def stage_keys(python: Path, root: Path, preset: str) -> dict[str, str]:
     return json.loads(out.stdout)
 
 
+LIVE_CHECKPOINTS = """
+import json, sys
+from pathlib import Path
+from colalib.learn import models, roles
+from colalib.learn.objective import OBJECTIVES
+from colalib.pipeline.stages import Pipeline
+out = {}
+for run in sys.argv[2:]:
+    preset = Pipeline(run, root=Path(sys.argv[1])).preset
+    live = [f"{models.warm_file(r, 'dagger_student')}.{models.student_key(preset, r)}" for r in roles.ROLE_WEATHERS]
+    for name in roles.RL_MODELS:  # stage 00's choice may start theta_r from the mode-agnostic warm start
+        for role in {roles.warm_role(preset, name), "agnostic"}:
+            init = models.warmstart_key(preset, role)
+            for objective in OBJECTIVES if preset.trainer == "a2c" else ("aligned",):
+                _, key, stem = models._rl_plan(preset, name, objective, init)
+                live.append(f"{stem}.{key}")
+    out[run] = live
+print(json.dumps(out))
+"""
+
+
+def live_checkpoints(python: Path, root: Path, runs: list[str]) -> dict[str, set[str]]:
+    """Per run, the ``<stem>.<key>`` prefixes of the training checkpoints the checkout at ``root`` would resume
+    (``colalib.learn.models``: every role's DAgger student, every RL model and objective from either warm start it
+    may have), computed by ``python`` without reading or training anything: one of another key (what an
+    ``--advance`` leaves behind) is never read again."""
+    out = subprocess.run([str(python), "-c", LIVE_CHECKPOINTS, str(root), *runs], cwd=root, capture_output=True,
+                         text=True, check=True)
+    return {run: set(live) for run, live in json.loads(out.stdout).items()}
+
+
 def planned(python: Path, root: Path, preset: str) -> list[str]:
     """What `make figures` would run in the checkout at ``root``, as ``<run>/<stage>`` in its order
     (``colalib.pipeline.runner.planned``, what `make plan` prints; empty when nothing would), computed by
