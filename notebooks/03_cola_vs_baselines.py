@@ -180,7 +180,7 @@ stage.finish({
     "cola": vars(cfg), "step_choice": {"candidates": [list(c) for c in preset.cola_steps], "chosen": cfg.label(),
                                        "validation_seeds": val_seeds},
     "store_mb": fast.nbytes() / 1e6, "precompute_s": t_pre, "precompute_from_cache": fast.from_cache,
-    "seconds": seconds, "episodes": {m: len(method_seeds[m]) for m in METHODS},
+    "seconds": seconds, "episodes": {m: len(method_seeds[m]) for m in METHODS}, "fewer_arms": list(FEWER),
     "oracle": {"rollouts": preset.oracle_rollouts, "replan": preset.oracle_replan}},
     seeds, outputs)
 

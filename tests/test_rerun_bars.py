@@ -46,6 +46,7 @@ def passing_run(root):
         {"policy": "theta_r", "mode": "rainy", "crash_rate": "0.05", "mean_speed": "1.1"}])
     _write(res / "03_cola_vs_baselines/summary.csv", [{"method": m, "n": n} for m, n in (
         ("COLA", 100), ("meta", 100), ("switch (belief)", 100), ("MAML", 20), ("oracle", 20))])
+    (res / "03_cola_vs_baselines/manifest.json").write_text(json.dumps({"params": {"fewer_arms": ["oracle", "MAML"]}}))
     _write(res / "05_k_tradeoff/sensitivity.csv", [_speed("fixed alpha=0 (= theta_meta)", "False"),
                                                    _speed("fixed alpha=10", "True"),
                                                    {**_speed("K=5", "True"), "method": "MAML"}])
@@ -103,6 +104,18 @@ def test_a_stale_stage_its_bars_a_missing_file_and_a_file_of_older_code_fail(too
             f"missing (or lacks a column): results/{RUN}/01_meta_training/headroom.csv",
         "a COLA step moves theta_meta's speed (CI excludes 0)":
             f"missing (or lacks a column): results/{RUN}/05_k_tradeoff/sensitivity.csv"}
+
+
+def test_the_main_arms_are_those_stage_03_does_not_name_as_run_on_fewer_seeds(tool, tmp_path):
+    res = passing_run(tmp_path)
+    manifest = res / "03_cola_vs_baselines/manifest.json"
+    manifest.write_text(json.dumps({"params": {"fewer_arms": ["oracle"]}}))  # MAML's 20 now counts
+    bar = "stage 03's main arms: >= 100 paired episodes"
+    assert {b: (v, ok) for b, v, ok in tool("rerun_bars").run_bars(tmp_path, RUN, VALID)}[bar] == (
+        "fewest 20 (4 arms; short: MAML; oracle 20)", False)
+    manifest.write_text(json.dumps({"params": {}}))  # an older stage 03's manifest
+    assert {b: (v, ok) for b, v, ok in tool("rerun_bars").run_bars(tmp_path, RUN, VALID)}[bar] == (
+        f"missing (or lacks a column): results/{RUN}/03_cola_vs_baselines/manifest.json", False)
 
 
 def _record(bench, name, **fields):

@@ -39,8 +39,6 @@ from coldrun import stage_keys  # noqa: E402
 
 MIN_MAIN_PAIRS = 100
 """Paired episodes of each of stage 03's main arms (issue 56: enough to see a 3 % effect)."""
-FEWER_ARMS = ("oracle", "MAML")
-"""Stage 03's costliest arms, which run on fewer of the paired seeds (notebook 03's ``FEWER``)."""
 NOOP_SECONDS = 180.0
 EDITED = "05_k_tradeoff"
 
@@ -116,11 +114,13 @@ def run_bars(root: Path, run: str, problems: dict[str, list[str]]) -> list[tuple
             float(c["crash_rate"]) > float(r["crash_rate"]))
 
     rel, bar = "03_cola_vs_baselines/summary.csv", f"stage 03's main arms: >= {MIN_MAIN_PAIRS} paired episodes"
-    if (rows := read_csv(res / rel, ("method", "n"))) is None:
-        add(rel, bar, None)
+    manifest = "03_cola_vs_baselines/manifest.json"  # its costliest arms run on fewer seeds, named there
+    few = json.loads((res / manifest).read_text())["params"].get("fewer_arms") if (res / manifest).exists() else None
+    if (rows := read_csv(res / rel, ("method", "n"))) is None or few is None:
+        add(rel if rows is None else manifest, bar, None)
     else:
-        main = {x["method"]: int(x["n"]) for x in rows if x["method"] not in FEWER_ARMS}
-        fewer = ", ".join(f"{x['method']} {x['n']}" for x in rows if x["method"] in FEWER_ARMS)
+        main = {x["method"]: int(x["n"]) for x in rows if x["method"] not in few}
+        fewer = ", ".join(f"{x['method']} {x['n']}" for x in rows if x["method"] in few)
         short = [m for m, n in main.items() if n < MIN_MAIN_PAIRS]
         add(rel, bar, f"fewest {min(main.values(), default=0)} ({len(main)} arms"
                       + (f"; short: {', '.join(short)}" if short else "") + f"; {fewer})", bool(main) and not short)
