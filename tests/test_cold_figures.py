@@ -397,21 +397,22 @@ def test_note_goes_into_the_stopped_runs_ledger_and_the_park_carries_it(tool, tm
     assert (last["text"], last["halted"]) == ("stopped at a bar", True)
 
 
-def test_live_checkpoints_names_the_checkpoints_the_pipeline_would_resume(tool):
+def test_live_checkpoints_names_the_checkpoints_the_pipeline_would_resume(tool, smoke_run):
     """The clone-side code of ``coldrun.live_checkpoints`` (a string run by the clone's Python) names the DAgger
-    students' round folders and the RL checkpoints ``colalib.learn.models`` writes, from the same key functions."""
+    students' round folders and the RL checkpoints ``colalib.learn.models`` writes, from the same key functions, and
+    for a run whose stage 00 has not chosen its experts says None instead of choosing them (``paper``: never run
+    here, minutes if it were)."""
     from colalib.learn import models, roles
-    from colalib.pipeline.config import get_preset
 
-    root = Path(__file__).resolve().parents[1]
-    live = tool("coldrun").live_checkpoints(Path(sys.executable), root, ["smoke", "default-seed1"])
-    for run in ("smoke", "default-seed1"):
-        preset = get_preset(run)
-        expected = {f"{models.warm_file(r, 'dagger_student')}.{models.student_key(preset, r)}"
-                    for r in roles.ROLE_WEATHERS}
-        for name in roles.RL_MODELS:
-            _, key, stem = models._rl_plan(preset, name, "aligned", models.warmstart_key(preset, roles.warm_role(
-                preset, name)))
-            expected.add(f"{stem}.{key}")
-        assert expected <= live[run] and all(tool("cold_figures").CHECKPOINT.match(f"{n}.ckpt") for n in live[run])
-    assert live["smoke"].isdisjoint(live["default-seed1"])
+    paper = smoke_run.root / "results/paper"
+    made = not paper.exists()
+    live = tool("coldrun").live_checkpoints(Path(sys.executable), smoke_run.root, ["smoke", "paper"])
+    if made:  # the key functions make results/paper/models/ to look in
+        shutil.rmtree(paper)
+    preset = smoke_run.preset
+    expected = {f"{models.warm_file(r, 'dagger_student')}.{models.student_key(preset, r)}" for r in roles.ROLE_WEATHERS}
+    for name in roles.RL_MODELS:
+        init = models.warmstart_key(preset, roles.warm_role(preset, name))
+        expected.add("{1}.{0}".format(*models._rl_plan(preset, name, "aligned", init)[1:]))
+    assert expected <= live["smoke"] and all(tool("cold_figures").CHECKPOINT.match(f"{n}.ckpt") for n in live["smoke"])
+    assert live["paper"] is None

@@ -173,7 +173,7 @@ def carry(clone: Path, folders: list[str], ledger: dict, live: dict[str, set[str
     machine to go on from (``restore``): students, warm starts, RL runs and checkpoints, a DAgger student's rounds
     (``colalib.learn.dagger_rounds`` records their frames again). Not a file being written, a round's frames
     (``*.npz``, ~0.9 GB at default), a file over ``CARRY_FILE_MB``, nor a checkpoint ``<stem>.<key>.*`` whose
-    prefix is not in the run's ``live`` (``live_checkpoints``). Returns, per run, the files left behind."""
+    prefix is not in the run's ``live`` (``live_checkpoints``; None: keep all). Returns, per run, what stayed."""
     shutil.rmtree(ROOT / CARRIED, ignore_errors=True)
     ran = set(_stages_run(ledger, stage_records(clone, folders)) or ())
     carried = {}
@@ -185,7 +185,8 @@ def carry(clone: Path, folders: list[str], ledger: dict, live: dict[str, set[str
                  if p.is_file() and not any(part.startswith(".") for part in p.relative_to(models).parts)]
         carried[folder] = []
         for rel in unshipped(ROOT, f"results/{folder}/models", files):
-            stale = (m := CHECKPOINT.match(rel.parts[0])) is not None and m[1] not in live[folder]
+            m = CHECKPOINT.match(rel.parts[0])
+            stale = m is not None and live[folder] is not None and m[1] not in live[folder]
             if stale or rel.suffix == ".npz" or (models / rel).stat().st_size >= CARRY_FILE_MB * 2**20:
                 carried[folder].append(rel.as_posix())
                 continue

@@ -164,10 +164,23 @@ from pathlib import Path
 from colalib.learn import models, roles
 from colalib.learn.objective import OBJECTIVES
 from colalib.pipeline.stages import Pipeline
+from colalib.sim import experts
+
+
+def refuse(*args, **kwargs):  # a key needs stage 00's experts; never choose them here (minutes at default)
+    raise LookupError
+
+
+experts.choose_experts = refuse
 out = {}
 for run in sys.argv[2:]:
     preset = Pipeline(run, root=Path(sys.argv[1])).preset
-    live = [f"{models.warm_file(r, 'dagger_student')}.{models.student_key(preset, r)}" for r in roles.ROLE_WEATHERS]
+    try:
+        live = [f"{models.warm_file(r, 'dagger_student')}.{models.student_key(preset, r)}"
+                for r in roles.ROLE_WEATHERS]
+    except LookupError:  # no current experts.json: stage 00 has not run, so no checkpoint either
+        out[run] = None
+        continue
     for name in roles.RL_MODELS:  # stage 00's choice may start theta_r from the mode-agnostic warm start
         for role in {roles.warm_role(preset, name), "agnostic"}:
             init = models.warmstart_key(preset, role)
@@ -179,14 +192,15 @@ print(json.dumps(out))
 """
 
 
-def live_checkpoints(python: Path, root: Path, runs: list[str]) -> dict[str, set[str]]:
+def live_checkpoints(python: Path, root: Path, runs: list[str]) -> dict[str, set[str] | None]:
     """Per run, the ``<stem>.<key>`` prefixes of the training checkpoints the checkout at ``root`` would resume
     (``colalib.learn.models``: every role's DAgger student, every RL model and objective from either warm start it
-    may have), computed by ``python`` without reading or training anything: one of another key (what an
-    ``--advance`` leaves behind) is never read again."""
+    may have), computed by ``python`` without training or choosing anything: one of another key (what an
+    ``--advance`` leaves behind) is never read again. None for a run without stage 00's current choice of experts
+    (the keys hold it)."""
     out = subprocess.run([str(python), "-c", LIVE_CHECKPOINTS, str(root), *runs], cwd=root, capture_output=True,
                          text=True, check=True)
-    return {run: set(live) for run, live in json.loads(out.stdout).items()}
+    return {run: None if live is None else set(live) for run, live in json.loads(out.stdout).items()}
 
 
 def planned(python: Path, root: Path, preset: str) -> list[str]:
