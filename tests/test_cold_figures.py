@@ -413,6 +413,7 @@ def test_live_checkpoints_names_the_checkpoints_the_pipeline_would_resume(tool, 
     expected = {f"{models.warm_file(r, 'dagger_student')}.{models.student_key(preset, r)}" for r in roles.ROLE_WEATHERS}
     for name in roles.RL_MODELS:
         init = models.warmstart_key(preset, roles.warm_role(preset, name))
-        expected.add("{1}.{0}".format(*models._rl_plan(preset, name, "aligned", init)[1:]))
+        _, key, stem = models._rl_plan(preset, name, "aligned", init)
+        expected.add(f"{stem}.{key}")
     assert expected <= live["smoke"] and all(tool("cold_figures").CHECKPOINT.match(f"{n}.ckpt") for n in live["smoke"])
     assert live["paper"] is None

@@ -110,12 +110,14 @@ def test_the_main_arms_are_those_stage_03_does_not_name_as_run_on_fewer_seeds(to
     res = passing_run(tmp_path)
     manifest = res / "03_cola_vs_baselines/manifest.json"
     manifest.write_text(json.dumps({"params": {"fewer_arms": ["oracle"]}}))  # MAML's 20 now counts
-    bar = "stage 03's main arms: >= 100 paired episodes"
-    assert {b: (v, ok) for b, v, ok in tool("rerun_bars").run_bars(tmp_path, RUN, VALID)}[bar] == (
-        "fewest 20 (4 arms; short: MAML; oracle 20)", False)
+
+    def main_arms():
+        return {b: (v, ok) for b, v, ok in tool("rerun_bars").run_bars(tmp_path, RUN, VALID)}[
+            "stage 03's main arms: >= 100 paired episodes"]
+
+    assert main_arms() == ("fewest 20 (4 arms; short: MAML; oracle 20)", False)
     manifest.write_text(json.dumps({"params": {}}))  # an older stage 03's manifest
-    assert {b: (v, ok) for b, v, ok in tool("rerun_bars").run_bars(tmp_path, RUN, VALID)}[bar] == (
-        f"missing (or lacks a column): results/{RUN}/03_cola_vs_baselines/manifest.json", False)
+    assert main_arms() == (f"missing (or lacks a column): results/{RUN}/03_cola_vs_baselines/manifest.json", False)
 
 
 def _record(bench, name, **fields):
