@@ -168,7 +168,7 @@ def test_stages_run_counts_every_segment_of_the_run(tool, tmp_path):
     assert cold._stages_run({}, after) is None
 
 
-def test_advance_moves_a_clean_clone_to_the_commit_and_the_ledger_lists_both(tool, tmp_path, monkeypatch):
+def test_advance_moves_a_clean_clone_to_the_commit_and_the_ledger_lists_both(tool, tmp_path):
     cold = tool("cold_figures")
     here, clone = tmp_path / "here", tmp_path / "clone"
     here.mkdir()
@@ -186,19 +186,29 @@ def test_advance_moves_a_clean_clone_to_the_commit_and_the_ledger_lists_both(too
     first = git(here, "rev-parse", "HEAD")
     git(tmp_path, "clone", "-q", str(here), str(clone))
     (here / "stage.py").write_text("x = 2\n")
-    git(here, "commit", "-qam", "second")
+    (here / "results" / "out.csv").write_text("a park's copy\n")  # the commit ships other versions of the outputs
+    (here / "results" / "new.csv").write_text("a park's copy\n")
+    (here / "results" / "parked.ckpt").write_text("carried\n")
+    git(here, "add", ".")
+    git(here, "commit", "-qm", "second")
     second = git(here, "rev-parse", "HEAD")
-    monkeypatch.setattr(cold, "ROOT", here)
     ledger = {**cold.open_ledger(tmp_path / "w", first, "default"), "segments": [{"seconds": 5.0}] * 3}
     (clone / "results" / "out.csv").write_text("the run's output\n")  # outputs are no local change of code
-    cold.advance(clone, ledger, second)
+    (clone / "results" / "new.csv").write_text("the run's output\n")  # untracked in the clone
+    cold.advance(clone, ledger, second, here)
     assert (clone / "results" / "out.csv").read_text() == "the run's output\n"
+    assert (clone / "results" / "new.csv").read_text() == "the run's output\n"
+    assert not (clone / "results" / "parked.ckpt").exists()  # the outputs stay exactly as they were
+    assert not (tmp_path / "advance-outputs").exists()
     assert git(clone, "rev-parse", "HEAD") == second and (clone / "stage.py").read_text() == "x = 2\n"
     assert ledger["commit"] == second
     assert ledger["commits"] == [{"commit": first, "from_segment": 0}, {"commit": second, "from_segment": 3}]
+    (tmp_path / "advance-outputs").mkdir()  # an advance that did not finish is never run over
+    with pytest.raises(SystemExit, match="did not finish"):
+        cold.advance(clone, ledger, first, here)
     (clone / "stage.py").write_text("x = 3\n")  # an edited clone (--edit) never advances
     with pytest.raises(SystemExit, match="has local changes"):
-        cold.advance(clone, ledger, first)
+        cold.advance(clone, ledger, first, here)
 
 
 def _parked_run(cold, tmp_path, monkeypatch, keys):

@@ -71,10 +71,12 @@ from coldrun import (  # noqa: E402
     _stages_run,
     _utc_now,
     _write_json,
+    advance,
     clone_processes,
     edit_notebook,
     live_checkpoints,
     planned,
+    run_folders,
     run_segment,
     stage_keys,
     stage_records,
@@ -226,31 +228,6 @@ def note(work: Path, text: str, halted: bool = False) -> None:
     _write_json(work / "cold_run.json", ledger)
 
 
-def advance(clone: Path, ledger: dict, commit: str) -> None:
-    """Move the clone to ``commit`` of this repository, and record it in the ledger: ``commits`` lists every commit
-    the run ran, each with the index of the first segment run at it. The run's own outputs (``results/``,
-    ``paper_figures/``, ``README.md``: what ``colalib.pipeline.results.git_commit`` does not count as code) stay as
-    they are; a change to anything else (an ``--edit`` run's notebook) refuses."""
-    if _git(clone, "status", "--porcelain", "--untracked-files=no", "--", ".", ":!results", ":!paper_figures",
-            ":!README.md"):
-        raise SystemExit(f"{clone} has local changes (an --edit run?): it cannot advance; pass a new --workdir")
-    subprocess.run(["git", "fetch", "--quiet", str(ROOT), commit], cwd=clone, check=True)
-    subprocess.run(["git", "checkout", "--quiet", "--detach", commit], cwd=clone, check=True)
-    ledger.setdefault("commits", [{"commit": ledger["commit"], "from_segment": 0}])
-    ledger["commits"].append({"commit": commit, "from_segment": len(ledger["segments"])})
-    ledger["commit"] = commit
-
-
-def run_folders(python: Path, clone: Path, preset: str) -> list[str]:
-    """``results/`` folders the run writes: the preset's and its training-seed runs' (``STUDY_SEEDS``, read by the
-    clone's own Python: this script runs without the project's packages)."""
-    code = ("import json; from colalib.pipeline.stages import STUDY_SEEDS; "
-            f"print(json.dumps(list(STUDY_SEEDS.get({preset!r}, ()))))")
-    seeds = json.loads(subprocess.run([str(python), "-c", code], cwd=clone, capture_output=True, text=True,
-                                      check=True).stdout)
-    return [preset, *(f"{preset}-seed{s}" for s in seeds)]
-
-
 def adopt(clone: Path, folders: list[str], preset: str) -> None:
     """Copy the clone's result folders (models without training checkpoints, notebooks without the partial one of
     a stage in progress) and, for default and paper, its ``paper_figures/`` into this checkout."""
@@ -348,7 +325,7 @@ def main(argv=None) -> int:
             raise SystemExit(f"{work} holds a cold run of {ledger['commit'][:12]}, and HEAD {commit[:12]} changed "
                              f"what its stages compute: pass --advance to move the clone to HEAD and rerun what "
                              f"changed, or a new --workdir, or delete {work}")
-        advance(clone, ledger, commit)
+        advance(clone, ledger, commit, ROOT)
         # a changed environment.lock reinstalls; else nothing to do
         ledger["setup_seconds"] = round(ledger["setup_seconds"] + _setup(clone, env), 1)
         _write_json(ledger_path, ledger)

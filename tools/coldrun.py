@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -213,6 +214,50 @@ def planned(python: Path, root: Path, preset: str) -> list[str]:
     out = subprocess.run([str(python), "-c", code, preset, str(root)], cwd=root, capture_output=True, text=True,
                          check=True)
     return json.loads(out.stdout)
+
+
+OUTPUTS = ("results", "paper_figures", "README.md")
+"""What a run writes in its clone (``colalib.pipeline.results.git_commit`` does not count them as code)."""
+
+
+def advance(clone: Path, ledger: dict, commit: str, source: Path) -> None:
+    """Move the clone to ``commit`` of the repository ``source``, and record it in the ledger: ``commits`` lists every
+    commit the run ran, each with the index of the first segment run at it. The run's own outputs (``OUTPUTS``) stay
+    exactly as they are, also where ``commit`` ships other versions of them (a park's): they wait beside the clone
+    while git checks the code out. A change to anything else (an ``--edit`` run's notebook) refuses."""
+    if _git(clone, "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":!{p}" for p in OUTPUTS)):
+        raise SystemExit(f"{clone} has local changes (an --edit run?): it cannot advance; pass a new --workdir")
+    aside = clone.parent / "advance-outputs"
+    if aside.exists():
+        raise SystemExit(f"{aside} holds the outputs of an advance that did not finish: move its entries back into "
+                         f"{clone} (replacing those there), delete it, and advance again")
+    subprocess.run(["git", "fetch", "--quiet", str(source), commit], cwd=clone, check=True)
+    aside.mkdir()
+    kept = [name for name in OUTPUTS if (clone / name).exists()]
+    for name in kept:
+        os.replace(clone / name, aside / name)
+    try:
+        subprocess.run(["git", "checkout", "--quiet", "--force", "--detach", commit], cwd=clone, check=True)
+    finally:
+        for name in kept:
+            if (clone / name).is_dir():
+                shutil.rmtree(clone / name)
+            (clone / name).unlink(missing_ok=True)
+            os.replace(aside / name, clone / name)
+        aside.rmdir()
+    ledger.setdefault("commits", [{"commit": ledger["commit"], "from_segment": 0}])
+    ledger["commits"].append({"commit": commit, "from_segment": len(ledger["segments"])})
+    ledger["commit"] = commit
+
+
+def run_folders(python: Path, clone: Path, preset: str) -> list[str]:
+    """``results/`` folders the run writes: the preset's and its training-seed runs' (``STUDY_SEEDS``, read by the
+    clone's own Python: this script runs without the project's packages)."""
+    code = ("import json; from colalib.pipeline.stages import STUDY_SEEDS; "
+            f"print(json.dumps(list(STUDY_SEEDS.get({preset!r}, ()))))")
+    seeds = json.loads(subprocess.run([str(python), "-c", code], cwd=clone, capture_output=True, text=True,
+                                      check=True).stdout)
+    return [preset, *(f"{preset}-seed{s}" for s in seeds)]
 
 
 def run_segment(cmd: list[str], cwd: Path, env: dict, ledger: dict, ledger_path: Path) -> None:
