@@ -26,7 +26,7 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from colalib.adapt.baselines import SwitchAgent
-from colalib.learn import choice, dz, models, qmodels
+from colalib.learn import choice, dz, models, qmodels, starts
 from colalib.learn.agents import PolicyAgent
 from colalib.learn.lockstep import evaluate_policy
 from colalib.pipeline import notebook, results
@@ -107,13 +107,20 @@ pd.read_csv(out / "warm_start_gate.csv").round(3)
 # Every model trains on the aligned objective from its warm start; with more than one objective in
 # `preset.specialist_objectives` the specialists train under each, and the one whose chosen snapshot returns most on
 # the validation seeds is the specialist (`colalib.learn.choice`: the choice, its measured reason and the deviation).
+# Each specialist starts from its own mode expert's warm start or the mode-agnostic one, whichever returns more in
+# its training weathers on the validation seeds (`colalib.learn.starts`: the choice and its measured reason).
 
 # %%
 # %%compute
+start_of, start_rows = {}, []
+for name in choice.SPECIALISTS:
+    start_of[name], rows = starts.choose_start(preset, name, warm)
+    start_rows += rows
+results.write_csv(out / "warm_start_choice.csv", pd.DataFrame(start_rows, columns=starts.COLUMNS))
 # Independent runs from the warm starts' files: one after the other here, Ray tasks when RAY_ADDRESS is set.
 runs = [(name, "aligned") for name in models.RL_MODELS if name not in choice.SPECIALISTS]
 runs += [(name, obj) for obj in preset.specialist_objectives for name in choice.SPECIALISTS]
-candidates = models.train_models(preset, runs)
+candidates = starts.train_models(preset, runs, start_of, warm)
 trained, choice_rows, specialist_objective = {}, [], {}
 for name in models.RL_MODELS:
     if name in choice.SPECIALISTS:
@@ -138,6 +145,7 @@ results.write_csv(out / "snapshot_validation.csv",
 curves = pd.read_csv(out / "learning_curves.csv")
 fig = plots.fig_learning_curves(curves)
 stage.save_png(fig, out / "learning_curves.png")
+display(pd.read_csv(out / "warm_start_choice.csv").round(3))
 display(pd.read_csv(out / "objective_choice.csv").round(3))
 pd.read_csv(out / "snapshot_validation.csv").round(3)
 
@@ -227,7 +235,7 @@ from colalib.learn.objective import OBJECTIVES
 
 runs = [(name, objective) for objective in OBJECTIVES for name in choice.SPECIALISTS] if ABLATION else []
 ablation, ablation_info = [], {}
-ablated = models.train_models(preset, runs) if runs else {}
+ablated = starts.train_models(preset, runs, start_of, warm) if runs else {}
 for (name, objective), (actor, _, info) in zip(runs, ablated.values()):
     mode = models.RL_MODELS[name]
     ablation_info[models.model_file(name, objective)] = {"key": info["key"], "seconds": info["seconds"],
@@ -295,13 +303,15 @@ outputs = [*fig_paths, out / "learning_curves.csv", out / "learning_curves.png",
            out / "warm_start_temperature.csv",
            out / "warm_start_gate.csv", out / "warm_start_gate_episodes.csv", out / "warm_start_standing_car.csv",
            out / "warm_start_standing_car_episodes.csv", out / "snapshot_validation.csv", out / "objective_choice.csv",
+           out / "warm_start_choice.csv",
            *([out / "objective_ablation_episodes.csv", out / "objective_ablation.csv"] if ABLATION else [])]
 warmstarts = {role: {"key": i["key"], "seconds": i["seconds"], "samples": i["samples"], "config": i["config"],
                       "temperature": i["temperature"], "expert": experts[role]["name"],
                       "gate_passed": {r.mode: bool(r.passed) for r in gate[gate["role"] == role].itertuples()}}
               for role, (_, _, i) in warm.items()}
 stage.finish({
-    "models": {n: {"key": i["key"], "trainer": i["trainer"], "warm_start": models.warm_role(preset, n, experts),
+    "models": {n: {"key": i["key"], "trainer": i["trainer"],
+                   "warm_start": start_of.get(n, models.warm_role(preset, n, experts)),
                    "objective": i["config"]["objective"],
                    "file": models.model_file(n, i["config"]["objective"]), "episodes": len(i["curve"]),
                    "seconds": i["seconds"], "config": i["config"], "snapshot": i.get("snapshot"),
@@ -314,7 +324,9 @@ stage.finish({
                                        for o in preset.specialist_objectives)}},
     # "warmstart": the mode-agnostic one (the meta family's); "warmstarts": every role's, with its expert's setting.
     **{"warmstart": warmstarts["agnostic"], "warmstarts": warmstarts, "experts": experts},
+    "start_choice": start_rows,
     "validation_seeds": {"warm_start_gate": gate_seeds, "snapshot_choice": models.validation_seeds(preset),
+                         "start_choice": models.validation_seeds(preset),
                          "objective_choice": models.validation_seeds(preset),
                          "warm_start_temperature": warm["agnostic"][2]["temperature_seeds"],
                          "warm_start_standing_car": standing_seeds},
@@ -342,6 +354,8 @@ print("objective ablation", {f"{r.policy} {r.objective}": (round(r.mean, 1), rou
                              for r in ablation_table.itertuples()})
 print("objective choice", {f"{r.policy} {r.objective}": (round(r.validation_mean_reward, 1), r.chosen)
                            for r in pd.read_csv(out / "objective_choice.csv").itertuples()})
+print("start choice", {f"{r.model} {r.candidate} {r.mode}": (round(r.mean_reward, 1), r.chosen)
+                       for r in pd.read_csv(out / "warm_start_choice.csv").itertuples()})
 print("competence", {f"{r.policy}@{r.mode}": (round(r.crash_rate, 2), round(r.mean_reward, 1), r.passed)
                      for r in table.itertuples()})
 print("gate", {f"{r.role}@{r.mode}": (round(r.student_return, 1), round(r.teacher_return, 1), r.passed)

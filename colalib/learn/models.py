@@ -9,7 +9,8 @@ Order and warm starts (each documented in the module that trains it):
 2. ``theta_meta``  Algorithm 1 over {z_c, z_r} (``a2c`` mode ``meta``), from the mode-agnostic warm start;
 3. ``theta_c``, ``theta_r``  actor-critic in the cloudy / rainy mode's region (the specialists of Fig. poor; the paper's
    stationary modes with ``Preset.specialist_weathers = "stationary"``; ``colalib.learn.roles``), each from its own
-   mode's expert (``WARM_STARTS``; theta_r from the mode-agnostic one when it is the same driver), trained under every
+   mode's expert (``WARM_STARTS``; theta_r from the mode-agnostic one when it is the same driver) or, where stage 01
+   chooses so on the validation seeds, the mode-agnostic one (``colalib.learn.starts``), trained under every
    objective of ``preset.specialist_objectives`` (files ``<name>_<objective>.pt`` but for the aligned one); stage 01
    keeps the one chosen on the validation seeds (``colalib.learn.choice``, which this module does not import);
 4. ``theta_base``  actor-critic under dynamic weather (the paper's base policy), from the mode-agnostic warm start;

@@ -8,7 +8,8 @@ switch of their experts crashed in none (``tools/mode_region_probe.py``; docs/hi
 paper's choice.
 
 theta_r starts from the mode-agnostic warm start when stage 00 chose the same driver for the rain and the
-mode-agnostic roles (the same teacher, distilled on more states in every weather; ``warm_role``).
+mode-agnostic roles (the same teacher, distilled on more states in every weather; ``warm_role``); otherwise stage 01
+chooses between the two on the validation seeds (``colalib.learn.starts``).
 """
 
 from __future__ import annotations
