@@ -188,10 +188,9 @@ def claims(preset) -> pd.DataFrame:
     dr = _diff(by["theta_r@rainy"], by["theta_c@rainy"])
     rows.append(_row("Specialists do not transfer", "transfer",
                      f"cloudy: theta_c - theta_r {_fmt(dc)}; rainy: theta_r - theta_c {_fmt(dr)}",
-                     "each mode's specialist beats the other's (paired reward difference > 0); each specialist starts "
-                     "from a rule made for its mode (its mode expert's warm start, or the mode-agnostic one where that "
-                     "returned more in the mode's region on the validation seeds: warm_start_choice.csv), so this "
-                     "tests whether the rules' difference survives distillation from pixels and RL",
+                     "each mode's specialist beats the other's (paired reward difference > 0); each starts from a rule "
+                     "made for its mode (warm_start_choice.csv), so this tests whether the rules' difference survives "
+                     "distillation from pixels and RL",
                      [_side(dc["ci_lo"], dc["ci_hi"]), _side(dr["ci_lo"], dr["ci_hi"])]))
 
     ep3 = runs.read("03_cola_vs_baselines", "episodes.csv")
