@@ -154,11 +154,14 @@ def test_pooled_recomputations_equal_the_stages_own_numbers(smoke_run):
 def test_claims_quote_the_stages_own_paired_differences(smoke_run):
     """One computation per number: the claims' CIs of stage 03's comparisons are the ones in its
     paired_differences.csv (the same pairs resampled in the same order), on the smoke run and, while valid, the
-    shipped default run (20 seeds, whose order differs from the sorted one)."""
+    shipped default run (20 seeds, whose order differs from the sorted one) while every stage the claims read is
+    valid (a rerun can leave stage 03 valid and a later one not yet run)."""
     from colalib.pipeline import results
     from colalib.pipeline.stages import Pipeline
 
-    presets = ["smoke"] + (["default"] if not Pipeline("default").problems("03_cola_vs_baselines") else [])
+    default = Pipeline("default")
+    read = default.stage("07_report").upstream
+    presets = ["smoke"] + (["default"] if not any(default.problems(s) for s in read) else [])
     for preset in presets:
         paired = pd.read_csv(results.require(preset, "03_cola_vs_baselines", "paired_differences.csv"))
         table = claims.claims(preset).set_index("claim")["ours (95 % CI)"]
