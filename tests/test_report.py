@@ -153,9 +153,9 @@ def test_pooled_recomputations_equal_the_stages_own_numbers(smoke_run):
 
 def test_claims_quote_the_stages_own_paired_differences(smoke_run):
     """One computation per number: the claims' CIs of stage 03's comparisons are the ones in its
-    paired_differences.csv (the same pairs resampled in the same order), on the smoke run and, while valid, the
-    shipped default run (20 seeds, whose order differs from the sorted one) while every stage the claims read is
-    valid (a rerun can leave stage 03 valid and a later one not yet run)."""
+    paired_differences.csv (the same pairs resampled in the same order), on the smoke run and on the shipped
+    default run (whose seeds' order differs from the sorted one) while every stage the claims read is valid (a
+    rerun can leave stage 03 valid and a later one not yet run)."""
     from colalib.pipeline import results
     from colalib.pipeline.stages import Pipeline
 
