@@ -211,12 +211,20 @@ def block_k_tradeoff() -> str | None:
     timing = cost.with_name("params_timing.csv")  # results made before the cost moved to its own file carry it here
     if "seconds_per_step" not in c and timing.exists():
         c = c.merge(pd.read_csv(timing), on="variant")
+    rule = (_load("results/default/03_cola_vs_baselines/step_choice.json") or {}).get("config", {})
+    # FastCOLA.warm_up reads nothing, but the trust-region rule's line search evaluates KL on D_z's segments, so the
+    # fast path's first step reads D_z's trunk features inside the timer (the fix waits for a stage-key batch).
+    fast_reads = rule.get("step_rule") == "trust_region" and rule.get("line_search", True)
     lines = ["Table K (`paper_figures/tab_k_tradeoff.md`, COLA reward mean ± std over the paired episodes):", "",
              tab, "", ("Which parameters adapt (same seeds, short episodes, one episode per worker process; seconds "
                        "per step = each episode's wall time in its worker over its steps, after the worker has read "
-                       "what the variant needs of D_z (`warm_up`: the head's trunk features, the all-parameter "
-                       "path's frames), so the figures are the online steps' cost; with `JOBS=2` another stage "
-                       "may have shared the cores, which slows all three alike):"), "",
+                       "what the exact paths need of D_z (`warm_up`: the head's trunk features, the all-parameter "
+                       "path's frames), so their figures are the online steps' cost"
+                       + ("; the fast path's are not: under the main step rule (trust region) its line search reads "
+                          "D_z's trunk features at the first step, inside the timer, a one-time read its "
+                          "`warm_up` does not do ahead, so over these short episodes its seconds per step are mostly "
+                          "that read" if fast_reads else "")
+                       + "; with `JOBS=2` another stage may have shared the cores, which slows all three alike):"), "",
              "| variant | adapted parameters | episodes x steps | mean reward | seconds per step |",
              "|---|---|---|---|---|"]
     lines += [f"| {r.variant} | {r.adapted_parameters:,} | {r.episodes} x {r.steps // max(r.episodes, 1)} | "
