@@ -211,7 +211,8 @@ def block_k_tradeoff() -> str | None:
     timing = cost.with_name("params_timing.csv")  # results made before the cost moved to its own file carry it here
     if "seconds_per_step" not in c and timing.exists():
         c = c.merge(pd.read_csv(timing), on="variant")
-    rule = (_load("results/default/03_cola_vs_baselines/step_choice.json") or {}).get("config", {})
+    choice = _load("results/default/03_cola_vs_baselines/step_choice.json")  # stage 03's step, on validation seeds
+    rule = (choice or {}).get("config", {})
     # FastCOLA.warm_up reads nothing, but the trust-region rule's line search evaluates KL on D_z's segments, so the
     # fast path's first step reads D_z's trunk features inside the timer (the fix waits for a stage-key batch).
     fast_reads = rule.get("step_rule") == "trust_region" and rule.get("line_search", True)
@@ -231,7 +232,7 @@ def block_k_tradeoff() -> str | None:
               f"{r.reward_mean:.1f} | {r.seconds_per_step:.3f} |" for r in c.itertuples()]
     sens = ROOT / "results/default/05_k_tradeoff/sensitivity.csv"
     if sens.exists():
-        chosen = (ROOT / "results/default/03_cola_vs_baselines/step_choice.json").exists()
+        chosen = choice is not None
         lines += ["", "Step-size sensitivity (dynamic weather, the evaluation seeds of notebook 03" + (
             "; COLA's main step was chosen on validation seeds in stage 03, these rows are reported, not chosen "
             "from):" if chosen else "; results of the code before the validation choice: the steps were set):"), "",
